@@ -1,0 +1,87 @@
+"""Typed parameters of configuration generation and formation synthesis."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ReconfigParams:
+    """Configuration-generation settings.
+
+    Attributes
+    ----------
+    edge_budget : int
+        ``e``: at most this many edges may change from the current graph.
+    nu : float
+        Connectivity margin in ``(1/n) 1 1^T + (1 - nu) I - A >= 0``.
+    eps_diag : float
+        Lower bound ``A_ii >= eps`` (the paper's strict ``A_ii > 0``).
+    time_limit_s : float
+        Branch-and-bound time limit [s]; on time-out the best configuration found is returned.
+    rel_gap : float
+        Relative optimality gap at which branch and bound stops.
+    """
+
+    edge_budget: int = 1
+    nu: float = 1e-3
+    eps_diag: float = 1e-3
+    time_limit_s: float = 60.0
+    rel_gap: float = 1e-7
+
+    def __post_init__(self) -> None:
+        if int(self.edge_budget) < 0:
+            raise ValueError(f'edge_budget: must be >= 0, got {self.edge_budget!r}')
+        for name in ('nu', 'eps_diag', 'time_limit_s'):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f'{name}: must be positive, got {v!r}')
+        if not (0.0 <= self.rel_gap < 1.0):
+            raise ValueError(f'rel_gap: must be in [0, 1), got {self.rel_gap!r}')
+
+
+@dataclass(frozen=True)
+class FormationParams:
+    """Formation-synthesis settings (paper Sec. Formation Synthesis).
+
+    Attributes
+    ----------
+    d_safe : float
+        ``d_s`` [m]: minimum distance between any two robots.
+    d_comm : float
+        ``d_mc`` [m]: maximum distance between neighbours.
+    d_sen : float
+        FOV radius [m] used in the coverage objective.
+    box_min, box_max : tuple of 3 floats
+        Robot bounding box [m].
+    team_target_distance : float
+        ``E`` [m]: the team centroid stays within this distance of the degraded robot's
+        T-GC centroid.
+    anneal_iterations : int
+        Simulated-annealing moves before the local polish.
+    """
+
+    d_safe: float = 10.0
+    d_comm: float = 25.0
+    d_sen: float = 20.0
+    box_min: tuple = (-50.0, -50.0, 0.0)
+    box_max: tuple = (50.0, 100.0, 100.0)
+    team_target_distance: float = 15.0
+    anneal_iterations: int = 4000
+
+    def __post_init__(self) -> None:
+        for name in ('d_safe', 'd_comm', 'd_sen', 'team_target_distance'):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f'{name}: must be positive, got {v!r}')
+        if self.d_safe > self.d_comm:
+            raise ValueError(f'd_safe: must not exceed d_comm ({self.d_comm!r}), got {self.d_safe!r}')
+        lo, hi = np.asarray(self.box_min, float), np.asarray(self.box_max, float)
+        if lo.shape != (3,) or hi.shape != (3,):
+            raise ValueError(f'box_min/box_max: expected 3 numbers each, got {self.box_min!r}/{self.box_max!r}')
+        if np.any(lo > hi):
+            raise ValueError(f'box_min: must be <= box_max elementwise, got {self.box_min!r} > {self.box_max!r}')
+        if int(self.anneal_iterations) < 0:
+            raise ValueError(f'anneal_iterations: must be >= 0, got {self.anneal_iterations!r}')

@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'base_station'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='MRMTT developers',
+    maintainer_email='dev@example.com',
+    description="Base station: MISDP configuration generation by branch and bound, baselines, formation synthesis, and its node.",
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'base_station = base_station.station_ros:main',
+        ],
+    },
+)

@@ -1,0 +1,1 @@
+"""mtt_msgs_py package."""

@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'mtt_msgs_py'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='MRMTT developers',
+    maintainer_email='dev@example.com',
+    description="Conversion between the team's domain types and common_interfaces messages, topic names, QoS profiles, and the MCAP recorder.",
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'recorder = mtt_msgs_py.recorder_ros:main',
+        ],
+    },
+)

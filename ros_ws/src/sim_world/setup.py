@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'sim_world'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='MRMTT developers',
+    maintainer_email='dev@example.com',
+    description="Simulated world: scenario config, targets, robots, sensors, degradation, metrics, world node and the headless team engine.",
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'world = sim_world.world_ros:main',
+        ],
+    },
+)

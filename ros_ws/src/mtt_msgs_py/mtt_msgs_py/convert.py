@@ -1,0 +1,685 @@
+"""Domain types (:mod:`mtt_msgs_py.types`) <-> common_interfaces messages.
+
+Pure functions: no ``rclpy.init`` needed, nothing logged. Encoders take validated domain
+objects; decoders validate *everything* (sizes, labels, NaN/inf, symmetric positive definite
+covariances, sender within the team, stale epochs) and raise only
+:class:`mtt_msgs_py.errors.DecodeError`, whose ``.field`` names the offending field.
+
+Float64 payloads travel bit-exactly: arrays are copied into ``Float64MultiArray.data`` with
+``array.array('d', arr.tobytes())`` and read back with ``np.frombuffer``; floats inside strings
+(diagnostic values, JSON) use ``repr``, which round-trips every float64.
+
+Sim time: step ``k`` is stamped ``k * period_ns`` nanoseconds (``period_ns`` defaults to
+:data:`STEP_PERIOD_NS`, 1 s). The package README documents every layout.
+"""
+
+from __future__ import annotations
+
+import array
+import functools
+import json
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterable, Optional, Sequence, TypeVar
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
+
+from . import topics
+from .errors import DecodeError
+from .types import (MEAS_DIM, POSITION_DIM, STATE_DIM, Configuration, Estimate, GaussianMixture,
+                    Measurements, SensorQuality, TGCPacket, TruthSnapshot, Waypoints,
+                    check_covariances)
+
+#: Default sim-time length of one step [ns].
+STEP_PERIOD_NS = 1_000_000_000
+#: Frame of every pose, marker and waypoint.
+MAP_FRAME = 'map'
+
+#: Columns of one Gaussian-component row: weight, mean (4), covariance (4x4, row-major).
+GM_COLUMNS = 1 + STATE_DIM + STATE_DIM * STATE_DIM
+GM_COLUMN_LABEL = 'w,x,y,vx,vy,P00..P33'
+TGC_LABELS = ('tgc_component', GM_COLUMN_LABEL)
+TGC_PREAMBLE = ('sender', 'step', 'round', 'epoch', 'cardinality')
+ESTIMATE_LABELS = ('estimate_component', GM_COLUMN_LABEL)
+ESTIMATE_PREAMBLE = ('robot', 'step', 'epoch', 'cardinality')
+MEASUREMENT_LABELS = ('measurement', 'zx,zy')
+MEASUREMENT_PREAMBLE = ('robot', 'step', 'fov_radius', 'position.x', 'position.y', 'position.z',
+                        'H00', 'H01', 'H02', 'H03', 'H10', 'H11', 'H12', 'H13',
+                        'R00', 'R01', 'R10', 'R11')
+TRUTH_LABELS = ('target', 'id,x,y,vx,vy')
+TRUTH_PREAMBLE = ('step',)
+CONFIGURATION_LABELS = ('weights|adjacency', 'row', 'col')
+CONFIGURATION_PREAMBLE = ('epoch', 'start_step', 'n')
+
+#: DiagnosticStatus naming of sensor-quality reports: ``robot_<i>/sensor_quality``.
+SENSOR_QUALITY_SUFFIX = '/sensor_quality'
+WAYPOINTS_FRAME_PREFIX = MAP_FRAME + ';epoch='
+
+_MAX_INT = 2 ** 53  # integers travel as float64 in the preambles
+_T = TypeVar('_T')
+
+
+@dataclass(frozen=True)
+class DoneMarker:
+    """``sender`` (``'robot_<i>'``, ``'base_station'`` or ``'world'``) finished step ``step``.
+
+    ``robot`` is the robot index for a tracker, ``None`` otherwise.
+    """
+
+    sender: str
+    step: int
+    robot: Optional[int]
+
+
+@dataclass(frozen=True)
+class RobotPoses:
+    """Every robot's position (n, 3) [m] at step ``step``."""
+
+    step: int
+    positions: np.ndarray
+
+
+def _decoder(fn: Callable[..., _T]) -> Callable[..., _T]:
+    """Guarantee the decoder contract: whatever goes wrong surfaces as a DecodeError."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except DecodeError:
+            raise
+        except (ValueError, TypeError, AttributeError, IndexError, KeyError, OverflowError,
+                UnicodeError, np.linalg.LinAlgError) as exc:
+            raise DecodeError('message', f'malformed ({type(exc).__name__}: {exc})') from None
+
+    return wrapper
+
+
+def _from_value_error(prefix: str, exc: ValueError) -> DecodeError:
+    """Re-raise a domain constructor's ``'field: why'`` ValueError as a DecodeError."""
+    text = str(exc)
+    field, sep, why = text.partition(': ')
+    if not sep:
+        field, why = '', text
+    return DecodeError(f'{prefix}.{field}' if field else prefix, why)
+
+
+# ---------------------------------------------------------------------------------------------
+# Sim time
+
+
+def step_to_time(step: int, period_ns: int = STEP_PERIOD_NS) -> Time:
+    """``builtin_interfaces/Time`` of step ``step``: ``t = step * period_ns`` [ns], exact."""
+    if int(step) != step or step < 0:
+        raise ValueError(f'step: must be a non-negative integer, got {step!r}')
+    if int(period_ns) != period_ns or period_ns <= 0:
+        raise ValueError(f'period_ns: must be a positive integer, got {period_ns!r}')
+    ns = int(step) * int(period_ns)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def time_to_ns(stamp: Time) -> int:
+    """Nanoseconds of a ``builtin_interfaces/Time``."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def time_to_step(stamp: Time, period_ns: int = STEP_PERIOD_NS, field: str = 'header.stamp') -> int:
+    """Inverse of :func:`step_to_time`; DecodeError unless ``stamp`` is a step boundary."""
+    ns = time_to_ns(stamp)
+    if ns < 0 or stamp.nanosec >= 1_000_000_000:
+        raise DecodeError(field, f'invalid time {stamp.sec}.{stamp.nanosec:09d}')
+    step, rem = divmod(ns, int(period_ns))
+    if rem:
+        raise DecodeError(field, f'{ns} ns is not a multiple of the step period {period_ns} ns')
+    return step
+
+
+def clock_msg(step: int, period_ns: int = STEP_PERIOD_NS) -> Clock:
+    """``rosgraph_msgs/Clock`` for the start of step ``step``."""
+    return Clock(clock=step_to_time(step, period_ns))
+
+
+@_decoder
+def clock_to_step(msg: Clock, period_ns: int = STEP_PERIOD_NS) -> int:
+    """Step of a ``/clock`` tick."""
+    return time_to_step(msg.clock, period_ns, 'clock')
+
+
+# ---------------------------------------------------------------------------------------------
+# Float64MultiArray packing
+
+
+def _pack(preamble: Sequence[float], body: np.ndarray, labels: Sequence[str]) -> Float64MultiArray:
+    """Float64MultiArray with ``preamble`` in front (skipped by ``data_offset``) and ``body``."""
+    body = np.ascontiguousarray(body, dtype=np.float64)
+    shape = body.shape
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=label, size=int(shape[i]),
+                                          stride=int(np.prod(shape[i:], dtype=np.int64)))
+                      for i, label in enumerate(labels)]
+    msg.layout.data_offset = len(preamble)
+    head = np.asarray(preamble, dtype=np.float64)
+    msg.data = array.array('d', head.tobytes() + body.tobytes())
+    return msg
+
+
+def _unpack(msg: Float64MultiArray, labels: Sequence[str], preamble: Sequence[str],
+            trailing: Sequence[Optional[int]]) -> tuple:
+    """Validate layout and finiteness; return ``(preamble (p,), body of shape from the dims)``.
+
+    ``trailing`` gives the required size of every dimension after the first (``None`` = any).
+    """
+    if not isinstance(msg, Float64MultiArray):
+        raise DecodeError('message', f'expected std_msgs/Float64MultiArray, got {type(msg).__name__}')
+    dims = msg.layout.dim
+    if len(dims) != len(labels):
+        raise DecodeError('layout.dim', f'expected {len(labels)} dimensions, got {len(dims)}')
+    shape = []
+    for i, (dim, label) in enumerate(zip(dims, labels)):
+        if dim.label != label:
+            raise DecodeError(f'layout.dim[{i}].label', f'expected {label!r}, got {dim.label!r}')
+        if i > 0 and trailing[i - 1] is not None and dim.size != trailing[i - 1]:
+            raise DecodeError(f'layout.dim[{i}].size', f'expected {trailing[i - 1]}, got {dim.size}')
+        shape.append(int(dim.size))
+    for i, dim in enumerate(dims):
+        want = int(np.prod(shape[i:], dtype=np.int64))
+        if dim.stride != want:
+            raise DecodeError(f'layout.dim[{i}].stride', f'expected {want}, got {dim.stride}')
+    p = len(preamble)
+    if msg.layout.data_offset != p:
+        raise DecodeError('layout.data_offset', f'expected {p}, got {msg.layout.data_offset}')
+    data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) \
+        else np.asarray(msg.data, dtype=np.float64)
+    total = p + int(np.prod(shape, dtype=np.int64))
+    if data.shape != (total,):
+        raise DecodeError('data', f'expected {total} values (offset {p} + dims {shape}), got {data.size}')
+    finite = np.isfinite(data)
+    if not finite.all():
+        k = int(np.flatnonzero(~finite)[0])
+        where = f'preamble.{preamble[k]}' if k < p else f'data[{k - p}]'
+        raise DecodeError(where, f'NaN or inf ({data[k]!r})')
+    return data[:p].copy(), data[p:].reshape(shape).copy()
+
+
+def _int(preamble: np.ndarray, names: Sequence[str], name: str, lo: int = 0,
+         hi: Optional[int] = None) -> int:
+    """Integer preamble entry ``name``, checked to lie in ``[lo, hi)``."""
+    v = float(preamble[names.index(name)])
+    if v != math.floor(v) or abs(v) > _MAX_INT:
+        raise DecodeError(f'preamble.{name}', f'not an integer: {v!r}')
+    i = int(v)
+    if i < lo or (hi is not None and i >= hi):
+        raise DecodeError(f'preamble.{name}', f'{i} out of range [{lo}, {hi if hi is not None else "inf"})')
+    return i
+
+
+def _check_epoch(epoch: int, min_epoch: int, field: str = 'preamble.epoch') -> None:
+    if epoch < min_epoch:
+        raise DecodeError(field, f'stale epoch {epoch} < {min_epoch}')
+
+
+def _team_size(n: int) -> int:
+    if int(n) != n or n < 1:
+        raise ValueError(f'n: team size must be a positive integer, got {n!r}')
+    return int(n)
+
+
+# ---------------------------------------------------------------------------------------------
+# Gaussian mixtures: T-GC packets and estimates
+
+
+def _gm_body(gm: GaussianMixture) -> np.ndarray:
+    m = len(gm)
+    return np.concatenate([gm.weights.reshape(m, 1), gm.means.reshape(m, STATE_DIM),
+                           gm.covs.reshape(m, STATE_DIM * STATE_DIM)], axis=1)
+
+
+def _gm_from_body(body: np.ndarray, field: str) -> GaussianMixture:
+    w = np.ascontiguousarray(body[:, 0])
+    means = np.ascontiguousarray(body[:, 1:1 + STATE_DIM])
+    covs = np.ascontiguousarray(body[:, 1 + STATE_DIM:]).reshape(-1, STATE_DIM, STATE_DIM)
+    if np.any(w < 0):
+        k = int(np.flatnonzero(w < 0)[0])
+        raise DecodeError(f'{field}.weights[{k}]', f'negative weight {w[k]!r}')
+    try:
+        check_covariances(f'{field}.covs', covs)
+    except ValueError as exc:
+        field_name, _, why = str(exc).partition(': ')
+        raise DecodeError(field_name, why) from None
+    return GaussianMixture.unchecked(w, means, covs)
+
+
+def _cardinality(value: float) -> float:
+    if value < 0:
+        raise DecodeError('preamble.cardinality', f'must be >= 0, got {value!r}')
+    return float(value)
+
+
+def tgc_packet_to_msg(packet: TGCPacket) -> Float64MultiArray:
+    """Encode a T-GC packet: preamble ``[sender, step, round, epoch, cardinality]``, one row
+    ``[w, m (4), P (16, row-major)]`` per T-GC."""
+    pre = [packet.sender, packet.step, packet.round, packet.epoch, packet.cardinality]
+    return _pack(pre, _gm_body(packet.tgcs), TGC_LABELS)
+
+
+@_decoder
+def tgc_packet_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0,
+                        step: Optional[int] = None, max_round: Optional[int] = None) -> TGCPacket:
+    """Decode and validate a T-GC packet of a team of ``n`` robots.
+
+    Parameters
+    ----------
+    n : int
+        Team size: the sender must be in ``0 .. n-1``.
+    min_epoch : int
+        Packets of an older configuration epoch are stale (DecodeError on ``preamble.epoch``).
+    step : int, optional
+        When given, the packet must belong to this step.
+    max_round : int, optional
+        When given, the round must be below it (``L``).
+    """
+    n = _team_size(n)
+    pre, body = _unpack(msg, TGC_LABELS, TGC_PREAMBLE, (GM_COLUMNS,))
+    sender = _int(pre, TGC_PREAMBLE, 'sender', 0, n)
+    k = _int(pre, TGC_PREAMBLE, 'step')
+    if step is not None and k != step:
+        raise DecodeError('preamble.step', f'expected step {step}, got {k}')
+    rnd = _int(pre, TGC_PREAMBLE, 'round', 0, max_round)
+    epoch = _int(pre, TGC_PREAMBLE, 'epoch')
+    _check_epoch(epoch, min_epoch)
+    card = _cardinality(pre[4])
+    tgcs = _gm_from_body(body, 'tgcs')
+    return TGCPacket(sender=sender, step=k, round=rnd, epoch=epoch, cardinality=card, tgcs=tgcs)
+
+
+def estimate_to_msg(estimate: Estimate) -> Float64MultiArray:
+    """Encode an estimate: preamble ``[robot, step, epoch, cardinality]``, rows as T-GC packets."""
+    pre = [estimate.robot, estimate.step, estimate.epoch, estimate.cardinality]
+    return _pack(pre, _gm_body(estimate.tgcs), ESTIMATE_LABELS)
+
+
+@_decoder
+def estimate_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0) -> Estimate:
+    """Decode and validate a robot's estimate (robot in ``0 .. n-1``, epoch >= ``min_epoch``)."""
+    n = _team_size(n)
+    pre, body = _unpack(msg, ESTIMATE_LABELS, ESTIMATE_PREAMBLE, (GM_COLUMNS,))
+    robot = _int(pre, ESTIMATE_PREAMBLE, 'robot', 0, n)
+    k = _int(pre, ESTIMATE_PREAMBLE, 'step')
+    epoch = _int(pre, ESTIMATE_PREAMBLE, 'epoch')
+    _check_epoch(epoch, min_epoch)
+    card = _cardinality(pre[3])
+    return Estimate(robot=robot, step=k, epoch=epoch, cardinality=card, tgcs=_gm_from_body(body, 'tgcs'))
+
+
+# ---------------------------------------------------------------------------------------------
+# Measurements
+
+
+def measurements_to_msg(meas: Measurements) -> Float64MultiArray:
+    """Encode a scan: preamble ``[robot, step, fov_radius, position (3), H (8), R (4)]``
+    (row-major), one row ``[zx, zy]`` per measurement."""
+    pre = np.concatenate([[meas.robot, meas.step, meas.fov_radius], meas.position,
+                          meas.H.ravel(), meas.R.ravel()])
+    return _pack(pre, meas.z, MEASUREMENT_LABELS)
+
+
+@_decoder
+def measurements_from_msg(msg: Float64MultiArray, n: int, step: Optional[int] = None) -> Measurements:
+    """Decode and validate a scan of robot ``0 .. n-1`` (R SPD, FOV radius > 0)."""
+    n = _team_size(n)
+    pre, z = _unpack(msg, MEASUREMENT_LABELS, MEASUREMENT_PREAMBLE, (MEAS_DIM,))
+    robot = _int(pre, MEASUREMENT_PREAMBLE, 'robot', 0, n)
+    k = _int(pre, MEASUREMENT_PREAMBLE, 'step')
+    if step is not None and k != step:
+        raise DecodeError('preamble.step', f'expected step {step}, got {k}')
+    fov = float(pre[2])
+    if fov <= 0:
+        raise DecodeError('preamble.fov_radius', f'must be > 0, got {fov!r}')
+    position = pre[3:3 + POSITION_DIM].copy()
+    H = pre[6:14].reshape(MEAS_DIM, STATE_DIM).copy()
+    R = pre[14:18].reshape(MEAS_DIM, MEAS_DIM).copy()
+    try:
+        check_covariances('R', R[None])
+    except ValueError as exc:
+        raise DecodeError('preamble.R', str(exc).partition(': ')[2]) from None
+    try:
+        return Measurements(robot=robot, step=k, z=z, H=H, R=R, position=position, fov_radius=fov)
+    except ValueError as exc:
+        raise _from_value_error('measurements', exc) from None
+
+
+# ---------------------------------------------------------------------------------------------
+# Sensor quality (diagnostic_msgs/DiagnosticArray)
+
+
+def sensor_quality_to_msg(qualities: Iterable[SensorQuality], period_ns: int = STEP_PERIOD_NS,
+                          degraded: Iterable[int] = ()) -> DiagnosticArray:
+    """DiagnosticArray with one status per report (all of one step).
+
+    Each status: ``name='robot_<i>/sensor_quality'``, ``hardware_id='robot_<i>/sensor'``,
+    ``level`` OK (WARN for robots in ``degraded``), ``message='trace(R) = ...'`` and values
+    ``robot``, ``step``, ``trace_R`` (``repr`` of the float: exact).
+    """
+    qualities = list(qualities)
+    if not qualities:
+        raise ValueError('qualities: at least one report is needed')
+    steps = {q.step for q in qualities}
+    if len(steps) != 1:
+        raise ValueError(f'qualities: reports of several steps {sorted(steps)}')
+    bad = set(int(i) for i in degraded)
+    msg = DiagnosticArray()
+    msg.header = Header(stamp=step_to_time(qualities[0].step, period_ns), frame_id='')
+    for q in qualities:
+        ns = topics.robot_ns(q.robot)
+        tr = float(q.trace_r)
+        msg.status.append(DiagnosticStatus(
+            level=DiagnosticStatus.WARN if q.robot in bad else DiagnosticStatus.OK,
+            name=ns + SENSOR_QUALITY_SUFFIX, hardware_id=ns + '/sensor',
+            message=f'trace(R) = {tr:.6g} m^2',
+            values=[KeyValue(key='robot', value=str(int(q.robot))),
+                    KeyValue(key='step', value=str(int(q.step))),
+                    KeyValue(key='trace_R', value=repr(tr))]))
+    return msg
+
+
+def _kv_int(values: dict, key: str, field: str) -> int:
+    s = values.get(key)
+    if s is None:
+        raise DecodeError(field, f'missing value {key!r}')
+    if not s.isdigit() or not s.isascii() or (len(s) > 1 and s[0] == '0'):
+        raise DecodeError(field, f'{key} is not a non-negative integer: {s!r}')
+    return int(s)
+
+
+@_decoder
+def sensor_quality_from_msg(msg: DiagnosticArray, n: int,
+                            period_ns: int = STEP_PERIOD_NS) -> list:
+    """The :class:`SensorQuality` reports carried by a DiagnosticArray, in status order.
+
+    ``/diagnostics`` is shared with other ROS tools: statuses whose name does not end in
+    ``/sensor_quality`` are skipped. Ours are validated strictly (robot in ``0 .. n-1`` and
+    consistent with name and hardware_id, step equal to the header stamp's, trace finite > 0).
+    """
+    n = _team_size(n)
+    if not isinstance(msg, DiagnosticArray):
+        raise DecodeError('message', f'expected diagnostic_msgs/DiagnosticArray, got {type(msg).__name__}')
+    stamp_step = time_to_step(msg.header.stamp, period_ns)
+    out = []
+    for s, status in enumerate(msg.status):
+        if not status.name.endswith(SENSOR_QUALITY_SUFFIX):
+            continue
+        f = f'status[{s}]'
+        values = {}
+        for kv in status.values:
+            if kv.key in values:
+                raise DecodeError(f'{f}.values', f'duplicate key {kv.key!r}')
+            values[kv.key] = kv.value
+        robot = _kv_int(values, 'robot', f'{f}.values.robot')
+        if robot >= n:
+            raise DecodeError(f'{f}.values.robot', f'unknown robot {robot} (team of {n})')
+        ns = topics.robot_ns(robot)
+        if status.name != ns + SENSOR_QUALITY_SUFFIX:
+            raise DecodeError(f'{f}.name', f'{status.name!r} does not match robot {robot}')
+        if status.hardware_id != ns + '/sensor':
+            raise DecodeError(f'{f}.hardware_id', f'{status.hardware_id!r} does not match robot {robot}')
+        if status.level not in (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR,
+                                DiagnosticStatus.STALE):
+            raise DecodeError(f'{f}.level', f'unknown level {status.level!r}')
+        k = _kv_int(values, 'step', f'{f}.values.step')
+        if k != stamp_step:
+            raise DecodeError(f'{f}.values.step', f'{k} differs from the header stamp step {stamp_step}')
+        text = values.get('trace_R')
+        if text is None:
+            raise DecodeError(f'{f}.values.trace_R', 'missing')
+        try:
+            tr = float(text)
+        except ValueError:
+            raise DecodeError(f'{f}.values.trace_R', f'not a number: {text!r}') from None
+        if not (math.isfinite(tr) and tr > 0):
+            raise DecodeError(f'{f}.values.trace_R', f'must be finite and > 0, got {text!r}')
+        out.append(SensorQuality(robot=robot, step=k, trace_r=tr))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration
+
+
+def configuration_to_msg(config: Configuration) -> Float64MultiArray:
+    """Encode a configuration: preamble ``[epoch, start_step, n]``, body (2, n, n): the weights
+    ``A`` then the adjacency ``A_u`` (0/1), both row-major. The adjacency travels explicitly:
+    an edge may carry zero weight."""
+    body = np.stack([config.weights, config.adjacency.astype(np.float64)])
+    return _pack([config.epoch, config.start_step, config.n], body, CONFIGURATION_LABELS)
+
+
+@_decoder
+def configuration_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0) -> Configuration:
+    """Decode and validate a configuration of a team of ``n`` (epoch >= ``min_epoch``).
+
+    All of :class:`Configuration`'s checks apply (symmetric doubly stochastic weights with a
+    positive diagonal, supported on the edges of a connected graph).
+    """
+    n = _team_size(n)
+    pre, body = _unpack(msg, CONFIGURATION_LABELS, CONFIGURATION_PREAMBLE, (n, n))
+    if body.shape[0] != 2:
+        raise DecodeError('layout.dim[0].size', f'expected 2 (weights, adjacency), got {body.shape[0]}')
+    epoch = _int(pre, CONFIGURATION_PREAMBLE, 'epoch')
+    _check_epoch(epoch, min_epoch)
+    start = _int(pre, CONFIGURATION_PREAMBLE, 'start_step')
+    nn = _int(pre, CONFIGURATION_PREAMBLE, 'n', 1)
+    if nn != n:
+        raise DecodeError('preamble.n', f'expected team size {n}, got {nn}')
+    try:
+        return Configuration(epoch=epoch, start_step=start, adjacency=body[1], weights=body[0])
+    except ValueError as exc:
+        raise _from_value_error('configuration', exc) from None
+
+
+# ---------------------------------------------------------------------------------------------
+# Poses and waypoints (geometry_msgs/PoseArray)
+
+
+def _poses(positions: np.ndarray) -> list:
+    return [Pose(position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                 orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)) for p in positions]
+
+
+def _positions(poses: Sequence, n: int, field: str) -> np.ndarray:
+    if len(poses) != n:
+        raise DecodeError(field, f'expected {n} poses, got {len(poses)}')
+    out = np.array([[p.position.x, p.position.y, p.position.z] for p in poses],
+                   dtype=np.float64).reshape(n, POSITION_DIM)
+    finite = np.isfinite(out)
+    if not finite.all():
+        i, j = np.argwhere(~finite)[0]
+        raise DecodeError(f'{field}[{i}].position.{"xyz"[j]}', f'NaN or inf ({out[i, j]!r})')
+    return out
+
+
+def _check_frame(header: Header, frame: str) -> None:
+    if header.frame_id != frame:
+        raise DecodeError('header.frame_id', f'expected {frame!r}, got {header.frame_id!r}')
+
+
+def robot_poses_to_msg(step: int, positions: np.ndarray,
+                       period_ns: int = STEP_PERIOD_NS) -> PoseArray:
+    """Every robot's position at step ``step``: pose ``i`` is robot ``i``, frame ``map``,
+    identity orientation (the sensor looks straight down)."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != POSITION_DIM:
+        raise ValueError(f'positions: expected shape (n, 3), got {pos.shape}')
+    return PoseArray(header=Header(stamp=step_to_time(step, period_ns), frame_id=MAP_FRAME),
+                     poses=_poses(pos))
+
+
+@_decoder
+def robot_poses_from_msg(msg: PoseArray, n: int, period_ns: int = STEP_PERIOD_NS) -> RobotPoses:
+    """Decode the team's poses (exactly ``n``, finite, frame ``map``)."""
+    n = _team_size(n)
+    if not isinstance(msg, PoseArray):
+        raise DecodeError('message', f'expected geometry_msgs/PoseArray, got {type(msg).__name__}')
+    _check_frame(msg.header, MAP_FRAME)
+    step = time_to_step(msg.header.stamp, period_ns)
+    return RobotPoses(step=step, positions=_positions(msg.poses, n, 'poses'))
+
+
+def pose_to_msg(step: int, position: np.ndarray, period_ns: int = STEP_PERIOD_NS) -> PoseStamped:
+    """One robot's position at step ``step`` (for ``/robot_<i>/pose``)."""
+    pos = np.asarray(position, dtype=np.float64).reshape(-1)
+    if pos.shape != (POSITION_DIM,):
+        raise ValueError(f'position: expected shape (3,), got {pos.shape}')
+    return PoseStamped(header=Header(stamp=step_to_time(step, period_ns), frame_id=MAP_FRAME),
+                       pose=_poses(pos[None])[0])
+
+
+@_decoder
+def pose_from_msg(msg: PoseStamped, period_ns: int = STEP_PERIOD_NS) -> tuple:
+    """``(step, position (3,))`` of a ``/robot_<i>/pose`` message."""
+    if not isinstance(msg, PoseStamped):
+        raise DecodeError('message', f'expected geometry_msgs/PoseStamped, got {type(msg).__name__}')
+    _check_frame(msg.header, MAP_FRAME)
+    step = time_to_step(msg.header.stamp, period_ns)
+    return step, _positions([msg.pose], 1, 'pose')[0]
+
+
+def waypoints_to_msg(waypoints: Waypoints, step: int, period_ns: int = STEP_PERIOD_NS) -> PoseArray:
+    """Encode waypoints decided at step ``step``: pose ``i`` is robot ``i``'s target (map frame),
+    the epoch rides in ``header.frame_id = 'map;epoch=<e>'`` (PoseArray has no other free field;
+    the MarkerArray, not this topic, is what viewers display)."""
+    return PoseArray(header=Header(stamp=step_to_time(step, period_ns),
+                                   frame_id=f'{WAYPOINTS_FRAME_PREFIX}{int(waypoints.epoch)}'),
+                     poses=_poses(waypoints.positions))
+
+
+@_decoder
+def waypoints_from_msg(msg: PoseArray, n: int, min_epoch: int = 0,
+                       period_ns: int = STEP_PERIOD_NS) -> Waypoints:
+    """Decode waypoints for a team of ``n`` (epoch >= ``min_epoch``)."""
+    n = _team_size(n)
+    if not isinstance(msg, PoseArray):
+        raise DecodeError('message', f'expected geometry_msgs/PoseArray, got {type(msg).__name__}')
+    frame = msg.header.frame_id
+    tail = frame[len(WAYPOINTS_FRAME_PREFIX):]
+    if not frame.startswith(WAYPOINTS_FRAME_PREFIX) or not (tail.isascii() and tail.isdigit()) \
+            or (len(tail) > 1 and tail[0] == '0'):
+        raise DecodeError('header.frame_id', f"expected 'map;epoch=<int>', got {frame!r}")
+    epoch = int(tail)
+    _check_epoch(epoch, min_epoch, 'header.frame_id')
+    time_to_step(msg.header.stamp, period_ns)
+    return Waypoints(epoch=epoch, positions=_positions(msg.poses, n, 'poses'))
+
+
+# ---------------------------------------------------------------------------------------------
+# Ground truth
+
+
+def truth_to_msg(truth: TruthSnapshot) -> Float64MultiArray:
+    """Encode ground truth: preamble ``[step]``, one row ``[id, x, y, vx, vy]`` per target."""
+    states = np.asarray(truth.states, dtype=np.float64).reshape(-1, STATE_DIM)
+    ids = np.asarray(truth.ids).reshape(-1)
+    if ids.shape[0] != states.shape[0]:
+        raise ValueError(f'ids: {ids.shape[0]} ids for {states.shape[0]} states')
+    body = np.concatenate([ids.astype(np.float64)[:, None], states], axis=1)
+    return _pack([truth.step], body, TRUTH_LABELS)
+
+
+@_decoder
+def truth_from_msg(msg: Float64MultiArray) -> TruthSnapshot:
+    """Decode ground truth (ids non-negative, unique integers)."""
+    pre, body = _unpack(msg, TRUTH_LABELS, TRUTH_PREAMBLE, (1 + STATE_DIM,))
+    step = _int(pre, TRUTH_PREAMBLE, 'step')
+    ids = body[:, 0]
+    bad = (ids != np.floor(ids)) | (ids < 0) | (ids > _MAX_INT)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise DecodeError(f'data[{k}].id', f'not a non-negative integer: {ids[k]!r}')
+    ids = ids.astype(np.int64)
+    if np.unique(ids).size != ids.size:
+        raise DecodeError('data.id', 'duplicate target ids')
+    return TruthSnapshot(step=step, states=np.ascontiguousarray(body[:, 1:]), ids=ids)
+
+
+# ---------------------------------------------------------------------------------------------
+# Done markers and the decision log
+
+
+def done_to_msg(sender: str, step: int, period_ns: int = STEP_PERIOD_NS) -> Header:
+    """``std_msgs/Header``: ``stamp`` = sim time of the finished step, ``frame_id`` = sender
+    (``'robot_<i>'``, ``'base_station'`` or ``'world'``)."""
+    if sender not in (topics.BASE_STATION_NAME, topics.WORLD_NAME):
+        topics.robot_index(sender)
+    return Header(stamp=step_to_time(step, period_ns), frame_id=sender)
+
+
+@_decoder
+def done_from_msg(msg: Header, n: int, period_ns: int = STEP_PERIOD_NS) -> DoneMarker:
+    """Decode a done marker; a robot sender must be in ``0 .. n-1``."""
+    n = _team_size(n)
+    if not isinstance(msg, Header):
+        raise DecodeError('message', f'expected std_msgs/Header, got {type(msg).__name__}')
+    step = time_to_step(msg.stamp, period_ns, 'stamp')
+    sender = msg.frame_id
+    if sender in (topics.BASE_STATION_NAME, topics.WORLD_NAME):
+        return DoneMarker(sender=sender, step=step, robot=None)
+    try:
+        robot = topics.robot_index(sender)
+    except ValueError:
+        raise DecodeError('frame_id', f'unknown sender {sender!r}') from None
+    if robot >= n:
+        raise DecodeError('frame_id', f'unknown robot {robot} (team of {n})')
+    return DoneMarker(sender=sender, step=step, robot=robot)
+
+
+def _json_default(obj: object) -> object:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    raise TypeError(f'record: cannot encode {type(obj).__name__} as JSON')
+
+
+def decision_to_msg(record: dict) -> String:
+    """The base station's decision record as compact JSON (numpy values converted; NaN/inf
+    refused)."""
+    if not isinstance(record, dict):
+        raise ValueError(f'record: expected a dict, got {type(record).__name__}')
+    return String(data=json.dumps(record, default=_json_default, allow_nan=False,
+                                  sort_keys=True, separators=(',', ':')))
+
+
+def _reject_constant(name: str) -> None:
+    raise DecodeError('data', f'non-finite JSON constant {name}')
+
+
+@_decoder
+def decision_from_msg(msg: String) -> dict:
+    """Decode a decision record (a JSON object)."""
+    if not isinstance(msg, String):
+        raise DecodeError('message', f'expected std_msgs/String, got {type(msg).__name__}')
+    try:
+        record = json.loads(msg.data, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise DecodeError('data', f'not JSON ({exc})') from None
+    except RecursionError:
+        raise DecodeError('data', 'JSON nested too deeply') from None
+    if not isinstance(record, dict):
+        raise DecodeError('data', f'expected a JSON object, got {type(record).__name__}')
+    return record
+
+
+__all__ = ['STEP_PERIOD_NS', 'MAP_FRAME', 'GM_COLUMNS', 'DoneMarker', 'RobotPoses',
+           'step_to_time', 'time_to_ns', 'time_to_step', 'clock_msg', 'clock_to_step',
+           'tgc_packet_to_msg', 'tgc_packet_from_msg', 'estimate_to_msg', 'estimate_from_msg',
+           'measurements_to_msg', 'measurements_from_msg', 'sensor_quality_to_msg',
+           'sensor_quality_from_msg', 'configuration_to_msg', 'configuration_from_msg',
+           'robot_poses_to_msg', 'robot_poses_from_msg', 'pose_to_msg', 'pose_from_msg',
+           'waypoints_to_msg', 'waypoints_from_msg', 'truth_to_msg', 'truth_from_msg',
+           'done_to_msg', 'done_from_msg', 'decision_to_msg', 'decision_from_msg']

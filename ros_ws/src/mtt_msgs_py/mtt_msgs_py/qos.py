@@ -1,0 +1,68 @@
+"""QoS profiles of the system's topics.
+
+Lockstep data (measurements, T-GC packets, estimates, done markers, sensor quality) must never
+be lost: reliable, volatile, keep-last with a depth far above what a step can queue. The base
+station's configuration and waypoints are latched (reliable + transient_local) so a late joiner
+gets the one in force. ``/clock`` is published reliable so the recorder sees every tick; rclpy's
+own time source subscribes best-effort, which is compatible.
+
+This module only holds data (``rclpy.qos`` needs no ``rclpy.init``).
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+
+from . import topics
+
+#: Depth of lockstep queues: a 30-robot team with L = 15 rounds queues at most a few hundred
+#: packets per step on one subscription; 1000 leaves room for a slow subscriber.
+LOCKSTEP_DEPTH = 1000
+LATCHED_DEPTH = 16
+
+LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LATCHED_DEPTH,
+                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
+                   reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+#: Visualisation is for people: losing a frame is harmless.
+VISUALIZATION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+_LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY)
+
+
+def qos_for_topic(topic: str) -> QoSProfile:
+    """The profile publishers and subscribers of ``topic`` use (absolute name)."""
+    if topic in _LATCHED_TOPICS:
+        return LATCHED
+    if topic == topics.CLOCK:
+        return CLOCK
+    if topic == topics.VISUALIZATION:
+        return VISUALIZATION
+    return LOCKSTEP
+
+
+def _duration(d) -> dict:
+    ns = int(d.nanoseconds)
+    return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+
+
+def to_rosbag2_dict(profile: QoSProfile) -> dict:
+    """``profile`` as one entry of rosbag2's (Jazzy) ``offered_qos_profiles`` YAML list."""
+    return {
+        'history': HistoryPolicy(profile.history).name.lower(),
+        'depth': int(profile.depth),
+        'reliability': ReliabilityPolicy(profile.reliability).name.lower(),
+        'durability': DurabilityPolicy(profile.durability).name.lower(),
+        'deadline': _duration(profile.deadline),
+        'lifespan': _duration(profile.lifespan),
+        'liveliness': LivelinessPolicy(profile.liveliness).name.lower(),
+        'liveliness_lease_duration': _duration(profile.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
+    }
+
+
+__all__ = ['LOCKSTEP_DEPTH', 'LATCHED_DEPTH', 'LOCKSTEP', 'LATCHED', 'CLOCK', 'VISUALIZATION',
+           'qos_for_topic', 'to_rosbag2_dict']

@@ -1,0 +1,571 @@
+"""Typed scenario configuration: frozen dataclasses loaded from YAML presets and files.
+
+A scenario is one :class:`Scenario` made of sections. Six are defined here (``world``,
+``targets``, ``sensor``, ``robots``, ``degradation``, ``metrics``); three belong to the packages
+that use them (``filter``: :class:`tracker_node.params.FilterParams`, ``reconfig``:
+:class:`base_station.params.ReconfigParams`, ``formation``:
+:class:`base_station.params.FormationParams`).
+
+Loading
+-------
+:func:`load_scenario` reads a YAML file whose keys override a preset (``default`` unless the
+file says ``preset: paper`` at its top level); keys the file omits come from the preset. The
+generic builder (:func:`build_dataclass`) converts lists to tuples and integers to floats as
+each field's type suggests, rejects unknown keys and wrong types, and turns every
+``ValueError`` of a section into a :class:`ConfigError` naming the full key
+(``sensor.p_detect``) and the value.
+
+Linked keys
+-----------
+Some filter and formation settings mirror a world setting (``filter.p_detect`` and
+``sensor.p_detect``, ``formation.d_sen`` and ``sensor.fov_radius``, ...; see ``LINKED_KEYS``).
+When an override sets the world key but not its mirror, the mirror follows; when the world
+geometry or the birth process change and the override gives no ``filter.birth_*`` key, the
+filter's birth model is re-derived with :func:`corner_birth_model`. The geometric links
+(FOV radius, robot box, ``dt``) must agree and are checked; the others may differ on purpose
+(a filter with a mismatched model).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Dict, Optional, Tuple
+
+import numpy as np
+import yaml
+
+from base_station.params import FormationParams, ReconfigParams
+from tracker_node.params import FilterParams
+
+PRESET_DIR = Path(__file__).resolve().parent / 'presets'
+PRESETS = ('default', 'paper')
+
+DEGRADATION_MODES = ('none', 'every', 'list')
+METRIC_REGIONS = ('team_fov', 'all')
+
+
+class ConfigError(ValueError):
+    """A scenario key is unknown, has the wrong type or an invalid value.
+
+    The message starts with the full key (``section.field``) and names the value.
+    """
+
+
+def _finite_array(name: str, value: object, shape: tuple) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise ValueError(f'{name}: expected {shape[0] if len(shape) == 1 else shape} finite numbers, got {value!r}')
+    return arr
+
+
+def _check_box(lo_name: str, lo: object, hi: object, dim: int, strict: bool) -> None:
+    a = _finite_array(lo_name, lo, (dim,))
+    b = _finite_array(lo_name.replace('min', 'max'), hi, (dim,))
+    bad = a >= b if strict else a > b
+    if np.any(bad):
+        raise ValueError(f'{lo_name}: must be {"<" if strict else "<="} box_max elementwise, '
+                         f'got {tuple(lo)!r} vs {tuple(hi)!r}')
+
+
+def _check_positive(obj: object, names: tuple, allow_zero: bool = False) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        ok = np.isfinite(v) and (v >= 0 if allow_zero else v > 0)
+        if not ok:
+            raise ValueError(f'{name}: must be {">= 0" if allow_zero else "positive"}, got {v!r}')
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The ground region and the clock.
+
+    Attributes
+    ----------
+    box_min, box_max : tuple of 2 floats
+        Ground bounding box ``[x, y]`` [m]; targets live (and are removed outside) here.
+    dt : float
+        Time step [s].
+    steps : int
+        Default run length (number of time steps) for runners that do not set one.
+    """
+
+    box_min: Tuple[float, float] = (-50.0, -50.0)
+    box_max: Tuple[float, float] = (50.0, 50.0)
+    dt: float = 1.0
+    steps: int = 100
+
+    def __post_init__(self) -> None:
+        _check_box('box_min', self.box_min, self.box_max, 2, strict=True)
+        _check_positive(self, ('dt',))
+        if self.steps < 1:
+            raise ValueError(f'steps: must be >= 1, got {self.steps!r}')
+
+    @property
+    def corners(self) -> np.ndarray:
+        """The four box corners, shape (4, 2), in the order (min,min), (max,min), (max,max), (min,max).
+
+        Corner ``c`` is opposite corner ``(c + 2) % 4``.
+        """
+        (x0, y0), (x1, y1) = self.box_min, self.box_max
+        return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
+
+
+@dataclass(frozen=True)
+class TargetsConfig:
+    """True target births, motion and survival (see :mod:`sim_world.targets`).
+
+    Attributes
+    ----------
+    birth_rate : float
+        Poisson mean of the number of births per step, over all four corners [1/step].
+    birth_spread : float
+        Standard deviation ``sigma`` [m] of the Gaussian about each corner from which births
+        are drawn (folded into the box).
+    speed : float
+        Initial speed [m/s] toward the opposite corner.
+    process_noise : float
+        Acceleration noise spectral density ``q`` [m^2/s^3] of the constant-velocity model.
+    p_survival : float
+        Probability that a target present at ``k - 1`` survives to ``k`` (in [0, 1]).
+    """
+
+    birth_rate: float = 0.25
+    birth_spread: float = 10.0
+    speed: float = 2.0
+    process_noise: float = 0.05
+    p_survival: float = 0.98
+
+    def __post_init__(self) -> None:
+        _check_positive(self, ('birth_rate', 'process_noise'), allow_zero=True)
+        _check_positive(self, ('birth_spread', 'speed'))
+        if not (0.0 <= self.p_survival <= 1.0):
+            raise ValueError(f'p_survival: must be in [0, 1], got {self.p_survival!r}')
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Downward-looking sensor of every robot (see :mod:`sim_world.sensors`).
+
+    Attributes
+    ----------
+    p_detect : float
+        Detection probability ``p_D`` inside the FOV disc (0 outside), in [0, 1].
+    R : tuple of 2 tuples of 2 floats
+        Initial measurement noise covariance ``R_0`` [m^2], symmetric positive definite.
+    clutter_rate : float
+        Poisson mean of clutter returns per scan, uniform over the FOV disc.
+    fov_radius : float
+        FOV disc radius ``d_sen`` [m] on the ground (altitude is ignored).
+    """
+
+    p_detect: float = 0.95
+    R: Tuple[Tuple[float, float], Tuple[float, float]] = ((1.0, 0.0), (0.0, 1.0))
+    clutter_rate: float = 1.0
+    fov_radius: float = 20.0
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.p_detect <= 1.0):
+            raise ValueError(f'p_detect: must be in [0, 1], got {self.p_detect!r}')
+        r = _finite_array('R', self.R, (2, 2))
+        if abs(r[0, 1] - r[1, 0]) > 1e-12 * max(1.0, np.abs(r).max()):
+            raise ValueError(f'R: must be symmetric, got {self.R!r}')
+        if np.linalg.eigvalsh(r).min() <= 0.0:
+            raise ValueError(f'R: must be positive definite, got {self.R!r}')
+        _check_positive(self, ('clutter_rate',), allow_zero=True)
+        _check_positive(self, ('fov_radius',))
+
+    @property
+    def R_matrix(self) -> np.ndarray:
+        """``R_0`` as a (2, 2) array."""
+        return np.array(self.R, dtype=float)
+
+
+@dataclass(frozen=True)
+class RobotsConfig:
+    """Robot bodies (see :mod:`sim_world.robots`).
+
+    Attributes
+    ----------
+    box_min, box_max : tuple of 3 floats
+        Robot bounding box ``[x, y, z]`` [m].
+    max_speed : float
+        Largest distance a robot flies in one step [m/step].
+    initial_spacing : float
+        Lattice spacing of the initial snake formation [m]; must lie in
+        ``[formation.d_safe, formation.d_comm]``.
+    altitude : float
+        Altitude of the initial formation [m].
+    """
+
+    box_min: Tuple[float, float, float] = (-50.0, -50.0, 0.0)
+    box_max: Tuple[float, float, float] = (50.0, 100.0, 100.0)
+    max_speed: float = 5.0
+    initial_spacing: float = 20.0
+    altitude: float = 20.0
+
+    def __post_init__(self) -> None:
+        _check_box('box_min', self.box_min, self.box_max, 3, strict=False)
+        _check_positive(self, ('max_speed', 'initial_spacing'))
+        if not (np.isfinite(self.altitude) and self.box_min[2] <= self.altitude <= self.box_max[2]):
+            raise ValueError(f'altitude: must lie in the box z range [{self.box_min[2]}, {self.box_max[2]}], '
+                             f'got {self.altitude!r}')
+
+
+@dataclass(frozen=True)
+class DegradationConfig:
+    """Sensor-degradation schedule (see :mod:`sim_world.degradation`).
+
+    Attributes
+    ----------
+    mode : {'none', 'every', 'list'}
+        No events; a uniformly random robot at steps ``every, 2 every, ...``; or ``events``.
+    every : int
+        Period ``f`` [steps] of mode ``'every'`` (>= 1).
+    events : tuple of (step, robot) pairs
+        Explicit events of mode ``'list'`` (step >= 0, robot >= 0; the robot index is checked
+        against the team size when the world is built).
+    magnitude : float
+        Scale [m^2] of the random positive-definite matrix added to ``R``: its eigenvalues are
+        drawn uniformly from ``[0.5, 1.5] * magnitude``.
+    """
+
+    mode: str = 'every'
+    every: int = 25
+    events: Tuple[Tuple[int, int], ...] = ()
+    magnitude: float = 5.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in DEGRADATION_MODES:
+            raise ValueError(f'mode: expected one of {DEGRADATION_MODES}, got {self.mode!r}')
+        if isinstance(self.every, bool) or not isinstance(self.every, (int, np.integer)) or self.every < 1:
+            raise ValueError(f'every: must be an integer >= 1, got {self.every!r}')
+        for i, ev in enumerate(self.events):
+            if (len(ev) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) for v in ev)
+                    or ev[0] < 0 or ev[1] < 0):
+                raise ValueError(f'events: entry {i} must be [step >= 0, robot >= 0] integers, got {ev!r}')
+        _check_positive(self, ('magnitude',))
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """Evaluation settings.
+
+    Attributes
+    ----------
+    ospa_c, ospa_p : float
+        OSPA cut-off ``c`` [m] and order ``p`` (paper: 5 and 1).
+    region : {'team_fov', 'all'}
+        Evaluate only inside the union of the robots' FOV discs, or over the whole box.
+    """
+
+    ospa_c: float = 5.0
+    ospa_p: float = 1.0
+    region: str = 'team_fov'
+
+    def __post_init__(self) -> None:
+        _check_positive(self, ('ospa_c',))
+        if not (np.isfinite(self.ospa_p) and self.ospa_p >= 1.0):
+            raise ValueError(f'ospa_p: must be >= 1, got {self.ospa_p!r}')
+        if self.region not in METRIC_REGIONS:
+            raise ValueError(f'region: expected one of {METRIC_REGIONS}, got {self.region!r}')
+
+
+SECTIONS = ('world', 'targets', 'sensor', 'robots', 'degradation', 'filter', 'reconfig', 'formation', 'metrics')
+
+#: (source, mirror): an override of ``source`` without ``mirror`` also sets ``mirror``.
+LINKED_KEYS = (
+    ('world.dt', 'filter.dt'),
+    ('sensor.p_detect', 'filter.p_detect'),
+    ('sensor.clutter_rate', 'filter.clutter_rate'),
+    ('sensor.fov_radius', 'formation.d_sen'),
+    ('targets.process_noise', 'filter.process_noise'),
+    ('targets.p_survival', 'filter.p_survival'),
+    ('robots.box_min', 'formation.box_min'),
+    ('robots.box_max', 'formation.box_max'),
+)
+_BIRTH_SOURCES = ('world.box_min', 'world.box_max', 'targets.birth_rate', 'targets.birth_spread', 'targets.speed')
+_BIRTH_KEYS = ('filter.birth_means', 'filter.birth_std', 'filter.birth_weight')
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario: world, targets, sensors, robots, faults, filter, reconfiguration, metrics.
+
+    Cross-section rules (checked here): ``formation.d_sen == sensor.fov_radius``, the formation
+    box equals the robot box, ``filter.dt == world.dt``, and ``formation.d_safe <=
+    robots.initial_spacing <= formation.d_comm`` (the initial line graph is feasible).
+    """
+
+    world: WorldConfig = WorldConfig()
+    targets: TargetsConfig = TargetsConfig()
+    sensor: SensorConfig = SensorConfig()
+    robots: RobotsConfig = RobotsConfig()
+    degradation: DegradationConfig = DegradationConfig()
+    filter: FilterParams = FilterParams()
+    reconfig: ReconfigParams = ReconfigParams()
+    formation: FormationParams = FormationParams()
+    metrics: MetricsConfig = MetricsConfig()
+
+    def __post_init__(self) -> None:
+        def fail(key: str, msg: str) -> None:
+            raise ConfigError(f'{key}: {msg}')
+
+        if not math.isclose(self.formation.d_sen, self.sensor.fov_radius, rel_tol=1e-12):
+            fail('formation.d_sen', f'must equal sensor.fov_radius ({self.sensor.fov_radius!r}), '
+                                    f'got {self.formation.d_sen!r}')
+        for name in ('box_min', 'box_max'):
+            f_box, r_box = getattr(self.formation, name), getattr(self.robots, name)
+            if not np.allclose(f_box, r_box, rtol=0, atol=1e-12):
+                fail(f'formation.{name}', f'must equal robots.{name} ({tuple(r_box)!r}), got {tuple(f_box)!r}')
+        if not math.isclose(self.filter.dt, self.world.dt, rel_tol=1e-12):
+            fail('filter.dt', f'must equal world.dt ({self.world.dt!r}), got {self.filter.dt!r}')
+        s = self.robots.initial_spacing
+        if not (self.formation.d_safe <= s <= self.formation.d_comm):
+            fail('robots.initial_spacing', f'must lie in [formation.d_safe, formation.d_comm] = '
+                                           f'[{self.formation.d_safe!r}, {self.formation.d_comm!r}], got {s!r}')
+
+    @classmethod
+    def from_dict(cls, d: Optional[Dict[str, Any]] = None) -> 'Scenario':
+        """Build a scenario from a nested dict of overrides.
+
+        ``d`` may name a ``preset`` at its top level (default ``'default'``); every key it
+        gives overrides the preset's (see the module docstring for linked keys).
+
+        Raises
+        ------
+        ConfigError
+            On an unknown preset or key, a wrong type or an invalid value.
+        """
+        d = {} if d is None else dict(d)
+        if not isinstance(d, dict):
+            raise ConfigError(f'scenario: expected a mapping, got {d!r}')
+        preset = d.pop('preset', 'default')
+        merged = merge_overrides(preset_dict(preset), d)
+        return build_dataclass(cls, merged, '')
+
+    def to_dict(self) -> Dict[str, Any]:
+        """Plain nested dict of lists, floats, ints, strings and None (JSON- and YAML-able).
+
+        ``Scenario.from_dict(s.to_dict()) == s``.
+        """
+        return _plain(dataclasses.asdict(self))
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def corner_birth_model(world: WorldConfig, targets: TargetsConfig) -> Dict[str, Any]:
+    """Filter birth intensity matching :mod:`sim_world.targets`' birth process.
+
+    One Gaussian component per corner ``c`` (order of :attr:`WorldConfig.corners`): mean
+    position the mean of the folded Gaussian, ``corner + sigma sqrt(2/pi)`` inward on each
+    axis; mean velocity ``speed`` along the diagonal toward the opposite corner; standard
+    deviations ``(sigma, sigma, speed / 4, speed / 4)`` (the position std is the unfolded
+    ``sigma``, wider than the folded ``0.6 sigma``, so the birth term covers every birth);
+    weight ``birth_rate / 4`` (births are spread evenly over the corners).
+
+    Returns
+    -------
+    dict
+        ``{'birth_means': ((x, y, vx, vy),) * 4, 'birth_std': (4 floats,), 'birth_weight': float}``.
+    """
+    corners = world.corners
+    centre = corners.mean(axis=0)
+    inward = np.sign(centre - corners)
+    pos = corners + inward * targets.birth_spread * math.sqrt(2.0 / math.pi)
+    diag = corners[[2, 3, 0, 1]] - corners
+    vel = targets.speed * diag / np.linalg.norm(diag, axis=1, keepdims=True)
+    means = tuple(tuple(float(v) for v in np.concatenate([p, u])) for p, u in zip(pos, vel))
+    sigma, speed = float(targets.birth_spread), float(targets.speed)
+    return {'birth_means': means, 'birth_std': (sigma, sigma, speed / 4.0, speed / 4.0),
+            'birth_weight': float(targets.birth_rate) / 4.0}
+
+
+def preset_dict(name: str) -> Dict[str, Any]:
+    """The nested dict of preset ``name`` (``'default'`` or ``'paper'``)."""
+    if name not in PRESETS:
+        raise ConfigError(f'preset: expected one of {PRESETS}, got {name!r}')
+    with open(PRESET_DIR / f'{name}.yaml', encoding='utf-8') as fh:
+        data = yaml.safe_load(fh) or {}
+    return data
+
+
+def _has(d: Dict[str, Any], dotted: str) -> bool:
+    sec, key = dotted.split('.')
+    return isinstance(d.get(sec), dict) and key in d[sec]
+
+
+def merge_overrides(base: Dict[str, Any], override: Dict[str, Any]) -> Dict[str, Any]:
+    """Deep-merge ``override`` over ``base`` and propagate linked keys (module docstring)."""
+    merged = copy.deepcopy(base)
+    for sec, val in override.items():
+        if isinstance(val, dict) and isinstance(merged.get(sec), dict):
+            merged[sec].update(copy.deepcopy(val))
+        else:
+            merged[sec] = copy.deepcopy(val)
+    for src, dst in LINKED_KEYS:
+        if _has(override, src) and not _has(override, dst) and _has(merged, src):
+            s_sec, s_key = src.split('.')
+            d_sec, d_key = dst.split('.')
+            if isinstance(merged.get(d_sec, {}), dict):
+                merged.setdefault(d_sec, {})[d_key] = copy.deepcopy(merged[s_sec][s_key])
+    if any(_has(override, k) for k in _BIRTH_SOURCES) and not any(_has(override, k) for k in _BIRTH_KEYS):
+        world = build_dataclass(WorldConfig, merged.get('world', {}), 'world')
+        targets = build_dataclass(TargetsConfig, merged.get('targets', {}), 'targets')
+        if isinstance(merged.get('filter', {}), dict):
+            merged.setdefault('filter', {}).update(_plain(corner_birth_model(world, targets)))
+    return merged
+
+
+def load_scenario(path: Optional[str] = None, preset: str = 'default') -> Scenario:
+    """Load a scenario: preset ``preset`` overridden by the YAML file ``path`` (if given).
+
+    A ``preset:`` key at the top of the file takes precedence over the ``preset`` argument.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable YAML, unknown preset or key, wrong type or invalid value.
+    """
+    data: Dict[str, Any] = {}
+    if path is not None:
+        with open(path, encoding='utf-8') as fh:
+            try:
+                data = yaml.safe_load(fh) or {}
+            except yaml.YAMLError as exc:
+                raise ConfigError(f'{path}: not valid YAML ({exc})') from None
+        if not isinstance(data, dict):
+            raise ConfigError(f'{path}: expected a mapping at the top level, got {data!r}')
+    data = dict(data)
+    data.setdefault('preset', preset)
+    return Scenario.from_dict(data)
+
+
+# --- generic builder ---------------------------------------------------------------------
+
+def _type_error(key: str, expected: str, value: Any) -> ConfigError:
+    return ConfigError(f'{key}: expected {expected}, got {value!r} ({type(value).__name__})')
+
+
+def _leaf_hint(default: Any) -> Any:
+    """Element type suggested by a default value (for bare ``tuple`` annotations)."""
+    if isinstance(default, (tuple, list)):
+        for item in default:
+            hint = _leaf_hint(item)
+            if hint is not None:
+                return hint
+        return None
+    if isinstance(default, bool):
+        return bool
+    if isinstance(default, int):
+        return int
+    if isinstance(default, float):
+        return float
+    return None
+
+
+def _convert(hint: Any, value: Any, key: str, default: Any) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is typing.Union:
+        if value is None and type(None) in args:
+            return None
+        rest = [a for a in args if a is not type(None)]
+        return _convert(rest[0], value, key, default)
+    if dataclasses.is_dataclass(hint):
+        if isinstance(value, hint):
+            return value
+        return build_dataclass(hint, value, key)
+    if hint is tuple or origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise _type_error(key, 'a list', value)
+        if origin is tuple and args:
+            if len(args) == 2 and args[1] is Ellipsis:
+                return tuple(_convert(args[0], v, f'{key}[{i}]', None) for i, v in enumerate(value))
+            if len(args) != len(value):
+                raise ConfigError(f'{key}: expected a list of {len(args)} items, got {value!r}')
+            return tuple(_convert(a, v, f'{key}[{i}]', None) for i, (a, v) in enumerate(zip(args, value)))
+        leaf = _leaf_hint(default) or float
+        return tuple(_convert(tuple if isinstance(v, (list, tuple)) else leaf, v, f'{key}[{i}]', None)
+                     for i, v in enumerate(value))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise _type_error(key, 'a number', value)
+        return float(value)
+    if hint is int:
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise _type_error(key, 'an integer', value)
+        return int(value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise _type_error(key, 'true or false', value)
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise _type_error(key, 'a string', value)
+        return value
+    return value
+
+
+def build_dataclass(cls: type, data: Any, prefix: str) -> Any:
+    """Build the frozen dataclass ``cls`` from the mapping ``data``, recursively.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass; nested dataclass fields are built from nested mappings.
+    data : mapping
+        Field values; omitted fields take the dataclass default.
+    prefix : str
+        Dotted key of ``data`` (``''`` at the top), used in error messages.
+
+    Raises
+    ------
+    ConfigError
+        Unknown key, wrong type, or a ``ValueError`` raised by ``cls`` (its message is
+        re-keyed with ``prefix``).
+    """
+    where = prefix or 'scenario'
+    if not isinstance(data, dict):
+        raise _type_error(where, 'a mapping', data)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields), key=str)
+    if unknown:
+        key = f'{prefix}.{unknown[0]}' if prefix else str(unknown[0])
+        raise ConfigError(f'{key}: unknown key (value {data[unknown[0]]!r}); allowed: {", ".join(fields)}')
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for name, value in data.items():
+        f = fields[name]
+        default = f.default if f.default is not dataclasses.MISSING else None
+        key = f'{prefix}.{name}' if prefix else name
+        kwargs[name] = _convert(hints.get(name, type(default)), value, key, default)
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as exc:
+        msg = str(exc)
+        head = msg.split(':', 1)[0]
+        if prefix and (head in fields or all(h in fields for h in head.split('/'))):
+            raise ConfigError(f'{prefix}.{msg}') from None
+        raise ConfigError(f'{where}: {msg}') from None
+
+
+__all__ = ['ConfigError', 'WorldConfig', 'TargetsConfig', 'SensorConfig', 'RobotsConfig', 'DegradationConfig',
+           'MetricsConfig', 'Scenario', 'load_scenario', 'build_dataclass', 'corner_birth_model', 'preset_dict',
+           'merge_overrides', 'PRESETS', 'LINKED_KEYS']

@@ -1,0 +1,66 @@
+# The paper's simulation values (Simulation section); DESIGN.md's last bullet lists them.
+# Values the paper does not give are marked "not in the paper" and chosen here.
+world:
+  box_min: [-50.0, -50.0]
+  box_max: [50.0, 50.0]
+  dt: 1.0
+  steps: 200            # not in the paper
+targets:
+  birth_rate: 1.0       # Poisson lambda = 1 per step, over the four corners
+  birth_spread: 10.0    # folded Gaussian, sigma 10: 86% of births within 20 m of the corner
+  speed: 2.0            # not in the paper [m/s]
+  process_noise: 0.05   # not in the paper
+  p_survival: 0.98
+sensor:
+  p_detect: 0.95
+  R: [[1.0, 0.0], [0.0, 1.0]]   # not in the paper ("the same H and R for each robot")
+  clutter_rate: 2.0     # not in the paper [returns per scan]
+  fov_radius: 20.0      # d_sen
+robots:
+  box_min: [-50.0, -50.0, 0.0]
+  box_max: [50.0, 100.0, 100.0]
+  max_speed: 5.0        # not in the paper [m/step]
+  initial_spacing: 20.0 # within [d_s, d_mc] = [10, 25]
+  altitude: 20.0
+degradation:
+  mode: every           # a random robot every f steps
+  every: 20             # f: not in the paper
+  events: []
+  magnitude: 5.0        # not in the paper [m^2]
+filter:
+  dt: 1.0
+  process_noise: 0.05
+  p_survival: 0.98
+  p_detect: 0.95
+  clutter_rate: 2.0
+  # corner_birth_model(world, targets): corners moved sigma*sqrt(2/pi) inward, speed toward
+  # the opposite corner, weight birth_rate / 4 per corner.
+  birth_means:
+    - [-42.02115439197134, -42.02115439197134, 1.41421356237309515, 1.41421356237309515]
+    - [42.02115439197134, -42.02115439197134, -1.41421356237309515, 1.41421356237309515]
+    - [42.02115439197134, 42.02115439197134, -1.41421356237309515, -1.41421356237309515]
+    - [-42.02115439197134, 42.02115439197134, 1.41421356237309515, -1.41421356237309515]
+  birth_weight: 0.25
+  birth_std: [10.0, 10.0, 0.5, 0.5]
+  prune_threshold: 1.0e-6
+  merge_threshold: 0.2
+  max_components: 100
+  consensus_rounds: null  # L = ceil(n / 2)
+reconfig:
+  edge_budget: 1        # e = 1
+  nu: 1.0e-3
+  eps_diag: 1.0e-3
+  time_limit_s: 60.0
+  rel_gap: 1.0e-7
+formation:
+  d_safe: 10.0
+  d_comm: 25.0
+  d_sen: 20.0
+  box_min: [-50.0, -50.0, 0.0]
+  box_max: [50.0, 100.0, 100.0]
+  team_target_distance: 15.0  # E: not in the paper
+  anneal_iterations: 4000
+metrics:
+  ospa_c: 5.0
+  ospa_p: 1.0
+  region: team_fov

@@ -1,0 +1,337 @@
+"""Exact configuration generation: branch and bound over the candidate edge additions.
+
+The binary variables are the off-diagonal entries of ``Pi`` outside the current graph (removals
+never help, see :mod:`base_station.misdp`). Each node is a box ``lo <= x <= hi``; its bound is the
+continuous relaxation (one Clarabel solve of the compiled :class:`~base_station.misdp.RelaxationModel`),
+tightened by Lagrangian bounds from the duals of *every* solve made so far (a solve's duals bound
+the objective of every integer point, not only those of its own node). Incumbents come from the
+"no change" configuration, then from rounding: the relaxation's few largest fractional additions
+are evaluated exactly. Nodes are explored best-first; free candidates whose "add this edge" bound
+cannot beat the incumbent are fixed to zero (reduced-cost fixing); branching is on the free
+candidate with the largest relaxed value. Ties (objectives within ``rel_gap``) go to the
+configuration with fewer added edges.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected, metropolis_hastings
+from .misdp import (LINEAR_VARIANTS, VARIANTS, NodeSolution, RelaxationModel, add_one_bounds, clean_weights,
+                    objective_value, stack_covariances)
+from .params import ReconfigParams
+
+INTEGRAL_TOL = 1e-6
+
+
+@dataclass
+class ConfigResult:
+    """Outcome of configuration generation.
+
+    Attributes
+    ----------
+    adjacency : ndarray of bool (n, n) or None
+        The new graph ``Pi`` without its diagonal (``None`` when nothing feasible was found: the
+        caller keeps its previous configuration).
+    weights : ndarray (n, n) or None
+        Fusion weights ``A``: symmetric, doubly stochastic, supported on ``adjacency``.
+    objective : float
+        The variant's objective at ``weights`` (numpy evaluation of the cleaned ``A``).
+    bound : float
+        Best proven lower bound on the optimum.
+    gap : float
+        ``(objective - bound) / max(|objective|, 1e-12)``, 0 when proven optimal.
+    nodes : int
+        Continuous SDPs solved (relaxations and candidate evaluations).
+    solve_s : float
+        Wall time [s].
+    status : str
+        ``'optimal'``, ``'time_limit'``, ``'no_tgcs'`` (alpha = 0), ``'numerical: ...'`` (some node
+        failed, the best found is returned with its gap) or ``'solver_error: ...'`` / ``'infeasible'``
+        (nothing returned).
+    added : list of [i, j]
+        Edges added to the current graph.
+    heuristic_s : float
+        Time at which the final incumbent was found [s].
+    """
+
+    adjacency: Optional[np.ndarray]
+    weights: Optional[np.ndarray]
+    objective: float
+    bound: float
+    gap: float
+    nodes: int
+    solve_s: float
+    status: str
+    added: list = field(default_factory=list)
+    heuristic_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """True when a valid configuration is returned."""
+        return self.adjacency is not None
+
+
+def _gap(obj: float, bound: float) -> float:
+    if not np.isfinite(obj):
+        return np.inf
+    return float(max(0.0, obj - bound) / max(abs(obj), 1e-12))
+
+
+class _Search:
+    """State of one branch-and-bound run (incumbent, solve pool, counters)."""
+
+    def __init__(self, model: RelaxationModel, rel_gap: float, deadline: float, t0: float) -> None:
+        self.model, self.rel_gap, self.deadline, self.t0 = model, rel_gap, deadline, t0
+        self.m = model.m
+        self.inc_value = np.inf
+        self.inc_set: Optional[tuple] = None
+        self.inc_sol: Optional[NodeSolution] = None
+        self.inc_time = 0.0
+        self.nodes = 0
+        self.pool: list = []
+        self.cache: dict = {}
+        self.errors: list = []
+
+    def tol(self) -> float:
+        return self.rel_gap * max(abs(self.inc_value), 1e-12) if np.isfinite(self.inc_value) else 0.0
+
+    def timed_out(self) -> bool:
+        return time.perf_counter() > self.deadline
+
+    def solve(self, lo: np.ndarray, hi: np.ndarray) -> NodeSolution:
+        self.nodes += 1
+        sol = self.model.solve(lo, hi)
+        if sol.ok:
+            self.pool.append(sol)
+        elif sol.status != 'infeasible':
+            self.errors.append(sol.status)
+        return sol
+
+    def effective(self, sol: NodeSolution, chosen: tuple) -> tuple:
+        """The chosen additions that actually carry weight in ``sol``."""
+        w = sol.weights
+        return tuple(c for c in chosen if w[self.model.candidates[c]] > SUPPORT_TOL)
+
+    def offer(self, sol: NodeSolution, chosen: tuple) -> None:
+        """Consider an integer-feasible solution as the incumbent (tie -> fewer edges)."""
+        eff = self.effective(sol, chosen)
+        v = sol.value
+        better = v < self.inc_value - self.tol()
+        tie = (not better and abs(v - self.inc_value) <= self.tol() and self.inc_set is not None
+               and len(eff) < len(self.inc_set))
+        if self.inc_set is None or better or tie:
+            self.inc_value, self.inc_set, self.inc_sol = v, eff, sol
+            self.inc_time = time.perf_counter() - self.t0
+
+    def evaluate(self, chosen: tuple) -> Optional[NodeSolution]:
+        """Solve the fixed graph "current + chosen additions" exactly (cached)."""
+        key = tuple(sorted(chosen))
+        if key in self.cache:
+            return self.cache[key]
+        x = np.zeros(self.m)
+        x[list(key)] = 1.0
+        sol = self.solve(x, x)
+        self.cache[key] = sol
+        if sol.ok:
+            self.offer(sol, key)
+        return sol
+
+    def pool_add_one(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Best Lagrangian bound, over all solves so far, for "x_c = 1" inside the box, per c."""
+        best = np.full(self.m, -np.inf)
+        for s in self.pool:
+            best = np.maximum(best, add_one_bounds(s, lo, hi, self.model.budget))
+        return best
+
+    def pool_box(self, lo: np.ndarray, hi: np.ndarray) -> float:
+        """Best Lagrangian bound over all solves for the integer points of the box."""
+        if not self.pool:
+            return -np.inf
+        return max(self.model.child_bound(s, lo, hi) for s in self.pool)
+
+
+def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: float, heuristic_k: int,
+                      t0: float) -> tuple:
+    """Run the search; returns ``(search, bound, status)``."""
+    S = _Search(model, rel_gap, t0 + time_limit_s, t0)
+    m, e = model.m, model.budget
+    S.evaluate(())
+    if m == 0 or e == 0:
+        if S.inc_sol is None:
+            return S, -np.inf, S.errors[0] if S.errors else 'infeasible'
+        return S, S.inc_value, 'optimal'
+    lo0, hi0 = np.zeros(m), np.ones(m)
+    root = S.solve(lo0, hi0)
+    if not root.ok:
+        # No relaxation: fall back on the incumbent, unproven.
+        status = 'infeasible' if root.status == 'infeasible' and S.inc_sol is None else f'numerical: root {root.status}'
+        return S, -np.inf, status
+    # Rounding heuristic: the few largest relaxed additions, singly, then the top-e set.
+    order = np.argsort(-root.x, kind='stable')
+    for c in order[:heuristic_k]:
+        if root.x[c] > INTEGRAL_TOL:
+            S.evaluate((int(c),))
+    if e > 1:
+        top = tuple(int(c) for c in order[:e] if root.x[c] > INTEGRAL_TOL)
+        if len(top) > 1:
+            S.evaluate(top)
+    counter = 0
+    heap = [(root.value, counter, lo0, hi0, root)]
+    unresolved_bound = np.inf
+    status = 'optimal'
+    while heap:
+        bound, _, lo, hi, sol = heapq.heappop(heap)
+        if bound >= S.inc_value - S.tol():
+            continue
+        bound = max(bound, S.pool_box(lo, hi))
+        if bound >= S.inc_value - S.tol():
+            continue
+        if S.timed_out():
+            heapq.heappush(heap, (bound, counter, lo, hi, sol))
+            status = 'time_limit'
+            break
+        # Reduced-cost fixing with every solve's duals.
+        hi = hi.copy()
+        add_lb = S.pool_add_one(lo, hi)
+        hi[(lo < 0.5) & (add_lb >= S.inc_value - S.tol())] = 0.0
+        if np.any(sol.x > hi + INTEGRAL_TOL):
+            if S.timed_out():
+                heapq.heappush(heap, (bound, counter, lo, hi, sol))
+                status = 'time_limit'
+                break
+            sol = S.solve(lo, hi)
+            if not sol.ok:
+                if sol.status != 'infeasible':
+                    unresolved_bound = min(unresolved_bound, bound)
+                continue
+            bound = max(bound, sol.value)
+            if bound >= S.inc_value - S.tol():
+                continue
+        x = sol.x
+        frac = (x > INTEGRAL_TOL) & (x < 1 - INTEGRAL_TOL) & (lo < 0.5) & (hi > 0.5)
+        if not frac.any():
+            chosen = tuple(int(c) for c in np.flatnonzero(x > 0.5))
+            S.offer(sol, chosen)
+            S.cache.setdefault(chosen, sol)
+            continue
+        if e > 1:
+            rest = e - int((lo > 0.5).sum())
+            cand = np.flatnonzero((lo < 0.5) & (hi > 0.5))
+            top = cand[np.argsort(-x[cand], kind='stable')][:rest]
+            rounded = tuple(sorted(int(c) for c in np.flatnonzero(lo > 0.5)) +
+                            sorted(int(c) for c in top if x[c] > INTEGRAL_TOL))
+            if rounded not in S.cache and not S.timed_out():
+                S.evaluate(rounded)
+        c = int(np.flatnonzero(frac)[np.argmax(x[frac])])
+        for val in (1.0, 0.0):
+            clo, chi = lo.copy(), hi.copy()
+            clo[c] = chi[c] = val
+            cb = max(bound, S.pool_box(clo, chi))
+            if cb >= S.inc_value - S.tol():
+                continue
+            if S.timed_out():
+                heapq.heappush(heap, (cb, counter, clo, chi, sol))
+                status = 'time_limit'
+                continue
+            if val == 1.0 and int(clo.sum()) == e:
+                S.evaluate(tuple(int(i) for i in np.flatnonzero(clo > 0.5)))
+                continue
+            csol = S.solve(clo, chi)
+            if not csol.ok:
+                if csol.status != 'infeasible':
+                    unresolved_bound = min(unresolved_bound, cb)
+                continue
+            counter += 1
+            heapq.heappush(heap, (max(cb, csol.value), counter, clo, chi, csol))
+    open_bound = min([h[0] for h in heap], default=np.inf)
+    global_bound = min(open_bound, unresolved_bound, S.inc_value)
+    if status == 'optimal' and np.isfinite(unresolved_bound) and unresolved_bound < S.inc_value - S.tol():
+        status = f'numerical: {S.errors[0] if S.errors else "node failure"}'
+    if status == 'optimal' and heap and open_bound < S.inc_value - S.tol():
+        status = 'time_limit'
+    return S, global_bound, status
+
+
+def generate_configuration(variant: str, covariances: list, adjacency: np.ndarray, degraded: int,
+                           params: ReconfigParams, current_weights: Optional[np.ndarray] = None,
+                           time_limit_s: Optional[float] = None, heuristic_k: int = 3,
+                           monolithic: bool = False) -> ConfigResult:
+    """Solve one configuration-generation MISDP to proven optimality (or to the time limit).
+
+    Parameters
+    ----------
+    variant : str
+        ``'rcgmc'``, ``'tcgmc'``, ``'rcamc'``, ``'tcamc'`` or ``'tcamc_paper'`` (see :mod:`base_station.misdp`).
+    covariances : list of ndarray (alpha, 4, 4)
+        Per robot, its ``alpha`` T-GC covariances (``alpha`` the smallest T-GC count of the team).
+    adjacency : ndarray of bool (n, n)
+        Current graph ``A_u[f_p - 1]`` (must be connected).
+    degraded : int
+        Index of the robot whose sensor degraded.
+    params : ReconfigParams
+        ``edge_budget`` ``e``, ``nu`` (upper value; see :func:`~base_station.graphs.connectivity_margin`),
+        ``eps_diag``, ``time_limit_s``, ``rel_gap``.
+    current_weights : ndarray (n, n), optional
+        Weights kept when ``alpha = 0`` (default: Metropolis-Hastings of ``adjacency``).
+    time_limit_s : float, optional
+        Overrides ``params.time_limit_s``.
+    heuristic_k : int
+        How many of the root relaxation's largest additions are evaluated as incumbents.
+    monolithic : bool
+        TCGMC: use the paper's single LMI (slow; for cross-checks).
+
+    Returns
+    -------
+    ConfigResult
+        When ``alpha = 0`` there is no T-GC information and every objective is constant: the
+        current graph and weights are returned with status ``'no_tgcs'``. A failure or
+        infeasibility returns ``adjacency=None`` and a status saying why; it never raises for
+        numerical reasons.
+    """
+    t0 = time.perf_counter()
+    if variant not in VARIANTS:
+        raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
+    adj = check_adjacency(adjacency)
+    n = adj.shape[0]
+    if not is_connected(adj):
+        raise ValueError('adjacency: current graph is not connected')
+    if not 0 <= int(degraded) < n:
+        raise ValueError(f'degraded: must be in [0, {n}), got {degraded!r}')
+    covs = stack_covariances(covariances, n)
+    if covs.shape[1] == 0 or n == 1:
+        w = metropolis_hastings(adj) if current_weights is None else np.asarray(current_weights, float)
+        return ConfigResult(adj.copy(), w, 0.0, 0.0, 0.0, 0, time.perf_counter() - t0,
+                            'no_tgcs' if covs.shape[1] == 0 else 'optimal')
+    nu = connectivity_margin(n, params.nu)
+    limit = params.time_limit_s if time_limit_s is None else float(time_limit_s)
+    try:
+        model = RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag, int(params.edge_budget),
+                                monolithic=monolithic)
+        S, bound, status = _branch_and_bound(model, params.rel_gap, limit, heuristic_k, t0)
+    except (ArithmeticError, np.linalg.LinAlgError, MemoryError) as exc:  # never crash the caller
+        return ConfigResult(None, None, np.inf, -np.inf, np.inf, 0, time.perf_counter() - t0,
+                            f'solver_error: {type(exc).__name__}: {exc}'[:300])
+    solve_s = time.perf_counter() - t0
+    if S.inc_sol is None:
+        st = status if status.startswith(('solver_error', 'infeasible')) else f'solver_error: {status}'
+        return ConfigResult(None, None, np.inf, bound, np.inf, S.nodes, solve_s, st)
+    new_adj = adj.copy()
+    added = []
+    for c in S.inc_set:
+        i, j = model.candidates[c]
+        new_adj[i, j] = new_adj[j, i] = True
+        added.append([i, j])
+    weights = clean_weights(S.inc_sol.weights, new_adj)
+    obj = objective_value(variant, weights, covs, int(degraded))
+    bound = min(bound, obj)
+    gap = _gap(obj, bound)
+    return ConfigResult(new_adj, weights, obj, bound, gap, S.nodes, solve_s, status, sorted(added), S.inc_time)
+
+
+__all__ = ['ConfigResult', 'generate_configuration', 'LINEAR_VARIANTS', 'VARIANTS']

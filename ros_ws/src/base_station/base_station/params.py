@@ -60,7 +60,18 @@ class FormationParams:
         ``E`` [m]: the team centroid stays within this distance of the degraded robot's
         T-GC centroid.
     anneal_iterations : int
-        Simulated-annealing moves before the local polish.
+        Upper bound on the simulated-annealing moves before the local polish; the count used is
+        ``min(anneal_iterations, anneal_moves_per_robot * n)``.
+    anneal_moves_per_robot : int
+        Annealing moves per robot (iteration count chosen by team size).
+    anneal_candidates : int
+        Positions evaluated at once per annealing move (vectorised heat-bath choice).
+    anneal_penalty_weight : float
+        Weight ``w`` of the squared constraint violations [1] in the annealing energy.
+    polish_max_iter : int
+        SLSQP iteration limit of the local polish.
+    restarts : int
+        Further attempts (fresh constructive layout and annealing) when an attempt ends infeasible.
     """
 
     d_safe: float = 10.0
@@ -70,6 +81,11 @@ class FormationParams:
     box_max: tuple = (50.0, 100.0, 100.0)
     team_target_distance: float = 15.0
     anneal_iterations: int = 4000
+    anneal_moves_per_robot: int = 100
+    anneal_candidates: int = 16
+    anneal_penalty_weight: float = 1000.0
+    polish_max_iter: int = 300
+    restarts: int = 2
 
     def __post_init__(self) -> None:
         for name in ('d_safe', 'd_comm', 'd_sen', 'team_target_distance'):
@@ -85,3 +101,10 @@ class FormationParams:
             raise ValueError(f'box_min: must be <= box_max elementwise, got {self.box_min!r} > {self.box_max!r}')
         if int(self.anneal_iterations) < 0:
             raise ValueError(f'anneal_iterations: must be >= 0, got {self.anneal_iterations!r}')
+        for name in ('anneal_moves_per_robot', 'polish_max_iter', 'restarts'):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f'{name}: must be >= 0, got {getattr(self, name)!r}')
+        if int(self.anneal_candidates) < 2:
+            raise ValueError(f'anneal_candidates: must be >= 2, got {self.anneal_candidates!r}')
+        if not (np.isfinite(self.anneal_penalty_weight) and self.anneal_penalty_weight > 0):
+            raise ValueError(f'anneal_penalty_weight: must be positive, got {self.anneal_penalty_weight!r}')

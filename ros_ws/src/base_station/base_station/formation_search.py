@@ -1,0 +1,293 @@
+r"""Search machinery of formation synthesis: constructive layout, annealing, SLSQP polish.
+
+All lengths in [m]. The annealing energy (to minimise) is
+
+.. math:: U(X) = \sum_{i<j} \max(0, 2 d_{sen} - d_{ij})^2 + w\,V(X),
+
+the coverage deficit of ``eqn: obj-coverage`` (corrected, DESIGN.md) plus ``w`` times the sum of
+squared constraint violations ``V`` (``eqn: con-collision`` .. ``eqn: teamdist2target``). A warm
+start adds ``mu sum_i ||X_i - X_i^0||^2``: the optimum is degenerate (a leaf may swing around its
+parent at no cost), and this tie-breaker keeps robots where they are unless moving pays.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Optional
+
+import numpy as np
+from scipy.optimize import minimize
+
+from base_station.params import FormationParams
+
+
+class _Problem:
+    """Immutable problem data shared by the search stages."""
+
+    def __init__(self, adjacency: np.ndarray, target: np.ndarray, params: FormationParams) -> None:
+        self.adj = adjacency
+        self.n = adjacency.shape[0]
+        self.target = target
+        self.p = params
+        self.lo = np.asarray(params.box_min, float)
+        self.hi = np.asarray(params.box_max, float)
+        self.two_sen = 2.0 * params.d_sen
+        self.neighbours = [np.flatnonzero(adjacency[i]) for i in range(self.n)]
+        # Violation weight: an edge stretched by delta past d_mc costs w delta^2 against a coverage
+        # gain of about 2 (2 d_sen - d_mc) delta, so the annealed overshoot is (2 d_sen - d_mc) / w.
+        self.weight = params.anneal_penalty_weight
+
+
+def _row_energy(prob: _Problem, i: int, cand: np.ndarray, others: np.ndarray, mask: np.ndarray,
+                centroid_xy: Optional[np.ndarray], x_old: Optional[np.ndarray],
+                anchor: Optional[np.ndarray] = None, anchor_weight: float = 0.0) -> np.ndarray:
+    """Energy terms that depend on robot ``i``, for each candidate position ``cand`` (K, 3).
+
+    ``others`` (n, 3) are the current positions, ``mask`` (n,) selects the robots counted (placed
+    and not ``i``), ``centroid_xy`` is the current team centroid on the ground and ``x_old`` the
+    current position of ``i`` (both None: the centroid term is left out); ``anchor`` (3,) is the
+    warm-start position of ``i``, pulling with ``anchor_weight`` [1].
+    """
+    p = prob.p
+    d = np.sqrt(((cand[:, None, :] - others[None, :, :]) ** 2).sum(axis=2))  # (K, n)
+    over = np.maximum(0.0, prob.two_sen - d)
+    close = np.maximum(0.0, p.d_safe - d)
+    far = np.maximum(0.0, d - p.d_comm)
+    edge = prob.adj[i] & mask
+    cov = (over ** 2) @ mask
+    viol = (close ** 2) @ mask + (far ** 2) @ edge
+    viol += (np.maximum(0.0, prob.lo - cand) ** 2).sum(axis=1) + (np.maximum(0.0, cand - prob.hi) ** 2).sum(axis=1)
+    if centroid_xy is not None:
+        c = centroid_xy + (cand[:, :2] - x_old[:2]) / prob.n
+        viol += np.maximum(0.0, np.linalg.norm(c - prob.target, axis=1) - p.team_target_distance) ** 2
+    energy = cov + prob.weight * viol
+    if anchor is not None:
+        energy += anchor_weight * ((cand - anchor) ** 2).sum(axis=1)
+    return energy
+
+
+def _fit_translation(prob: _Problem, X: np.ndarray) -> np.ndarray:
+    """Translate ``X`` so its ground centroid sits on the target and it lies in the box if it fits."""
+    shift = np.empty(3)
+    shift[:2] = prob.target - X[:, :2].mean(axis=0)
+    shift[2] = 0.5 * (prob.lo[2] + prob.hi[2]) - 0.5 * (X[:, 2].min() + X[:, 2].max())
+    lo_shift, hi_shift = prob.lo - X.min(axis=0), prob.hi - X.max(axis=0)
+    # Where the extent fits, clamp the shift into the range keeping every robot inside the box.
+    fits = lo_shift <= hi_shift
+    shift[fits] = np.clip(shift[fits], lo_shift[fits], hi_shift[fits])
+    return X + shift
+
+
+def constructive_layout(prob: _Problem, rng: np.random.Generator, n_candidates: int = 48) -> np.ndarray:
+    """Greedy BFS embedding of the graph: each robot at ``d_mc`` from its BFS parent.
+
+    The root of each connected component is its centre (smallest eccentricity); every later
+    robot takes the best of ``n_candidates`` random directions around its parent by the
+    annealing energy restricted to the robots already placed, plus a weak pull toward the
+    target that keeps the layout compact (it must fit in the box around the target).
+    """
+    n, p = prob.n, prob.p
+    X = np.zeros((n, 3))
+    placed = np.zeros(n, bool)
+    centre = np.array([prob.target[0], prob.target[1], 0.5 * (prob.lo[2] + prob.hi[2])])
+    pull = 1e-3 * prob.two_sen ** 2 / p.d_comm ** 2
+    while not placed.all():
+        comp = _component(prob, int(np.flatnonzero(~placed)[0]))
+        root = min(comp, key=lambda v: _eccentricity(prob, v))
+        order, parent = _bfs(prob, root)
+        for v in order:
+            if parent[v] < 0:
+                if not placed.any():
+                    X[v] = centre
+                    placed[v] = True
+                    continue
+                base = centre
+                radius = 2.0 * prob.two_sen + p.d_comm * np.cbrt(placed.sum())
+            else:
+                base, radius = X[parent[v]], p.d_comm
+            u = rng.standard_normal((n_candidates, 3))
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
+            cand = base + radius * u
+            nb = prob.neighbours[v][placed[prob.neighbours[v]]]
+            if nb.size > 1:  # a non-tree edge: also try points between the placed neighbours
+                mid = X[nb].mean(axis=0)
+                cand = np.vstack([cand, mid + 0.5 * p.d_comm * u[: n_candidates // 2]])
+            e = _row_energy(prob, v, cand, X, placed, None, None)
+            e += pull * ((cand - centre) ** 2).sum(axis=1)
+            X[v] = cand[int(np.argmin(e))]
+            placed[v] = True
+    return _fit_translation(prob, X)
+
+
+def _component(prob: _Problem, start: int) -> list:
+    seen = {start}
+    queue = deque([start])
+    while queue:
+        v = queue.popleft()
+        for w in prob.neighbours[v]:
+            if int(w) not in seen:
+                seen.add(int(w))
+                queue.append(int(w))
+    return sorted(seen)
+
+
+def _bfs(prob: _Problem, root: int):
+    parent = {root: -1}
+    order = [root]
+    queue = deque([root])
+    while queue:
+        v = queue.popleft()
+        for w in prob.neighbours[v]:
+            w = int(w)
+            if w not in parent:
+                parent[w] = v
+                order.append(w)
+                queue.append(w)
+    return order, parent
+
+
+def _eccentricity(prob: _Problem, v: int) -> int:
+    order, parent = _bfs(prob, v)
+    depth = {v: 0}
+    for w in order[1:]:
+        depth[w] = depth[parent[w]] + 1
+    return max(depth.values())
+
+
+def anneal(prob: _Problem, X0: np.ndarray, rng: np.random.Generator, moves: int, t_start: float,
+           t_end: float, step_start: float, step_end: float, n_candidates: int,
+           anchor: Optional[np.ndarray] = None, anchor_weight: float = 0.0) -> np.ndarray:
+    """Simulated annealing with single-robot moves and incremental energy updates.
+
+    Each move picks a robot, proposes ``n_candidates - 1`` positions (Gaussian steps, and one
+    jump to ``d_mc`` from a random neighbour, which lets a robot swap sides of its neighbour),
+    evaluates the energy change of all of them against the other robots at once (O(K n)), and
+    draws the new position from the heat-bath distribution ``exp(-U_k / T)`` over the
+    candidates and the current position. ``T`` and the step size decay geometrically.
+    ``anchor`` (n, 3), if given, adds ``anchor_weight * ||X_i - anchor_i||^2`` to the energy.
+    """
+    n, p = prob.n, prob.p
+    X = X0.copy()
+    if n < 2 or moves <= 0:
+        return X
+    k = n_candidates - 1
+    centroid = X[:, :2].mean(axis=0)
+    frac = np.arange(moves) / max(moves - 1, 1)
+    temps = t_start * (t_end / t_start) ** frac
+    steps = step_start * (step_end / step_start) ** frac
+    robots = rng.integers(0, n, moves)
+    noise = rng.standard_normal((moves, k, 3))
+    jump_dir = rng.standard_normal((moves, 3))
+    jump_dir /= np.linalg.norm(jump_dir, axis=1, keepdims=True)
+    pick_nb = rng.random(moves)
+    pick = rng.random(moves)
+    mask_all = np.ones(n, bool)
+    for s in range(moves):
+        i = robots[s]
+        x_old = X[i].copy()
+        cand = np.empty((k + 1, 3))
+        cand[0] = x_old
+        cand[1:] = x_old + steps[s] * noise[s]
+        nb = prob.neighbours[i]
+        if nb.size:
+            j = nb[int(pick_nb[s] * nb.size)]
+            cand[k] = X[j] + p.d_comm * jump_dir[s]
+        mask_all[i] = False
+        e = _row_energy(prob, i, cand, X, mask_all, centroid, x_old,
+                        None if anchor is None else anchor[i], anchor_weight)
+        mask_all[i] = True
+        w = np.exp(-(e - e.min()) / temps[s])
+        c = int(np.searchsorted(np.cumsum(w), pick[s] * w.sum()))
+        c = min(c, k)
+        if c:
+            X[i] = cand[c]
+            centroid += (cand[c, :2] - x_old[:2]) / n
+    return X
+
+
+def polish(prob: _Problem, X0: np.ndarray, max_iter: int) -> np.ndarray:
+    r"""Local polish by SLSQP with analytic gradients, in lengths scaled by ``d_mc``.
+
+    Maximises the corrected ``eqn: obj-coverage`` subject to, as smooth inequalities,
+    ``d_ij^2 >= d_s^2`` for every pair, ``d_ij^2 <= d_mc^2`` for every edge,
+    ``||c_xy - X_target||^2 <= E^2`` and the box as bounds. SLSQP's cost grows with the
+    number of constraints times the variables squared, so only the pairs closer than
+    ``d_s + d_mc`` carry a collision constraint; if another pair ends closer than ``d_s``, it is
+    added and the polish repeated from there (active-set rounds).
+    """
+    n, p = prob.n, prob.p
+    if n < 2:
+        return np.clip(X0, prob.lo, prob.hi)
+    ii, jj = np.triu_indices(n, 1)
+    edge = prob.adj[ii, jj]
+    X = np.clip(X0, prob.lo, prob.hi)
+    d = np.linalg.norm(X[ii] - X[jj], axis=1)
+    active = edge | (d < p.d_safe + p.d_comm)
+    for _ in range(4):
+        X = _slsqp(prob, X, ii[active], jj[active], edge[active], max_iter)
+        d = np.linalg.norm(X[ii] - X[jj], axis=1)
+        missed = ~active & (d < p.d_safe + 1e-3 * p.d_comm)
+        if not missed.any():
+            break
+        active |= ~active & (d < p.d_safe + p.d_comm)
+    return X
+
+
+def _slsqp(prob: _Problem, X0: np.ndarray, ii: np.ndarray, jj: np.ndarray, edge: np.ndarray,
+           max_iter: int) -> np.ndarray:
+    """One SLSQP run with collision constraints on the pairs ``(ii, jj)`` (``edge`` marks edges).
+
+    Pairs not listed still count in the objective.
+    """
+    n, p = prob.n, prob.p
+    L = p.d_comm
+    ai, aj = np.triu_indices(n, 1)
+    ei, ej = ii[edge], jj[edge]
+    two_sen = prob.two_sen / L
+    # A hair of margin so that SLSQP's own tolerance cannot leave a violation above 1e-6 m.
+    margin = 1e-7
+    ds2 = (p.d_safe / L + margin) ** 2
+    dc2 = (1.0 - margin) ** 2
+    e2 = (max(p.team_target_distance / L - margin, 0.0)) ** 2
+    tgt = prob.target / L
+    m_pairs, m_edges = ii.size, ei.size
+    rows_p = np.arange(m_pairs)
+    rows_e = np.arange(m_edges)
+
+    def fun(y):
+        Y = y.reshape(n, 3)
+        diff = Y[ai] - Y[aj]
+        d = np.sqrt((diff ** 2).sum(axis=1))
+        over = np.maximum(0.0, two_sen - d)
+        coef = -2.0 * over / np.maximum(d, 1e-12)
+        g_pair = coef[:, None] * diff
+        g = np.zeros((n, 3))
+        np.add.at(g, ai, g_pair)
+        np.subtract.at(g, aj, g_pair)
+        return np.sum(over ** 2), g.ravel()
+
+    def cons(y):
+        Y = y.reshape(n, 3)
+        dp = Y[ii] - Y[jj]
+        de = Y[ei] - Y[ej]
+        c = Y[:, :2].mean(axis=0) - tgt
+        return np.concatenate([(dp ** 2).sum(axis=1) - ds2, dc2 - (de ** 2).sum(axis=1), [e2 - c @ c]])
+
+    def cons_jac(y):
+        Y = y.reshape(n, 3)
+        J = np.zeros((m_pairs + m_edges + 1, n, 3))
+        dp = 2.0 * (Y[ii] - Y[jj])
+        J[rows_p, ii] = dp
+        J[rows_p, jj] = -dp
+        de = 2.0 * (Y[ei] - Y[ej])
+        J[m_pairs + rows_e, ei] = -de
+        J[m_pairs + rows_e, ej] = de
+        c = Y[:, :2].mean(axis=0) - tgt
+        J[-1, :, :2] = -2.0 * c / n
+        return J.reshape(m_pairs + m_edges + 1, 3 * n)
+
+    bounds = list(zip(np.tile(prob.lo / L, n), np.tile(prob.hi / L, n)))
+    res = minimize(fun, X0.ravel() / L, jac=True, method='SLSQP', bounds=bounds,
+                   constraints=[{'type': 'ineq', 'fun': cons, 'jac': cons_jac}],
+                   options={'maxiter': int(max_iter), 'ftol': 1e-12})
+    return np.clip(res.x.reshape(n, 3) * L, prob.lo, prob.hi)

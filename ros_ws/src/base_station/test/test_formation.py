@@ -1,0 +1,271 @@
+"""Tests of formation synthesis (paper Sec. Formation Synthesis, DESIGN.md's corrected objective).
+
+Independent truths: a double-loop evaluation of the objective and of every constraint written
+here from the paper's formulas, the closed-form tree optimum of DESIGN.md, the edge-count upper
+bound, the kissing number of 3D (12) and simple geometric impossibilities.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from base_station.formation import FEASIBILITY_TOL, infeasibility_reasons, synthesize_formation
+from base_station.formation_objective import coverage_objective, tree_coverage_optimum
+from base_station.params import FormationParams
+
+PARAMS = FormationParams()  # the paper's values: d_s 10, d_mc 25, d_sen 20, box x[-50,50] y[-50,100] z[0,100]
+TARGET = np.array([0.0, 25.0])
+
+
+def line_graph(n: int) -> np.ndarray:
+    adj = np.zeros((n, n), bool)
+    i = np.arange(n - 1)
+    adj[i, i + 1] = adj[i + 1, i] = True
+    return adj
+
+
+def star_graph(leaves: int) -> np.ndarray:
+    adj = np.zeros((leaves + 1, leaves + 1), bool)
+    adj[0, 1:] = adj[1:, 0] = True
+    return adj
+
+
+def random_tree(n: int, rng: np.random.Generator, max_degree: int = 3) -> np.ndarray:
+    """Random recursive tree with degrees capped (degree <= 4 is embeddable at the optimum in 3D)."""
+    adj = np.zeros((n, n), bool)
+    for v in range(1, n):
+        u = int(rng.integers(0, v))
+        while adj[u].sum() >= max_degree:
+            u = int(rng.integers(0, v))
+        adj[u, v] = adj[v, u] = True
+    return adj
+
+
+def add_random_edges(adj: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    adj = adj.copy()
+    n = adj.shape[0]
+    while count:
+        i, j = rng.integers(0, n, 2)
+        if i != j and not adj[i, j]:
+            adj[i, j] = adj[j, i] = True
+            count -= 1
+    return adj
+
+
+def direct_objective(X: np.ndarray, d_sen: float) -> float:
+    """``eqn: obj-coverage`` summed over ordered pairs as printed, with DESIGN.md's max(0, .)."""
+    n = len(X)
+    total = 0.0
+    for i in range(n):
+        inner = 0.0
+        for j in range(n):
+            if j != i:
+                inner += max(0.0, 2 * d_sen - math.dist(X[i], X[j])) ** 2 / 2
+        total += d_sen ** 2 - inner
+    return math.pi * total
+
+
+def direct_max_violation(X: np.ndarray, adj: np.ndarray, target: np.ndarray, p: FormationParams) -> float:
+    """Largest violation [m] of ``eqn: con-collision`` .. ``eqn: teamdist2target``, pair by pair."""
+    n = len(X)
+    worst = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = math.dist(X[i], X[j])
+            worst = max(worst, p.d_safe - d)
+            if adj[i, j]:
+                worst = max(worst, d - p.d_comm)
+        for k in range(3):
+            worst = max(worst, p.box_min[k] - X[i, k], X[i, k] - p.box_max[k])
+    cx, cy = sum(x[0] for x in X) / n, sum(x[1] for x in X) / n
+    return max(worst, math.hypot(cx - target[0], cy - target[1]) - p.team_target_distance)
+
+
+def check_feasible(result, adj, target=TARGET, p=PARAMS) -> None:
+    assert result.positions.shape == (adj.shape[0], 3)
+    assert result.feasible, result.message
+    assert direct_max_violation(result.positions, adj, target, p) <= FEASIBILITY_TOL
+    assert result.max_violation == pytest.approx(max(0.0, direct_max_violation(result.positions, adj, target, p)),
+                                                 abs=1e-9)
+    assert result.objective == pytest.approx(direct_objective(result.positions, p.d_sen), rel=1e-12)
+    assert not infeasibility_reasons(adj, target, p)  # a "proof" of infeasibility would be wrong
+
+
+# Tolerance of the tree oracle: the polish keeps a 1e-7 d_mc safety margin on every constraint,
+# which costs (n-1) 2 (2 d_sen - d_mc) d_mc 1e-7 pi ~ 7e-3 m^2 at n = 30 (relative 4e-7). 1e-5
+# relative is pi * 0.055 m^2 at n = 30: one non-edge pair overlapping by 0.23 m, or one edge
+# short of d_mc by 2 mm, would already fail, so only the optimal structure passes.
+TREE_REL_TOL = 1e-5
+
+
+@pytest.mark.parametrize('n', [5, 10, 20, 30])
+def test_line_reaches_tree_optimum_and_is_feasible(n):
+    adj = line_graph(n)
+    result = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(n))
+    check_feasible(result, adj)
+    optimum = tree_coverage_optimum(n, PARAMS.d_sen, PARAMS.d_comm)
+    assert result.objective == pytest.approx(optimum, rel=TREE_REL_TOL)
+    assert result.objective <= optimum + 1e-9
+
+
+@pytest.mark.parametrize('n', [6, 12, 25, 30])
+def test_random_tree_reaches_tree_optimum_and_is_feasible(n):
+    adj = random_tree(n, np.random.default_rng(1000 + n))
+    result = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(n))
+    check_feasible(result, adj)
+    assert result.objective == pytest.approx(tree_coverage_optimum(n, PARAMS.d_sen, PARAMS.d_comm),
+                                             rel=TREE_REL_TOL)
+
+
+def test_tetrahedral_star_reaches_tree_optimum():
+    # Four leaves at d_mc = 25 pairwise >= 40 apart needs angles >= 106.3 deg: only the regular
+    # tetrahedron (109.5 deg) works, a tight case for the search.
+    adj = star_graph(4)
+    result = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(3))
+    check_feasible(result, adj)
+    assert result.objective == pytest.approx(tree_coverage_optimum(5, PARAMS.d_sen, PARAMS.d_comm),
+                                             rel=TREE_REL_TOL)
+
+
+@pytest.mark.parametrize('n, extra, seed', [(5, 2, 0), (10, 3, 1), (20, 3, 2), (30, 3, 3)])
+def test_graph_with_cycles_is_feasible_and_below_edge_bound(n, extra, seed):
+    rng = np.random.default_rng(seed)
+    adj = add_random_edges(random_tree(n, rng), extra, rng)
+    result = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(seed))
+    check_feasible(result, adj)
+    # Every edge overlaps by at least 2 d_sen - d_mc: an upper bound no formation can beat.
+    edges = int(adj.sum()) // 2
+    bound = math.pi * (n * PARAMS.d_sen ** 2 - edges * (2 * PARAMS.d_sen - PARAMS.d_comm) ** 2)
+    assert result.objective <= bound + 1e-6
+
+
+def test_off_centre_target_still_feasible():
+    adj = line_graph(10)
+    target = np.array([45.0, -40.0])
+    result = synthesize_formation(adj, target, PARAMS, np.random.default_rng(7))
+    check_feasible(result, adj, target)
+
+
+def test_same_seed_same_result_and_other_seed_still_optimal():
+    adj = add_random_edges(random_tree(12, np.random.default_rng(5)), 2, np.random.default_rng(6))
+    a = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(42))
+    b = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(42))
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert (a.objective, a.max_violation, a.message) == (b.objective, b.max_violation, b.message)
+    c = synthesize_formation(line_graph(12), TARGET, PARAMS, np.random.default_rng(43))
+    assert c.objective == pytest.approx(tree_coverage_optimum(12, PARAMS.d_sen, PARAMS.d_comm), rel=TREE_REL_TOL)
+
+
+def test_warm_start_from_optimum_barely_moves():
+    adj = random_tree(15, np.random.default_rng(9))
+    cold = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(1))
+    warm = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(2), initial=cold.positions)
+    check_feasible(warm, adj)
+    assert warm.objective >= cold.objective - 1e-6 * abs(cold.objective)
+    # The optimum is degenerate (leaves swing freely around their parents): without the warm
+    # start another seed lands elsewhere; with it no robot moves a metre (edges are 25 m).
+    other = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(2))
+    assert np.linalg.norm(other.positions - cold.positions, axis=1).max() > 10.0
+    assert np.linalg.norm(warm.positions - cold.positions, axis=1).max() < 1.0
+
+
+def test_warm_start_after_adding_an_edge_is_feasible():
+    adj = line_graph(10)
+    cold = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(1))
+    new = adj.copy()
+    new[0, 5] = new[5, 0] = True  # robots 0 and 5 were about 5 hops apart
+    warm = synthesize_formation(new, TARGET, PARAMS, np.random.default_rng(2), initial=cold.positions)
+    check_feasible(warm, new)
+
+
+def test_objective_function_matches_direct_evaluation():
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 7, 20):
+        X = rng.uniform(-30.0, 30.0, (n, 3))
+        assert coverage_objective(X, 20.0) == pytest.approx(direct_objective(X, 20.0), rel=1e-12, abs=1e-9)
+    far = np.array([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0]])
+    assert coverage_objective(far, 20.0) == pytest.approx(2 * math.pi * 400.0)  # no overlap: two discs
+    touching = np.array([[0.0, 0.0, 0.0], [25.0, 0.0, 0.0]])
+    assert coverage_objective(touching, 20.0) == pytest.approx(math.pi * (800.0 - 15.0 ** 2))
+
+
+def test_single_robot_sits_on_target():
+    result = synthesize_formation(np.zeros((1, 1), bool), TARGET, PARAMS, np.random.default_rng(0))
+    assert result.feasible
+    assert result.objective == pytest.approx(math.pi * PARAMS.d_sen ** 2)
+
+
+def test_star_beyond_cap_bound_is_reported_infeasible():
+    # d_mc = d_s: leaves sit on the sphere of radius d_s, pairwise >= d_s, i.e. 60 deg apart;
+    # spherical caps of half-angle 30 deg admit at most 14 of them.
+    p = dataclasses.replace(PARAMS, d_comm=10.0)
+    result = synthesize_formation(star_graph(15), TARGET, p, np.random.default_rng(0))
+    assert not result.feasible
+    assert result.max_violation > FEASIBILITY_TOL
+    assert 'neighbours' in result.message and 'infeasible' in result.message
+
+
+def test_star_beyond_kissing_number_is_not_feasible():
+    # 13 unit spheres cannot touch one unit sphere (kissing number 12): no proof is built in, the
+    # search must still say it found nothing feasible.
+    p = dataclasses.replace(PARAMS, d_comm=10.0)
+    result = synthesize_formation(star_graph(13), TARGET, p, np.random.default_rng(0))
+    assert not result.feasible
+    assert result.max_violation > FEASIBILITY_TOL
+    assert direct_max_violation(result.positions, star_graph(13), TARGET, p) == pytest.approx(result.max_violation)
+
+
+def test_box_too_small_is_reported_infeasible():
+    p = dataclasses.replace(PARAMS, box_min=(0.0, 0.0, 0.0), box_max=(5.0, 5.0, 5.0))
+    result = synthesize_formation(line_graph(3), np.array([2.5, 2.5]), p, np.random.default_rng(0))
+    assert not result.feasible and 'box' in result.message
+
+
+def test_box_volume_bound_is_reported_infeasible():
+    # A 40 x 40 x 10 m slab grown by d_s has 50 * 50 * 20 = 50000 m^3; disjoint balls of diameter
+    # d_s = 10 m take (pi/6) 1000 = 523.6 m^3 each, so 96 or more robots cannot fit (30 may).
+    p = dataclasses.replace(PARAMS, box_min=(-20.0, -20.0, 0.0), box_max=(20.0, 20.0, 10.0))
+    reasons = infeasibility_reasons(line_graph(200), np.zeros(2), p)
+    assert any('cannot hold' in r for r in reasons)
+    assert not infeasibility_reasons(line_graph(30), np.zeros(2), p)
+
+
+def test_unreachable_centroid_is_reported_infeasible():
+    result = synthesize_formation(line_graph(5), np.array([500.0, 0.0]), PARAMS, np.random.default_rng(0))
+    assert not result.feasible
+    assert 'centroid' in result.message
+    assert result.max_violation == pytest.approx(
+        direct_max_violation(result.positions, line_graph(5), np.array([500.0, 0.0]), PARAMS))
+
+
+@pytest.mark.parametrize('adjacency, field', [
+    (np.zeros((3, 2), bool), 'adjacency'),
+    (np.array([[0, 1], [0, 0]]), 'adjacency'),
+    (np.array([[0, 2], [2, 0]]), 'adjacency'),
+    (np.eye(2, dtype=bool), 'adjacency'),
+    (np.zeros((0, 0), bool), 'adjacency'),
+])
+def test_bad_adjacency_raises(adjacency, field):
+    with pytest.raises(ValueError, match=field):
+        synthesize_formation(adjacency, TARGET, PARAMS, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize('target', [np.zeros(3), np.array([np.nan, 0.0]), np.zeros((1, 2))])
+def test_bad_target_raises(target):
+    with pytest.raises(ValueError, match='target_centroid'):
+        synthesize_formation(line_graph(3), target, PARAMS, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize('initial', [np.zeros((2, 3)), np.zeros((3, 2)), np.full((3, 3), np.inf)])
+def test_bad_initial_raises(initial):
+    with pytest.raises(ValueError, match='initial'):
+        synthesize_formation(line_graph(3), TARGET, PARAMS, np.random.default_rng(0), initial=initial)
+
+
+def test_zero_one_integer_adjacency_accepted():
+    result = synthesize_formation(line_graph(4).astype(int), TARGET, PARAMS, np.random.default_rng(0))
+    check_feasible(result, line_graph(4))

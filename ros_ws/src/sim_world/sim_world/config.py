@@ -19,6 +19,8 @@ Linked keys
 -----------
 Some filter and formation settings mirror a world setting (``filter.p_detect`` and
 ``sensor.p_detect``, ``formation.d_sen`` and ``sensor.fov_radius``, ...; see ``LINKED_KEYS``).
+``filter.process_noise`` is not linked: it is a filter tuning knob, usually set above the
+truth's ``targets.process_noise``.
 When an override sets the world key but not its mirror, the mirror follows; when the world
 geometry or the birth process change and the override gives no ``filter.birth_*`` key, the
 filter's birth model is re-derived with :func:`corner_birth_model`. The geometric links
@@ -137,7 +139,7 @@ class TargetsConfig:
     birth_rate: float = 0.25
     birth_spread: float = 10.0
     speed: float = 2.0
-    process_noise: float = 0.05
+    process_noise: float = 0.001
     p_survival: float = 0.98
 
     def __post_init__(self) -> None:
@@ -283,7 +285,6 @@ LINKED_KEYS = (
     ('sensor.p_detect', 'filter.p_detect'),
     ('sensor.clutter_rate', 'filter.clutter_rate'),
     ('sensor.fov_radius', 'formation.d_sen'),
-    ('targets.process_noise', 'filter.process_noise'),
     ('targets.p_survival', 'filter.p_survival'),
     ('robots.box_min', 'formation.box_min'),
     ('robots.box_max', 'formation.box_max'),

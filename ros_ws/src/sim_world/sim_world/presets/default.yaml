@@ -9,7 +9,7 @@ targets:
   birth_rate: 0.25
   birth_spread: 10.0
   speed: 2.0
-  process_noise: 0.05
+  process_noise: 0.001
   p_survival: 0.98
 sensor:
   p_detect: 0.95
@@ -29,7 +29,7 @@ degradation:
   magnitude: 5.0
 filter:
   dt: 1.0
-  process_noise: 0.05
+  process_noise: 0.01   # tuning: above the truth's 0.001
   p_survival: 0.98
   p_detect: 0.95
   clutter_rate: 1.0

@@ -9,7 +9,7 @@ targets:
   birth_rate: 1.0       # Poisson lambda = 1 per step, over the four corners
   birth_spread: 10.0    # folded Gaussian, sigma 10: 86% of births within 20 m of the corner
   speed: 2.0            # not in the paper [m/s]
-  process_noise: 0.05   # not in the paper
+  process_noise: 0.001  # not in the paper; small, so paths are nearly straight lines
   p_survival: 0.98
 sensor:
   p_detect: 0.95
@@ -29,7 +29,7 @@ degradation:
   magnitude: 5.0        # not in the paper [m^2]
 filter:
   dt: 1.0
-  process_noise: 0.05
+  process_noise: 0.01   # tuning: above the truth's 0.001
   p_survival: 0.98
   p_detect: 0.95
   clutter_rate: 2.0

@@ -1,0 +1,203 @@
+"""The base station's brain without ROS: detect a degradation, reconfigure, synthesise a formation.
+
+Behaviour (issue #3)
+--------------------
+* A robot's sensor *degraded* at step ``k`` when its ``trace(R)`` report exceeds its previous one
+  (paper Sec. Tracking under Sensor Quality Deterioration). The first report of a robot only sets
+  its reference.
+* Several robots degrading at the same step: the *worst* one (largest ratio of new to old
+  ``trace(R)``, lowest index on ties) is handled; the others are listed in the record
+  (``also_degraded``). One reconfiguration per step keeps the edge budget ``e`` per decision.
+* ``alpha`` is the smallest T-GC count over the team; every robot contributes its ``alpha``
+  heaviest T-GC covariances. With ``alpha = 0`` the MISDP strategies have nothing to optimise
+  and the configuration stays as it is (status ``'no_tgcs'``); the baselines do not need T-GCs.
+* The formation's target centroid is the mean ``(x, y)`` of the degraded robot's T-GC means; if
+  it has none, the team's current ground centroid (the team stays where it is on average).
+* Whenever the previous configuration stays in force (strategy ``'none'``, ``alpha = 0``, a
+  solver failure or an infeasible MISDP) ``observe`` still returns a :class:`Decision` whose
+  ``configuration`` *is* the previous one (same epoch and start step) and whose ``waypoints`` are
+  the last ones issued, with ``record['status']`` saying why. Consumers can compare epochs.
+* Deterministic for a seed: the random baseline and the formation search use generators spawned
+  from ``numpy.random.SeedSequence(seed)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from mtt_msgs_py.types import Configuration, Estimate, SensorQuality, Waypoints
+
+from .baselines import greedy_configuration, none_configuration, random_configuration
+from .branch_and_bound import ConfigResult, generate_configuration
+from .graphs import edge_changes, edge_density, line_graph, metropolis_hastings
+from .params import FormationParams, ReconfigParams
+
+STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
+FUSIONS = ('gmf', 'amf')
+
+
+def variant_for(strategy: str, fusion: str) -> str:
+    """Variant name of a strategy: ``tc``/``rc`` with ``gmf``/``amf`` -> ``tcgmc`` .. ``rcamc``."""
+    if strategy not in STRATEGIES:
+        raise ValueError(f'strategy: unknown {strategy!r}, expected one of {STRATEGIES}')
+    if fusion not in FUSIONS:
+        raise ValueError(f'fusion: unknown {fusion!r}, expected one of {FUSIONS}')
+    if strategy in ('tc', 'rc'):
+        return f'{strategy}{fusion[0]}mc'
+    return strategy
+
+
+def _num(v: float) -> Optional[float]:
+    v = float(v)
+    return v if np.isfinite(v) else None
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A reconfiguration: the configuration and waypoints to apply from ``configuration.start_step``."""
+
+    configuration: Configuration
+    waypoints: Waypoints
+    record: dict
+
+
+class BaseStation:
+    """Watches sensor-quality reports and reconfigures the team (see module docstring).
+
+    Parameters
+    ----------
+    n : int
+        Team size.
+    reconfig, formation : ReconfigParams, FormationParams
+        Solver and formation settings.
+    strategy : str
+        ``'tc'``, ``'rc'``, ``'greedy'``, ``'random'`` or ``'none'``.
+    fusion : str
+        ``'gmf'`` or ``'amf'`` (selects the MISDP variant for ``tc``/``rc``).
+    seed : int
+        Seed of every random choice.
+    initial_positions : ndarray, shape (n, 3)
+        Robot positions at the start [m]; the initial waypoints.
+    """
+
+    def __init__(self, n: int, reconfig: ReconfigParams, formation: FormationParams, strategy: str, fusion: str,
+                 seed: int, initial_positions: np.ndarray) -> None:
+        if int(n) < 1:
+            raise ValueError(f'n: must be >= 1, got {n!r}')
+        self.n = int(n)
+        self.variant = variant_for(strategy, fusion)
+        self.strategy, self.fusion = strategy, fusion
+        self.reconfig, self.formation = reconfig, formation
+        pos = np.asarray(initial_positions, float)
+        if pos.shape != (self.n, 3) or not np.all(np.isfinite(pos)):
+            raise ValueError(f'initial_positions: expected finite shape ({self.n}, 3), got {pos.shape}')
+        ss = np.random.SeedSequence(int(seed))
+        rand_ss, form_ss = ss.spawn(2)
+        self._rng_random = np.random.default_rng(rand_ss)
+        self._rng_formation = np.random.default_rng(form_ss)
+        adj = line_graph(self.n)
+        self._config = Configuration(0, 0, adj, metropolis_hastings(adj))
+        self._waypoints = Waypoints(0, pos.copy())
+        self._trace: dict = {}
+
+    @property
+    def configuration(self) -> Configuration:
+        """The configuration currently in force."""
+        return self._config
+
+    def _degraded(self, qualities: list) -> tuple:
+        rises = []
+        for q in sorted(qualities, key=lambda q: q.robot):
+            if not 0 <= q.robot < self.n:
+                raise ValueError(f'qualities: robot index {q.robot!r} outside [0, {self.n})')
+            prev = self._trace.get(q.robot)
+            if prev is not None and q.trace_r > prev:
+                rises.append((q.trace_r / prev, q.robot))
+            self._trace[q.robot] = float(q.trace_r)
+        if not rises:
+            return None, []
+        worst = max(rises, key=lambda r: (r[0], -r[1]))[1]
+        return worst, [r for _, r in rises if r != worst]
+
+    @staticmethod
+    def _heaviest_covs(est: Estimate, alpha: int) -> np.ndarray:
+        order = np.argsort(-est.tgcs.weights, kind='stable')[:alpha]
+        return est.tgcs.covs[order]
+
+    def observe(self, step: int, qualities: list, estimates: list, positions: np.ndarray) -> Optional[Decision]:
+        """Process step ``step``'s reports; a :class:`Decision` when a sensor degraded, else None.
+
+        ``qualities`` are :class:`SensorQuality` reports, ``estimates`` one :class:`Estimate` per
+        robot (any order), ``positions`` the robots' current positions (n, 3) [m].
+        """
+        degraded, others = self._degraded(qualities)
+        if degraded is None:
+            return None
+        pos = np.asarray(positions, float)
+        if pos.shape != (self.n, 3):
+            raise ValueError(f'positions: expected shape ({self.n}, 3), got {pos.shape}')
+        by_robot = {e.robot: e for e in estimates}
+        if set(by_robot) != set(range(self.n)):
+            raise ValueError(f'estimates: need one per robot 0..{self.n - 1}, got robots {sorted(by_robot)}')
+        alpha = min(len(by_robot[i].tgcs) for i in range(self.n))
+        covs = [self._heaviest_covs(by_robot[i], alpha) for i in range(self.n)]
+        prev = self._config
+        record = {'step': int(step), 'robot': int(degraded), 'also_degraded': [int(r) for r in others],
+                  'variant': self.variant, 'alpha': int(alpha),
+                  'covariances': [c.tolist() for c in covs],
+                  'previous_adjacency': prev.adjacency.astype(int).tolist(),
+                  'previous_epoch': int(prev.epoch)}
+        traces = np.array([self._trace.get(i, np.inf) for i in range(self.n)])
+        result: Optional[ConfigResult] = None
+        if self.variant == 'none':
+            result = none_configuration(prev.adjacency, prev.weights)
+            result.status = 'unchanged'
+        elif self.variant == 'random':
+            result = random_configuration(prev.adjacency, self._rng_random, self.reconfig.edge_budget)
+        elif self.variant == 'greedy':
+            result = greedy_configuration(prev.adjacency, degraded, traces, self.reconfig.edge_budget)
+        else:
+            try:
+                result = generate_configuration(self.variant, covs, prev.adjacency, degraded, self.reconfig,
+                                                current_weights=prev.weights)
+            except ValueError as exc:  # e.g. covariances a tracker produced that are not SPD
+                result = ConfigResult(None, None, np.inf, -np.inf, np.inf, 0, 0.0, f'solver_error: {exc}'[:300])
+        record.update({'objective': _num(result.objective), 'bound': _num(result.bound), 'gap': _num(result.gap),
+                       'nodes': int(result.nodes), 'solve_s': float(result.solve_s), 'status': result.status})
+        keep = result.adjacency is None or result.status in ('unchanged', 'no_tgcs')
+        if not keep:
+            try:
+                new = Configuration(prev.epoch + 1, int(step) + 1, result.adjacency, result.weights)
+            except ValueError as exc:  # never adopt an invalid configuration
+                keep = True
+                record['status'] = f'invalid_configuration: {exc}'
+        if keep:
+            record.update({'added': [], 'removed': [], 'weights': prev.weights.tolist(),
+                           'formation_violation': None, 'epoch': int(prev.epoch),
+                           'edge_density': edge_density(prev.weights)})
+            return Decision(prev, self._waypoints, record)
+        added, removed = edge_changes(prev.adjacency, new.adjacency)
+        centroid = (by_robot[degraded].tgcs.means[:, :2].mean(axis=0) if len(by_robot[degraded].tgcs)
+                    else pos[:, :2].mean(axis=0))
+        record.update({'added': added, 'removed': removed, 'weights': new.weights.tolist(),
+                       'epoch': int(new.epoch), 'edge_density': edge_density(new.weights),
+                       'target_centroid': centroid.tolist()})
+        try:
+            from .formation import synthesize_formation  # lazy: formation synthesis is a separate module
+            fres = synthesize_formation(new.adjacency, centroid, self.formation, self._rng_formation, initial=pos)
+            waypoints = Waypoints(new.epoch, fres.positions)
+            record.update({'formation_violation': _num(fres.max_violation), 'formation_feasible': bool(fres.feasible),
+                           'formation_objective': _num(fres.objective), 'formation_s': float(fres.solve_s),
+                           'formation_message': fres.message})
+        except Exception as exc:  # formation failure must not lose the new configuration
+            waypoints = Waypoints(new.epoch, self._waypoints.positions)
+            record.update({'formation_violation': None, 'formation_feasible': False,
+                           'formation_message': f'formation_error: {type(exc).__name__}: {exc}'[:300]})
+        self._config, self._waypoints = new, waypoints
+        return Decision(new, waypoints, record)
+
+
+__all__ = ['BaseStation', 'Decision', 'STRATEGIES', 'FUSIONS', 'variant_for']

@@ -35,11 +35,17 @@ class FilterParams:
     prune_threshold : float
         Components with weight below this are dropped.
     merge_threshold : float
-        Mahalanobis distance under which components are merged.
+        Threshold ``U`` of Vo & Ma Table II on the *squared* Mahalanobis distance
+        ``(m_i - m_j)^T P_j^{-1} (m_i - m_j)`` under which components are merged (the paper's
+        "Mahalanobis distance of 0.2" is read as ``U = 0.2``, as Stone Soup's reducer does).
     max_components : int
         Cap on the number of components kept after pruning and merging.
     consensus_rounds : int or None
         Number ``L`` of consensus rounds per step; ``None`` means ``ceil(n / 2)``.
+    fusion_gate : float
+        Gate on the squared Mahalanobis distance ``(m_a - m_b)^T (P_a + P_b)^{-1} (m_a - m_b)``
+        under which two robots' T-GCs are taken to describe the same target and are fused
+        (GMF/AMF); default 13.28, the 99% quantile of chi-square with 4 degrees of freedom.
     """
 
     dt: float = 1.0
@@ -55,6 +61,7 @@ class FilterParams:
     merge_threshold: float = 0.2
     max_components: int = 100
     consensus_rounds: Optional[int] = None
+    fusion_gate: float = 13.28
 
     def __post_init__(self) -> None:
         for name in ('p_survival', 'p_detect'):
@@ -65,7 +72,7 @@ class FilterParams:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f'{name}: must be positive, got {v!r}')
-        for name in ('clutter_rate', 'prune_threshold', 'merge_threshold'):
+        for name in ('clutter_rate', 'prune_threshold', 'merge_threshold', 'fusion_gate'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f'{name}: must be >= 0, got {v!r}')

@@ -1,0 +1,137 @@
+"""Gated one-to-one association of two sets of Gaussian components (used by GMF and AMF fusion)."""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from mtt_msgs_py.types import GaussianMixture
+
+
+def pairwise_mahalanobis2(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarray,
+                          covs_b: np.ndarray) -> np.ndarray:
+    """Squared distances ``(m_a - m_b)^T (P_a + P_b)^{-1} (m_a - m_b)`` for all pairs, (ma, mb).
+
+    ``P_a + P_b`` is the covariance of the difference of two independent estimates of the same
+    state, so the distance is chi-square with ``d`` degrees of freedom when both describe the same
+    target.
+    """
+    diff = means_a[:, None, :] - means_b[None, :, :]                  # (ma, mb, d)
+    S = covs_a[:, None] + covs_b[None, :]                             # (ma, mb, d, d)
+    sol = np.linalg.solve(S, diff[..., None])[..., 0]
+    return np.einsum('abd,abd->ab', diff, sol)
+
+
+def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarray,
+                     covs_b: np.ndarray, gate: float) -> tuple:
+    """Optimal one-to-one matching of components of ``a`` and ``b`` within the gate.
+
+    Minimises the sum of squared Mahalanobis distances (:func:`pairwise_mahalanobis2`) over
+    one-to-one assignments (``scipy.optimize.linear_sum_assignment``, deterministic) and keeps
+    the pairs whose distance is ``<= gate``.
+
+    Returns
+    -------
+    ia, ib : ndarray of int
+        Matched indices into ``a`` and ``b`` (same length), ordered by ``ia``.
+    """
+    if means_a.shape[0] == 0 or means_b.shape[0] == 0:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty.copy()
+    d2 = pairwise_mahalanobis2(means_a, covs_a, means_b, covs_b)
+    ok = d2 <= gate
+    if not ok.any():
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty.copy()
+    # pairs outside the gate get a cost larger than any sum of gated costs, so the optimum
+    # never trades a gated pair for an ungated one
+    big = (gate + 1.0) * (min(d2.shape) + 1.0)
+    cost = np.where(ok, d2, big)
+    ia, ib = linear_sum_assignment(cost)
+    keep = ok[ia, ib]
+    return ia[keep].astype(np.intp), ib[keep].astype(np.intp)
+
+
+
+
+class FusionRule:
+    """Interface of a pairwise fusion rule driven by :func:`sequential_fusion`.
+
+    A rule keeps, per fused group, whatever running sums it needs in ``state`` (a dict of
+    arrays with one row per group) and implements the four methods below, vectorised over rows.
+    """
+
+    def init(self, mix: GaussianMixture, weight: float) -> dict:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def current(self, state: dict) -> tuple:  # pragma: no cover - interface
+        """(means, covs) of the groups, used for gating."""
+        raise NotImplementedError
+
+    def combine(self, state: dict, rows: np.ndarray, mix: GaussianMixture,
+                weight: float) -> None:  # pragma: no cover - interface
+        """Fuse component ``k`` of ``mix`` (fusion weight ``weight``) into group ``rows[k]``."""
+        raise NotImplementedError
+
+    def finalize(self, state: dict) -> GaussianMixture:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def append(self, state: dict, mix: GaussianMixture, weight: float) -> dict:
+        """New groups, one per component of ``mix`` (robot fusion weight ``weight``)."""
+        new = self.init(mix, weight)
+        return {k: np.concatenate([state[k], new[k]]) for k in state}
+
+
+def sequential_fusion(rule: FusionRule, own: GaussianMixture, own_weight: float,
+                      neighbours: Sequence[tuple], gate: float,
+                      reserve: Optional[GaussianMixture] = None) -> tuple:
+    """Fuse a robot's T-GCs with its neighbours' T-GCs, one neighbour at a time.
+
+    For each neighbour ``(w_j, T-GCs_j)`` in the given order: its T-GCs are matched to the
+    current groups (own T-GCs, possibly already fused, and earlier neighbours' unmatched T-GCs)
+    by :func:`gated_assignment` and combined with ``rule.combine``. Those still unmatched are
+    then matched against the unused components of ``reserve`` (the rest of the robot's own PHD):
+    a matched reserve component joins the fusion as an own component (weight ``own_weight``).
+    This stops a neighbour's T-GC from being added next to an own component for the same target
+    that merely missed the rank-rule cut, which would duplicate the target and inflate the
+    cardinality at every round. What is still unmatched starts a new group.
+
+    Returns
+    -------
+    fused : GaussianMixture
+        One component per group: own T-GCs first, then in order of creation.
+    used : ndarray of bool, shape (len(reserve),)
+        Reserve components absorbed into ``fused`` (drop them from the PHD).
+    """
+    state = rule.init(own, float(own_weight))
+    n_res = 0 if reserve is None else len(reserve)
+    used = np.zeros(n_res, dtype=bool)
+    for w_j, mix in neighbours:
+        w_j = float(w_j)
+        if len(mix) == 0 or w_j <= 0.0:
+            continue
+        mean, cov = rule.current(state)
+        ia, ib = gated_assignment(mean, cov, mix.means, mix.covs, gate)
+        if ia.size:
+            rule.combine(state, ia, mix.take(ib), w_j)
+        rem = np.ones(len(mix), dtype=bool)
+        rem[ib] = False
+        if rem.any() and n_res and not used.all():
+            free = np.flatnonzero(~used)
+            left = np.flatnonzero(rem)
+            ra, rb = gated_assignment(reserve.means[free], reserve.covs[free], mix.means[left],
+                                      mix.covs[left], gate)
+            if ra.size:
+                used[free[ra]] = True
+                start = len(rule.current(state)[0])
+                state = rule.append(state, reserve.take(free[ra]), float(own_weight))
+                rule.combine(state, start + np.arange(ra.size), mix.take(left[rb]), w_j)
+                rem[left[rb]] = False
+        if rem.any():
+            state = rule.append(state, mix.take(rem), w_j)
+    return rule.finalize(state), used
+
+
+__all__ = ['pairwise_mahalanobis2', 'gated_assignment', 'FusionRule', 'sequential_fusion']

@@ -1,0 +1,89 @@
+"""Cardinality consensus (``eqn: consnss crdinlty updte``) and the rescaling that follows it."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from mtt_msgs_py.types import GaussianMixture
+
+
+def consensus_round(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """One consensus round over a whole team, ``x(l) = A x(l-1)``.
+
+    .. math:: \\tilde\\alpha^i(l) = \\sum_{j \\in N_i \\cup \\{i\\}} A_{ij} \\tilde\\alpha^j(l-1)
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        Consensus weights (doubly stochastic for convergence to the average).
+    x : ndarray, shape (n,)
+        Values (cardinalities) of the n robots.
+    """
+    A = np.asarray(A, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValueError(f'A: expected a square matrix, got shape {A.shape}')
+    if x.shape != (A.shape[0],):
+        raise ValueError(f'x: expected shape ({A.shape[0]},), got {x.shape}')
+    return A @ x
+
+
+def consensus_iterate(A: np.ndarray, x: np.ndarray, rounds: int) -> np.ndarray:
+    """``rounds`` consensus rounds, ``A^L x``."""
+    if int(rounds) < 0:
+        raise ValueError(f'rounds: must be >= 0, got {rounds!r}')
+    for _ in range(int(rounds)):
+        x = consensus_round(A, x)
+    return np.asarray(x, dtype=float)
+
+
+def normalise_weights(weights: Mapping[int, float]) -> dict:
+    """The weights divided by their sum, keyed in ascending robot order.
+
+    Raises
+    ------
+    ValueError
+        If a weight is negative or not finite, or all are zero.
+    """
+    keys = sorted(int(k) for k in weights)
+    vals = np.array([float(weights[k]) for k in keys])
+    if vals.size == 0:
+        raise ValueError('weights: empty')
+    if not np.all(np.isfinite(vals)) or np.any(vals < 0):
+        raise ValueError(f'weights: must be finite and >= 0, got {dict(zip(keys, vals.tolist()))}')
+    tot = vals.sum()
+    if tot <= 0.0:
+        raise ValueError(f'weights: sum must be positive, got {tot!r}')
+    return {k: float(v / tot) for k, v in zip(keys, vals)}
+
+
+def local_consensus(weights: Mapping[int, float], values: Mapping[int, float]) -> float:
+    """Per-robot form: ``sum_j w_j x_j`` over the keys of ``weights`` (ascending order).
+
+    ``weights`` is the robot's row of A restricted to itself and the neighbours it heard from
+    (already renormalised by the caller if some were dropped); ``values`` must hold every key.
+    """
+    total = 0.0
+    for k in sorted(weights):
+        if k not in values:
+            raise ValueError(f'values: missing robot {k}')
+        total += float(weights[k]) * float(values[k])
+    return total
+
+
+def rescale(mixture: GaussianMixture, cardinality: float) -> GaussianMixture:
+    """Rescale the weights so they sum to ``cardinality``: ``alpha_i <- alpha_i c / sum alpha``.
+
+    A mixture with zero total weight is returned unchanged (nothing to scale).
+    """
+    if not (np.isfinite(cardinality) and cardinality >= 0.0):
+        raise ValueError(f'cardinality: must be finite and >= 0, got {cardinality!r}')
+    tot = mixture.total_weight
+    if tot <= 0.0:
+        return mixture
+    return GaussianMixture.unchecked(mixture.weights * (cardinality / tot), mixture.means, mixture.covs)
+
+
+__all__ = ['consensus_round', 'consensus_iterate', 'normalise_weights', 'local_consensus', 'rescale']

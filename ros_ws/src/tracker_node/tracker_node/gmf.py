@@ -1,0 +1,198 @@
+"""Geometric mean fusion (generalised covariance intersection) of Gaussian-mixture PHDs.
+
+Two forms:
+
+* :func:`gmf_exact` -- the paper's formula (``eqn: GM-PHD GMF``): under the power approximation
+  (``eqn: GM pow approx``) the fused PHD has one component per tuple ``(i_1, ..., i_n)`` of
+  components, with covariance (``eqn: GMF covariance rule``), mean (``eqn: GMF state rule``) and
+  coefficient (``eqn: GMF coeff rule``) given by :func:`gci_product`.
+* :func:`gmf_fuse_tgcs` -- what the tracker uses on T-GCs. The literal product has two defects
+  with limited FOVs: a target seen by only some robots is multiplied by the ~0 density of a robot
+  that has no T-GC near it (it is annihilated, although that robot simply could not see it), and
+  the number of components grows as the product of the mixture sizes. The practical rule fuses
+  sequentially (own T-GCs first, then each neighbour in ascending id order): a gated optimal
+  one-to-one assignment (squared Mahalanobis distance with ``P_a + P_b``) decides which
+  components describe the same target; matched pairs are combined with :func:`gci_product` using
+  the fusion weights renormalised over the robots that contributed, and unmatched T-GCs are kept
+  unchanged. Because an unnormalised product of powers is associative, the sequential result for
+  a target is exactly the paper's GCI term over the robots that have a T-GC for it, with their
+  omegas renormalised over those robots; a target only one robot sees keeps its component as is.
+  A neighbour T-GC that no own T-GC matches is next matched against the rest of the own PHD (an
+  own component for that target that missed the rank-rule cut), so targets are not duplicated
+  (see :func:`~tracker_node.association.sequential_fusion`).
+  Each step is vectorised over all matched pairs; the loop runs over neighbours only.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+from mtt_msgs_py.types import GaussianMixture
+from tracker_node.association import FusionRule, sequential_fusion
+from tracker_node.gmphd import symmetrise
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def gci_product(alphas: np.ndarray, means: np.ndarray, covs: np.ndarray,
+                omegas: np.ndarray) -> tuple:
+    """Weighted geometric product of weighted Gaussians, in closed form for any dimension ``d``.
+
+    Computes ``prod_j (alpha_j N(s; mu_j, P_j))^{omega_j} = alpha N(s; mu, P)`` with
+
+    .. math::
+        P^{-1} = \\Omega = \\sum_j \\omega_j P_j^{-1}, \\qquad
+        P^{-1} \\mu = \\sum_j \\omega_j P_j^{-1} \\mu_j,
+
+        \\ln \\alpha = \\sum_j \\omega_j \\ln \\alpha_j
+          - \\tfrac{d}{2} (\\textstyle\\sum_j \\omega_j - 1) \\ln 2\\pi
+          - \\tfrac12 \\sum_j \\omega_j \\ln |P_j| - \\tfrac12 \\ln |\\Omega|
+          - \\tfrac12 \\sum_j \\omega_j (\\mu_j - \\mu)^T P_j^{-1} (\\mu_j - \\mu),
+
+    i.e. ``eqn: GMF covariance rule``, ``eqn: GMF state rule`` and ``eqn: GMF coeff rule``
+    (``alpha = K prod_j alpha_j^{omega_j} sqrt(|2 pi P_j / omega_j| / |2 pi P_j|^{omega_j})``
+    with ``K = exp(K~ - K-)``; the last quadratic term equals the paper's
+    ``sum_j omega_j mu_j^T P_j^{-1} mu_j - q^T Omega^{-1} q`` but is computed centred, which
+    avoids cancellation for means far from the origin).
+
+    Parameters
+    ----------
+    alphas : ndarray, shape (..., n)
+        Non-negative coefficients (0 gives a fused coefficient of 0).
+    means : ndarray, shape (..., n, d)
+    covs : ndarray, shape (..., n, d, d)
+        SPD covariances.
+    omegas : ndarray, shape (..., n)
+        Non-negative exponents (normalised, summing to 1, for GCI; any positive sum is valid).
+
+    Returns
+    -------
+    alpha : ndarray, shape (...)
+    mean : ndarray, shape (..., d)
+    cov : ndarray, shape (..., d, d)
+    """
+    alphas = np.asarray(alphas, dtype=float)
+    omegas = np.broadcast_to(np.asarray(omegas, dtype=float), alphas.shape)
+    d = means.shape[-1]
+    lam = symmetrise(np.linalg.inv(covs))                              # (..., n, d, d)
+    omega_mat = np.einsum('...j,...jab->...ab', omegas, lam)
+    cov = symmetrise(np.linalg.inv(omega_mat))
+    q = np.einsum('...j,...jab,...jb->...a', omegas, lam, means)
+    mean = np.einsum('...ab,...b->...a', cov, q)
+    diff = means - mean[..., None, :]
+    quad = np.einsum('...j,...ja,...jab,...jb->...', omegas, diff, lam, diff)
+    _, logdet_p = np.linalg.slogdet(covs)
+    _, logdet_omega = np.linalg.slogdet(omega_mat)
+    with np.errstate(divide='ignore'):
+        log_a = np.log(alphas)
+    wlog = np.where(omegas > 0.0, omegas * np.where(alphas > 0.0, log_a, -np.inf), 0.0)
+    log_alpha = (wlog.sum(axis=-1) - 0.5 * d * (omegas.sum(axis=-1) - 1.0) * _LOG_2PI
+                 - 0.5 * (omegas * logdet_p).sum(axis=-1) - 0.5 * logdet_omega - 0.5 * quad)
+    return np.exp(log_alpha), mean, cov
+
+
+def _check_omegas(omegas: Sequence[float], n: int) -> np.ndarray:
+    w = np.asarray(omegas, dtype=float)
+    if w.shape != (n,):
+        raise ValueError(f'omegas: expected {n} weights, got shape {w.shape}')
+    if not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise ValueError(f'omegas: must be finite and >= 0, got {w.tolist()}')
+    if abs(w.sum() - 1.0) > 1e-9:
+        raise ValueError(f'omegas: must sum to 1, got sum {w.sum()!r}')
+    return w
+
+
+def gmf_exact(mixtures: Sequence[GaussianMixture], omegas: Sequence[float]) -> GaussianMixture:
+    """The paper's GMF of ``n`` mixtures (``eqn: GM-PHD GMF``), every index tuple enumerated.
+
+    .. math:: v_{GMF} = \\sum_{i_1} \\cdots \\sum_{i_n} \\alpha_{i_1 \\dots i_n}
+              \\mathcal{N}(s; \\mu_{i_1 \\dots i_n}, P_{i_1 \\dots i_n})
+
+    with the terms of :func:`gci_product`. Works in any state dimension (the mixtures may be
+    built with :meth:`GaussianMixture.unchecked`). The output has ``prod_j |v_j|`` components, in
+    row-major order of the index tuples; it is empty if any input is empty.
+
+    Parameters
+    ----------
+    mixtures : sequence of GaussianMixture
+    omegas : sequence of float
+        Normalised fusion weights (non-negative, summing to 1).
+    """
+    n = len(mixtures)
+    if n == 0:
+        raise ValueError('mixtures: need at least one mixture')
+    w = _check_omegas(omegas, n)
+    sizes = [len(m) for m in mixtures]
+    d = mixtures[0].means.shape[1]
+    if any(m.means.shape[1] != d for m in mixtures):
+        raise ValueError(f'mixtures: state dimensions differ {[m.means.shape[1] for m in mixtures]}')
+    if min(sizes) == 0:
+        return GaussianMixture.unchecked(np.zeros(0), np.zeros((0, d)), np.zeros((0, d, d)))
+    idx = np.indices(sizes).reshape(n, -1).T                           # (G, n)
+    alphas = np.stack([m.weights[idx[:, j]] for j, m in enumerate(mixtures)], axis=1)
+    means = np.stack([m.means[idx[:, j]] for j, m in enumerate(mixtures)], axis=1)
+    covs = np.stack([m.covs[idx[:, j]] for j, m in enumerate(mixtures)], axis=1)
+    alpha, mean, cov = gci_product(alphas, means, covs, np.broadcast_to(w, alphas.shape))
+    return GaussianMixture.unchecked(alpha, mean, cov)
+
+
+class GMFRule(FusionRule):
+    """Pairwise GCI of groups: each group keeps its fused component and the summed omega ``acc``
+    of its contributors; combining with a component of weight ``w_j`` applies
+    :func:`gci_product` with exponents ``(acc / (acc + w_j), w_j / (acc + w_j))``."""
+
+    def init(self, mix: GaussianMixture, weight: float) -> dict:
+        return {'alpha': mix.weights.astype(float).copy(), 'mean': mix.means.astype(float).copy(),
+                'cov': mix.covs.astype(float).copy(), 'acc': np.full(len(mix), float(weight))}
+
+    def current(self, state: dict) -> tuple:
+        return state['mean'], state['cov']
+
+    def combine(self, state: dict, rows: np.ndarray, mix: GaussianMixture, weight: float) -> None:
+        acc = state['acc'][rows]
+        tot = acc + weight
+        om = np.stack([acc / tot, weight / tot], axis=1)
+        a, m, c = gci_product(np.stack([state['alpha'][rows], mix.weights], axis=1),
+                              np.stack([state['mean'][rows], mix.means], axis=1),
+                              np.stack([state['cov'][rows], mix.covs], axis=1), om)
+        state['alpha'][rows], state['mean'][rows], state['cov'][rows] = a, m, c
+        state['acc'][rows] = tot
+
+    def finalize(self, state: dict) -> GaussianMixture:
+        return GaussianMixture.unchecked(state['alpha'], state['mean'], state['cov'])
+
+
+GMF_RULE = GMFRule()
+
+
+def gmf_fuse_tgcs(own: GaussianMixture, own_weight: float, neighbours: Sequence[tuple],
+                  gate: float, reserve: Optional[GaussianMixture] = None) -> tuple:
+    """Practical GMF of a robot's T-GCs with its neighbours' (see the module docstring).
+
+    Parameters
+    ----------
+    own : GaussianMixture
+        The robot's T-GCs.
+    own_weight : float
+        Its own fusion weight ``A_ii`` (renormalised with the neighbours present).
+    neighbours : sequence of (float, GaussianMixture)
+        ``(A_ij, T-GCs of j)`` in ascending ``j``; the weights with ``own_weight`` sum to 1.
+    gate : float
+        Squared-Mahalanobis gate (``FilterParams.fusion_gate``).
+    reserve : GaussianMixture, optional
+        The rest of the own PHD, matched against neighbour T-GCs that no own T-GC matched
+        (:func:`~tracker_node.association.sequential_fusion`).
+
+    Returns
+    -------
+    fused : GaussianMixture
+        Own components (fused in place where matched), then new groups in order of creation.
+    used : ndarray of bool
+        Reserve components absorbed into ``fused``.
+    """
+    return sequential_fusion(GMF_RULE, own, own_weight, neighbours, gate, reserve)
+
+
+__all__ = ['gci_product', 'gmf_exact', 'GMFRule', 'GMF_RULE', 'gmf_fuse_tgcs']

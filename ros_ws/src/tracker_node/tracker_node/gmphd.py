@@ -1,0 +1,273 @@
+"""Gaussian-mixture PHD filter (Vo & Ma 2006), vectorised over components and measurements.
+
+Paper equations ``eqn: GM-PHD prediction`` .. ``eqn: Kalman gain``. Every step works on stacked
+arrays (weights (m,), means (m, d), covs (m, d, d)) with numpy broadcasting and batched linear
+algebra; the only Python loop is the greedy cluster loop of the merge (Vo & Ma Table II), which
+runs once per output cluster and is vectorised over all remaining components inside.
+
+Conventions
+-----------
+* ``merge_threshold`` is Vo & Ma's ``U`` of Table II, compared with the *squared* Mahalanobis
+  distance ``(m_j - m_i)^T P_i^{-1} (m_j - m_i) <= U`` (the quadratic form the table writes down,
+  and what Stone Soup's ``GaussianMixtureReducer`` does). The paper's "Mahalanobis distance of
+  0.2" is therefore read as ``U = 0.2`` on the squared distance.
+* The detection probability is evaluated at each component's mean position: ``p_D`` inside the
+  FOV disc (``||m[:2] - position[:2]|| <= fov_radius``), 0 outside (Vo & Ma Section III-E).
+* The clutter intensity is uniform over the FOV disc, ``kappa = clutter_rate / (pi d_sen^2)``; it is
+  applied to every received measurement (a return that noise pushed just outside the disc still
+  gets the in-FOV density, so the update never divides 0 by 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mtt_msgs_py.types import GaussianMixture, Measurements
+from tracker_node.params import FilterParams
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def symmetrise(covs: np.ndarray) -> np.ndarray:
+    """Return ``(P + P^T) / 2`` for a stack of matrices (..., d, d)."""
+    return 0.5 * (covs + np.swapaxes(covs, -1, -2))
+
+
+def transition_matrix(dt: float) -> np.ndarray:
+    """Constant-velocity transition ``F = [[I, dt I], [0, I]]`` (4, 4) for ``[x, y, vx, vy]``."""
+    f = np.eye(4)
+    f[0, 2] = f[1, 3] = dt
+    return f
+
+
+def process_noise_matrix(dt: float, q: float) -> np.ndarray:
+    """Process noise ``Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]]`` (4, 4) [m^2, m^2/s^2]."""
+    i2 = np.eye(2)
+    return q * np.block([[dt ** 3 / 3.0 * i2, dt ** 2 / 2.0 * i2], [dt ** 2 / 2.0 * i2, dt * i2]])
+
+
+def birth_mixture(params: FilterParams) -> GaussianMixture:
+    """The birth intensity ``b_k``: one component per ``params.birth_means`` (the four corners).
+
+    Every component has weight ``birth_weight`` and covariance ``diag(birth_std)^2``.
+    """
+    means = np.asarray(params.birth_means, dtype=float)
+    m = means.shape[0]
+    cov = np.diag(np.asarray(params.birth_std, dtype=float) ** 2)
+    return GaussianMixture.unchecked(np.full(m, float(params.birth_weight)), means.copy(),
+                                     np.repeat(cov[None], m, axis=0))
+
+
+def predict(mixture: GaussianMixture, F: np.ndarray, Q: np.ndarray, p_survival: float,
+            birth: GaussianMixture) -> GaussianMixture:
+    """GM-PHD prediction (``eqn: GM-PHD prediction`` .. ``eqn: predicted GM covariance``).
+
+    .. math:: v_{k|k-1} = b_k + p_S \\sum_i \\alpha_i \\mathcal{N}(s; F \\mu_i, Q + F P_i F^T)
+
+    Parameters
+    ----------
+    mixture : GaussianMixture
+        Posterior ``v_{k-1|k-1}``.
+    F, Q : ndarray, shape (d, d)
+        Transition and process-noise matrices.
+    p_survival : float
+        Survival probability ``p_S``.
+    birth : GaussianMixture
+        Birth intensity ``b_k`` (appended after the survivors).
+
+    Returns
+    -------
+    GaussianMixture
+        Predicted intensity: the survivors, then the birth components.
+    """
+    w = p_survival * mixture.weights
+    # mu = F mu ; P = F P F^T + Q
+    means = mixture.means @ F.T
+    covs = symmetrise(F @ mixture.covs @ F.T + Q)
+    return GaussianMixture.unchecked(np.concatenate([w, birth.weights]),
+                                     np.concatenate([means, birth.means]),
+                                     np.concatenate([covs, birth.covs]))
+
+
+def detection_probability(means: np.ndarray, position: np.ndarray, fov_radius: float,
+                          p_detect: float) -> np.ndarray:
+    """FOV-dependent ``p_D`` at each component mean (m,): ``p_detect`` inside the disc, else 0."""
+    d2 = np.sum((means[:, :2] - position[None, :2]) ** 2, axis=1)
+    return np.where(d2 <= fov_radius ** 2, p_detect, 0.0)
+
+
+def update(mixture: GaussianMixture, meas: Measurements, p_detect: float,
+           clutter_rate: float) -> GaussianMixture:
+    """GM-PHD update (``eqn: GM-PHD innovation`` .. ``eqn: Kalman gain``), all pairs at once.
+
+    .. math::
+        v_{k|k} = (1 - p_D) v_{k|k-1} + \\sum_{z} \\sum_i
+        \\frac{p_D \\alpha_i \\mathcal{N}(z; H\\mu_i, S_i)}
+             {\\kappa(z) + \\sum_j p_D \\alpha_j \\mathcal{N}(z; H\\mu_j, S_j)}
+        \\mathcal{N}(s; \\mu_i + K_i (z - H\\mu_i), (I - K_i H) P_i)
+
+    with ``S_i = R + H P_i H^T`` and ``K_i = P_i H^T S_i^{-1}``; ``p_D`` is evaluated per
+    component (:func:`detection_probability`) and ``kappa = clutter_rate / (pi d_sen^2)``.
+
+    Returns
+    -------
+    GaussianMixture
+        The missed-detection copies of all components (in order), then, for each measurement in
+        order, the updated copies of the components that can be detected (``p_D > 0``).
+    """
+    pd = detection_probability(mixture.means, meas.position, meas.fov_radius, p_detect)
+    missed = GaussianMixture.unchecked((1.0 - pd) * mixture.weights, mixture.means, mixture.covs)
+    det = np.flatnonzero(pd > 0.0)
+    q = meas.z.shape[0]
+    if det.size == 0 or q == 0:
+        return missed
+    H, R = meas.H, meas.R
+    w, mu, P = mixture.weights[det], mixture.means[det], mixture.covs[det]
+    # S = H P H^T + R
+    PHt = P @ H.T                                          # (m, d, 2)
+    S = symmetrise(H @ PHt + R)                            # (m, 2, 2)
+    S_inv = symmetrise(np.linalg.inv(S))
+    # K = P H^T S^-1 ; P+ = (I - K H) P
+    K = PHt @ S_inv                                        # (m, d, 2)
+    P_upd = symmetrise(P - K @ np.swapaxes(PHt, -1, -2))
+    nu = meas.z[None, :, :] - (mu @ H.T)[:, None, :]       # (m, q, 2)
+    d2 = np.einsum('mqa,mab,mqb->mq', nu, S_inv, nu)
+    _, logdet = np.linalg.slogdet(S)
+    log_g = -0.5 * (d2 + logdet[:, None] + H.shape[0] * _LOG_2PI)
+    num = (pd[det] * w)[:, None] * np.exp(log_g)           # (m, q)
+    kappa = clutter_rate / (np.pi * meas.fov_radius ** 2)
+    den = kappa + num.sum(axis=0)                          # (q,)
+    w_upd = np.divide(num, den[None, :], out=np.zeros_like(num), where=den[None, :] > 0.0)
+    means_upd = mu[:, None, :] + np.einsum('mdb,mqb->mqd', K, nu)   # (m, q, d)
+    # measurement-major order: all components for z_0, then z_1, ...
+    m, d = mu.shape
+    weights = np.concatenate([missed.weights, w_upd.T.reshape(-1)])
+    means = np.concatenate([missed.means, np.swapaxes(means_upd, 0, 1).reshape(q * m, d)])
+    covs = np.concatenate([missed.covs, np.broadcast_to(P_upd[None], (q, m, d, d)).reshape(q * m, d, d)])
+    return GaussianMixture.unchecked(weights, means, covs)
+
+
+def prune(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
+    """Drop the components with weight ``<= threshold`` (Vo & Ma Table II, ``T``)."""
+    return mixture.take(mixture.weights > threshold)
+
+
+def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
+    """Mahalanobis merging, Vo & Ma Table II.
+
+    Repeatedly take the heaviest remaining component ``j``, gather every remaining ``i`` with
+    squared Mahalanobis distance ``(m_i - m_j)^T P_j^{-1} (m_i - m_j) <= threshold`` (``U``) and
+    replace them by the moment-matched component
+
+    .. math:: \\tilde w = \\sum w_i, \\; \\tilde m = \\sum w_i m_i / \\tilde w, \\;
+              \\tilde P = \\sum w_i (P_i + (\\tilde m - m_i)(\\tilde m - m_i)^T) / \\tilde w .
+
+    Output components come in order of their leader's weight (heaviest first); ties are broken by
+    index, so the result is deterministic. Components with zero total weight are returned as they
+    are (nothing to moment-match).
+    """
+    m = len(mixture)
+    if m <= 1:
+        return mixture
+    w, mu, P = mixture.weights, mixture.means, mixture.covs
+    order = np.lexsort((np.arange(m), -w))                 # heaviest first, stable on ties
+    P_inv = symmetrise(np.linalg.inv(P))
+    remaining = np.ones(m, dtype=bool)
+    out_w, out_m, out_P = [], [], []
+    for j in order:
+        if not remaining[j]:
+            continue
+        idx = np.flatnonzero(remaining)
+        diff = mu[idx] - mu[j]
+        d2 = np.einsum('ia,ab,ib->i', diff, P_inv[j], diff)
+        grp = idx[d2 <= threshold]
+        grp = grp if grp.size else np.array([j])
+        remaining[grp] = False
+        if grp.size == 1:
+            out_w.append(w[j])
+            out_m.append(mu[j])
+            out_P.append(P[j])
+            continue
+        wg = w[grp]
+        tot = wg.sum()
+        if tot <= 0.0:
+            out_w.append(0.0)
+            out_m.append(mu[j])
+            out_P.append(P[j])
+            continue
+        mean = wg @ mu[grp] / tot
+        dm = mu[grp] - mean
+        cov = (np.einsum('i,iab->ab', wg, P[grp]) + np.einsum('i,ia,ib->ab', wg, dm, dm)) / tot
+        out_w.append(tot)
+        out_m.append(mean)
+        out_P.append(0.5 * (cov + cov.T))
+    return GaussianMixture.unchecked(np.asarray(out_w, dtype=float), np.asarray(out_m),
+                                     np.asarray(out_P))
+
+
+def cap(mixture: GaussianMixture, max_components: int) -> GaussianMixture:
+    """Keep the ``max_components`` heaviest components (ties broken by index), heaviest first."""
+    if len(mixture) <= max_components:
+        return mixture
+    order = np.lexsort((np.arange(len(mixture)), -mixture.weights))
+    return mixture.take(order[:max_components])
+
+
+def reduce_mixture(mixture: GaussianMixture, params: FilterParams) -> GaussianMixture:
+    """Prune, merge, cap (Vo & Ma Table II, then the component cap)."""
+    out = prune(mixture, params.prune_threshold)
+    out = merge(out, params.merge_threshold)
+    return cap(out, int(params.max_components))
+
+
+def extract_states(mixture: GaussianMixture, threshold: float = 0.5) -> np.ndarray:
+    """Vo & Ma Table III state extraction: each mean with ``w > threshold``, ``round(w)`` times.
+
+    Returns
+    -------
+    ndarray, shape (k, d)
+        Extracted states, heaviest component first.
+    """
+    keep = np.flatnonzero(mixture.weights > threshold)
+    keep = keep[np.lexsort((keep, -mixture.weights[keep]))]
+    reps = np.maximum(np.floor(mixture.weights[keep] + 0.5).astype(int), 1)
+    return np.repeat(mixture.means[keep], reps, axis=0)
+
+
+class GMPHDFilter:
+    """The GM-PHD filter of one robot: constant-velocity prediction with birth, update, reduction.
+
+    Parameters
+    ----------
+    params : FilterParams
+        Motion model (``dt``, ``process_noise``), ``p_S``, ``p_D``, clutter, birth, reduction.
+    """
+
+    def __init__(self, params: FilterParams) -> None:
+        if not isinstance(params, FilterParams):
+            raise ValueError(f'params: expected FilterParams, got {type(params).__name__}')
+        self.params = params
+        self.F = transition_matrix(params.dt)
+        self.Q = process_noise_matrix(params.dt, params.process_noise)
+        self.birth = birth_mixture(params)
+
+    def predict(self, mixture: GaussianMixture) -> GaussianMixture:
+        """Prediction with survival and birth (``eqn: GM-PHD prediction``)."""
+        return predict(mixture, self.F, self.Q, self.params.p_survival, self.birth)
+
+    def update(self, mixture: GaussianMixture, meas: Measurements) -> GaussianMixture:
+        """Update with one scan (``eqn: GM-PHD innovation``)."""
+        return update(mixture, meas, self.params.p_detect, self.params.clutter_rate)
+
+    def reduce(self, mixture: GaussianMixture) -> GaussianMixture:
+        """Prune, merge and cap."""
+        return reduce_mixture(mixture, self.params)
+
+    def step(self, mixture: GaussianMixture, meas: Measurements) -> GaussianMixture:
+        """One full filter step: predict, update, prune, merge, cap."""
+        return self.reduce(self.update(self.predict(mixture), meas))
+
+
+__all__ = ['symmetrise', 'transition_matrix', 'process_noise_matrix', 'birth_mixture', 'predict',
+           'detection_probability', 'update', 'prune', 'merge', 'cap', 'reduce_mixture',
+           'extract_states', 'GMPHDFilter']

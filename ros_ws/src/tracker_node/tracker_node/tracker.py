@@ -1,0 +1,173 @@
+"""The per-robot tracker core: local GM-PHD, T-GC selection, fusion rounds, cardinality consensus.
+
+Both the ROS node and the headless engine drive exactly this class, so it is deterministic:
+neighbour packets are processed in ascending sender order whatever the dict order, nothing is
+random and nothing depends on time.
+
+One consensus round (:meth:`Tracker.fuse`), after Li et al. (2018) partial consensus:
+
+1. drop neighbours whose packet is missing and renormalise the remaining weights of the row of A;
+2. fuse the own T-GCs with the neighbours' T-GCs (:func:`~tracker_node.gmf.gmf_fuse_tgcs` or
+   :func:`~tracker_node.amf.amf_fuse_tgcs`, own first, then ascending sender); a neighbour T-GC
+   no own T-GC matches is matched against the rest of the own PHD before being added as new;
+3. cardinality consensus ``c_i <- sum_j A_ij c_j`` (``eqn: consnss crdinlty updte``);
+4. the PHD becomes its non-T-GC components plus the fused T-GCs, reduced (prune, merge, cap: the
+   paper merges "during fusion" too), then rescaled so its total weight is ``c_i``;
+5. the T-GCs are re-selected by the rank rule.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Optional
+
+import numpy as np
+
+from mtt_msgs_py.types import Estimate, GaussianMixture, Measurements, SensorQuality, TGCPacket
+from tracker_node.amf import amf_fuse_tgcs
+from tracker_node.consensus import local_consensus, normalise_weights, rescale
+from tracker_node.gmf import gmf_fuse_tgcs
+from tracker_node.gmphd import GMPHDFilter, reduce_mixture
+from tracker_node.params import FilterParams
+from tracker_node.tgc import select_tgc_indices
+
+FUSION_RULES = ('gmf', 'amf')
+
+
+class Tracker:
+    """GM-PHD tracker of one robot, with GMF or AMF fusion of T-GCs and cardinality consensus.
+
+    Parameters
+    ----------
+    robot : int
+        This robot's index (``>= 0``).
+    params : FilterParams
+        Filter, reduction and fusion settings.
+    fusion : {'gmf', 'amf'}
+        Fusion rule for the T-GCs.
+
+    Raises
+    ------
+    ValueError
+        On a negative robot index, a wrong ``params`` type or an unknown fusion rule.
+    """
+
+    def __init__(self, robot: int, params: FilterParams, fusion: str = 'gmf') -> None:
+        if isinstance(robot, bool) or not isinstance(robot, (int, np.integer)) or robot < 0:
+            raise ValueError(f'robot: must be a non-negative integer, got {robot!r}')
+        if not isinstance(params, FilterParams):
+            raise ValueError(f'params: expected FilterParams, got {type(params).__name__}')
+        if fusion not in FUSION_RULES:
+            raise ValueError(f"fusion: must be one of {FUSION_RULES}, got {fusion!r}")
+        self.robot = int(robot)
+        self.params = params
+        self.fusion = fusion
+        self._filter = GMPHDFilter(params)
+        self._fuse_rule = gmf_fuse_tgcs if fusion == 'gmf' else amf_fuse_tgcs
+        self._phd = GaussianMixture.empty()
+        self._tgc_idx = np.zeros(0, dtype=np.intp)
+        self._cardinality = 0.0
+        self._trace_r: Optional[float] = None
+
+    # -- local filter -------------------------------------------------------------------------
+    def local_update(self, meas: Measurements) -> None:
+        """Predict (with birth), update with ``meas``, prune/merge/cap, select the T-GCs.
+
+        The cardinality becomes the total weight of the updated PHD; ``trace(meas.R)`` is kept
+        for :meth:`quality`.
+        """
+        if not isinstance(meas, Measurements):
+            raise ValueError(f'meas: expected Measurements, got {type(meas).__name__}')
+        if meas.robot != self.robot:
+            raise ValueError(f'meas.robot: expected {self.robot}, got {meas.robot!r}')
+        self._phd = self._filter.step(self._phd, meas)
+        self._cardinality = self._phd.total_weight
+        self._tgc_idx = select_tgc_indices(self._phd)
+        self._trace_r = float(np.trace(meas.R))
+
+    # -- communication ------------------------------------------------------------------------
+    @property
+    def tgcs(self) -> GaussianMixture:
+        """The current T-GCs (heaviest first), a copy."""
+        return self._phd.take(self._tgc_idx)
+
+    @property
+    def cardinality(self) -> float:
+        """Current cardinality estimate (the consensus variable)."""
+        return self._cardinality
+
+    def packet(self, step: int, round: int, epoch: int) -> TGCPacket:
+        """The message for consensus round ``round`` of step ``step``: T-GCs + cardinality."""
+        return TGCPacket(sender=self.robot, step=int(step), round=int(round), epoch=int(epoch),
+                         cardinality=float(self._cardinality), tgcs=self.tgcs)
+
+    def fuse(self, weights: Mapping[int, float], packets: Mapping[int, TGCPacket]) -> None:
+        """One consensus round with the neighbours' packets (see the module docstring).
+
+        Parameters
+        ----------
+        weights : mapping int -> float
+            This robot's row of A restricted to itself and its neighbours (own id included).
+        packets : mapping int -> TGCPacket
+            The neighbours' packets of this round (own not included). A neighbour of
+            ``weights`` without a packet (timeout) is dropped and the remaining weights are
+            renormalised.
+
+        Raises
+        ------
+        ValueError
+            If the own id is missing from ``weights``, a weight is negative, a packet comes from
+            a robot that is not in ``weights`` (or from this robot), or a packet's sender differs
+            from its key.
+        """
+        keys = {int(k) for k in weights}
+        if self.robot not in keys:
+            raise ValueError(f'weights: must contain own robot id {self.robot}, got keys {sorted(keys)}')
+        for k, p in packets.items():
+            k = int(k)
+            if k == self.robot or k not in keys:
+                raise ValueError(f'packets: unexpected sender {k} (neighbours {sorted(keys - {self.robot})})')
+            if int(p.sender) != k:
+                raise ValueError(f'packets[{k}].sender: expected {k}, got {p.sender!r}')
+        present = {int(k): float(v) for k, v in weights.items()
+                   if int(k) == self.robot or int(k) in {int(j) for j in packets}}
+        w = normalise_weights(present)
+        pk = {int(k): p for k, p in packets.items()}
+        neighbours = [(w[k], pk[k].tgcs) for k in sorted(w) if k != self.robot]
+        rest = np.ones(len(self._phd), dtype=bool)
+        rest[self._tgc_idx] = False
+        reserve = self._phd.take(rest)
+        fused, used = self._fuse_rule(self.tgcs, w[self.robot], neighbours, self.params.fusion_gate,
+                                      reserve)
+        values = {k: (self._cardinality if k == self.robot else float(pk[k].cardinality)) for k in w}
+        card = local_consensus(w, values)
+        phd = reduce_mixture(GaussianMixture.concatenate([reserve.take(~used), fused]), self.params)
+        self._phd = rescale(phd, card)
+        self._cardinality = float(card)
+        self._tgc_idx = select_tgc_indices(self._phd)
+
+    # -- outputs ------------------------------------------------------------------------------
+    def estimate(self, step: int, epoch: int) -> Estimate:
+        """The current T-GCs (their means are the state estimates) and cardinality."""
+        return Estimate(robot=self.robot, step=int(step), epoch=int(epoch),
+                        cardinality=float(self._cardinality), tgcs=self.tgcs)
+
+    def quality(self, step: int) -> SensorQuality:
+        """Sensor-quality report: the trace of the last R seen by :meth:`local_update`.
+
+        Raises
+        ------
+        ValueError
+            If no measurements have been seen yet.
+        """
+        if self._trace_r is None:
+            raise ValueError(f'quality: robot {self.robot} has not seen any measurements yet')
+        return SensorQuality(robot=self.robot, step=int(step), trace_r=self._trace_r)
+
+    @property
+    def intensity(self) -> GaussianMixture:
+        """The full PHD ``v_{k|k}`` (a copy)."""
+        return GaussianMixture.unchecked(self._phd.weights.copy(), self._phd.means.copy(),
+                                         self._phd.covs.copy())
+
+
+__all__ = ['Tracker', 'FUSION_RULES']

@@ -50,6 +50,9 @@ PRESETS = ('default', 'paper')
 DEGRADATION_MODES = ('none', 'every', 'list')
 METRIC_REGIONS = ('team_fov', 'all')
 
+#: Smallest filter birth weight :func:`corner_birth_model` returns (``FilterParams`` needs > 0).
+MIN_BIRTH_WEIGHT = 1e-9
+
 
 class ConfigError(ValueError):
     """A scenario key is unknown, has the wrong type or an invalid value.
@@ -375,7 +378,9 @@ def corner_birth_model(world: WorldConfig, targets: TargetsConfig) -> Dict[str, 
     axis; mean velocity ``speed`` along the diagonal toward the opposite corner; standard
     deviations ``(sigma, sigma, speed / 4, speed / 4)`` (the position std is the unfolded
     ``sigma``, wider than the folded ``0.6 sigma``, so the birth term covers every birth);
-    weight ``birth_rate / 4`` (births are spread evenly over the corners).
+    weight ``birth_rate / 4`` (births are spread evenly over the corners), floored at
+    ``MIN_BIRTH_WEIGHT`` because the filter needs a positive birth weight even when the
+    truth has no births.
 
     Returns
     -------
@@ -391,7 +396,7 @@ def corner_birth_model(world: WorldConfig, targets: TargetsConfig) -> Dict[str, 
     means = tuple(tuple(float(v) for v in np.concatenate([p, u])) for p, u in zip(pos, vel))
     sigma, speed = float(targets.birth_spread), float(targets.speed)
     return {'birth_means': means, 'birth_std': (sigma, sigma, speed / 4.0, speed / 4.0),
-            'birth_weight': float(targets.birth_rate) / 4.0}
+            'birth_weight': max(float(targets.birth_rate) / 4.0, MIN_BIRTH_WEIGHT)}
 
 
 def preset_dict(name: str) -> Dict[str, Any]:

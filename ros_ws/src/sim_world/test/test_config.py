@@ -86,6 +86,11 @@ def test_file_overrides_preset_and_keeps_the_rest(tmp_path):
     assert np.linalg.norm(s2.filter.birth_means[0][2:]) == pytest.approx(3.0)
 
 
+def test_no_births_keeps_a_valid_filter():
+    s = Scenario.from_dict({'targets': {'birth_rate': 0.0}})
+    assert s.targets.birth_rate == 0.0 and 0.0 < s.filter.birth_weight <= 1e-9
+
+
 def test_explicit_mirror_is_kept(tmp_path):
     s = Scenario.from_dict({'sensor': {'clutter_rate': 4.0}, 'filter': {'clutter_rate': 1.5}})
     assert (s.sensor.clutter_rate, s.filter.clutter_rate) == (4.0, 1.5)

@@ -155,3 +155,12 @@ def test_truth_ids_are_unique_over_a_run():
         for tid, st in zip(ws.truth.ids, ws.truth.states):
             seen.setdefault(int(tid), st)
     assert len(seen) > 40
+
+
+def test_core_modules_do_not_import_rclpy():
+    import subprocess
+    import sys
+    code = ('import sys, sim_world.config, sim_world.targets, sim_world.robots, sim_world.sensors, '
+            'sim_world.degradation, sim_world.metrics, sim_world.world; '
+            'sys.exit(1 if any(m.split(".")[0] == "rclpy" for m in sys.modules) else 0)')
+    assert subprocess.run([sys.executable, '-c', code], check=False).returncode == 0

@@ -345,9 +345,9 @@ class Scenario:
         ConfigError
             On an unknown preset or key, a wrong type or an invalid value.
         """
-        d = {} if d is None else dict(d)
-        if not isinstance(d, dict):
+        if d is not None and not isinstance(d, dict):
             raise ConfigError(f'scenario: expected a mapping, got {d!r}')
+        d = {} if d is None else dict(d)
         preset = d.pop('preset', 'default')
         merged = merge_overrides(preset_dict(preset), d)
         return build_dataclass(cls, merged, '')

@@ -142,6 +142,19 @@ def _schedule(params: FormationParams, warm: bool):
 WARM_ANCHOR_WEIGHT = 0.1
 
 
+def _choose(runs: list, warm_tolerance: float) -> tuple:
+    """Best run: feasible first, then the largest objective; a feasible warm start wins while its
+    objective is within ``warm_tolerance`` (relative) of the best. Infeasible: least violation."""
+    feasible = [r for r in runs if r[1] <= FEASIBILITY_TOL]
+    if not feasible:
+        return min(runs, key=lambda r: r[1])
+    best = max(feasible, key=lambda r: r[2])
+    for r in feasible:
+        if r[3] and r[2] >= best[2] - warm_tolerance * abs(best[2]):
+            return r
+    return best
+
+
 def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, params: FormationParams,
                          rng: np.random.Generator, initial: Optional[np.ndarray] = None) -> FormationResult:
     r"""Robot positions realising ``adjacency`` with the largest coverage (``eqn: obj-coverage``).
@@ -163,8 +176,10 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
     rng : numpy.random.Generator
         The only source of randomness: the same seed gives the same result.
     initial : ndarray, shape (n, 3), optional
-        Current positions [m]: the search starts there (cooler annealing, so robots move less);
-        if that attempt ends infeasible the constructive layout is tried next.
+        Current positions [m]: one search starts there (cooler annealing with a weak pull to
+        the current positions, so robots move less) and at least one from the constructive
+        layout; the warm result is kept unless the best other is feasible and better by more
+        than ``params.warm_start_tolerance`` (relative objective).
 
     Returns
     -------
@@ -185,7 +200,9 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
     reasons = infeasibility_reasons(adj, tgt, params)
     moves = min(int(params.anneal_iterations), int(params.anneal_moves_per_robot) * n)
     attempts = 1 if reasons else 1 + int(params.restarts)
-    best = None
+    if X0 is not None and not reasons:
+        attempts += 1  # the warm start is compared with at least one cold start
+    runs = []  # (positions, violation, objective, warm)
     for attempt in range(attempts):
         warm = X0 is not None and attempt == 0
         start = X0 if warm else constructive_layout(prob, rng)
@@ -193,22 +210,20 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
                    anchor=X0 if warm else None, anchor_weight=WARM_ANCHOR_WEIGHT)
         X = polish(prob, X, params.polish_max_iter)
         viol = max(constraint_violations(X, adj, tgt, params).values())
-        obj = coverage_objective(X, params.d_sen)
-        key = (viol > FEASIBILITY_TOL, viol if viol > FEASIBILITY_TOL else -obj)
-        if best is None or key < best[0]:
-            best = (key, X, viol, obj, attempt)
-        if viol <= FEASIBILITY_TOL:
+        runs.append((X, viol, coverage_objective(X, params.d_sen), warm))
+        if any(r[1] <= FEASIBILITY_TOL for r in runs) and (X0 is None or attempt >= 1):
             break
-    _, X, viol, obj, attempt = best
+    X, viol, obj, warm = _choose(runs, params.warm_start_tolerance)
     feasible = viol <= FEASIBILITY_TOL
     if feasible:
-        message = f'feasible formation found (attempt {attempt + 1}{", warm start" if X0 is not None and attempt == 0 else ""})'
+        message = (f'feasible formation found ({"warm start" if warm else "cold start"}, '
+                   f'{len(runs)} attempt{"s" if len(runs) > 1 else ""})')
     elif reasons:
         message = 'infeasible request: ' + '; '.join(reasons)
     else:
         fam = constraint_violations(X, adj, tgt, params)
         worst = max(fam, key=fam.get)
-        message = (f'no feasible formation found in {attempts} attempts; largest violation {viol:.3g} m '
+        message = (f'no feasible formation found in {len(runs)} attempts; largest violation {viol:.3g} m '
                    f'({worst} constraint)')
     return FormationResult(positions=X, objective=obj, max_violation=viol, feasible=feasible,
                            message=message, solve_s=time.perf_counter() - t0)

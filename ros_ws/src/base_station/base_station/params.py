@@ -72,6 +72,9 @@ class FormationParams:
         SLSQP iteration limit of the local polish.
     restarts : int
         Further attempts (fresh constructive layout and annealing) when an attempt ends infeasible.
+    warm_start_tolerance : float
+        Relative coverage a warm-started formation (robots move less) may give up against the
+        best cold-started one and still be chosen.
     """
 
     d_safe: float = 10.0
@@ -86,6 +89,7 @@ class FormationParams:
     anneal_penalty_weight: float = 1000.0
     polish_max_iter: int = 300
     restarts: int = 2
+    warm_start_tolerance: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ('d_safe', 'd_comm', 'd_sen', 'team_target_distance'):
@@ -106,5 +110,7 @@ class FormationParams:
                 raise ValueError(f'{name}: must be >= 0, got {getattr(self, name)!r}')
         if int(self.anneal_candidates) < 2:
             raise ValueError(f'anneal_candidates: must be >= 2, got {self.anneal_candidates!r}')
+        if not (np.isfinite(self.warm_start_tolerance) and self.warm_start_tolerance >= 0):
+            raise ValueError(f'warm_start_tolerance: must be >= 0, got {self.warm_start_tolerance!r}')
         if not (np.isfinite(self.anneal_penalty_weight) and self.anneal_penalty_weight > 0):
             raise ValueError(f'anneal_penalty_weight: must be positive, got {self.anneal_penalty_weight!r}')

@@ -173,6 +173,18 @@ def test_warm_start_from_optimum_barely_moves():
     assert np.linalg.norm(warm.positions - cold.positions, axis=1).max() < 1.0
 
 
+def test_poor_warm_start_does_not_cost_coverage():
+    # A feasible but crowded start (a straight line at spacing d_s): the answer must still be
+    # within warm_start_tolerance of the tree optimum.
+    adj = line_graph(10)
+    initial = np.column_stack([np.linspace(-45.0, 45.0, 10), np.full(10, 25.0), np.full(10, 50.0)])
+    result = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(4), initial=initial)
+    check_feasible(result, adj)
+    optimum = tree_coverage_optimum(10, PARAMS.d_sen, PARAMS.d_comm)
+    assert coverage_objective(initial, PARAMS.d_sen) < 0.5 * optimum
+    assert result.objective >= (1.0 - PARAMS.warm_start_tolerance) * optimum
+
+
 def test_warm_start_after_adding_an_edge_is_feasible():
     adj = line_graph(10)
     cold = synthesize_formation(adj, TARGET, PARAMS, np.random.default_rng(1))

@@ -50,7 +50,7 @@ ESTIMATE_PREAMBLE = ('robot', 'step', 'epoch', 'cardinality')
 MEASUREMENT_LABELS = ('measurement', 'zx,zy')
 MEASUREMENT_PREAMBLE = ('robot', 'step', 'fov_radius', 'position.x', 'position.y', 'position.z',
                         'H00', 'H01', 'H02', 'H03', 'H10', 'H11', 'H12', 'H13',
-                        'R00', 'R01', 'R10', 'R11')
+                        'R00', 'R01', 'R10', 'R11', 'epoch')
 TRUTH_LABELS = ('target', 'id,x,y,vx,vy')
 TRUTH_PREAMBLE = ('step',)
 CONFIGURATION_LABELS = ('weights|adjacency', 'row', 'col')
@@ -59,8 +59,10 @@ CONFIGURATION_PREAMBLE = ('epoch', 'start_step', 'n')
 #: DiagnosticStatus naming of sensor-quality reports: ``robot_<i>/sensor_quality``.
 SENSOR_QUALITY_SUFFIX = '/sensor_quality'
 WAYPOINTS_FRAME_PREFIX = MAP_FRAME + ';epoch='
+DONE_EPOCH_SEPARATOR = ';epoch='
 
 _MAX_INT = 2 ** 53  # integers travel as float64 in the preambles
+_MAX_TIME_NS = 2 ** 31 * 1_000_000_000  # Time.sec is an int32
 _T = TypeVar('_T')
 
 
@@ -74,6 +76,7 @@ class DoneMarker:
     sender: str
     step: int
     robot: Optional[int]
+    epoch: Optional[int] = None
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,8 @@ def step_to_time(step: int, period_ns: int = STEP_PERIOD_NS) -> Time:
     if int(period_ns) != period_ns or period_ns <= 0:
         raise ValueError(f'period_ns: must be a positive integer, got {period_ns!r}')
     ns = int(step) * int(period_ns)
+    if ns >= _MAX_TIME_NS:
+        raise ValueError(f'step: {step} * {period_ns} ns overflows builtin_interfaces/Time (int32 seconds)')
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
@@ -320,12 +325,21 @@ def estimate_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0) -> Est
 # Measurements
 
 
-def measurements_to_msg(meas: Measurements) -> Float64MultiArray:
-    """Encode a scan: preamble ``[robot, step, fov_radius, position (3), H (8), R (4)]``
-    (row-major), one row ``[zx, zy]`` per measurement."""
+def measurements_to_msg(meas: Measurements, epoch: int = 0) -> Float64MultiArray:
+    """Encode a scan: preamble ``[robot, step, fov_radius, position (3), H (8), R (4), epoch]``
+    (row-major), one row ``[zx, zy]`` per measurement. ``epoch`` is the configuration epoch
+    the world knows to be in force at this step: a tracker that has not received that
+    configuration yet waits for it before processing the scan."""
     pre = np.concatenate([[meas.robot, meas.step, meas.fov_radius], meas.position,
-                          meas.H.ravel(), meas.R.ravel()])
+                          meas.H.ravel(), meas.R.ravel(), [epoch]])
     return _pack(pre, meas.z, MEASUREMENT_LABELS)
+
+
+@_decoder
+def measurements_epoch(msg: Float64MultiArray) -> int:
+    """The configuration epoch a scan names (see :func:`measurements_to_msg`)."""
+    pre, _ = _unpack(msg, MEASUREMENT_LABELS, MEASUREMENT_PREAMBLE, (MEAS_DIM,))
+    return _int(pre, MEASUREMENT_PREAMBLE, 'epoch')
 
 
 @_decoder
@@ -609,12 +623,15 @@ def truth_from_msg(msg: Float64MultiArray) -> TruthSnapshot:
 # Done markers and the decision log
 
 
-def done_to_msg(sender: str, step: int, period_ns: int = STEP_PERIOD_NS) -> Header:
+def done_to_msg(sender: str, step: int, period_ns: int = STEP_PERIOD_NS, epoch: Optional[int] = None) -> Header:
     """``std_msgs/Header``: ``stamp`` = sim time of the finished step, ``frame_id`` = sender
-    (``'robot_<i>'``, ``'base_station'`` or ``'world'``)."""
+    (``'robot_<i>'``, ``'base_station'`` or ``'world'``), followed by ``;epoch=<e>`` when
+    ``epoch`` is given (the base station names the configuration epoch in force from the next
+    step, so the world knows whether to wait for new waypoints)."""
     if sender not in (topics.BASE_STATION_NAME, topics.WORLD_NAME):
         topics.robot_index(sender)
-    return Header(stamp=step_to_time(step, period_ns), frame_id=sender)
+    frame = sender if epoch is None else f'{sender}{DONE_EPOCH_SEPARATOR}{int(epoch)}'
+    return Header(stamp=step_to_time(step, period_ns), frame_id=frame)
 
 
 @_decoder
@@ -624,16 +641,21 @@ def done_from_msg(msg: Header, n: int, period_ns: int = STEP_PERIOD_NS) -> DoneM
     if not isinstance(msg, Header):
         raise DecodeError('message', f'expected std_msgs/Header, got {type(msg).__name__}')
     step = time_to_step(msg.stamp, period_ns, 'stamp')
-    sender = msg.frame_id
+    sender, sep, epoch_text = msg.frame_id.partition(DONE_EPOCH_SEPARATOR)
+    epoch = None
+    if sep:
+        if not epoch_text.isdigit():
+            raise DecodeError('frame_id', f'bad epoch {epoch_text!r}')
+        epoch = int(epoch_text)
     if sender in (topics.BASE_STATION_NAME, topics.WORLD_NAME):
-        return DoneMarker(sender=sender, step=step, robot=None)
+        return DoneMarker(sender=sender, step=step, robot=None, epoch=epoch)
     try:
         robot = topics.robot_index(sender)
     except ValueError:
         raise DecodeError('frame_id', f'unknown sender {sender!r}') from None
     if robot >= n:
         raise DecodeError('frame_id', f'unknown robot {robot} (team of {n})')
-    return DoneMarker(sender=sender, step=step, robot=robot)
+    return DoneMarker(sender=sender, step=step, robot=robot, epoch=epoch)
 
 
 def _json_default(obj: object) -> object:

@@ -1,0 +1,160 @@
+"""ROS 2 node of the base station: a thin wrapper around :class:`base_station.station.BaseStation`.
+
+Publishes the initial configuration (line graph, Metropolis-Hastings weights, epoch 0) on the
+latched ``/base_station/configuration``. Each step ``k`` it collects every robot's estimate, its
+sensor-quality report on ``/diagnostics`` and the robot poses; then ``observe``: on a
+degradation it publishes the new configuration (``start_step = k + 1``), the waypoints and the
+decision record (JSON on ``/base_station/decision``, also logged); in every case it then
+publishes its done marker for ``k``, which carries the configuration epoch in force from
+``k + 1`` so the world waits for the matching waypoints.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray, Header, String
+
+from base_station.params import FormationParams, ReconfigParams
+from base_station.station import BaseStation
+from mtt_msgs_py import convert, qos, topics
+from mtt_msgs_py.errors import DecodeError
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, make_executor, ready_msg
+from mtt_msgs_py.params_ros import declare, declare_dataclass
+
+
+class BaseStationNode(Node):
+    """Watches sensor-quality reports, solves configuration generation, publishes decisions."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('base_station', **kwargs)
+        self.n = declare(self, 'n_robots', 5, 'team size n', integer_range=(1, 64))
+        strategy = declare(self, 'strategy', 'none', "strategy: 'tc', 'rc', 'greedy', 'random' or 'none'")
+        fusion = declare(self, 'fusion', 'gmf', "fusion rule of the team: 'gmf' or 'amf'")
+        seed = declare(self, 'seed', 0, 'seed of the random baseline and the formation annealing',
+                       integer_range=(0, 2 ** 31 - 1))
+        initial = declare(self, 'initial_positions', [0.0] * (3 * self.n),
+                          'initial robot positions, row-major (n x 3) [m]')
+        initial = np.asarray(initial, dtype=float)
+        if initial.size != 3 * self.n or not np.all(np.isfinite(initial)):
+            raise ValueError(f'initial_positions: expected {3 * self.n} finite numbers, got {initial.size}')
+        reconfig = declare_dataclass(self, ReconfigParams, 'reconfig')
+        formation = declare_dataclass(self, FormationParams, 'formation')
+        self.core = BaseStation(self.n, reconfig, formation, strategy, fusion, int(seed),
+                                initial_positions=initial.reshape(self.n, 3))
+        self.throttle = Throttle()
+        self.estimates: dict = {}   # step -> {robot: Estimate}
+        self.qualities: dict = {}   # step -> {robot: SensorQuality}
+        self.poses: dict = {}       # step -> (n, 3)
+        self.last_step = -1
+        self.ready_sent = False
+
+        self.pub_config = self.create_publisher(Float64MultiArray, topics.CONFIGURATION, qos.LATCHED)
+        self.pub_waypoints = self.create_publisher(PoseArray, topics.WAYPOINTS, qos.LATCHED)
+        self.pub_decision = self.create_publisher(String, topics.DECISION, qos.LATCHED)
+        self.pub_done = self.create_publisher(Header, topics.BASE_STATION_DONE, qos.LOCKSTEP)
+        self.pub_ready = self.create_publisher(Header, READY_TOPIC, READY_QOS)
+        self.subs = [self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate,
+                                              qos.LOCKSTEP) for i in range(self.n)]
+        self.subs.append(self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics,
+                                                  qos.LOCKSTEP))
+        self.subs.append(self.create_subscription(PoseArray, topics.ROBOT_POSES, self.on_poses, qos.LOCKSTEP))
+        self.pub_config.publish(convert.configuration_to_msg(self.core.configuration))
+        self.timer = self.create_timer(0.05, self.on_timer)
+
+    def on_estimate(self, msg: Float64MultiArray) -> None:
+        try:
+            est = convert.estimate_from_msg(msg, self.n)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'est', f'dropped estimate: {exc}')
+            return
+        if est.step > self.last_step:
+            self.estimates.setdefault(est.step, {})[est.robot] = est
+            self._try_observe()
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        try:
+            reports = convert.sensor_quality_from_msg(msg, self.n)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'diag', f'dropped diagnostics: {exc}')
+            return
+        for q in reports:
+            if q.step > self.last_step:
+                self.qualities.setdefault(q.step, {})[q.robot] = q
+        self._try_observe()
+
+    def on_poses(self, msg: PoseArray) -> None:
+        try:
+            poses = convert.robot_poses_from_msg(msg, self.n)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'poses', f'dropped robot poses: {exc}')
+            return
+        if poses.step > self.last_step:
+            self.poses[poses.step] = poses.positions
+            self._try_observe()
+
+    def _try_observe(self) -> None:
+        k = self.last_step + 1
+        est, qual = self.estimates.get(k, {}), self.qualities.get(k, {})
+        if len(est) < self.n or len(qual) < self.n or k not in self.poses:
+            return
+        decision = self.core.observe(k, [qual[i] for i in range(self.n)], [est[i] for i in range(self.n)],
+                                     self.poses[k])
+        if decision is not None:
+            rec = decision.record
+            self.get_logger().info(
+                f"step {k}: robot {rec.get('robot')} degraded; {rec.get('variant')} [{rec.get('status')}] "
+                f"added {rec.get('added')} removed {rec.get('removed')} objective {rec.get('objective')} "
+                f"gap {rec.get('gap')} in {rec.get('solve_s', 0.0):.2f} s; epoch {decision.configuration.epoch} "
+                f"from step {decision.configuration.start_step}")
+            self.pub_decision.publish(convert.decision_to_msg(rec))
+            if decision.configuration.epoch > 0 and decision.configuration.start_step == k + 1:
+                self.pub_config.publish(convert.configuration_to_msg(decision.configuration))
+                self.pub_waypoints.publish(convert.waypoints_to_msg(decision.waypoints, k))
+        self.pub_done.publish(convert.done_to_msg(topics.BASE_STATION_NAME, k,
+                                                  epoch=self.core.configuration.epoch))
+        self.last_step = k
+        for table in (self.estimates, self.qualities, self.poses):
+            for key in [key for key in table if key <= k]:
+                del table[key]
+
+    def on_timer(self) -> None:
+        if self.ready_sent:
+            return
+        if all(s.get_publisher_count() >= 1 for s in self.subs):
+            self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
+            self.ready_sent = True
+
+
+def main(args=None) -> int:
+    """Console script ``base_station``: ``base_station --ros-args --params-file team.yaml``."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = BaseStationNode()
+        executor = make_executor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'base_station: bad parameter: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""Small helpers shared by the team's nodes: throttled logging, the ready barrier, spinning.
+
+ROS-side only (nodes and the orchestrator); the cores never import this module.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Optional
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+
+#: Latched topic on which every node announces that it is connected (ready barrier).
+READY_TOPIC = '/team/ready'
+READY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class Throttle:
+    """Log at most once per ``period_s`` per key (high-rate callbacks must not flood the log)."""
+
+    def __init__(self, period_s: float = 2.0) -> None:
+        self.period_s = period_s
+        self._last: dict = {}
+        self.suppressed: dict = {}
+
+    def __call__(self, log: Callable[[str], None], key: str, text: str) -> None:
+        now = time.monotonic()
+        last = self._last.get(key)
+        if last is None or now - last >= self.period_s:
+            skipped = self.suppressed.pop(key, 0)
+            suffix = f' ({skipped} similar messages suppressed)' if skipped else ''
+            log(text + suffix)
+            self._last[key] = now
+        else:
+            self.suppressed[key] = self.suppressed.get(key, 0) + 1
+
+
+def ready_msg(name: str) -> Header:
+    """The ready announcement of node ``name`` (frame_id = name)."""
+    return Header(frame_id=name)
+
+
+def make_executor(context=None):
+    """The executor the team uses: rclpy's EventsExecutor (low overhead for many nodes).
+
+    In rclpy 7.1.6 only a ``spin_once`` loop works with it (see :func:`spin_until`).
+    """
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+def spin_until(executor, done: Callable[[], bool], timeout_s: Optional[float] = None,
+               slice_s: float = 0.05) -> bool:
+    """Spin ``executor`` until ``done()`` is true (True) or ``timeout_s`` passes (False)."""
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    while not done():
+        if deadline is not None and time.monotonic() >= deadline:
+            return False
+        executor.spin_once(timeout_sec=slice_s)
+    return True

@@ -1,0 +1,120 @@
+"""Command-line flags shared by ``scripts/simulate.py`` and ``scripts/start_team.py``.
+
+Both runners take the same run flags and write the same summary JSON, so a headless run and a
+ROS run of one seed and scenario are compared key by key.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+from typing import Optional
+
+from sim_world.config import ConfigError, Scenario, load_scenario
+from sim_world.team import FUSIONS, STRATEGIES
+
+#: Largest team: localhost discovery probes 32 participant ids; 30 robots + world, station.
+MAX_ROBOTS = 30
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a positive integer, got {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'expected a positive integer, got {text!r}')
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a non-negative integer, got {text!r}') from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f'expected a non-negative integer, got {text!r}')
+    return value
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the run flags every runner understands."""
+    parser.add_argument('--robots', type=_positive_int, default=5, help=f'team size n (1..{MAX_ROBOTS}, default 5)')
+    parser.add_argument('--steps', type=_positive_int, default=60, help='number of time steps K (default 60)')
+    parser.add_argument('--seed', type=_non_negative_int, default=0, help='random seed (default 0)')
+    parser.add_argument('--fusion', choices=FUSIONS, default='gmf', help='fusion rule (default gmf)')
+    parser.add_argument('--strategy', choices=STRATEGIES, default='none',
+                        help='reconfiguration strategy: tc/rc solve the MISDPs (with --fusion), '
+                             'greedy/random are baselines, none keeps the graph (default none)')
+    parser.add_argument('--edge-budget', type=_non_negative_int, default=None,
+                        help='edges that a reconfiguration may change (default: the scenario\'s, 1)')
+    parser.add_argument('--config', metavar='FILE', default=None,
+                        help='scenario YAML (may start with "preset: paper"); default: the default preset')
+    parser.add_argument('--preset', choices=('default', 'paper'), default=None,
+                        help='scenario preset when no --config is given (default: default)')
+    parser.add_argument('--fault-every', type=_positive_int, default=None, metavar='F',
+                        help='degrade a random robot every F steps (overrides the scenario schedule)')
+    parser.add_argument('--no-faults', action='store_true', help='disable every scheduled degradation')
+    parser.add_argument('--burn-in', type=_non_negative_int, default=None,
+                        help='steps excluded from mean_ospa_after_burn_in (default min(10, K/5))')
+    parser.add_argument('--summary', metavar='PATH', default=None, help='write the summary JSON here')
+
+
+def scenario_from_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Scenario:
+    """Load the scenario and apply the flag overrides; bad input ends in ``parser.error``."""
+    if args.robots > MAX_ROBOTS:
+        parser.error(f'--robots: at most {MAX_ROBOTS} robots are supported, got {args.robots}')
+    if args.config is not None and not os.path.isfile(args.config):
+        parser.error(f'--config: no such file: {args.config!r}')
+    try:
+        scenario = load_scenario(args.config, preset=args.preset or 'default')
+        if args.edge_budget is not None:
+            scenario = dataclasses.replace(
+                scenario, reconfig=dataclasses.replace(scenario.reconfig, edge_budget=args.edge_budget))
+        if args.no_faults:
+            scenario = dataclasses.replace(
+                scenario, degradation=dataclasses.replace(scenario.degradation, mode='none'))
+        elif args.fault_every is not None:
+            scenario = dataclasses.replace(
+                scenario, degradation=dataclasses.replace(scenario.degradation, mode='every', every=args.fault_every))
+    except (ConfigError, ValueError) as exc:
+        parser.error(f'config: {exc}')
+    return scenario
+
+
+def write_summary(summary: dict, path: Optional[str]) -> None:
+    """Write ``summary`` as JSON to ``path`` (directories created) if a path is given."""
+    if path is None:
+        return
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    tmp = path + '.tmp'
+    with open(tmp, 'w', encoding='utf-8') as fh:
+        json.dump(summary, fh, indent=1)
+    os.replace(tmp, path)
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr: steps done and steps per second."""
+
+    def __init__(self, total: int, enabled: Optional[bool] = None) -> None:
+        import time
+        self._time = time.perf_counter
+        self.total = total
+        self.start = self._time()
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        elapsed = max(self._time() - self.start, 1e-9)
+        width = 30
+        filled = int(width * done / max(total, 1))
+        sys.stderr.write(f'\r[{"#" * filled}{"." * (width - filled)}] {done}/{total} steps, '
+                         f'{done / elapsed:.1f} steps/s')
+        if done >= total:
+            sys.stderr.write('\n')
+        sys.stderr.flush()

@@ -1,0 +1,137 @@
+"""Per-step evaluation of a team and the run summary shared by every runner.
+
+The headless engine (:mod:`sim_world.team`) and the ROS orchestrator (``scripts/start_team.py``)
+both build their summary JSON with these functions, so the two are comparable field by field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+from mtt_msgs_py.types import Estimate, TruthSnapshot
+from sim_world.metrics import in_region, nmse, ospa
+
+
+@dataclass(frozen=True)
+class StepEvaluation:
+    """Metrics of one time step.
+
+    Attributes
+    ----------
+    step : int
+        Time step ``k``.
+    truth_count : int
+        Number of true targets in the evaluation region.
+    truth_total : int
+        Number of true targets in the whole box.
+    ospa : list of float
+        Per robot, OSPA between the true and estimated positions inside the region.
+    cardinality : list of float
+        Per robot, its cardinality estimate (the consensus value).
+    """
+
+    step: int
+    truth_count: int
+    truth_total: int
+    ospa: list
+    cardinality: list
+
+    def to_dict(self) -> dict:
+        """JSON-able form (one entry of the summary's ``per_step``)."""
+        return {'step': self.step, 'truth_count': self.truth_count, 'truth_total': self.truth_total,
+                'ospa': list(self.ospa), 'cardinality': list(self.cardinality)}
+
+
+def evaluate_step(truth: TruthSnapshot, positions: np.ndarray, estimates: Sequence[Estimate],
+                  fov_radius: float, c: float, p: float, region: str) -> StepEvaluation:
+    """Evaluate every robot's estimate against the truth of one step.
+
+    With ``region == 'team_fov'`` truth and estimates are both restricted to the union of
+    the robots' FOV discs (what the team can observe); with ``'all'`` nothing is removed.
+
+    Parameters
+    ----------
+    truth : TruthSnapshot
+        True targets at the step.
+    positions : ndarray, shape (n, 3)
+        Robot positions at the step [m].
+    estimates : sequence of Estimate
+        One per robot, in robot order.
+    fov_radius : float
+        FOV disc radius [m].
+    c, p : float
+        OSPA cut-off and order.
+    region : {'team_fov', 'all'}
+        Evaluation region.
+    """
+    if region not in ('team_fov', 'all'):
+        raise ValueError(f"region: expected 'team_fov' or 'all', got {region!r}")
+    true_xy = truth.positions
+    if region == 'team_fov':
+        true_xy = true_xy[in_region(true_xy, positions, fov_radius)]
+    scores, cards = [], []
+    for est in estimates:
+        est_xy = est.positions
+        if region == 'team_fov':
+            est_xy = est_xy[in_region(est_xy, positions, fov_radius)]
+        scores.append(float(ospa(true_xy, est_xy, c=c, p=p)))
+        cards.append(float(est.cardinality))
+    return StepEvaluation(step=int(truth.step), truth_count=int(true_xy.shape[0]),
+                          truth_total=int(truth.states.shape[0]), ospa=scores, cardinality=cards)
+
+
+def summarise(per_step: Sequence[StepEvaluation], burn_in: int) -> dict:
+    """Team-level metrics over a run.
+
+    ``mean_ospa`` averages every robot's OSPA over every step; ``mean_ospa_after_burn_in``
+    skips the first ``burn_in`` steps (while the filters fill up). ``nmse`` is
+    :func:`sim_world.metrics.nmse` of every robot's cardinality against the region's true
+    count, over all steps and robots.
+    """
+    if not per_step:
+        return {'mean_ospa': float('nan'), 'mean_ospa_after_burn_in': float('nan'), 'nmse': float('nan'),
+                'burn_in': burn_in}
+    ospa_mat = np.array([s.ospa for s in per_step], dtype=float)
+    card = np.array([s.cardinality for s in per_step], dtype=float)
+    truth = np.array([s.truth_count for s in per_step], dtype=float)
+    late = ospa_mat[burn_in:] if len(per_step) > burn_in else ospa_mat[-1:]
+    return {
+        'mean_ospa': float(ospa_mat.mean()),
+        'mean_ospa_after_burn_in': float(late.mean()),
+        'per_robot_mean_ospa': [float(v) for v in ospa_mat.mean(axis=0)],
+        'nmse': float(nmse(card.T.reshape(-1), np.tile(truth, card.shape[1]))),
+        'burn_in': int(burn_in),
+    }
+
+
+def format_summary(summary: dict) -> str:
+    """A few readable lines describing a run summary (printed by the runners)."""
+    lines = [
+        f"team of {summary['robots']} robots, {summary['steps']} steps, seed {summary['seed']}, "
+        f"fusion {summary['fusion']}, strategy {summary['strategy']} ({summary.get('runner', '?')})",
+        f"  mean OSPA {summary['mean_ospa']:.3f} (after burn-in of {summary['burn_in']} steps: "
+        f"{summary['mean_ospa_after_burn_in']:.3f}), cardinality NMSE {summary['nmse']:.4f}",
+    ]
+    recs = summary.get('reconfigurations', [])
+    lines.append(f"  degradations {len(summary.get('degradations', []))}, reconfigurations {len(recs)}")
+    for r in recs:
+        added = ', '.join(f'{a}-{b}' for a, b in r.get('added', [])) or 'none'
+        removed = ', '.join(f'{a}-{b}' for a, b in r.get('removed', [])) or 'none'
+        obj = r.get('objective')
+        obj_s = f'{obj:.4g}' if isinstance(obj, (int, float)) and obj is not None else str(obj)
+        lines.append(f"    step {r['step']}: robot {r['robot']} degraded -> {r.get('variant')} "
+                     f"[{r.get('status', '?')}] added {added}; removed {removed}; objective {obj_s}, "
+                     f"gap {r.get('gap')}, {r.get('nodes')} nodes, {r.get('solve_s', 0.0):.2f} s, "
+                     f"formation violation {r.get('formation_violation')}")
+    lines.append(f"  wall time {summary['wall_s']:.2f} s ({summary['steps'] / max(summary['wall_s'], 1e-9):.1f} steps/s)")
+    return '\n'.join(lines)
+
+
+def burn_in_steps(steps: int, requested: Optional[int] = None) -> int:
+    """Burn-in length: ``requested`` if given, else 10 steps or a fifth of the run, whichever is smaller."""
+    if requested is not None:
+        return int(requested)
+    return int(min(10, steps // 5))

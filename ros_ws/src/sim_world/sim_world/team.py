@@ -1,0 +1,184 @@
+"""Headless team engine: the world, n trackers and the base station in one loop, no ROS.
+
+It is the reference for the ROS system (which must reproduce its per-step numbers) and the
+engine of large experiment sweeps. One step follows docs/ARCHITECTURE.md:
+
+1. ``world.step()``;
+2. every tracker's ``local_update`` with its own scan;
+3. ``L`` synchronous consensus rounds: every tracker's packet of round ``l`` is built before
+   any tracker fuses, then each fuses its neighbours' packets with its row of ``A``;
+4. estimates and sensor-quality reports;
+5. ``station.observe``: a decision holds from step ``k + 1`` (configuration and waypoints).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from base_station.station import BaseStation, Decision
+from mtt_msgs_py.types import Configuration, Estimate, SensorQuality, TGCPacket
+from sim_world.config import Scenario
+from sim_world.evaluation import StepEvaluation, burn_in_steps, evaluate_step, summarise
+from sim_world.world import World, WorldStep
+from tracker_node.tracker import Tracker
+
+FUSIONS = ('gmf', 'amf')
+STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
+
+
+def neighbour_weights(config: Configuration, robot: int) -> dict:
+    """Robot ``robot``'s row of the fusion weights restricted to itself and its neighbours."""
+    ids = [robot] + config.neighbours(robot)
+    return {j: float(config.weights[robot, j]) for j in sorted(ids)}
+
+
+@dataclass
+class StepRecord:
+    """Everything one step produced (kept only when the caller asks for it)."""
+
+    world: WorldStep
+    configuration: Configuration
+    estimates: list
+    qualities: list
+    evaluation: StepEvaluation
+    decision: Optional[Decision] = None
+
+
+@dataclass
+class RunResult:
+    """Outcome of :meth:`HeadlessTeam.run`: the summary dict and, optionally, every step."""
+
+    summary: dict
+    steps: list = field(default_factory=list)
+
+
+class HeadlessTeam:
+    """A whole team driven in one process, deterministically for a seed.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        World, sensor, filter, reconfiguration and formation settings.
+    n_robots : int
+        Team size ``n`` (>= 1).
+    seed : int
+        Seed of the world and the base station (same seed, same run).
+    fusion : {'gmf', 'amf'}
+        Fusion rule of every tracker.
+    strategy : {'tc', 'rc', 'greedy', 'random', 'none'}
+        Reconfiguration strategy of the base station.
+    """
+
+    def __init__(self, scenario: Scenario, n_robots: int, seed: int, fusion: str = 'gmf',
+                 strategy: str = 'none') -> None:
+        if fusion not in FUSIONS:
+            raise ValueError(f'fusion: expected one of {FUSIONS}, got {fusion!r}')
+        if strategy not in STRATEGIES:
+            raise ValueError(f'strategy: expected one of {STRATEGIES}, got {strategy!r}')
+        if n_robots < 1:
+            raise ValueError(f'n_robots: must be >= 1, got {n_robots!r}')
+        self.scenario = scenario
+        self.n = int(n_robots)
+        self.seed = int(seed)
+        self.fusion = fusion
+        self.strategy = strategy
+        self.world = World(scenario, self.n, self.seed)
+        self.trackers = [Tracker(i, scenario.filter, fusion) for i in range(self.n)]
+        self.station = BaseStation(self.n, scenario.reconfig, scenario.formation, strategy, fusion, self.seed,
+                                   initial_positions=np.array(self.world.positions, dtype=float))
+        self.configuration = self.station.configuration
+        self._pending: Optional[Configuration] = None
+        self.rounds = scenario.filter.rounds(self.n)
+        self.degradations: list = []
+        self.reconfigurations: list = []
+
+    def step(self) -> StepRecord:
+        """Run one full time step and return what it produced."""
+        ws = self.world.step()
+        k = ws.step
+        if self._pending is not None and self._pending.start_step <= k:
+            self.configuration, self._pending = self._pending, None
+        config = self.configuration
+        for tracker, meas in zip(self.trackers, ws.measurements):
+            tracker.local_update(meas)
+        rows = [neighbour_weights(config, i) for i in range(self.n)]
+        for rnd in range(self.rounds):
+            packets = [t.packet(k, rnd, config.epoch) for t in self.trackers]
+            for i, tracker in enumerate(self.trackers):
+                tracker.fuse(rows[i], {j: packets[j] for j in config.neighbours(i)})
+        estimates = [t.estimate(k, config.epoch) for t in self.trackers]
+        qualities = [t.quality(k) for t in self.trackers]
+        for robot in ws.degraded:
+            self.degradations.append({'step': k, 'robot': int(robot), 'trace_r': qualities[robot].trace_r})
+        decision = self.station.observe(k, qualities, estimates, ws.positions)
+        if decision is not None:
+            self.reconfigurations.append(decision.record)
+            if decision.configuration.epoch != config.epoch:
+                self._pending = decision.configuration
+                self.world.set_waypoints(decision.waypoints)
+        m = self.scenario.metrics
+        evaluation = evaluate_step(ws.truth, ws.positions, estimates, self.scenario.sensor.fov_radius,
+                                   m.ospa_c, m.ospa_p, m.region)
+        return StepRecord(ws, config, estimates, qualities, evaluation, decision)
+
+    def run(self, steps: int, keep_steps: bool = False, burn_in: Optional[int] = None,
+            progress: Optional[Callable[[int, int], None]] = None) -> RunResult:
+        """Run ``steps`` steps and return the summary (see :func:`build_summary`)."""
+        if steps < 1:
+            raise ValueError(f'steps: must be >= 1, got {steps!r}')
+        t0 = time.perf_counter()
+        evaluations, kept = [], []
+        for k in range(steps):
+            rec = self.step()
+            evaluations.append(rec.evaluation)
+            if keep_steps:
+                kept.append(rec)
+            if progress is not None:
+                progress(k + 1, steps)
+        wall = time.perf_counter() - t0
+        summary = build_summary(self.scenario, self.n, steps, self.seed, self.fusion, self.strategy, evaluations,
+                                self.degradations, self.reconfigurations, wall, burn_in, runner='headless',
+                                final_configuration=self.configuration if self._pending is None else self._pending)
+        return RunResult(summary, kept)
+
+
+def edge_density(config: Configuration, tol: float = 1e-6) -> float:
+    """Fraction of the ``n (n - 1) / 2`` possible edges that carry weight above ``tol``."""
+    n = config.n
+    if n < 2:
+        return 0.0
+    w = np.triu(config.weights, 1)
+    return float((w > tol).sum() / (n * (n - 1) / 2))
+
+
+def build_summary(scenario: Scenario, n: int, steps: int, seed: int, fusion: str, strategy: str,
+                  evaluations: list, degradations: list, reconfigurations: list, wall_s: float,
+                  burn_in: Optional[int], runner: str, final_configuration: Optional[Configuration] = None) -> dict:
+    """The run summary JSON shared by ``simulate.py`` and ``start_team.py``."""
+    b = burn_in_steps(steps, burn_in)
+    summary = {
+        'runner': runner,
+        'robots': int(n),
+        'steps': int(steps),
+        'seed': int(seed),
+        'fusion': fusion,
+        'strategy': strategy,
+        'edge_budget': int(scenario.reconfig.edge_budget),
+        'consensus_rounds': int(scenario.filter.rounds(n)),
+        'metric_region': scenario.metrics.region,
+        'wall_s': float(wall_s),
+    }
+    summary.update(summarise(evaluations, b))
+    summary['degradations'] = degradations
+    summary['reconfigurations'] = reconfigurations
+    if final_configuration is not None:
+        summary['final_epoch'] = int(final_configuration.epoch)
+        summary['final_edges'] = [list(e) for e in final_configuration.edges()]
+        summary['final_edge_density'] = edge_density(final_configuration)
+    summary['per_step'] = [e.to_dict() for e in evaluations]
+    summary['scenario'] = scenario.to_dict()
+    return summary

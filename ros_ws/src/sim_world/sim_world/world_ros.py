@@ -1,0 +1,287 @@
+"""ROS 2 node of the simulated world: owns the lockstep clock; a thin wrapper around :class:`World`.
+
+Waits at a ready barrier (every tracker and the base station, and the recorder if one is
+expected, announce on ``/team/ready`` once connected), then runs ``steps`` steps. Step ``k``:
+publish ``/clock`` (sim time ``k dt``), the truth, the robot poses, every robot's scan (naming
+the configuration epoch in force) and the visualisation markers; then wait until every
+tracker's estimate and done marker and the base station's done marker for ``k`` are in (and
+the waypoints of the epoch the base station announced), or until ``step_timeout_s`` passes
+(logging who was late). In ``rate`` mode steps start at a fixed real-time rate instead.
+
+The world also evaluates each step (OSPA, cardinality) with the same functions as the headless
+engine and, at the end, writes the summary JSON and publishes it on ``/run/summary``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from typing import Optional
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray, PoseStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, Header, String
+from visualization_msgs.msg import MarkerArray
+
+from mtt_msgs_py import convert, qos, topics
+from mtt_msgs_py.errors import DecodeError
+from mtt_msgs_py.markers import build_markers
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, make_executor
+from mtt_msgs_py.params_ros import declare
+from mtt_msgs_py.types import Estimate, GaussianMixture
+from sim_world.config import load_scenario
+from sim_world.evaluation import evaluate_step
+from sim_world.team import build_summary
+from sim_world.world import World
+
+
+class WorldNode(Node):
+    """The simulated world and the team's lockstep clock."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('world', **kwargs)
+        scenario_file = declare(self, 'scenario_file', '', "scenario YAML; '' = the preset")
+        preset = declare(self, 'preset', 'default', "preset when scenario_file is '': 'default' or 'paper'")
+        self.n = declare(self, 'n_robots', 5, 'team size n', integer_range=(1, 64))
+        self.seed = declare(self, 'seed', 0, 'world seed', integer_range=(0, 2 ** 31 - 1))
+        self.steps = declare(self, 'steps', 60, 'number of steps K', integer_range=(1, 10 ** 9))
+        self.fusion = declare(self, 'fusion', 'gmf', 'fusion rule of the team (for the summary)')
+        self.strategy = declare(self, 'strategy', 'none', 'base-station strategy (for the summary)')
+        self.layout = declare(self, 'layout', 'process-per-node', 'process layout (for the summary)')
+        self.mode = declare(self, 'mode', 'lockstep', "'lockstep' or 'rate'")
+        if self.mode not in ('lockstep', 'rate'):
+            raise ValueError(f"mode: expected 'lockstep' or 'rate', got {self.mode!r}")
+        self.rate_hz = declare(self, 'rate_hz', 2.0, 'step rate in rate mode [Hz]', floating_point_range=(0.01, 1000.0))
+        self.step_timeout_s = declare(self, 'step_timeout_s', 60.0,
+                                      'lockstep: wait at most this long for the team at each step [s]',
+                                      floating_point_range=(0.01, 86400.0))
+        self.expect_recorder = declare(self, 'expect_recorder', False, 'wait for a recorder at the ready barrier')
+        self.summary_path = declare(self, 'summary_path', '', "write the summary JSON here ('' = do not)")
+        burn_in = declare(self, 'burn_in', -1, 'burn-in steps of the summary (-1 = automatic)')
+        self.burn_in = None if burn_in < 0 else int(burn_in)
+        self.markers = declare(self, 'markers', True, 'publish visualisation markers')
+        self.scenario = load_scenario(scenario_file or None, preset=preset)
+        self.core = World(self.scenario, self.n, self.seed)
+        self.period_ns = int(round(self.scenario.world.dt * 1e9))
+        self.throttle = Throttle()
+
+        self.ready: set = set()
+        self.started = False
+        self.finished = False
+        self.current = None            # WorldStep being processed
+        self.estimates: dict = {}      # robot -> Estimate of the current step
+        self.done: set = set()         # robots done with the current step
+        self.base_done: Optional[int] = None  # epoch announced by the base station for the current step
+        self.waypoints: dict = {}      # epoch -> Waypoints
+        self.epoch = 0                 # configuration epoch in force at the current step
+        self.config = None
+        self.deadline = 0.0
+        self.evaluations: list = []
+        self.degradations: list = []
+        self.decisions: list = []
+        self.t_start = 0.0
+
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
+        self.pub_truth = self.create_publisher(Float64MultiArray, topics.TRUTH, qos.LOCKSTEP)
+        self.pub_poses = self.create_publisher(PoseArray, topics.ROBOT_POSES, qos.LOCKSTEP)
+        self.pub_pose = [self.create_publisher(PoseStamped, topics.pose_topic(i), qos.LOCKSTEP) for i in range(self.n)]
+        self.pub_meas = [self.create_publisher(Float64MultiArray, topics.measurements_topic(i), qos.LOCKSTEP)
+                         for i in range(self.n)]
+        self.pub_markers = self.create_publisher(MarkerArray, topics.VISUALIZATION, qos.VISUALIZATION)
+        self.pub_summary = self.create_publisher(String, topics.SUMMARY, qos.LATCHED)
+        self.create_subscription(Header, READY_TOPIC, self.on_ready, READY_QOS)
+        for i in range(self.n):
+            self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate, qos.LOCKSTEP)
+            self.create_subscription(Header, topics.done_topic(i), self.on_done, qos.LOCKSTEP)
+        self.create_subscription(Header, topics.BASE_STATION_DONE, self.on_done, qos.LOCKSTEP)
+        self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration, qos.LATCHED)
+        self.create_subscription(PoseArray, topics.WAYPOINTS, self.on_waypoints, qos.LATCHED)
+        self.create_subscription(String, topics.DECISION, self.on_decision, qos.LATCHED)
+        period = 1.0 / self.rate_hz if self.mode == 'rate' else 0.02
+        self.timer = self.create_timer(period, self.on_timer)
+
+    # -- barrier ------------------------------------------------------------------------------
+
+    def expected_ready(self) -> set:
+        """Fully qualified names of the nodes the ready barrier waits for."""
+        names = {f'/{topics.robot_ns(i)}/tracker' for i in range(self.n)} | {'/base_station'}
+        if self.expect_recorder:
+            names.add('/recorder')
+        return names
+
+    def on_ready(self, msg: Header) -> None:
+        self.ready.add(msg.frame_id)
+
+    def barrier_passed(self) -> bool:
+        if not self.expected_ready() <= self.ready:
+            return False
+        return all(p.get_subscription_count() >= 1 for p in self.pub_meas)
+
+    # -- inputs -------------------------------------------------------------------------------
+
+    def on_estimate(self, msg: Float64MultiArray) -> None:
+        try:
+            est = convert.estimate_from_msg(msg, self.n)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'est', f'dropped estimate: {exc}')
+            return
+        if self.current is not None and est.step == self.current.step:
+            self.estimates[est.robot] = est
+            self._try_advance()
+
+    def on_done(self, msg: Header) -> None:
+        try:
+            marker = convert.done_from_msg(msg, self.n, self.period_ns)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'done', f'dropped done marker: {exc}')
+            return
+        if self.current is None or marker.step != self.current.step:
+            return
+        if marker.robot is not None:
+            self.done.add(marker.robot)
+        elif marker.sender == topics.BASE_STATION_NAME:
+            self.base_done = marker.epoch if marker.epoch is not None else self.epoch
+        self._try_advance()
+
+    def on_waypoints(self, msg: PoseArray) -> None:
+        try:
+            wp = convert.waypoints_from_msg(msg, self.n)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'wp', f'dropped waypoints: {exc}')
+            return
+        self.waypoints[wp.epoch] = wp
+        self._try_advance()
+
+    def on_configuration(self, msg: Float64MultiArray) -> None:
+        try:
+            self.config_latest = convert.configuration_from_msg(msg, self.n)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'config', f'dropped configuration: {exc}')
+
+    def on_decision(self, msg: String) -> None:
+        try:
+            self.decisions.append(convert.decision_from_msg(msg))
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'decision', f'dropped decision record: {exc}')
+
+    # -- stepping -----------------------------------------------------------------------------
+
+    def _publish_step(self) -> None:
+        ws = self.core.step()
+        self.current, self.estimates, self.done, self.base_done = ws, {}, set(), None
+        k = ws.step
+        self.pub_clock.publish(convert.clock_msg(k, self.period_ns))
+        self.pub_truth.publish(convert.truth_to_msg(ws.truth))
+        self.pub_poses.publish(convert.robot_poses_to_msg(k, ws.positions, self.period_ns))
+        for i in range(self.n):
+            self.pub_pose[i].publish(convert.pose_to_msg(k, ws.positions[i], self.period_ns))
+        for i, scan in enumerate(ws.measurements):
+            self.pub_meas[i].publish(convert.measurements_to_msg(scan, epoch=self.epoch))
+        R = self.core.R
+        for robot in ws.degraded:
+            self.degradations.append({'step': k, 'robot': int(robot), 'trace_r': float(np.trace(R[robot]))})
+            self.get_logger().info(f'step {k}: sensor of robot {robot} degraded, trace(R) = {np.trace(R[robot]):.3f}')
+        self.deadline = time.monotonic() + self.step_timeout_s
+
+    def _complete(self) -> bool:
+        if self.current is None:
+            return False
+        if len(self.estimates) < self.n or len(self.done) < self.n or self.base_done is None:
+            return False
+        return self.base_done == self.epoch or self.base_done in self.waypoints
+
+    def _try_advance(self, forced: bool = False) -> None:
+        if self.finished or self.current is None or not (forced or self._complete()):
+            return
+        ws = self.current
+        if forced:
+            late = [f'robot_{i}' for i in range(self.n) if i not in self.done or i not in self.estimates]
+            if self.base_done is None:
+                late.append('base_station')
+            self.get_logger().warn(f'step {ws.step}: deadline passed; late: {", ".join(late) or "nobody"}')
+        estimates = [self.estimates.get(i) or Estimate(i, ws.step, self.epoch, 0.0, GaussianMixture.empty())
+                     for i in range(self.n)]
+        m = self.scenario.metrics
+        self.evaluations.append(evaluate_step(ws.truth, ws.positions, estimates, self.scenario.sensor.fov_radius,
+                                              m.ospa_c, m.ospa_p, m.region))
+        if self.markers:
+            self.pub_markers.publish(build_markers(ws.step, ws.positions, self.scenario.sensor.fov_radius,
+                                                   truth=ws.truth, estimates=estimates,
+                                                   configuration=getattr(self, 'config_latest', None),
+                                                   degraded=ws.degraded, period_ns=self.period_ns))
+        if self.base_done is not None and self.base_done != self.epoch and self.base_done in self.waypoints:
+            self.core.set_waypoints(self.waypoints[self.base_done])
+            self.epoch = self.base_done
+        self.current = None
+        if len(self.evaluations) >= self.steps:
+            self._finish()
+        elif self.mode == 'lockstep':
+            self._publish_step()
+
+    def _finish(self) -> None:
+        wall = time.perf_counter() - self.t_start
+        summary = build_summary(self.scenario, self.n, self.steps, self.seed, self.fusion, self.strategy,
+                                self.evaluations, self.degradations, self.decisions, wall, self.burn_in,
+                                runner=f'ros-{self.layout}')
+        text = json.dumps(summary, default=float)
+        if self.summary_path:
+            with open(self.summary_path, 'w', encoding='utf-8') as fh:
+                fh.write(text)
+        self.pub_summary.publish(String(data=text))
+        self.summary = summary
+        self.finished = True
+        self.get_logger().info(f'finished {self.steps} steps in {wall:.2f} s')
+
+    def on_timer(self) -> None:
+        if self.finished:
+            return
+        if not self.started:
+            if self.barrier_passed():
+                self.started = True
+                self.t_start = time.perf_counter()
+                self.get_logger().info(f'ready barrier passed ({len(self.ready)} nodes); starting {self.steps} steps')
+                self._publish_step()
+            return
+        if self.mode == 'rate':
+            if self.current is not None:
+                self._try_advance(forced=not self._complete())
+            if not self.finished:
+                self._publish_step()
+        elif self.current is not None and time.monotonic() > self.deadline:
+            self._try_advance(forced=True)
+
+
+def main(args=None) -> int:
+    """Console script ``world``: ``world --ros-args --params-file team.yaml``; exits after the run."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = WorldNode()
+        executor = make_executor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+        linger = time.monotonic() + 1.0  # let the recorder receive the summary
+        while rclpy.ok() and time.monotonic() < linger:
+            executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130
+    except ValueError as exc:
+        print(f'world: bad parameter: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

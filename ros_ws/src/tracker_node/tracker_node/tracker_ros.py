@@ -1,0 +1,237 @@
+"""ROS 2 node of one robot's tracker: a thin wrapper around :class:`tracker_node.tracker.Tracker`.
+
+Started in the robot's namespace (``/robot_<i>``), node name ``tracker``. Per step ``k``:
+
+1. on ``measurements`` (step k, configuration epoch e named in the scan): ``local_update``;
+2. ``L`` consensus rounds: publish the round's T-GC packet on ``tgc``, wait for the round's
+   packets of the neighbours under the configuration in force at ``k`` (subscribed to their
+   ``/robot_<j>/tgc``), then ``fuse``; a neighbour that stays silent past ``round_timeout_s``
+   is left out of that round (logged);
+3. publish ``estimate``, the sensor-quality report on ``/diagnostics`` and ``done``.
+
+Configurations arrive on ``/base_station/configuration`` (latched); the node subscribes to a
+new neighbour's topic as soon as a configuration naming it arrives, and switches at the
+configuration's ``start_step``. Malformed messages are logged (throttled) and dropped.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Optional
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray, Header
+from diagnostic_msgs.msg import DiagnosticArray
+
+from mtt_msgs_py import convert, qos, topics
+from mtt_msgs_py.errors import DecodeError
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, make_executor, ready_msg
+from mtt_msgs_py.params_ros import declare, declare_dataclass
+from mtt_msgs_py.types import Configuration
+from tracker_node.params import FilterParams
+from tracker_node.tracker import Tracker
+
+
+class TrackerNode(Node):
+    """One robot's distributed GM-PHD tracker on ROS topics."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('tracker', **kwargs)
+        self.n = declare(self, 'n_robots', 5, 'team size n', integer_range=(1, 64))
+        robot = declare(self, 'robot_id', -1, 'robot index; -1 = from the namespace /robot_<i>',
+                        integer_range=(-1, 63))
+        self.robot = topics.robot_index(self.get_namespace()) if robot < 0 else int(robot)
+        if self.robot >= self.n:
+            raise ValueError(f'robot_id: {self.robot} is outside a team of {self.n}')
+        fusion = declare(self, 'fusion', 'gmf', "fusion rule: 'gmf' or 'amf'")
+        self.round_timeout_s = declare(self, 'round_timeout_s', 10.0,
+                                       'wall-clock wait for a neighbour packet before fusing without it [s]',
+                                       floating_point_range=(0.01, 3600.0))
+        params = declare_dataclass(self, FilterParams, 'filter')
+        self.core = Tracker(self.robot, params, fusion)
+        self.rounds = params.rounds(self.n)
+        self.name = topics.robot_ns(self.robot)
+        self.throttle = Throttle()
+
+        self.configs: list = []  # received configurations, ascending epoch
+        self.config: Optional[Configuration] = None
+        self.step: Optional[int] = None
+        self.round = 0
+        self.deadline = 0.0
+        self.inbox: dict = {}  # (step, round) -> {sender: TGCPacket}
+        self.waiting_scan = None  # a scan that names an epoch not received yet
+        self.last_step = -1
+        self.ready_sent = False
+
+        self.pub_tgc = self.create_publisher(Float64MultiArray, topics.tgc_topic(self.robot), qos.qos_for_topic(topics.TGC))
+        self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)
+        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.LOCKSTEP)
+        self.pub_done = self.create_publisher(Header, topics.done_topic(self.robot), qos.LOCKSTEP)
+        self.pub_ready = self.create_publisher(Header, READY_TOPIC, READY_QOS)
+        self.sub_meas = self.create_subscription(Float64MultiArray, topics.measurements_topic(self.robot),
+                                                 self.on_measurements, qos.LOCKSTEP)
+        self.sub_config = self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration,
+                                                   qos.LATCHED)
+        self.neighbour_subs: dict = {}
+        self.timer = self.create_timer(0.05, self.on_timer)
+
+    # -- configuration --------------------------------------------------------------------
+
+    def on_configuration(self, msg: Float64MultiArray) -> None:
+        min_epoch = self.configs[-1].epoch + 1 if self.configs else 0
+        try:
+            config = convert.configuration_from_msg(msg, self.n, min_epoch=min_epoch)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'config', f'dropped configuration: {exc}')
+            return
+        self.configs.append(config)
+        self._subscribe(config.neighbours(self.robot))
+        if self.waiting_scan is not None:
+            scan, self.waiting_scan = self.waiting_scan, None
+            self.on_measurements(scan)
+
+    def _subscribe(self, neighbours: list) -> None:
+        for j in neighbours:
+            if j not in self.neighbour_subs:
+                self.neighbour_subs[j] = self.create_subscription(
+                    Float64MultiArray, topics.tgc_topic(j), self.on_tgc, qos.qos_for_topic(topics.TGC))
+
+    def _config_for(self, step: int) -> Optional[Configuration]:
+        """The configuration in force at ``step``: the latest epoch whose start_step <= step."""
+        best = None
+        for c in self.configs:
+            if c.start_step <= step:
+                best = c
+        return best
+
+    def _prune_subscriptions(self) -> None:
+        """Drop subscriptions to robots that are no neighbour now or in a future configuration."""
+        keep = set(self.config.neighbours(self.robot))
+        for c in self.configs:
+            if c.epoch > self.config.epoch:
+                keep.update(c.neighbours(self.robot))
+        for j in [j for j in self.neighbour_subs if j not in keep]:
+            self.destroy_subscription(self.neighbour_subs.pop(j))
+
+    # -- one step ---------------------------------------------------------------------------
+
+    def on_measurements(self, msg: Float64MultiArray) -> None:
+        try:
+            scan = convert.measurements_from_msg(msg, self.n)
+            epoch = convert.measurements_epoch(msg)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'meas', f'dropped measurements: {exc}')
+            return
+        if scan.robot != self.robot:
+            self.throttle(self.get_logger().warn, 'meas-robot', f'dropped scan of robot {scan.robot}')
+            return
+        if scan.step <= self.last_step or self.step is not None:
+            self.throttle(self.get_logger().warn, 'meas-step',
+                          f'dropped scan of step {scan.step} (last {self.last_step}, busy {self.step})')
+            return
+        config = self._config_for(scan.step)
+        if config is None or config.epoch < epoch:
+            self.waiting_scan = msg  # the world is ahead of the configuration topic: wait for it
+            return
+        self.config = config
+        self._prune_subscriptions()
+        self.core.local_update(scan)
+        self.step, self.round = scan.step, 0
+        self._start_round()
+
+    def _start_round(self) -> None:
+        packet = self.core.packet(self.step, self.round, self.config.epoch)
+        self.pub_tgc.publish(convert.tgc_packet_to_msg(packet))
+        self.deadline = time.monotonic() + self.round_timeout_s
+        self._try_fuse()
+
+    def on_tgc(self, msg: Float64MultiArray) -> None:
+        try:
+            packet = convert.tgc_packet_from_msg(msg, self.n, max_round=self.rounds)
+        except DecodeError as exc:
+            self.throttle(self.get_logger().warn, 'tgc', f'dropped T-GC packet: {exc}')
+            return
+        if packet.step <= self.last_step:
+            return  # history replayed to a new subscription, or a late packet
+        self.inbox.setdefault((packet.step, packet.round), {})[packet.sender] = packet
+        self._try_fuse()
+
+    def _try_fuse(self, timed_out: bool = False) -> None:
+        while self.step is not None:
+            needed = self.config.neighbours(self.robot)
+            got = self.inbox.get((self.step, self.round), {})
+            missing = [j for j in needed if j not in got]
+            if missing and not timed_out:
+                return
+            if missing:
+                self.get_logger().warn(f'step {self.step} round {self.round}: no packet from {missing} '
+                                       f'within {self.round_timeout_s} s; fusing without them')
+            good = {j: p for j, p in got.items() if j in needed and p.epoch == self.config.epoch}
+            row = {j: float(self.config.weights[self.robot, j]) for j in [self.robot] + needed}
+            self.core.fuse(row, good)
+            self.inbox.pop((self.step, self.round), None)
+            self.round += 1
+            timed_out = False
+            if self.round >= self.rounds:
+                self._finish_step()
+                return
+            self._start_round()
+            return
+
+    def _finish_step(self) -> None:
+        k, epoch = self.step, self.config.epoch
+        self.pub_est.publish(convert.estimate_to_msg(self.core.estimate(k, epoch)))
+        self.pub_diag.publish(convert.sensor_quality_to_msg([self.core.quality(k)]))
+        self.pub_done.publish(convert.done_to_msg(self.name, k))
+        self.last_step, self.step = k, None
+        for key in [key for key in self.inbox if key[0] <= k]:
+            del self.inbox[key]
+
+    # -- readiness and timeouts -------------------------------------------------------------
+
+    def is_connected(self) -> bool:
+        """Configuration known, scan publisher matched, neighbours' topics matched both ways."""
+        config = self._config_for(0) if self.configs else None
+        if config is None or self.sub_meas.get_publisher_count() < 1:
+            return False
+        neighbours = config.neighbours(self.robot)
+        if any(self.neighbour_subs[j].get_publisher_count() < 1 for j in neighbours if j in self.neighbour_subs):
+            return False
+        return self.pub_tgc.get_subscription_count() >= len(neighbours)
+
+    def on_timer(self) -> None:
+        if not self.ready_sent and self.is_connected():
+            self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
+            self.ready_sent = True
+        if self.step is not None and time.monotonic() > self.deadline:
+            self._try_fuse(timed_out=True)
+
+
+def main(args=None) -> int:
+    """Console script ``tracker``: ``tracker --ros-args -r __ns:=/robot_0 --params-file team.yaml``."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TrackerNode()
+        executor = make_executor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ValueError as exc:
+        print(f'tracker: bad parameter: {exc}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -27,7 +27,9 @@ class EnumerationResult:
     """Best configuration over all admissible ``Pi`` (ties -> fewer changed edges).
 
     ``evaluated`` counts the SDPs solved, ``infeasible`` those with no feasible ``A`` (e.g. a
-    disconnected ``Pi``), ``failed`` those the solver could not solve.
+    disconnected ``Pi``), ``failed`` those the solver could not solve (Clarabel sometimes ends a
+    disconnected graph as "inaccurate" instead of infeasible), ``failed_connected`` the failures
+    on connected graphs (a real oracle failure).
     """
 
     adjacency: Optional[np.ndarray]
@@ -38,6 +40,7 @@ class EnumerationResult:
     failed: int
     solve_s: float
     changed: int = 0
+    failed_connected: int = 0
 
 
 class FixedGraphModel:
@@ -122,30 +125,30 @@ def enumerate_configurations(variant: str, covariances: list, adjacency: np.ndar
         raise ValueError('covariances: alpha = 0, nothing to enumerate')
     model = FixedGraphModel(variant, covs, int(degraded), connectivity_margin(n, params.nu), params.eps_diag)
     best = (np.inf, 0, None, None)
-    evaluated = infeasible = failed = 0
+    evaluated = infeasible = failed = failed_connected = 0
     for pi, combo in admissible_graphs(adj, int(params.edge_budget), additions_only):
         if time_limit_s is not None and time.perf_counter() - t0 > time_limit_s:
             break
         evaluated += 1
-        if not is_connected(pi):
-            # Still solved: the connectivity LMI must reject it (checked in the tests).
-            pass
+        # Disconnected graphs are solved too: the connectivity LMI must reject them.
         status, value, A = model.solve(pi)
         if status == 'infeasible':
             infeasible += 1
             continue
         if status != 'optimal':
             failed += 1
+            failed_connected += int(is_connected(pi))
             continue
         eff = len(combo)
         tol = params.rel_gap * max(abs(best[0]), 1e-12) if np.isfinite(best[0]) else 0.0
         if value < best[0] - tol or (abs(value - best[0]) <= tol and eff < best[1]):
             best = (value, eff, pi, A)
     if best[2] is None:
-        return EnumerationResult(None, None, np.inf, evaluated, infeasible, failed, time.perf_counter() - t0)
+        return EnumerationResult(None, None, np.inf, evaluated, infeasible, failed, time.perf_counter() - t0,
+                                 failed_connected=failed_connected)
     w = clean_weights(best[3], best[2])
     return EnumerationResult(best[2], w, objective_value(variant, w, covs, int(degraded)), evaluated, infeasible,
-                             failed, time.perf_counter() - t0, best[1])
+                             failed, time.perf_counter() - t0, best[1], failed_connected)
 
 
 __all__ = ['EnumerationResult', 'FixedGraphModel', 'admissible_graphs', 'enumerate_configurations', 'SUPPORT_TOL']

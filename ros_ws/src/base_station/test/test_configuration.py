@@ -1,0 +1,230 @@
+"""Configuration generation: branch and bound vs exhaustive enumeration, validity, variants."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from base_station.baselines import greedy_configuration, none_configuration, random_configuration
+from base_station.branch_and_bound import generate_configuration
+from base_station.enumeration import FixedGraphModel, admissible_graphs, enumerate_configurations
+from base_station.graphs import (connectivity_margin, edge_changes, edge_density, is_connected, line_graph,
+                                 metropolis_hastings, non_edges)
+from base_station.misdp import fused_amf_covariances, fused_gmf_covariances, objective_value, stack_covariances
+from base_station.params import ReconfigParams
+
+MISDP_VARIANTS = ('rcgmc', 'tcgmc', 'rcamc', 'tcamc')
+
+
+def random_covariances(rng, n, alpha, degraded, scale=20.0):
+    """Random SPD T-GC covariances (alpha, 4, 4) per robot; the degraded robot's are ``scale`` x larger."""
+    out = []
+    for i in range(n):
+        covs = []
+        for _ in range(alpha):
+            M = rng.normal(size=(4, 4))
+            P = M @ M.T + rng.uniform(0.5, 2.0) * np.eye(4)
+            covs.append(P * (scale if i == degraded else rng.uniform(0.5, 3.0)))
+        out.append(np.array(covs).reshape(alpha, 4, 4))
+    return out
+
+
+def assert_valid(res, adjacency, budget):
+    A, Pi = res.weights, res.adjacency
+    n = A.shape[0]
+    np.testing.assert_allclose(A, A.T, atol=1e-12)
+    np.testing.assert_allclose(A.sum(axis=1), 1.0, atol=1e-9)
+    assert A.min() >= 0.0 and np.diag(A).min() > 0
+    off = ~Pi & ~np.eye(n, dtype=bool)
+    assert np.all(A[off] == 0.0), 'weights outside the graph'
+    assert is_connected(Pi)
+    added, removed = edge_changes(adjacency, Pi)
+    assert len(added) + len(removed) <= budget
+
+
+CASES = [(n, e, seed) for n in range(2, 7) for e in (1, 2) for seed in ((0, 1) if n <= 4 else (2, 3))]
+
+
+@pytest.mark.parametrize('n,e,seed', CASES, ids=[f'n{n}-e{e}-s{s}' for n, e, s in CASES])
+def test_branch_and_bound_matches_enumeration(n, e, seed):
+    rng = np.random.default_rng(seed)
+    alpha = 2 if n <= 5 else 1
+    degraded = int(rng.integers(n))
+    covs = random_covariances(rng, n, alpha, degraded)
+    params = ReconfigParams(edge_budget=e)
+    adj = line_graph(n)
+    for variant in MISDP_VARIANTS:
+        res = generate_configuration(variant, covs, adj, degraded, params)
+        # Oracle: every admissible Pi, removals included, solved by the independent fixed-graph model.
+        ref = enumerate_configurations(variant, covs, adj, degraded, params, additions_only=False)
+        assert res.status == 'optimal', (variant, res.status)
+        assert ref.failed_connected == 0, variant
+        assert res.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-9), variant
+        assert res.gap <= 1e-6
+        assert_valid(res, adj, e)
+        # The reported objective is the objective of the returned weights.
+        assert objective_value(variant, res.weights, stack_covariances(covs, n), degraded) == \
+            pytest.approx(res.objective, rel=1e-12)
+
+
+def test_connectivity_lmi_rejects_disconnected_graph():
+    rng = np.random.default_rng(3)
+    n = 5
+    covs = stack_covariances(random_covariances(rng, n, 1, 0), n)
+    model = FixedGraphModel('rcamc', covs, 0, connectivity_margin(n, 1e-3), 1e-3)
+    adj = line_graph(n)
+    assert model.solve(adj)[0] == 'optimal'
+    cut = adj.copy()
+    cut[1, 2] = cut[2, 1] = False
+    assert not is_connected(cut)
+    assert model.solve(cut)[0] == 'infeasible'
+    # And the enumeration counts every disconnected Pi within the budget as infeasible.
+    ref = enumerate_configurations('rcamc', list(covs), adj, 0, ReconfigParams(edge_budget=1))
+    disconnected = sum(not is_connected(pi) for pi, _ in admissible_graphs(adj, 1))
+    assert ref.infeasible + ref.failed == disconnected == n - 1 and ref.failed_connected == 0
+
+
+def test_tcgmc_decomposed_equals_monolithic():
+    for seed, (n, e) in enumerate([(3, 1), (4, 1), (4, 2)]):
+        rng = np.random.default_rng(10 + seed)
+        covs = random_covariances(rng, n, 2, 1)
+        params = ReconfigParams(edge_budget=e)
+        dec = generate_configuration('tcgmc', covs, line_graph(n), 1, params)
+        mono = generate_configuration('tcgmc', covs, line_graph(n), 1, params, monolithic=True)
+        assert dec.status == mono.status == 'optimal'
+        assert dec.objective == pytest.approx(mono.objective, rel=1e-6)
+        # Objective = mean trace of the GMF-fused covariances (eqn: GMF covariance rule).
+        fused = fused_gmf_covariances(dec.weights, stack_covariances(covs, n))
+        assert dec.objective == pytest.approx(np.trace(fused, axis1=-2, axis2=-1).mean(), rel=1e-9)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_robot_centric_never_worse_than_none(seed):
+    rng = np.random.default_rng(20 + seed)
+    n = 6
+    degraded = int(rng.integers(n))
+    covs = random_covariances(rng, n, 2, degraded)
+    stack = stack_covariances(covs, n)
+    adj = line_graph(n)
+    none = none_configuration(adj)
+    params = ReconfigParams(edge_budget=1)
+    amf = generate_configuration('rcamc', covs, adj, degraded, params)
+    tr = lambda P: np.trace(P[degraded], axis1=-2, axis2=-1).mean()  # noqa: E731
+    assert tr(fused_amf_covariances(amf.weights, stack)) <= tr(fused_amf_covariances(none.weights, stack)) + 1e-9
+    gmf = generate_configuration('rcgmc', covs, adj, degraded, params)
+    assert tr(fused_gmf_covariances(gmf.weights, stack)) <= tr(fused_gmf_covariances(none.weights, stack)) + 1e-9
+
+
+def test_tcamc_paper_is_degenerate_and_ours_is_not():
+    rng = np.random.default_rng(5)
+    n, degraded = 5, 2
+    covs = random_covariances(rng, n, 2, degraded)
+    stack = stack_covariances(covs, n)
+    adj = line_graph(n)
+    params = ReconfigParams(edge_budget=1)
+    model_paper = FixedGraphModel('tcamc_paper', stack, degraded, connectivity_margin(n, 1e-3), 1e-3)
+    model_ours = FixedGraphModel('tcamc', stack, degraded, connectivity_margin(n, 1e-3), 1e-3)
+    paper_vals, our_vals = [], []
+    for pi, _ in admissible_graphs(adj, 1, additions_only=True):
+        paper_vals.append(model_paper.solve(pi)[1])
+        our_vals.append(model_ours.solve(pi)[1])
+    # The paper's objective is the same for every configuration (columns of A sum to 1) ...
+    assert np.ptp(paper_vals) <= 1e-7 * abs(paper_vals[0])
+    assert paper_vals[0] == pytest.approx(np.trace(stack, axis1=-2, axis2=-1).mean(), rel=1e-7)
+    # ... ours separates them, and its optimum beats the current graph.
+    assert np.ptp(our_vals) > 1e-2 * abs(our_vals[0])
+    ours = generate_configuration('tcamc', covs, adj, degraded, params)
+    paper = generate_configuration('tcamc_paper', covs, adj, degraded, params)
+    assert ours.objective < our_vals[0] - 1e-6
+    assert paper.added == []  # every configuration ties, so no edge is added
+    assert ours.added != []
+
+
+def test_alpha_zero_keeps_the_current_configuration():
+    n = 5
+    adj = line_graph(n)
+    covs = [np.zeros((0, 4, 4)) for _ in range(n)]
+    for variant in MISDP_VARIANTS:
+        res = generate_configuration(variant, covs, adj, 1, ReconfigParams())
+        assert res.status == 'no_tgcs' and res.ok
+        np.testing.assert_array_equal(res.adjacency, adj)
+        np.testing.assert_allclose(res.weights, metropolis_hastings(adj))
+        assert_valid(res, adj, 1)
+
+
+def test_time_limit_returns_best_found_with_gap():
+    rng = np.random.default_rng(7)
+    n = 8
+    covs = random_covariances(rng, n, 2, 3)
+    res = generate_configuration('tcgmc', covs, line_graph(n), 3, ReconfigParams(edge_budget=2), time_limit_s=1e-3)
+    assert res.status == 'time_limit' and res.ok
+    assert res.gap > 0 and res.bound <= res.objective
+    assert_valid(res, line_graph(n), 2)
+
+
+def test_solver_failure_is_reported_not_raised(monkeypatch):
+    from base_station import misdp
+    from base_station.misdp import NodeSolution
+
+    monkeypatch.setattr(misdp.RelaxationModel, 'solve', lambda self, lo=None, hi=None: NodeSolution('solver_error: boom'))
+    rng = np.random.default_rng(8)
+    res = generate_configuration('rcgmc', random_covariances(rng, 4, 1, 0), line_graph(4), 0, ReconfigParams())
+    assert not res.ok and res.status.startswith('solver_error')
+
+
+def test_bad_input_raises_value_error():
+    n = 4
+    rng = np.random.default_rng(9)
+    covs = random_covariances(rng, n, 1, 0)
+    with pytest.raises(ValueError, match='variant'):
+        generate_configuration('xyz', covs, line_graph(n), 0, ReconfigParams())
+    with pytest.raises(ValueError, match='degraded'):
+        generate_configuration('rcgmc', covs, line_graph(n), 7, ReconfigParams())
+    with pytest.raises(ValueError, match='covariances'):
+        generate_configuration('rcgmc', covs[:3], line_graph(n), 0, ReconfigParams())
+    bad = [c.copy() for c in covs]
+    bad[1][0] = -np.eye(4)
+    with pytest.raises(ValueError, match='covariances'):
+        generate_configuration('rcgmc', bad, line_graph(n), 0, ReconfigParams())
+    with pytest.raises(ValueError, match='adjacency'):
+        generate_configuration('rcgmc', covs, np.zeros((n, n), bool), 0, ReconfigParams())
+
+
+def test_baselines_are_valid():
+    n = 7
+    adj = line_graph(n)
+    trace = np.array([3.0, 1.0, 2.0, 9.0, 0.5, 4.0, 0.5])
+    g = greedy_configuration(adj, 3, trace)
+    assert g.added == [[3, 4]] or g.added == [[3, 6]]
+    assert g.added == [[3, 6]] or trace[4] < trace[6]
+    # 4 is a neighbour of 3 already: the best non-neighbour is 6 (0.5, ties -> lowest index).
+    assert g.added == [[3, 6]]
+    np.testing.assert_allclose(g.weights, metropolis_hastings(g.adjacency))
+    counts = {}
+    for seed in range(300):
+        r = random_configuration(adj, np.random.default_rng(seed))
+        counts[tuple(r.added[0])] = counts.get(tuple(r.added[0]), 0) + 1
+        assert_valid(r, adj, 1)
+    assert set(counts) == set(non_edges(adj))  # every non-edge can be drawn
+    a = random_configuration(adj, np.random.default_rng(1))
+    b = random_configuration(adj, np.random.default_rng(1))
+    assert a.added == b.added
+    for r in (g, none_configuration(adj)):
+        assert_valid(r, adj, 1)
+    full = np.ones((3, 3), bool) & ~np.eye(3, dtype=bool)
+    assert greedy_configuration(full, 0, np.ones(3)).added == []
+
+
+def test_metropolis_hastings_and_density():
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        n = int(rng.integers(2, 9))
+        adj = line_graph(n)
+        for i, j in itertools.combinations(range(n), 2):
+            if rng.random() < 0.3:
+                adj[i, j] = adj[j, i] = True
+        W = metropolis_hastings(adj)
+        np.testing.assert_allclose(W.sum(axis=0), 1.0)
+        np.testing.assert_allclose(W, W.T)
+        assert np.diag(W).min() > 0 and np.all(W[~adj & ~np.eye(n, dtype=bool)] == 0)
+        assert edge_density(W) == pytest.approx(np.triu(adj, 1).sum() / (n * (n - 1) / 2))

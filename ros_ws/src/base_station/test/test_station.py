@@ -1,0 +1,102 @@
+"""BaseStation: degradation detection, decisions, records, determinism and failure handling."""
+
+import json
+
+import numpy as np
+import pytest
+
+from base_station import station as station_mod
+from base_station.branch_and_bound import ConfigResult
+from base_station.graphs import is_connected, line_graph, metropolis_hastings
+from base_station.params import FormationParams, ReconfigParams
+from base_station.station import BaseStation, variant_for
+from mtt_msgs_py.types import Estimate, GaussianMixture, SensorQuality
+
+N = 5
+
+
+def estimates(rng, counts):
+    out = []
+    for i, m in enumerate(counts):
+        if m == 0:
+            out.append(Estimate(i, 0, 0, 0.0, GaussianMixture.empty()))
+            continue
+        covs = np.stack([np.eye(4) * (1.0 + i) + 0.1 * np.ones((4, 4)) for _ in range(m)]).reshape(m, 4, 4)
+        out.append(Estimate(i, 0, 0, float(m), GaussianMixture(rng.uniform(0.5, 1, m), rng.normal(size=(m, 4)) * 10,
+                                                               covs)))
+    return out
+
+
+def positions():
+    return np.column_stack([np.arange(N) * 20.0 - 40.0, np.zeros(N), np.full(N, 30.0)])
+
+
+def run(strategy, fusion='gmf', seed=0, counts=(2, 3, 2, 2, 4), degrade=(2,)):
+    rng = np.random.default_rng(42)
+    bs = BaseStation(N, ReconfigParams(), FormationParams(), strategy, fusion, seed, positions())
+    est = estimates(rng, counts)
+    assert bs.observe(0, [SensorQuality(i, 0, 2.0) for i in range(N)], est, positions()) is None
+    assert bs.observe(1, [SensorQuality(i, 1, 2.0) for i in range(N)], est, positions()) is None
+    q = [SensorQuality(i, 2, 2.0 * (3.0 if i in degrade else 1.0) + (0.1 * i if i in degrade else 0)) for i in range(N)]
+    return bs, bs.observe(2, q, est, positions())
+
+
+@pytest.mark.parametrize('strategy,fusion', [('rc', 'gmf'), ('tc', 'gmf'), ('rc', 'amf'), ('tc', 'amf'),
+                                             ('greedy', 'gmf'), ('random', 'amf')])
+def test_decision_is_valid_and_record_complete(strategy, fusion):
+    bs, d = run(strategy, fusion)
+    cfg = d.configuration
+    assert cfg.epoch == 1 and cfg.start_step == 3 and d.waypoints.epoch == 1
+    assert bs.configuration is cfg
+    assert is_connected(cfg.adjacency) and len(d.record['added']) == 1 and d.record['removed'] == []
+    rec = json.loads(json.dumps(d.record, allow_nan=False))
+    for key in ('step', 'robot', 'variant', 'added', 'removed', 'weights', 'objective', 'gap', 'nodes', 'solve_s',
+                'formation_violation', 'covariances', 'previous_adjacency', 'status'):
+        assert key in rec, key
+    assert rec['robot'] == 2 and rec['step'] == 2 and rec['variant'] == variant_for(strategy, fusion)
+    assert rec['status'] == 'optimal'
+    assert np.array(rec['covariances']).shape == (N, 2, 4, 4)  # alpha = smallest T-GC count = 2
+    np.testing.assert_allclose(np.array(rec['weights']), cfg.weights)
+    assert rec['previous_adjacency'] == line_graph(N).astype(int).tolist()
+    assert d.waypoints.positions.shape == (N, 3)
+
+
+def test_deterministic_for_a_seed():
+    recs = []
+    for _ in range(2):
+        _, d = run('random', seed=7)
+        recs.append((d.record['added'], d.waypoints.positions.copy()))
+    assert recs[0][0] == recs[1][0]
+    np.testing.assert_array_equal(recs[0][1], recs[1][1])
+
+
+def test_several_degraded_handles_the_worst():
+    _, d = run('greedy', degrade=(1, 3))
+    assert d.record['robot'] == 3 and d.record['also_degraded'] == [1]  # ratio 3.15 > 3.05
+
+
+def test_none_and_alpha_zero_keep_the_previous_configuration():
+    bs, d = run('none')
+    assert d.configuration.epoch == 0 and d.record['status'] == 'unchanged'
+    np.testing.assert_allclose(d.configuration.weights, metropolis_hastings(line_graph(N)))
+    bs, d = run('rc', counts=(2, 0, 2, 2, 2))
+    assert d.record['status'] == 'no_tgcs' and d.record['alpha'] == 0
+    assert d.configuration is bs.configuration and d.configuration.epoch == 0
+
+
+def test_solver_failure_keeps_the_previous_configuration(monkeypatch):
+    fail = ConfigResult(None, None, np.inf, -np.inf, np.inf, 3, 0.1, 'solver_error: boom')
+    monkeypatch.setattr(station_mod, 'generate_configuration', lambda *a, **k: fail)
+    bs, d = run('tc')
+    assert d.configuration.epoch == 0 and d.record['status'] == 'solver_error: boom'
+    assert bs.configuration.epoch == 0
+    json.dumps(d.record, allow_nan=False)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match='strategy'):
+        BaseStation(N, ReconfigParams(), FormationParams(), 'best', 'gmf', 0, positions())
+    with pytest.raises(ValueError, match='fusion'):
+        BaseStation(N, ReconfigParams(), FormationParams(), 'rc', 'xmf', 0, positions())
+    with pytest.raises(ValueError, match='initial_positions'):
+        BaseStation(N, ReconfigParams(), FormationParams(), 'rc', 'gmf', 0, np.zeros((N, 2)))

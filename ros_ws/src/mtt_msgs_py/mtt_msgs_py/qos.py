@@ -30,7 +30,7 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
 VISUALIZATION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
-_LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY)
+_LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY, topics.RECORDER_READY)
 
 
 def qos_for_topic(topic: str) -> QoSProfile:

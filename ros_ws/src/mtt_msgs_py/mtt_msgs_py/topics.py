@@ -18,6 +18,7 @@ DECISION = '/base_station/decision'
 BASE_STATION_DONE = '/base_station/done'
 VISUALIZATION = '/visualization'
 SUMMARY = '/run/summary'
+RECORDER_READY = '/recorder/ready'
 
 # Per-robot topics, relative to the robot's namespace.
 MEASUREMENTS = 'measurements'
@@ -51,6 +52,7 @@ _GLOBAL_TYPES = {
     BASE_STATION_DONE: TYPE_HEADER,
     VISUALIZATION: TYPE_MARKER_ARRAY,
     SUMMARY: TYPE_STRING,
+    RECORDER_READY: TYPE_HEADER,
 }
 
 _ROBOT_TYPES = {
@@ -132,7 +134,7 @@ def topic_type(topic: str) -> str:
 
 
 __all__ = ['CLOCK', 'TRUTH', 'ROBOT_POSES', 'DIAGNOSTICS', 'CONFIGURATION', 'WAYPOINTS', 'DECISION',
-           'BASE_STATION_DONE', 'VISUALIZATION', 'SUMMARY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
+           'BASE_STATION_DONE', 'VISUALIZATION', 'SUMMARY', 'RECORDER_READY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
            'DONE', 'PER_ROBOT', 'BASE_STATION_NAME', 'WORLD_NAME', 'robot_ns', 'robot_index',
            'robot_topic', 'measurements_topic', 'pose_topic', 'tgc_topic', 'estimate_topic',
            'done_topic', 'all_topics', 'topic_type']

@@ -1,0 +1,178 @@
+"""Recorder node: raw subscriptions written to an MCAP file by :mod:`mtt_msgs_py.mcap_recorder`.
+
+Parameters
+----------
+output : str
+    MCAP file to write (its folder is created).
+topics : string array
+    Topics to record, ``'name'`` (a topic of :mod:`mtt_msgs_py.topics`) or ``'name:pkg/msg/Type'``.
+team_size : int
+    When > 0, record every topic of :func:`mtt_msgs_py.topics.all_topics` for that team.
+discover : bool
+    Also record every other topic that appears in the graph (checked every ``discovery_period``).
+compression : str
+    ``zstd``, ``lz4`` or ``none``.
+step_period_ns : int
+    Sim-time length of a step [ns], to time messages that carry a step number.
+
+``/clock`` is always recorded. Log and publish time are sim time: a message's own stamp or step
+(:class:`mtt_msgs_py.mcap_recorder.SimTimeReader`), else the latest ``/clock``. The latest
+``/run/summary`` (std_msgs/String JSON) is also stored as the file's ``summary`` metadata.
+Once its subscriptions exist the node publishes a latched ``/recorder/ready`` Header. The file
+is finished on shutdown (SIGINT, SIGTERM, or :meth:`RecorderNode.close`).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header, String
+
+from . import qos, topics
+from .convert import STEP_PERIOD_NS
+from .mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader, normalize_type
+
+_SKIP_TOPICS = ('/rosout', '/parameter_events')
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of ``pkg/msg/Type``."""
+    pkg, _, name = normalize_type(type_name).split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def parse_topic_spec(spec: str) -> Tuple[str, str]:
+    """``'/a/b'`` (a known topic) or ``'/a/b:pkg/msg/T'`` -> ``(topic, normalised type)``."""
+    name, sep, type_name = spec.partition(':')
+    if not name.startswith('/'):
+        raise ValueError(f'topics: topic names must be absolute, got {spec!r}')
+    return name, normalize_type(type_name) if sep else topics.topic_type(name)
+
+
+class RecorderNode(Node):
+    """Records topics to MCAP; see the module docstring for parameters."""
+
+    def __init__(self, node_name: str = 'recorder', **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        p = self.declare_parameter('output', 'out/recording.mcap',
+                                   ParameterDescriptor(description='MCAP file to write'))
+        self._output = p.value
+        spec = self.declare_parameter(
+            'topics', [''], ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY,
+                                                description="topics to record: 'name' or 'name:pkg/msg/Type'"))
+        n = self.declare_parameter('team_size', 0, ParameterDescriptor(
+            description='record every topic of a team of this size (0: none)')).value
+        self._discover = self.declare_parameter('discover', False, ParameterDescriptor(
+            description='also record every topic that appears in the graph')).value
+        period = self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
+            description='graph polling period for discover [s]')).value
+        compression = self.declare_parameter('compression', 'zstd', ParameterDescriptor(
+            description='chunk compression: zstd, lz4 or none')).value
+        period_ns = self.declare_parameter('step_period_ns', STEP_PERIOD_NS, ParameterDescriptor(
+            description='sim-time length of one step [ns] (to time messages that carry a step)')).value
+
+        self._defs = DefinitionSource()
+        self._mcap = McapRecorder(self._output, self._defs, compression=compression)
+        self._clock_ns = 0
+        self._sim_time = SimTimeReader(self._defs, period_ns)
+        self._subs: Dict[str, object] = {}
+        wanted: List[Tuple[str, str]] = [(topics.CLOCK, topics.topic_type(topics.CLOCK)),
+                                         (topics.SUMMARY, topics.topic_type(topics.SUMMARY))]
+        if n > 0:
+            wanted.extend(topics.all_topics(n))
+        wanted.extend(parse_topic_spec(s) for s in spec.value if s)
+        for name, type_name in wanted:
+            self.subscribe(name, type_name)
+        self._ready_pub = self.create_publisher(Header, topics.RECORDER_READY, qos.LATCHED)
+        self._ready_pub.publish(Header(frame_id=self.get_name()))
+        self._timer = self.create_timer(period, self._discover_topics) if self._discover else None
+
+    @property
+    def recorder(self) -> McapRecorder:
+        return self._mcap
+
+    def subscribe(self, topic: str, type_name: str, profile: Optional[QoSProfile] = None) -> None:
+        """Record ``topic`` (no-op if it is already recorded)."""
+        if topic in self._subs or topic == topics.RECORDER_READY:
+            return
+        type_name = normalize_type(type_name)
+        try:
+            cls = message_class(type_name)
+            offered = [qos.to_rosbag2_dict(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
+            if profile is None:
+                try:
+                    topics.topic_type(topic)
+                    profile = qos.qos_for_topic(topic)
+                except ValueError:
+                    profile = self._profile_for(topic)
+            self._mcap.add_channel(topic, type_name, offered or [qos.to_rosbag2_dict(profile)])
+        except Exception as exc:  # noqa: BLE001 - an unknown type must not stop the recording
+            self.get_logger().warning(f'not recording {topic} ({type_name}): {exc}')
+            self._subs[topic] = None
+            return
+        self._subs[topic] = self.create_subscription(
+            cls, topic, lambda data, t=topic: self._on_message(t, data), profile, raw=True)
+
+    def _profile_for(self, topic: str) -> QoSProfile:
+        """A subscription profile compatible with every publisher of an unknown topic."""
+        infos = self.get_publishers_info_by_topic(topic)
+        reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+        latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        return QoSProfile(depth=qos.LOCKSTEP_DEPTH,
+                          reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+    def _discover_topics(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if name not in self._subs and name not in _SKIP_TOPICS and types:
+                self.subscribe(name, types[0])
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if self._mcap.closed:
+            return
+        stamp = self._sim_time(topic, self._mcap.topic_type(topic), data)
+        if topic == topics.CLOCK and stamp is not None:
+            self._clock_ns = max(self._clock_ns, stamp)
+        self._mcap.write(topic, data, stamp if stamp is not None else self._clock_ns)
+        if topic == topics.SUMMARY:
+            from rclpy.serialization import deserialize_message
+            try:
+                self._mcap.attach_summary(deserialize_message(data, String).data)
+            except ValueError as exc:
+                self.get_logger().warning(f'ignoring a {topics.SUMMARY} that is not JSON: {exc}')
+
+    def close(self) -> None:
+        """Finish the MCAP file (idempotent)."""
+        self._mcap.close(self._clock_ns)
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: Optional[Sequence[str]] = None) -> None:
+    """Console script ``recorder``: record until SIGINT/SIGTERM, then finish the file."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RecorderNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -18,6 +18,7 @@ from typing import Optional
 import numpy as np
 from scipy.optimize import minimize
 
+from base_station.formation_objective import constraint_violations, pair_distances
 from base_station.params import FormationParams
 
 
@@ -205,47 +206,80 @@ def anneal(prob: _Problem, X0: np.ndarray, rng: np.random.Generator, moves: int,
     return X
 
 
-def polish(prob: _Problem, X0: np.ndarray, max_iter: int) -> np.ndarray:
+def polish(prob: _Problem, X0: np.ndarray, max_iter: int, tol: float = 1e-6) -> np.ndarray:
     r"""Local polish by SLSQP with analytic gradients, in lengths scaled by ``d_mc``.
 
     Maximises the corrected ``eqn: obj-coverage`` subject to, as smooth inequalities,
     ``d_ij^2 >= d_s^2`` for every pair, ``d_ij^2 <= d_mc^2`` for every edge,
-    ``||c_xy - X_target||^2 <= E^2`` and the box as bounds. SLSQP's cost grows with the
-    number of constraints times the variables squared, so only the pairs closer than
-    ``d_s + d_mc`` carry a collision constraint; if another pair ends closer than ``d_s``, it is
-    added and the polish repeated from there (active-set rounds).
+    ``||c_xy - X_target||^2 <= E^2`` and the box as bounds. If SLSQP stops short of feasibility
+    (its line search fails when the coverage gradient fights tight constraints), the point is
+    projected onto the constraints (minimum ``||X - X_k||^2``, a well-conditioned problem) and
+    the polish repeated from there; the result violates no constraint by more than ``tol`` [m]
+    whenever one of these stages reached feasibility.
     """
-    n, p = prob.n, prob.p
-    if n < 2:
+    if prob.n < 2:
         return np.clip(X0, prob.lo, prob.hi)
-    ii, jj = np.triu_indices(n, 1)
+    X = _active_set_slsqp(prob, X0, max_iter, project=False)
+    v = _max_violation(prob, X)
+    if v <= tol:
+        return X
+    Xp = _active_set_slsqp(prob, X, max_iter, project=True)
+    vp = _max_violation(prob, Xp)
+    if vp > tol:
+        return Xp if vp < v else X
+    Xq = _active_set_slsqp(prob, Xp, max_iter, project=False)
+    if _max_violation(prob, Xq) <= tol and _deficit(prob, Xq) <= _deficit(prob, Xp):
+        return Xq
+    return Xp
+
+
+def _max_violation(prob: _Problem, X: np.ndarray) -> float:
+    return max(constraint_violations(X, prob.adj, prob.target, prob.p).values())
+
+
+def _deficit(prob: _Problem, X: np.ndarray) -> float:
+    """Coverage deficit ``sum_{i<j} max(0, 2 d_sen - d_ij)^2`` [m^2] (to minimise)."""
+    return float(np.sum(np.maximum(0.0, prob.two_sen - pair_distances(X)) ** 2))
+
+
+def _active_set_slsqp(prob: _Problem, X0: np.ndarray, max_iter: int, project: bool) -> np.ndarray:
+    """SLSQP with collision constraints on the pairs closer than ``d_s + d_mc`` only.
+
+    SLSQP's cost grows with the number of constraints times the variables squared; pairs that end
+    closer than ``d_s`` without a constraint are added and the run repeated (active-set rounds).
+    """
+    p = prob.p
+    ii, jj = np.triu_indices(prob.n, 1)
     edge = prob.adj[ii, jj]
     X = np.clip(X0, prob.lo, prob.hi)
+    anchor = X.copy() if project else None
     d = np.linalg.norm(X[ii] - X[jj], axis=1)
     active = edge | (d < p.d_safe + p.d_comm)
     for _ in range(4):
-        X = _slsqp(prob, X, ii[active], jj[active], edge[active], max_iter)
+        X = _slsqp(prob, X, ii[active], jj[active], edge[active], max_iter, anchor)
         d = np.linalg.norm(X[ii] - X[jj], axis=1)
         missed = ~active & (d < p.d_safe + 1e-3 * p.d_comm)
         if not missed.any():
             break
-        active |= ~active & (d < p.d_safe + p.d_comm)
+        active |= d < p.d_safe + p.d_comm
     return X
 
 
 def _slsqp(prob: _Problem, X0: np.ndarray, ii: np.ndarray, jj: np.ndarray, edge: np.ndarray,
-           max_iter: int) -> np.ndarray:
+           max_iter: int, anchor: Optional[np.ndarray] = None) -> np.ndarray:
     """One SLSQP run with collision constraints on the pairs ``(ii, jj)`` (``edge`` marks edges).
 
-    Pairs not listed still count in the objective.
+    Minimises the coverage deficit over all pairs, or with ``anchor`` (n, 3) the squared distance
+    to it (projection onto the constraints).
     """
     n, p = prob.n, prob.p
     L = p.d_comm
     ai, aj = np.triu_indices(n, 1)
     ei, ej = ii[edge], jj[edge]
     two_sen = prob.two_sen / L
-    # A hair of margin so that SLSQP's own tolerance cannot leave a violation above 1e-6 m.
-    margin = 1e-7
+    # A hair of margin so that SLSQP's own tolerance cannot leave a violation above 1e-6 m (none
+    # when d_s = d_mc: edges must then sit exactly at that length).
+    margin = min(1e-7, 0.25 * (p.d_comm - p.d_safe) / L)
     ds2 = (p.d_safe / L + margin) ** 2
     dc2 = (1.0 - margin) ** 2
     e2 = (max(p.team_target_distance / L - margin, 0.0)) ** 2
@@ -254,7 +288,11 @@ def _slsqp(prob: _Problem, X0: np.ndarray, ii: np.ndarray, jj: np.ndarray, edge:
     rows_p = np.arange(m_pairs)
     rows_e = np.arange(m_edges)
 
+    a = None if anchor is None else anchor.ravel() / L
+
     def fun(y):
+        if a is not None:
+            return 0.5 * np.sum((y - a) ** 2), y - a
         Y = y.reshape(n, 3)
         diff = Y[ai] - Y[aj]
         d = np.sqrt((diff ** 2).sum(axis=1))

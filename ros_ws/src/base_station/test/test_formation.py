@@ -221,6 +221,15 @@ def test_star_beyond_cap_bound_is_reported_infeasible():
     assert 'neighbours' in result.message and 'infeasible' in result.message
 
 
+def test_star_at_kissing_number_is_feasible():
+    # 12 leaves can touch (icosahedron, edge 1.05 d_s): feasible although every edge must sit at
+    # exactly d_s = d_mc.
+    p = dataclasses.replace(PARAMS, d_comm=10.0)
+    adj = star_graph(12)
+    result = synthesize_formation(adj, TARGET, p, np.random.default_rng(0))
+    check_feasible(result, adj, TARGET, p)
+
+
 def test_star_beyond_kissing_number_is_not_feasible():
     # 13 unit spheres cannot touch one unit sphere (kissing number 12): no proof is built in, the
     # search must still say it found nothing feasible.

@@ -53,7 +53,8 @@ def write_synthetic_run(path, seed=0, with_summary=True):
     adj1 = line_adjacency(n)
     adj1[0, 3] = adj1[3, 0] = True
     config1 = Configuration(1, RECONFIG_STEP + 1, adj1, metropolis(adj1))
-    positions = np.array([[-30.0 + 20 * i, 0.0, 40.0] for i in range(n)])
+    start = np.array([[-30.0 + 20 * i, 8.0 * (i % 2), 40.0] for i in range(n)])
+    goal = start + np.array([[5.0, -10.0, 0.0], [0.0, 6.0, 0.0], [0.0, -6.0, 0.0], [-5.0, -10.0, 0.0]])
     states = np.array([[-20.0, -20.0, 1.0, 0.5], [10.0, 15.0, -0.5, 0.2], [30.0, -10.0, 0.0, 1.0]])
     per_step = []
     with McapRecorder(path) as rec:
@@ -62,8 +63,11 @@ def write_synthetic_run(path, seed=0, with_summary=True):
             written.setdefault(topic, []).append(msg)
 
         put(topics.CONFIGURATION, cv.configuration_to_msg(config0), 0)
-        put(topics.WAYPOINTS, cv.waypoints_to_msg(Waypoints(0, positions), 0), 0)
+        put(topics.WAYPOINTS, cv.waypoints_to_msg(Waypoints(0, start), 0), 0)
         for k in range(N_STEPS):
+            # The robots fly to the new formation over three steps after the reconfiguration.
+            frac = min(max(k - RECONFIG_STEP, 0) / 3.0, 1.0)
+            positions = start + frac * (goal - start)
             put(topics.CLOCK, cv.clock_msg(k), k)
             states = states.copy()
             states[:, :2] += states[:, 2:]
@@ -92,7 +96,7 @@ def write_synthetic_run(path, seed=0, with_summary=True):
             put(topics.DIAGNOSTICS, cv.sensor_quality_to_msg(qualities, degraded=degraded), k)
             if k == RECONFIG_STEP:
                 put(topics.CONFIGURATION, cv.configuration_to_msg(config1), k)
-                put(topics.WAYPOINTS, cv.waypoints_to_msg(Waypoints(1, positions + 1.0), k), k)
+                put(topics.WAYPOINTS, cv.waypoints_to_msg(Waypoints(1, goal), k), k)
                 put(topics.DECISION, cv.decision_to_msg({'step': k, 'epoch': 1, 'degraded': [2],
                                                          'edges_added': [[0, 3]], 'strategy': 'rcgmc'}), k)
             put(topics.BASE_STATION_DONE, cv.done_to_msg(topics.BASE_STATION_NAME, k), k)
@@ -100,7 +104,7 @@ def write_synthetic_run(path, seed=0, with_summary=True):
                                                             degraded), k)
             per_step.append({'step': k, 'ospa': [0.5 + 0.1 * i for i in range(n)],
                              'cardinality': [e.cardinality for e in estimates],
-                             'true_cardinality': m_live})
+                             'truth_count': m_live, 'truth_total': m_live})
         summary = {'n_robots': n, 'steps': N_STEPS, 'mean_ospa': 0.65, 'per_step': per_step}
         if with_summary:
             rec.attach_summary(summary)
@@ -114,3 +118,9 @@ def synthetic_run(tmp_path):
     """Path of a synthetic MCAP and what it holds."""
     path = tmp_path / 'run.mcap'
     return path, write_synthetic_run(path)
+
+
+@pytest.fixture
+def write_run():
+    """The synthetic-run writer itself, for variants (seed, with_summary)."""
+    return write_synthetic_run

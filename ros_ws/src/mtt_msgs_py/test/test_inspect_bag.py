@@ -1,0 +1,99 @@
+"""scripts/inspect_bag.py on synthetic recordings, run as a user would and as a module."""
+
+import importlib.util
+import itertools
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mtt_msgs_py import topics
+
+SCRIPT = Path(__file__).resolve().parents[4] / 'scripts' / 'inspect_bag.py'
+PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location('inspect_bag', SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules['inspect_bag'] = mod  # dataclasses resolve their module
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_prints_topics_summary_decisions_and_writes_plots(synthetic_run, tmp_path):
+    path, written = synthetic_run
+    res = _run(path, '--plots', tmp_path / 'plots')
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    rows = {ln.split()[0]: ln.split() for ln in lines if ln.startswith('/')}
+    for topic, msgs in written.items():
+        if topic == 'summary':
+            continue
+        assert rows[topic][1] == topics.topic_type(topic)
+        assert int(rows[topic][2]) == len(msgs)
+    # 12 ticks over 11 s of sim time; two T-GC rounds per step: 23 packets over 11 s.
+    assert float(rows[topics.CLOCK][3]) == pytest.approx(1.0)
+    assert float(rows[topics.tgc_topic(0)][3]) == pytest.approx(23 / 11, abs=1e-3)
+    assert rows[topics.DECISION][3] == '-'
+    assert 'mean_ospa: 0.65' in res.stdout
+    assert 'decision log (1 entries)' in res.stdout and '"edges_added": [[0, 3]]' in res.stdout
+    pngs = sorted(p.name for p in (tmp_path / 'plots').iterdir())
+    assert pngs == ['metrics.png', 'reconfig_1_graph.png', 'reconfig_1_overhead.png']
+    for p in (tmp_path / 'plots').iterdir():
+        assert p.read_bytes()[:8] == PNG_MAGIC and p.stat().st_size > 10_000
+
+
+def _brute_ospa(X, Y, c=5.0):
+    """OSPA (p = 1) by enumerating every assignment: the independent oracle."""
+    if len(X) > len(Y):
+        X, Y = Y, X
+    m, n = len(X), len(Y)
+    if n == 0:
+        return 0.0
+    best = min(sum(min(c, float(np.linalg.norm(X[i] - Y[perm[i]]))) for i in range(m))
+               for perm in itertools.permutations(range(n), m))
+    return (best + c * (n - m)) / n
+
+
+def test_metrics_recomputed_without_summary(tmp_path, write_run):
+    path = tmp_path / 'nosummary.mcap'
+    write_run(path, seed=3, with_summary=False)
+    mod = _module()
+    run = mod.load(path)
+    assert run.summary is None and run.n == 4 and run.dropped == 0
+    steps, ospa, card, true, source = mod._metrics(run)
+    assert source.startswith('recomputed')
+    assert list(steps) == list(range(12))
+    for k, s in enumerate(steps):
+        for i in range(4):
+            assert ospa[k, i] == pytest.approx(_brute_ospa(run.truth[s].positions, run.estimates[s][i].positions))
+    assert list(true) == [2, 2, 2] + [3] * 9
+    assert card[5, 2] == pytest.approx(3.2)
+    assert sorted(run.configurations) == [0, 1] and run.degraded[6] == {2}
+    out = mod.write_plots(run, tmp_path / 'p')
+    assert {p.name for p in out} == {'metrics.png', 'reconfig_1_graph.png', 'reconfig_1_overhead.png'}
+
+
+@pytest.mark.parametrize('kind', ['missing', 'directory', 'not_mcap', 'truncated', 'empty'])
+def test_bad_input_exit_code_2_without_traceback(tmp_path, kind, synthetic_run):
+    path = tmp_path / 'bad.mcap'
+    if kind == 'directory':
+        path.mkdir()
+    elif kind == 'not_mcap':
+        path.write_text('hello, not a bag\n')
+    elif kind == 'truncated':
+        path.write_bytes(synthetic_run[0].read_bytes()[:3000])
+    elif kind == 'empty':
+        path.write_bytes(b'')
+    res = _run(path)
+    assert res.returncode == 2
+    assert 'Traceback' not in res.stderr and res.stderr.startswith('error: ')
+    assert str(path) in res.stderr

@@ -90,12 +90,18 @@ def test_merge_moment_matches_and_respects_squared_threshold():
     assert np.isclose(out.total_weight, mix.total_weight)
 
 
-def test_prune_and_cap_keep_the_heaviest():
+def test_prune_and_cap_keep_the_heaviest_and_the_mass():
     rng = np.random.default_rng(3)
     w = rng.random(10)
     mix = GaussianMixture(w, rng.normal(size=(10, 4)) * 10, np.repeat(np.eye(4)[None], 10, 0))
-    capped = cap(prune(mix, 0.2), 3)
-    np.testing.assert_allclose(capped.weights, np.sort(w[w > 0.2])[::-1][:3])
+    pruned = prune(mix, 0.2)
+    np.testing.assert_array_equal(pruned.weights, w[w > 0.2])
+    capped = cap(pruned, 3)
+    heaviest = np.argsort(-pruned.weights)[:3]
+    np.testing.assert_array_equal(capped.means, pruned.means[heaviest])
+    # the kept components carry the whole mass, in proportion to their weights
+    np.testing.assert_allclose(capped.weights, pruned.weights[heaviest] * pruned.total_weight
+                               / pruned.weights[heaviest].sum(), rtol=1e-12)
 
 
 def test_extract_states_repeats_heavy_components():

@@ -206,11 +206,24 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
 
 
 def cap(mixture: GaussianMixture, max_components: int) -> GaussianMixture:
-    """Keep the ``max_components`` heaviest components (ties broken by index), heaviest first."""
+    """Keep the ``max_components`` heaviest components (ties by index), heaviest first.
+
+    The kept weights are scaled so the total weight -- the expected number of targets -- is
+    unchanged: the cap is a computational budget, not evidence against targets. Plain truncation
+    (Vo & Ma) loses the mass of the dropped components, and with many targets (each spread over
+    a few components under the small merge threshold) that biased the cardinality low: at 50
+    targets in view it cost 15% of the estimated count and 0.25 m of OSPA in
+    ``scripts/bench_filter.py``. Stone Soup's reducer also keeps the mass (it spreads it
+    uniformly).
+    """
     if len(mixture) <= max_components:
         return mixture
     order = np.lexsort((np.arange(len(mixture)), -mixture.weights))
-    return mixture.take(order[:max_components])
+    kept = mixture.take(order[:max_components])
+    tot = kept.total_weight
+    if tot <= 0.0:
+        return kept
+    return GaussianMixture.unchecked(kept.weights * (mixture.total_weight / tot), kept.means, kept.covs)
 
 
 def reduce_mixture(mixture: GaussianMixture, params: FilterParams) -> GaussianMixture:

@@ -11,8 +11,8 @@ publishes its done marker for ``k``, which carries the configuration epoch in fo
 
 from __future__ import annotations
 
-import json
 import sys
+import time
 
 import numpy as np
 import rclpy
@@ -54,7 +54,7 @@ class BaseStationNode(Node):
         self.qualities: dict = {}   # step -> {robot: SensorQuality}
         self.poses: dict = {}       # step -> (n, 3)
         self.last_step = -1
-        self.ready_sent = False
+        self.next_ready = 0.0
 
         self.pub_config = self.create_publisher(Float64MultiArray, topics.CONFIGURATION, qos.LATCHED)
         self.pub_waypoints = self.create_publisher(PoseArray, topics.WAYPOINTS, qos.LATCHED)
@@ -126,11 +126,12 @@ class BaseStationNode(Node):
                 del table[key]
 
     def on_timer(self) -> None:
-        if self.ready_sent:
+        # re-announced until the first step is seen: a latched sample can be missed by a late reader
+        if self.last_step >= 0 or self.estimates or time.monotonic() < self.next_ready:
             return
         if all(s.get_publisher_count() >= 1 for s in self.subs):
             self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
-            self.ready_sent = True
+            self.next_ready = time.monotonic() + 0.5
 
 
 def main(args=None) -> int:

@@ -65,6 +65,9 @@ class WorldNode(Node):
         burn_in = declare(self, 'burn_in', -1, 'burn-in steps of the summary (-1 = automatic)')
         self.burn_in = None if burn_in < 0 else int(burn_in)
         self.markers = declare(self, 'markers', True, 'publish visualisation markers')
+        self.progress_path = declare(self, 'progress_path', '', "write the number of finished steps here ('' = do not)")
+        self.settle_s = declare(self, 'settle_s', 0.3, 'pause after the ready barrier before step 0 [s]',
+                                floating_point_range=(0.0, 60.0))
         self.scenario = load_scenario(scenario_file or None, preset=preset)
         self.core = World(self.scenario, self.n, self.seed)
         self.period_ns = int(round(self.scenario.world.dt * 1e9))
@@ -85,6 +88,10 @@ class WorldNode(Node):
         self.degradations: list = []
         self.decisions: list = []
         self.t_start = 0.0
+        self.created = time.monotonic()
+        self.barrier_at: Optional[float] = None
+        self.config_latest = None
+        self.summary: Optional[dict] = None
 
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
         self.pub_truth = self.create_publisher(Float64MultiArray, topics.TRUTH, qos.LOCKSTEP)
@@ -212,12 +219,15 @@ class WorldNode(Node):
         if self.markers:
             self.pub_markers.publish(build_markers(ws.step, ws.positions, self.scenario.sensor.fov_radius,
                                                    truth=ws.truth, estimates=estimates,
-                                                   configuration=getattr(self, 'config_latest', None),
+                                                   configuration=self.config_latest,
                                                    degraded=ws.degraded, period_ns=self.period_ns))
         if self.base_done is not None and self.base_done != self.epoch and self.base_done in self.waypoints:
             self.core.set_waypoints(self.waypoints[self.base_done])
             self.epoch = self.base_done
         self.current = None
+        if self.progress_path:
+            with open(self.progress_path, 'w', encoding='utf-8') as fh:
+                fh.write(str(len(self.evaluations)))
         if len(self.evaluations) >= self.steps:
             self._finish()
         elif self.mode == 'lockstep':
@@ -227,7 +237,7 @@ class WorldNode(Node):
         wall = time.perf_counter() - self.t_start
         summary = build_summary(self.scenario, self.n, self.steps, self.seed, self.fusion, self.strategy,
                                 self.evaluations, self.degradations, self.decisions, wall, self.burn_in,
-                                runner=f'ros-{self.layout}')
+                                runner=f'ros-{self.layout}', final_configuration=self.config_latest)
         text = json.dumps(summary, default=float)
         if self.summary_path:
             with open(self.summary_path, 'w', encoding='utf-8') as fh:
@@ -241,7 +251,9 @@ class WorldNode(Node):
         if self.finished:
             return
         if not self.started:
-            if self.barrier_passed():
+            if self.barrier_at is None and self.barrier_passed():
+                self.barrier_at = time.monotonic()
+            if self.barrier_at is not None and time.monotonic() - self.barrier_at >= self.settle_s:
                 self.started = True
                 self.t_start = time.perf_counter()
                 self.get_logger().info(f'ready barrier passed ({len(self.ready)} nodes); starting {self.steps} steps')

@@ -64,7 +64,7 @@ class TrackerNode(Node):
         self.inbox: dict = {}  # (step, round) -> {sender: TGCPacket}
         self.waiting_scan = None  # a scan that names an epoch not received yet
         self.last_step = -1
-        self.ready_sent = False
+        self.next_ready = 0.0
 
         self.pub_tgc = self.create_publisher(Float64MultiArray, topics.tgc_topic(self.robot), qos.qos_for_topic(topics.TGC))
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)
@@ -203,9 +203,10 @@ class TrackerNode(Node):
         return self.pub_tgc.get_subscription_count() >= len(neighbours)
 
     def on_timer(self) -> None:
-        if not self.ready_sent and self.is_connected():
+        # re-announced until the first scan: a latched sample can be missed by a late reader
+        if self.last_step < 0 and self.step is None and time.monotonic() >= self.next_ready and self.is_connected():
             self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
-            self.ready_sent = True
+            self.next_ready = time.monotonic() + 0.5
         if self.step is not None and time.monotonic() > self.deadline:
             self._try_fuse(timed_out=True)
 

@@ -1,0 +1,306 @@
+"""Start a whole ROS 2 team: world, base station, n trackers and the MCAP recorder.
+
+Two layouts, same nodes, same parameters file:
+
+* ``process-per-node`` (default): every node in its own Python process (children inherit the
+  environment, are stopped with SIGINT so Fast DDS releases its shared memory, and a failing
+  child stops the whole run with its log tail);
+* ``in-process``: every node in this process, on one EventsExecutor driven by ``spin_once``.
+
+Every run gets localhost-only discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` plus the
+loopback-only Fast DDS profile shipped in mtt_msgs_py), its own ``ROS_DOMAIN_ID`` unless the
+user set one, and ``ROS_LOG_DIR`` inside the run folder. Used by ``scripts/start_team.py`` and
+by the integration tests.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+import yaml
+
+from mtt_msgs_py import topics
+from mtt_msgs_py.params_ros import dataclass_to_parameters
+from sim_world.config import Scenario
+from sim_world.robots import initial_positions
+
+LAYOUTS = ('process-per-node', 'in-process')
+
+
+class TeamError(RuntimeError):
+    """A node failed to start or died; the message names it and quotes its log."""
+
+
+@dataclass
+class TeamRun:
+    """Everything that defines one ROS run of the team."""
+
+    scenario: Scenario
+    robots: int
+    steps: int
+    seed: int = 0
+    fusion: str = 'gmf'
+    strategy: str = 'none'
+    layout: str = 'process-per-node'
+    out_dir: Path = Path('out/run')
+    record: Optional[Path] = None
+    rate_hz: Optional[float] = None
+    domain_id: Optional[int] = None
+    step_timeout_s: float = 60.0
+    start_timeout_s: float = 60.0
+    burn_in: Optional[int] = None
+    summary_path: Optional[Path] = None
+    extra_env: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise ValueError(f'layout: expected one of {LAYOUTS}, got {self.layout!r}')
+        self.out_dir = Path(self.out_dir)
+
+
+def profile_path() -> str:
+    """Path of the loopback-only Fast DDS profile (installed next to mtt_msgs_py)."""
+    import mtt_msgs_py
+    return str(Path(mtt_msgs_py.__file__).resolve().parent / 'fastdds_localhost.xml')
+
+
+def pick_domain_id() -> int:
+    """A ROS domain id for a new run: ``ROS_DOMAIN_ID`` if the user set one, else random 1..101."""
+    env = os.environ.get('ROS_DOMAIN_ID')
+    if env not in (None, ''):
+        return int(env)
+    return random.SystemRandom().randint(1, 101)
+
+
+def run_environment(run: TeamRun, domain_id: int) -> dict:
+    """The environment every process of the run uses (children inherit it)."""
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_LOG_DIR'] = str((run.out_dir / 'log').resolve())
+    env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', profile_path())
+    env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    env['PYTHONUNBUFFERED'] = '1'
+    env.update(run.extra_env)
+    return env
+
+
+def write_files(run: TeamRun) -> Path:
+    """Write the run's scenario YAML and the parameters file keyed by node name; return the latter."""
+    run.out_dir.mkdir(parents=True, exist_ok=True)
+    (run.out_dir / 'log').mkdir(exist_ok=True)
+    scenario_file = (run.out_dir / 'scenario.yaml').resolve()
+    with open(scenario_file, 'w', encoding='utf-8') as fh:
+        yaml.safe_dump(run.scenario.to_dict(), fh, sort_keys=False)
+    sc = run.scenario
+    init = initial_positions(run.robots, sc)
+    world = {
+        'scenario_file': str(scenario_file), 'n_robots': run.robots, 'seed': run.seed, 'steps': run.steps,
+        'fusion': run.fusion, 'strategy': run.strategy, 'layout': run.layout,
+        'mode': 'rate' if run.rate_hz else 'lockstep', 'rate_hz': float(run.rate_hz or 2.0),
+        'step_timeout_s': float(run.step_timeout_s), 'expect_recorder': run.record is not None,
+        'summary_path': str(run.summary_path.resolve()) if run.summary_path else '',
+        'burn_in': -1 if run.burn_in is None else int(run.burn_in),
+        'progress_path': str((run.out_dir / 'progress').resolve()),
+    }
+    tracker = {'n_robots': run.robots, 'fusion': run.fusion,
+               'filter': dataclass_to_parameters(sc.filter)}
+    base = {'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
+            'initial_positions': [float(v) for v in np.asarray(init, dtype=float).reshape(-1)],
+            'reconfig': dataclass_to_parameters(sc.reconfig),
+            'formation': dataclass_to_parameters(sc.formation)}
+    params = {
+        '/world': {'ros__parameters': world},
+        '/base_station': {'ros__parameters': base},
+        '/**/tracker': {'ros__parameters': tracker},
+    }
+    if run.record is not None:
+        params['/recorder'] = {'ros__parameters': {
+            'output': str(Path(run.record).resolve()), 'team_size': run.robots,
+            'step_period_ns': int(round(sc.world.dt * 1e9))}}
+    path = (run.out_dir / 'params.yaml').resolve()
+    with open(path, 'w', encoding='utf-8') as fh:
+        yaml.safe_dump(params, fh, sort_keys=False)
+    return path
+
+
+def _read_progress(path: Path) -> int:
+    try:
+        return int(path.read_text().strip() or 0)
+    except (OSError, ValueError):
+        return 0
+
+
+# -- in-process layout ------------------------------------------------------------------------
+
+def run_in_process(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
+                   timeout_s: Optional[float] = None) -> dict:
+    """Run every node in this process on one executor; return the summary dict."""
+    import rclpy
+    from rclpy.context import Context
+
+    from base_station.station_ros import BaseStationNode
+    from mtt_msgs_py.node_utils import make_executor
+    from sim_world.world_ros import WorldNode
+    from tracker_node.tracker_ros import TrackerNode
+
+    domain = run.domain_id if run.domain_id is not None else pick_domain_id()
+    params = write_files(run)
+    env = run_environment(run, domain)
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain, args=['--ros-args', '--params-file', str(params)])
+    nodes, executor = [], None
+    try:
+        if run.record is not None:
+            from sim_world.recorder_barrier import TeamRecorderNode
+            nodes.append(TeamRecorderNode(context=context))
+        nodes.append(BaseStationNode(context=context))
+        nodes.extend(TrackerNode(context=context, namespace=f'/{topics.robot_ns(i)}') for i in range(run.robots))
+        world = WorldNode(context=context)
+        nodes.append(world)
+        executor = make_executor(context=context)
+        for node in nodes:
+            executor.add_node(node)
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        shown = -1
+        while not world.finished:
+            if deadline is not None and time.monotonic() > deadline:
+                raise TeamError(f'run did not finish within {timeout_s} s '
+                                f'(step {len(world.evaluations)} of {run.steps})')
+            if not world.started and time.monotonic() - world.created > run.start_timeout_s:
+                missing = sorted(world.expected_ready() - world.ready)
+                raise TeamError(f'ready barrier not passed within {run.start_timeout_s} s; waiting for {missing}')
+            executor.spin_once(timeout_sec=0.05)
+            if progress is not None and len(world.evaluations) != shown:
+                shown = len(world.evaluations)
+                progress(shown, run.steps)
+        linger = time.monotonic() + 0.5
+        while time.monotonic() < linger:
+            executor.spin_once(timeout_sec=0.05)
+        return world.summary
+    finally:
+        for node in reversed(nodes):
+            if executor is not None:
+                executor.remove_node(node)
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.shutdown(context=context)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+# -- process-per-node layout ------------------------------------------------------------------
+
+@dataclass
+class _Child:
+    name: str
+    proc: subprocess.Popen
+    log: Path
+
+
+def _spawn(name: str, module: str, params: Path, env: dict, log_dir: Path, extra: tuple = ()) -> _Child:
+    log = log_dir / f'{name.strip("/").replace("/", "_")}.log'
+    fh = open(log, 'w', encoding='utf-8')
+    cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params), *extra]
+    proc = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    fh.close()
+    return _Child(name, proc, log)
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    try:
+        return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
+    except OSError:
+        return '(no log)'
+
+
+def stop_children(children: list, grace_s: float = 10.0) -> None:
+    """SIGINT every live child, wait ``grace_s``, then SIGTERM, then SIGKILL the stragglers."""
+    for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        live = [c for c in children if c.proc.poll() is None]
+        if not live:
+            return
+        for c in live:
+            try:
+                c.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        end = time.monotonic() + wait
+        while time.monotonic() < end and any(c.proc.poll() is None for c in live):
+            time.sleep(0.05)
+
+
+def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
+                         timeout_s: Optional[float] = None) -> dict:
+    """Run every node in its own process; return the summary dict (raises TeamError on failure)."""
+    domain = run.domain_id if run.domain_id is not None else pick_domain_id()
+    params = write_files(run)
+    env = run_environment(run, domain)
+    log_dir = run.out_dir / 'log'
+    progress_file = run.out_dir / 'progress'
+    progress_file.write_text('0')
+    summary_file = run.summary_path or (run.out_dir / 'summary.json')
+    if run.summary_path is None:
+        # the world writes its summary where the params file says; make sure that is a file we read
+        data = yaml.safe_load(params.read_text())
+        data['/world']['ros__parameters']['summary_path'] = str(Path(summary_file).resolve())
+        params.write_text(yaml.safe_dump(data, sort_keys=False))
+    children: list = []
+    try:
+        if run.record is not None:
+            children.append(_spawn('recorder', 'sim_world.recorder_barrier', params, env, log_dir))
+        children.append(_spawn('base_station', 'base_station.station_ros', params, env, log_dir))
+        for i in range(run.robots):
+            children.append(_spawn(f'robot_{i}/tracker', 'tracker_node.tracker_ros', params, env, log_dir,
+                                   ('-r', f'__ns:=/{topics.robot_ns(i)}')))
+        world = _spawn('world', 'sim_world.world_ros', params, env, log_dir)
+        children.append(world)
+        start = time.monotonic()
+        shown = -1
+        while world.proc.poll() is None:
+            for c in children:
+                code = c.proc.poll()
+                if c is not world and code is not None:
+                    raise TeamError(f'node {c.name} exited with code {code} during the run; '
+                                    f'its log ({c.log}) ends with:\n{_tail(c.log)}')
+            if timeout_s is not None and time.monotonic() - start > timeout_s:
+                raise TeamError(f'run did not finish within {timeout_s} s')
+            done = _read_progress(progress_file)
+            if progress is not None and done != shown:
+                shown = done
+                progress(done, run.steps)
+            time.sleep(0.05)
+        if world.proc.returncode != 0:
+            raise TeamError(f'the world exited with code {world.proc.returncode}; its log ({world.log}) '
+                            f'ends with:\n{_tail(world.log)}')
+        if progress is not None:
+            progress(run.steps, run.steps)
+        stop_children(children)
+        with open(summary_file, encoding='utf-8') as fh:
+            return json.load(fh)
+    finally:
+        stop_children(children)
+
+
+def run_team(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
+             timeout_s: Optional[float] = None) -> dict:
+    """Run the team in ``run.layout`` and return the summary."""
+    if run.layout == 'in-process':
+        return run_in_process(run, progress, timeout_s)
+    return run_process_per_node(run, progress, timeout_s)

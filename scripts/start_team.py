@@ -1,0 +1,84 @@
+#!/usr/bin/env python3
+"""Start the ROS 2 team: world, base station, n trackers and the MCAP recorder; run K steps.
+
+Example::
+
+    python scripts/start_team.py --robots 5 --steps 40 --fault-every 15 --strategy tc \
+        --fusion gmf --record out/run.mcap --summary out/summary.json
+
+Same flags and summary JSON as scripts/simulate.py, plus --record, --in-process and --rate.
+Every run uses localhost-only discovery and its own ROS domain (unless ROS_DOMAIN_ID is set).
+Exits 0 after a clean shutdown; a node that fails gives its log tail and a non-zero exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from sim_world.cli import ProgressBar, add_run_arguments, scenario_from_args, write_summary
+from sim_world.evaluation import format_summary
+from sim_world.team_ros import TeamError, TeamRun, run_team
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}') from None
+    if not value > 0 or value != value or value == float('inf'):
+        raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}')
+    return value
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_run_arguments(parser)
+    parser.add_argument('--record', metavar='PATH.mcap', default=None, help='record every topic to this MCAP file')
+    parser.add_argument('--in-process', action='store_true',
+                        help='all nodes in one process on one executor (default: one process per node)')
+    parser.add_argument('--rate', type=_positive_float, default=None, metavar='HZ',
+                        help='fixed-rate real time at HZ steps/s instead of lockstep')
+    parser.add_argument('--out', metavar='DIR', default=None,
+                        help='run folder for logs and parameter files (default out/team-<time>)')
+    parser.add_argument('--step-timeout', type=_positive_float, default=60.0,
+                        help='lockstep: longest wait for the team at one step [s] (default 60)')
+    parser.add_argument('--progress', dest='show_progress', action='store_true', default=None,
+                        help='show the progress bar even when stderr is not a terminal')
+    parser.add_argument('--quiet', action='store_true', help='do not print the summary')
+    args = parser.parse_args(argv)
+    if args.record is not None and not args.record.endswith('.mcap'):
+        parser.error(f'--record: expected a path ending in .mcap, got {args.record!r}')
+    scenario = scenario_from_args(parser, args)
+    out_dir = Path(args.out or f'out/team-{time.strftime("%Y%m%d-%H%M%S")}')
+    run = TeamRun(scenario=scenario, robots=args.robots, steps=args.steps, seed=args.seed, fusion=args.fusion,
+                  strategy=args.strategy, layout='in-process' if args.in_process else 'process-per-node',
+                  out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
+                  step_timeout_s=args.step_timeout, burn_in=args.burn_in,
+                  summary_path=Path(args.summary) if args.summary else None)
+    if run.record is not None:
+        run.record.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        summary = run_team(run, progress=ProgressBar(args.steps, enabled=args.show_progress))
+    except TeamError as exc:
+        print(f'start_team: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print('start_team: interrupted; every node was stopped', file=sys.stderr)
+        return 130
+    write_summary(summary, args.summary)
+    if not args.quiet:
+        print(format_summary(summary))
+        if args.record:
+            print(f'  recording: {args.record}  (inspect: python scripts/inspect_bag.py {args.record})')
+        if args.summary:
+            print(f'  summary written to {args.summary}')
+        print(f'  logs and parameters: {out_dir}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

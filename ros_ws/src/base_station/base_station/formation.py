@@ -13,6 +13,16 @@ Method: a greedy BFS embedding at distance ``d_mc`` (or the current positions as
 seeded simulated annealing with single-robot moves and incremental energy updates, then an
 SLSQP polish with analytic gradients. Necessary conditions are checked first, so that some
 infeasible requests are reported with a proof instead of only "not found".
+
+Choices where the paper is loose:
+
+* ``eqn: teamdist2target``: the prose asks every robot to stay within ``E`` of the target, the
+  equation bounds the team's mean position; the equation is followed, on the ground plane
+  (x, y), because the target centroid is a ground position and robots fly at altitude.
+* A formation counts as feasible when no constraint is violated by more than
+  ``FEASIBILITY_TOL`` [m]; the polish keeps a ``1e-7 d_mc`` margin so that it lands inside.
+* With ``initial``, coverage stays the objective; moving less only breaks near-ties (see
+  ``FormationParams.warm_start_tolerance``).
 """
 
 from __future__ import annotations
@@ -24,7 +34,7 @@ from typing import List, Optional
 import numpy as np
 
 from base_station.formation_objective import constraint_violations, coverage_objective
-from base_station.formation_search import _Problem, anneal, constructive_layout, polish
+from base_station.formation_search import FormationProblem, anneal, constructive_layout, polish
 from base_station.params import FormationParams
 
 #: A formation is feasible when its largest constraint violation is at most this [m].
@@ -196,7 +206,7 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
     t0 = time.perf_counter()
     adj, tgt, X0 = _validate(adjacency, target_centroid, initial)
     n = adj.shape[0]
-    prob = _Problem(adj, tgt, params)
+    prob = FormationProblem(adj, tgt, params)
     reasons = infeasibility_reasons(adj, tgt, params)
     moves = min(int(params.anneal_iterations), int(params.anneal_moves_per_robot) * n)
     attempts = 1 if reasons else 1 + int(params.restarts)
@@ -208,7 +218,7 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
         start = X0 if warm else constructive_layout(prob, rng)
         X = anneal(prob, start, rng, moves, *_schedule(params, warm), int(params.anneal_candidates),
                    anchor=X0 if warm else None, anchor_weight=WARM_ANCHOR_WEIGHT)
-        X = polish(prob, X, params.polish_max_iter)
+        X = polish(prob, X, params.polish_max_iter, FEASIBILITY_TOL)
         viol = max(constraint_violations(X, adj, tgt, params).values())
         runs.append((X, viol, coverage_objective(X, params.d_sen), warm))
         if any(r[1] <= FEASIBILITY_TOL for r in runs) and (X0 is None or attempt >= 1):

@@ -22,8 +22,11 @@ from base_station.formation_objective import constraint_violations, pair_distanc
 from base_station.params import FormationParams
 
 
-class _Problem:
-    """Immutable problem data shared by the search stages."""
+class FormationProblem:
+    """Problem data shared by the search stages (validated by the caller, not modified).
+
+    ``adjacency`` (n, n) bool, ``target`` (2,) [m], ``params`` the distances, box and weights.
+    """
 
     def __init__(self, adjacency: np.ndarray, target: np.ndarray, params: FormationParams) -> None:
         self.adj = adjacency
@@ -39,10 +42,14 @@ class _Problem:
         self.weight = params.anneal_penalty_weight
 
 
-def _row_energy(prob: _Problem, i: int, cand: np.ndarray, others: np.ndarray, mask: np.ndarray,
-                centroid_xy: Optional[np.ndarray], x_old: Optional[np.ndarray],
-                anchor: Optional[np.ndarray] = None, anchor_weight: float = 0.0) -> np.ndarray:
+def move_energies(prob: FormationProblem, i: int, cand: np.ndarray, others: np.ndarray, mask: np.ndarray,
+                  centroid_xy: Optional[np.ndarray], x_old: Optional[np.ndarray],
+                  anchor: Optional[np.ndarray] = None, anchor_weight: float = 0.0) -> np.ndarray:
     """Energy terms that depend on robot ``i``, for each candidate position ``cand`` (K, 3).
+
+    The differences between entries are the changes of the annealing energy ``U`` when robot
+    ``i`` moves between the candidates (O(K n) work, the incremental update of a single-robot
+    move).
 
     ``others`` (n, 3) are the current positions, ``mask`` (n,) selects the robots counted (placed
     and not ``i``), ``centroid_xy`` is the current team centroid on the ground and ``x_old`` the
@@ -67,7 +74,7 @@ def _row_energy(prob: _Problem, i: int, cand: np.ndarray, others: np.ndarray, ma
     return energy
 
 
-def _fit_translation(prob: _Problem, X: np.ndarray) -> np.ndarray:
+def _fit_translation(prob: FormationProblem, X: np.ndarray) -> np.ndarray:
     """Translate ``X`` so its ground centroid sits on the target and it lies in the box if it fits."""
     shift = np.empty(3)
     shift[:2] = prob.target - X[:, :2].mean(axis=0)
@@ -79,7 +86,7 @@ def _fit_translation(prob: _Problem, X: np.ndarray) -> np.ndarray:
     return X + shift
 
 
-def constructive_layout(prob: _Problem, rng: np.random.Generator, n_candidates: int = 48) -> np.ndarray:
+def constructive_layout(prob: FormationProblem, rng: np.random.Generator, n_candidates: int = 48) -> np.ndarray:
     """Greedy BFS embedding of the graph: each robot at ``d_mc`` from its BFS parent.
 
     The root of each connected component is its centre (smallest eccentricity); every later
@@ -113,14 +120,14 @@ def constructive_layout(prob: _Problem, rng: np.random.Generator, n_candidates: 
             if nb.size > 1:  # a non-tree edge: also try points between the placed neighbours
                 mid = X[nb].mean(axis=0)
                 cand = np.vstack([cand, mid + 0.5 * p.d_comm * u[: n_candidates // 2]])
-            e = _row_energy(prob, v, cand, X, placed, None, None)
+            e = move_energies(prob, v, cand, X, placed, None, None)
             e += pull * ((cand - centre) ** 2).sum(axis=1)
             X[v] = cand[int(np.argmin(e))]
             placed[v] = True
     return _fit_translation(prob, X)
 
 
-def _component(prob: _Problem, start: int) -> list:
+def _component(prob: FormationProblem, start: int) -> list:
     seen = {start}
     queue = deque([start])
     while queue:
@@ -132,7 +139,7 @@ def _component(prob: _Problem, start: int) -> list:
     return sorted(seen)
 
 
-def _bfs(prob: _Problem, root: int):
+def _bfs(prob: FormationProblem, root: int):
     parent = {root: -1}
     order = [root]
     queue = deque([root])
@@ -147,7 +154,7 @@ def _bfs(prob: _Problem, root: int):
     return order, parent
 
 
-def _eccentricity(prob: _Problem, v: int) -> int:
+def _eccentricity(prob: FormationProblem, v: int) -> int:
     order, parent = _bfs(prob, v)
     depth = {v: 0}
     for w in order[1:]:
@@ -155,7 +162,7 @@ def _eccentricity(prob: _Problem, v: int) -> int:
     return max(depth.values())
 
 
-def anneal(prob: _Problem, X0: np.ndarray, rng: np.random.Generator, moves: int, t_start: float,
+def anneal(prob: FormationProblem, X0: np.ndarray, rng: np.random.Generator, moves: int, t_start: float,
            t_end: float, step_start: float, step_end: float, n_candidates: int,
            anchor: Optional[np.ndarray] = None, anchor_weight: float = 0.0) -> np.ndarray:
     """Simulated annealing with single-robot moves and incremental energy updates.
@@ -194,8 +201,8 @@ def anneal(prob: _Problem, X0: np.ndarray, rng: np.random.Generator, moves: int,
             j = nb[int(pick_nb[s] * nb.size)]
             cand[k] = X[j] + p.d_comm * jump_dir[s]
         mask_all[i] = False
-        e = _row_energy(prob, i, cand, X, mask_all, centroid, x_old,
-                        None if anchor is None else anchor[i], anchor_weight)
+        e = move_energies(prob, i, cand, X, mask_all, centroid, x_old,
+                          None if anchor is None else anchor[i], anchor_weight)
         mask_all[i] = True
         w = np.exp(-(e - e.min()) / temps[s])
         c = int(np.searchsorted(np.cumsum(w), pick[s] * w.sum()))
@@ -206,7 +213,7 @@ def anneal(prob: _Problem, X0: np.ndarray, rng: np.random.Generator, moves: int,
     return X
 
 
-def polish(prob: _Problem, X0: np.ndarray, max_iter: int, tol: float = 1e-6) -> np.ndarray:
+def polish(prob: FormationProblem, X0: np.ndarray, max_iter: int, tol: float = 1e-6) -> np.ndarray:
     r"""Local polish by SLSQP with analytic gradients, in lengths scaled by ``d_mc``.
 
     Maximises the corrected ``eqn: obj-coverage`` subject to, as smooth inequalities,
@@ -233,16 +240,16 @@ def polish(prob: _Problem, X0: np.ndarray, max_iter: int, tol: float = 1e-6) -> 
     return Xp
 
 
-def _max_violation(prob: _Problem, X: np.ndarray) -> float:
+def _max_violation(prob: FormationProblem, X: np.ndarray) -> float:
     return max(constraint_violations(X, prob.adj, prob.target, prob.p).values())
 
 
-def _deficit(prob: _Problem, X: np.ndarray) -> float:
+def _deficit(prob: FormationProblem, X: np.ndarray) -> float:
     """Coverage deficit ``sum_{i<j} max(0, 2 d_sen - d_ij)^2`` [m^2] (to minimise)."""
     return float(np.sum(np.maximum(0.0, prob.two_sen - pair_distances(X)) ** 2))
 
 
-def _active_set_slsqp(prob: _Problem, X0: np.ndarray, max_iter: int, project: bool) -> np.ndarray:
+def _active_set_slsqp(prob: FormationProblem, X0: np.ndarray, max_iter: int, project: bool) -> np.ndarray:
     """SLSQP with collision constraints on the pairs closer than ``d_s + d_mc`` only.
 
     SLSQP's cost grows with the number of constraints times the variables squared; pairs that end
@@ -265,7 +272,7 @@ def _active_set_slsqp(prob: _Problem, X0: np.ndarray, max_iter: int, project: bo
     return X
 
 
-def _slsqp(prob: _Problem, X0: np.ndarray, ii: np.ndarray, jj: np.ndarray, edge: np.ndarray,
+def _slsqp(prob: FormationProblem, X0: np.ndarray, ii: np.ndarray, jj: np.ndarray, edge: np.ndarray,
            max_iter: int, anchor: Optional[np.ndarray] = None) -> np.ndarray:
     """One SLSQP run with collision constraints on the pairs ``(ii, jj)`` (``edge`` marks edges).
 

@@ -15,6 +15,7 @@ import pytest
 
 from base_station.formation import FEASIBILITY_TOL, infeasibility_reasons, synthesize_formation
 from base_station.formation_objective import coverage_objective, tree_coverage_optimum
+from base_station.formation_search import FormationProblem, move_energies
 from base_station.params import FormationParams
 
 PARAMS = FormationParams()  # the paper's values: d_s 10, d_mc 25, d_sen 20, box x[-50,50] y[-50,100] z[0,100]
@@ -205,6 +206,42 @@ def test_objective_function_matches_direct_evaluation():
     assert coverage_objective(touching, 20.0) == pytest.approx(math.pi * (800.0 - 15.0 ** 2))
 
 
+def full_energy(X: np.ndarray, adj: np.ndarray, target: np.ndarray, p: FormationParams) -> float:
+    """Annealing energy recomputed from scratch, pair by pair: coverage deficit + w * squared violations."""
+    n = len(X)
+    deficit, viol = 0.0, 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = math.dist(X[i], X[j])
+            deficit += max(0.0, 2 * p.d_sen - d) ** 2
+            viol += max(0.0, p.d_safe - d) ** 2 + (max(0.0, d - p.d_comm) ** 2 if adj[i, j] else 0.0)
+        for k in range(3):
+            viol += max(0.0, p.box_min[k] - X[i, k]) ** 2 + max(0.0, X[i, k] - p.box_max[k]) ** 2
+    c = X[:, :2].mean(axis=0)
+    viol += max(0.0, math.hypot(*(c - target)) - p.team_target_distance) ** 2
+    return deficit + p.anneal_penalty_weight * viol
+
+
+def test_incremental_move_energies_match_full_recomputation():
+    rng = np.random.default_rng(21)
+    n = 12
+    adj = add_random_edges(random_tree(n, rng), 3, rng)
+    X = rng.uniform([-60.0, -60.0, -10.0], [60.0, 110.0, 110.0], (n, 3))  # some robots outside the box
+    target = np.array([30.0, -20.0])
+    prob = FormationProblem(adj, target, PARAMS)
+    mask = np.ones(n, bool)
+    for i in (0, 5, 11):
+        cand = np.vstack([X[i], X[i] + rng.normal(0.0, 15.0, (6, 3))])
+        mask[i] = False
+        e = move_energies(prob, i, cand, X, mask, X[:, :2].mean(axis=0), X[i])
+        mask[i] = True
+        base = full_energy(X, adj, target, PARAMS)
+        for k in range(1, len(cand)):
+            moved = X.copy()
+            moved[i] = cand[k]
+            assert e[k] - e[0] == pytest.approx(full_energy(moved, adj, target, PARAMS) - base, rel=1e-9, abs=1e-6)
+
+
 def test_single_robot_sits_on_target():
     result = synthesize_formation(np.zeros((1, 1), bool), TARGET, PARAMS, np.random.default_rng(0))
     assert result.feasible
@@ -232,8 +269,8 @@ def test_star_at_kissing_number_is_feasible():
 
 def test_star_beyond_kissing_number_is_not_feasible():
     # 13 unit spheres cannot touch one unit sphere (kissing number 12): no proof is built in, the
-    # search must still say it found nothing feasible.
-    p = dataclasses.replace(PARAMS, d_comm=10.0)
+    # search must still say it found nothing feasible (one attempt keeps the test fast).
+    p = dataclasses.replace(PARAMS, d_comm=10.0, restarts=0)
     result = synthesize_formation(star_graph(13), TARGET, p, np.random.default_rng(0))
     assert not result.feasible
     assert result.max_violation > FEASIBILITY_TOL

@@ -139,3 +139,36 @@ def test_static_scene_converges_to_true_cardinality(clutter_rate):
     assert len(heavy) == 3
     d = np.linalg.norm(heavy[:, None] - truth[None], axis=2).min(axis=0)
     assert np.all(d < 1.5)
+
+
+def _merge_reference(mix, U):
+    """Vo & Ma Table II written out literally (brute force, one leader at a time)."""
+    w, mu, P = mix.weights, mix.means, mix.covs
+    left = list(range(len(w)))
+    out = []
+    while left:
+        j = max(left, key=lambda i: (w[i], -i))
+        grp = [i for i in left if (mu[i] - mu[j]) @ np.linalg.solve(P[j], mu[i] - mu[j]) <= U]
+        left = [i for i in left if i not in grp]
+        tw = w[grp].sum()
+        m = (w[grp, None] * mu[grp]).sum(0) / tw
+        c = sum(w[i] * (P[i] + np.outer(m - mu[i], m - mu[i])) for i in grp) / tw
+        out.append((tw, m, c))
+    return out
+
+
+@pytest.mark.parametrize('U', [0.2, 4.0], ids=['U0.2', 'U4'])
+def test_merge_matches_brute_force_table_ii(U):
+    rng = np.random.default_rng(5)
+    m = 80
+    centres = rng.uniform(-20, 20, (12, 4))
+    mu = centres[rng.integers(0, 12, m)] + rng.normal(0, 0.4, (m, 4))
+    covs = np.stack([_spd(rng) * rng.uniform(0.2, 2.0) for _ in range(m)])
+    mix = GaussianMixture(rng.uniform(0.01, 1.0, m), mu, covs)
+    out = merge(mix, U)
+    ref = _merge_reference(mix, U)
+    assert len(out) == len(ref) < m
+    for k, (tw, mm, c) in enumerate(ref):
+        assert out.weights[k] == pytest.approx(tw, rel=1e-12)
+        np.testing.assert_allclose(out.means[k], mm, atol=1e-10)
+        np.testing.assert_allclose(out.covs[k], c, atol=1e-10)

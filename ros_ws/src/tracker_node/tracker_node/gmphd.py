@@ -2,8 +2,8 @@
 
 Paper equations ``eqn: GM-PHD prediction`` .. ``eqn: Kalman gain``. Every step works on stacked
 arrays (weights (m,), means (m, d), covs (m, d, d)) with numpy broadcasting and batched linear
-algebra; the only Python loop is the greedy cluster loop of the merge (Vo & Ma Table II), which
-runs once per output cluster and is vectorised over all remaining components inside.
+algebra; the only Python loop is the greedy pass of the merge (Vo & Ma Table II) over the group leaders,
+which only reads neighbour lists computed beforehand in one vectorised pass.
 
 Conventions
 -----------
@@ -21,6 +21,7 @@ Conventions
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from mtt_msgs_py.types import GaussianMixture, Measurements
 from tracker_node.params import FilterParams
@@ -153,56 +154,75 @@ def prune(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
 
 
 def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
-    """Mahalanobis merging, Vo & Ma Table II.
+    r"""Mahalanobis merging, Vo & Ma Table II.
 
     Repeatedly take the heaviest remaining component ``j``, gather every remaining ``i`` with
     squared Mahalanobis distance ``(m_i - m_j)^T P_j^{-1} (m_i - m_j) <= threshold`` (``U``) and
     replace them by the moment-matched component
 
-    .. math:: \\tilde w = \\sum w_i, \\; \\tilde m = \\sum w_i m_i / \\tilde w, \\;
-              \\tilde P = \\sum w_i (P_i + (\\tilde m - m_i)(\\tilde m - m_i)^T) / \\tilde w .
+    .. math:: \tilde w = \sum w_i, \; \tilde m = \sum w_i m_i / \tilde w, \;
+              \tilde P = \sum w_i (P_i + (\tilde m - m_i)(\tilde m - m_i)^T) / \tilde w .
 
-    Output components come in order of their leader's weight (heaviest first); ties are broken by
-    index, so the result is deterministic. Components with zero total weight are returned as they
-    are (nothing to moment-match).
+    Candidate pairs come from a k-d tree query: ``d^2 <= U`` implies a Euclidean distance of at
+    most ``sqrt(U lambda_max(P_j))``, so querying with the largest such radius misses no pair.
+    The exact distances of the candidates are computed at once; the greedy pass over the leaders
+    (heaviest first, ties by index) then only reads precomputed neighbour lists, and the
+    moment matching of all groups is one vectorised pass. Output components come in the order of
+    their leaders. Singletons are returned bit-for-bit; a group of total weight 0 keeps its
+    leader's mean and covariance.
     """
     m = len(mixture)
     if m <= 1:
         return mixture
     w, mu, P = mixture.weights, mixture.means, mixture.covs
     order = np.lexsort((np.arange(m), -w))                 # heaviest first, stable on ties
-    P_inv = symmetrise(np.linalg.inv(P))
-    remaining = np.ones(m, dtype=bool)
-    out_w, out_m, out_P = [], [], []
-    for j in order:
-        if not remaining[j]:
-            continue
-        idx = np.flatnonzero(remaining)
-        diff = mu[idx] - mu[j]
-        d2 = np.einsum('ia,ab,ib->i', diff, P_inv[j], diff)
-        grp = idx[d2 <= threshold]
-        grp = grp if grp.size else np.array([j])
-        remaining[grp] = False
-        if grp.size == 1:
-            out_w.append(w[j])
-            out_m.append(mu[j])
-            out_P.append(P[j])
-            continue
-        wg = w[grp]
-        tot = wg.sum()
-        if tot <= 0.0:
-            out_w.append(0.0)
-            out_m.append(mu[j])
-            out_P.append(P[j])
-            continue
-        mean = wg @ mu[grp] / tot
-        dm = mu[grp] - mean
-        cov = (np.einsum('i,iab->ab', wg, P[grp]) + np.einsum('i,ia,ib->ab', wg, dm, dm)) / tot
-        out_w.append(tot)
-        out_m.append(mean)
-        out_P.append(0.5 * (cov + cov.T))
-    return GaussianMixture.unchecked(np.asarray(out_w, dtype=float), np.asarray(out_m),
-                                     np.asarray(out_P))
+    lam_max = float(np.linalg.eigvalsh(P)[:, -1].max())
+    radius = np.sqrt(threshold * lam_max) * (1.0 + 1e-9) + 1e-12
+    pairs = cKDTree(mu).query_pairs(radius, output_type='ndarray')
+    label = np.full(m, -1, dtype=np.intp)
+    if pairs.shape[0]:
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+        a, b = pairs[:, 0], pairs[:, 1]
+        P_inv = symmetrise(np.linalg.inv(P))
+        diff = mu[b] - mu[a]
+        d_ab = np.einsum('ka,kab,kb->k', diff, P_inv[a], diff)       # leader a
+        d_ba = np.einsum('ka,kab,kb->k', diff, P_inv[b], diff)       # leader b
+        src = np.concatenate([a[d_ab <= threshold], b[d_ba <= threshold]])
+        dst = np.concatenate([b[d_ab <= threshold], a[d_ba <= threshold]])
+        srt = np.argsort(src, kind='stable')
+        src, dst = src[srt], dst[srt]
+        start = np.searchsorted(src, np.arange(m), side='left')
+        stop = np.searchsorted(src, np.arange(m), side='right')
+        for j in order:
+            if label[j] >= 0:
+                continue
+            label[j] = j
+            if stop[j] > start[j]:
+                nb = dst[start[j]:stop[j]]
+                label[nb[label[nb] < 0]] = j
+    else:
+        label = np.arange(m)
+    leaders = order[label[order] == order]
+    if leaders.size == m:
+        return mixture.take(leaders)
+    gid = np.empty(m, dtype=np.intp)
+    gid[leaders] = np.arange(leaders.size)
+    g = gid[label]
+    G = leaders.size
+    tot = np.bincount(g, weights=w, minlength=G)
+    cnt = np.bincount(g, minlength=G)
+    safe = np.where(tot > 0.0, tot, 1.0)
+    mean = np.zeros((G, mu.shape[1]))
+    np.add.at(mean, g, w[:, None] * mu)
+    mean /= safe[:, None]
+    dm = mu - mean[g]
+    cov = np.zeros((G,) + P.shape[1:])
+    np.add.at(cov, g, w[:, None, None] * (P + dm[:, :, None] * dm[:, None, :]))
+    cov = symmetrise(cov / safe[:, None, None])
+    keep = (cnt == 1) | (tot <= 0.0)
+    mean[keep] = mu[leaders[keep]]
+    cov[keep] = P[leaders[keep]]
+    return GaussianMixture.unchecked(tot, mean, cov)
 
 
 def cap(mixture: GaussianMixture, max_components: int) -> GaussianMixture:

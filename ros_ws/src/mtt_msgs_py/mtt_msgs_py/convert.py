@@ -644,7 +644,7 @@ def done_from_msg(msg: Header, n: int, period_ns: int = STEP_PERIOD_NS) -> DoneM
     sender, sep, epoch_text = msg.frame_id.partition(DONE_EPOCH_SEPARATOR)
     epoch = None
     if sep:
-        if not epoch_text.isdigit():
+        if not (epoch_text.isascii() and epoch_text.isdigit()) or (len(epoch_text) > 1 and epoch_text[0] == '0'):
             raise DecodeError('frame_id', f'bad epoch {epoch_text!r}')
         epoch = int(epoch_text)
     if sender in (topics.BASE_STATION_NAME, topics.WORLD_NAME):

@@ -439,3 +439,20 @@ def test_decision_json_is_canonical():
     assert json.loads(msg.data) == {'a': [1.5, 2], 'b': 1}
     with pytest.raises(ValueError):
         cv.decision_to_msg({'x': float('nan')})
+
+
+def test_scan_and_done_marker_epochs():
+    m = random_meas(np.random.default_rng(5))
+    msg = cdr(cv.measurements_to_msg(m, epoch=7))
+    assert cv.measurements_epoch(msg) == 7
+    assert cv.measurements_from_msg(msg, N).robot == 3
+    with pytest.raises(DecodeError) as info:
+        cv.measurements_epoch(_set(msg, len(cv.MEASUREMENT_PREAMBLE) - 1, 2.5))
+    assert info.value.field == 'preamble.epoch'
+    d = cv.done_from_msg(cdr(cv.done_to_msg('base_station', 4, epoch=3)), N)
+    assert (d.sender, d.step, d.robot, d.epoch) == ('base_station', 4, None, 3)
+    assert cv.done_from_msg(cv.done_to_msg('robot_2', 4), N).epoch is None
+    for bad in ('base_station;epoch=', 'base_station;epoch=x', 'base_station;epoch=01', 'base_station;epoch=\u0663'):
+        with pytest.raises(DecodeError) as info:
+            cv.done_from_msg(Header(frame_id=bad), N)
+        assert info.value.field == 'frame_id'

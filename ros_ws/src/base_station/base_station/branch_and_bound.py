@@ -58,6 +58,8 @@ class ConfigResult:
         Edges added to the current graph.
     heuristic_s : float
         Time at which the final incumbent was found [s].
+    inaccurate : int
+        Solves Clarabel ended as 'optimal_inaccurate' (used with a weakened bound).
     """
 
     adjacency: Optional[np.ndarray]
@@ -70,6 +72,7 @@ class ConfigResult:
     status: str
     added: list = field(default_factory=list)
     heuristic_s: float = 0.0
+    inaccurate: int = 0
 
     @property
     def ok(self) -> bool:
@@ -97,6 +100,7 @@ class _Search:
         self.pool: list = []
         self.cache: dict = {}
         self.errors: list = []
+        self.inaccurate = 0
 
     def tol(self) -> float:
         return self.rel_gap * max(abs(self.inc_value), 1e-12) if np.isfinite(self.inc_value) else 0.0
@@ -109,6 +113,7 @@ class _Search:
         sol = self.model.solve(lo, hi)
         if sol.ok:
             self.pool.append(sol)
+            self.inaccurate += int(sol.inaccurate)
         elif sol.status != 'infeasible':
             self.errors.append(sol.status)
         return sol
@@ -182,7 +187,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
         if len(top) > 1:
             S.evaluate(top)
     counter = 0
-    heap = [(root.value, counter, lo0, hi0, root)]
+    heap = [(root.bound, counter, lo0, hi0, root)]
     unresolved_bound = np.inf
     status = 'optimal'
     while heap:
@@ -210,7 +215,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
                 if sol.status != 'infeasible':
                     unresolved_bound = min(unresolved_bound, bound)
                 continue
-            bound = max(bound, sol.value)
+            bound = max(bound, sol.bound)
             if bound >= S.inc_value - S.tol():
                 continue
         x = sol.x
@@ -248,7 +253,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
                     unresolved_bound = min(unresolved_bound, cb)
                 continue
             counter += 1
-            heapq.heappush(heap, (max(cb, csol.value), counter, clo, chi, csol))
+            heapq.heappush(heap, (max(cb, csol.bound), counter, clo, chi, csol))
     open_bound = min([h[0] for h in heap], default=np.inf)
     global_bound = min(open_bound, unresolved_bound, S.inc_value)
     if status == 'optimal' and np.isfinite(unresolved_bound) and unresolved_bound < S.inc_value - S.tol():
@@ -331,7 +336,8 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     obj = objective_value(variant, weights, covs, int(degraded))
     bound = min(bound, obj)
     gap = _gap(obj, bound)
-    return ConfigResult(new_adj, weights, obj, bound, gap, S.nodes, solve_s, status, sorted(added), S.inc_time)
+    return ConfigResult(new_adj, weights, obj, bound, gap, S.nodes, solve_s, status, sorted(added), S.inc_time,
+                        S.inaccurate)
 
 
 __all__ = ['ConfigResult', 'generate_configuration', 'LINEAR_VARIANTS', 'VARIANTS']

@@ -12,6 +12,8 @@ import time
 from dataclasses import dataclass
 from typing import Optional
 
+import warnings
+
 import cvxpy as cp
 import numpy as np
 
@@ -81,7 +83,9 @@ class FixedGraphModel:
         """``(status, value, A)`` for the graph ``pi`` (bool, zero diagonal)."""
         self.pi.value = np.asarray(pi, float)
         try:
-            self.problem.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():  # the status says it; the core does not warn
+                warnings.simplefilter('ignore', UserWarning)
+                self.problem.solve(solver=cp.CLARABEL)
         except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
             return f'solver_error: {exc}', np.inf, None
         st = self.problem.status

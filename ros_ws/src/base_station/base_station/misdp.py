@@ -42,6 +42,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
+import warnings
+
 import cvxpy as cp
 import numpy as np
 
@@ -53,6 +55,8 @@ VARIANTS = ('rcgmc', 'tcgmc', 'rcamc', 'tcamc', 'tcamc_paper')
 LINEAR_VARIANTS = ('rcgmc', 'rcamc', 'tcamc', 'tcamc_paper')
 #: Upper bound on any off-diagonal entry of a feasible ``A`` (see RelaxationModel).
 LINK_BOUND = 0.5
+#: Relative safety margin on bounds from solves Clarabel reports as 'optimal_inaccurate'.
+INACCURATE_MARGIN = 1e-5
 
 
 def stack_covariances(covariances: list, n: int) -> np.ndarray:
@@ -141,6 +145,13 @@ class NodeSolution:
     mu: Optional[np.ndarray] = None
     lam: float = 0.0
     lagrangian: float = -np.inf
+    inaccurate: bool = False
+    bound_value: Optional[float] = None
+
+    @property
+    def bound(self) -> float:
+        """Lower bound this solve proves for its node (``value``, less a margin if inaccurate)."""
+        return self.value if self.bound_value is None else self.bound_value
 
     @property
     def ok(self) -> bool:
@@ -166,10 +177,25 @@ class RelaxationModel:
         ``e``.
     monolithic : bool
         TCGMC only: build the paper's single LMI instead of the ``n alpha`` blocks.
+    strengthen : bool
+        Add the valid inequalities below (default); False gives the plain relaxation
+        ``A_c <= x_c`` (for measuring what they buy).
+
+    Notes
+    -----
+    Two families of valid inequalities tighten the relaxation without changing any integer
+    point's value. (1) ``A_c <= x_c / 2``: any symmetric PSD doubly stochastic ``A`` has
+    ``A_ij^2 <= A_ii A_jj`` and ``A_ii, A_jj <= 1 - A_ij``, so ``A_ij <= 1/2``. (2) Vertex cuts
+    ``sum_{c incident to v} A_c <= e sqrt(A_vv)`` for every robot ``v``: at most ``e`` candidate
+    edges are active and each has ``A_vc <= sqrt(A_vv A_cc) <= sqrt(A_vv)``. (3) Degree cuts
+    ``1 / A_vv <= deg_v + 1 + sum_{c incident to v} x_c``: for PSD ``A`` and the support ``S`` of row
+    ``v``, ``(sum_S A_vj)^2 <= A_vv 1^T A_SS 1 <= A_vv (|S| - sum_S A_vj)`` (rows sum to one), i.e.
+    ``A_vv >= 1 / (|S| + 1)``. The plain relaxation spreads the weight over many fractional edges
+    (each adding PSD room, letting ``A_vv`` fall); the cuts cap what ``e`` real edges could carry.
     """
 
     def __init__(self, variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int, nu: float,
-                 eps_diag: float, budget: int, monolithic: bool = False) -> None:
+                 eps_diag: float, budget: int, monolithic: bool = False, strengthen: bool = True) -> None:
         if variant not in VARIANTS:
             raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
         adj = check_adjacency(adjacency)
@@ -200,9 +226,19 @@ class RelaxationModel:
             self.hi = cp.Parameter(m, nonneg=True)
             # A_ij <= 1/2 for any symmetric PSD doubly stochastic A (A_ij^2 <= A_ii A_jj and
             # A_ii, A_jj <= 1 - A_ij), so A_c <= x_c / 2 is valid and tighter than A_c <= x_c.
-            self.link = A[ci, cj] <= LINK_BOUND * self.x
+            self.link_bound = LINK_BOUND if strengthen else 1.0
+            self.link = A[ci, cj] <= self.link_bound * self.x
             self.budget_con = cp.sum(self.x) <= budget
             cons += [self.link, self.budget_con, self.x >= self.lo, self.x <= self.hi]
+            if strengthen:
+                deg = adj.sum(axis=1)
+                for v in range(n):
+                    inc = [k for k, (a, b) in enumerate(self.candidates) if v in (a, b)]
+                    if not inc:
+                        continue
+                    if len(inc) > budget:
+                        cons.append(cp.sum(A[ci[inc], cj[inc]]) <= budget * cp.sqrt(A[v, v]))
+                    cons.append(cp.inv_pos(A[v, v]) <= deg[v] + 1 + cp.sum(self.x[inc]))
             forbid[ci, cj] = False
         fi, fj = np.nonzero(forbid)
         if fi.size:
@@ -262,16 +298,21 @@ class RelaxationModel:
             self.lo.value = np.zeros(self.m) if lo is None else np.asarray(lo, float)
             self.hi.value = np.ones(self.m) if hi is None else np.asarray(hi, float)
         try:
-            self.problem.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():  # the status says it; the core does not warn
+                warnings.simplefilter('ignore', UserWarning)
+                self.problem.solve(solver=cp.CLARABEL)
         except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
             return NodeSolution(status=f'solver_error: {type(exc).__name__}: {exc}'[:300])
         st = self.problem.status
         if st in ('infeasible', 'infeasible_inaccurate'):
             return NodeSolution(status='infeasible')
-        if st != 'optimal' or self.problem.value is None or self.A.value is None:
+        if st not in ('optimal', 'optimal_inaccurate') or self.problem.value is None or self.A.value is None:
             return NodeSolution(status=f'solver_error: status {st}')
         value = float(self.problem.value) * self.scale
-        sol = NodeSolution(status='optimal', value=value, weights=np.array(self.A.value))
+        # An "inaccurate" optimum (Clarabel stopped at its reduced tolerances) is used, counted,
+        # and its bound weakened by INACCURATE_MARGIN (relative).
+        inaccurate = st == 'optimal_inaccurate'
+        sol = NodeSolution(status='optimal', value=value, weights=np.array(self.A.value), inaccurate=inaccurate)
         if self.m:
             sol.x = np.clip(np.array(self.x.value), 0.0, 1.0)
             mu = self.link.dual_value
@@ -282,9 +323,13 @@ class RelaxationModel:
             cj = np.array([c[1] for c in self.candidates])
             # mu is the dual of A_c - (1/2) x_c <= 0; rescale it to act on x directly.
             sol.lagrangian = value + float(sol.mu @ sol.weights[ci, cj])
-            sol.mu = sol.mu * LINK_BOUND
+            sol.mu = sol.mu * self.link_bound
         else:
             sol.lagrangian = value
+        if inaccurate:
+            margin = INACCURATE_MARGIN * max(abs(value), 1.0)
+            sol.lagrangian -= margin
+            sol.bound_value = value - margin
         return sol
 
     def child_bound(self, sol: NodeSolution, lo: np.ndarray, hi: np.ndarray) -> float:

@@ -1,0 +1,129 @@
+#!/usr/bin/env python3
+"""Benchmark configuration generation (branch and bound vs exhaustive enumeration) and formation synthesis.
+
+For n = 5, 10, 20, 30, alpha = 1, 3, 5, e = 1 (and e = 2 at n = 10, 20), from a line graph with one
+degraded robot (index n // 3, covariances 20x larger), random T-GC covariances from a seeded
+generator: time to proven optimality of each variant, nodes, gap, the time at which the final
+incumbent was found, and in the same run the time of exhaustive enumeration over all candidate
+graphs (additions only: removals never help). Enumerations longer than ``--enum-max-s`` stop
+early and report ``enumeration_s`` extrapolated from the mean SDP time (``enumeration_complete``
+false). Machine load makes every timing noisy.
+
+Usage: scripts/bench_reconfig.py --json out/bench_reconfig.json [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+from base_station.branch_and_bound import generate_configuration
+from base_station.enumeration import enumerate_configurations
+from base_station.graphs import line_graph, non_edges
+from base_station.params import FormationParams, ReconfigParams
+
+VARIANTS = ('rcgmc', 'rcamc', 'tcamc', 'tcgmc')
+
+
+def random_covariances(rng: np.random.Generator, n: int, alpha: int, degraded: int) -> list:
+    """SPD covariances (alpha, 4, 4) per robot; the degraded robot's are 20x larger."""
+    out = []
+    for i in range(n):
+        covs = []
+        for _ in range(alpha):
+            M = rng.normal(size=(4, 4))
+            P = M @ M.T + rng.uniform(0.5, 2.0) * np.eye(4)
+            covs.append(P * (20.0 if i == degraded else rng.uniform(0.5, 3.0)))
+        out.append(np.array(covs))
+    return out
+
+
+def bench_case(variant: str, n: int, alpha: int, e: int, seed: int, enum_max_s: float, time_limit: float,
+               enumerate_: bool) -> dict:
+    rng = np.random.default_rng(seed)
+    degraded = n // 3
+    covs = random_covariances(rng, n, alpha, degraded)
+    adj = line_graph(n)
+    params = ReconfigParams(edge_budget=e, time_limit_s=time_limit)
+    res = generate_configuration(variant, covs, adj, degraded, params)
+    row = {'variant': variant, 'n': n, 'alpha': alpha, 'e': e, 'seed': seed, 'solve_s': res.solve_s,
+           'nodes': res.nodes, 'gap': res.gap, 'status': res.status, 'objective': res.objective,
+           'incumbent_s': res.heuristic_s, 'added': res.added,
+           'enumeration_s': None, 'enumeration_complete': None, 'enumeration_objective': None}
+    if enumerate_:
+        m = len(non_edges(adj))
+        total = sum(math.comb(m, k) for k in range(e + 1))
+        ref = enumerate_configurations(variant, covs, adj, degraded, params, additions_only=True,
+                                       time_limit_s=enum_max_s)
+        complete = ref.evaluated == total
+        row.update({'enumeration_complete': complete, 'enumeration_graphs': total,
+                    'enumeration_s': ref.solve_s if complete else ref.solve_s / max(ref.evaluated, 1) * total,
+                    'enumeration_objective': ref.objective if complete else None})
+        if complete:
+            row['matches_enumeration'] = bool(abs(ref.objective - res.objective) <= 1e-6 * max(abs(ref.objective), 1e-12))
+    return row
+
+
+def bench_formation(n: int, seed: int) -> dict:
+    from base_station.formation import synthesize_formation
+    adj = line_graph(n)
+    adj[0, n // 2] = adj[n // 2, 0] = True
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    res = synthesize_formation(adj, np.array([0.0, 10.0]), FormationParams(), rng)
+    return {'n': n, 'seed': seed, 'solve_s': time.perf_counter() - t0, 'max_violation': res.max_violation,
+            'feasible': bool(res.feasible), 'objective': res.objective}
+
+
+def main(argv: list | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--json', required=True, help='output path')
+    ap.add_argument('--sizes', default='5,10,20,30')
+    ap.add_argument('--alphas', default='1,3,5')
+    ap.add_argument('--variants', default=','.join(VARIANTS))
+    ap.add_argument('--seeds', default='0')
+    ap.add_argument('--enum-max-s', type=float, default=400.0, help='cap per enumeration [s]')
+    ap.add_argument('--time-limit', type=float, default=600.0, help='branch-and-bound time limit [s]')
+    ap.add_argument('--no-enumeration', action='store_true')
+    ap.add_argument('--no-e2', action='store_true')
+    ap.add_argument('--formation-sizes', default='5,10,20,30')
+    args = ap.parse_args(argv)
+    sizes = [int(s) for s in args.sizes.split(',') if s]
+    alphas = [int(a) for a in args.alphas.split(',') if a]
+    variants = [v for v in args.variants.split(',') if v]
+    seeds = [int(s) for s in args.seeds.split(',') if s]
+    cases = [(v, n, a, 1) for n in sizes for a in alphas for v in variants]
+    if not args.no_e2:
+        cases += [(v, n, 3, 2) for n in sizes if n in (10, 20) for v in variants]
+    out = {'machine': {'cpus': os.cpu_count(), 'loadavg_start': os.getloadavg()}, 'results': [], 'formation': []}
+    for v, n, a, e in cases:
+        for seed in seeds:
+            row = bench_case(v, n, a, e, seed, args.enum_max_s, args.time_limit,
+                             not args.no_enumeration and not (e == 2 and n > 10))
+            out['results'].append(row)
+            print(json.dumps({k: row[k] for k in ('variant', 'n', 'alpha', 'e', 'solve_s', 'enumeration_s', 'nodes',
+                                                   'gap', 'status', 'incumbent_s')}), flush=True)
+            with open(args.json, 'w') as fh:
+                json.dump(out, fh, indent=1)
+    for n in [int(s) for s in args.formation_sizes.split(',') if s]:
+        for seed in seeds:
+            try:
+                row = bench_formation(n, seed)
+            except ImportError as exc:
+                row = {'n': n, 'error': str(exc)}
+            out['formation'].append(row)
+            print(json.dumps(row), flush=True)
+    out['machine']['loadavg_end'] = os.getloadavg()
+    with open(args.json, 'w') as fh:
+        json.dump(out, fh, indent=1)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -285,7 +285,8 @@ def _graph(ax, config, bad: set, title: str) -> None:
     colors = ['#d02020' if i in bad else '#0d2680' for i in range(n)]
     ax.scatter(xy[:, 0], xy[:, 1], s=350, c=colors, zorder=2)
     for i in range(n):
-        ax.text(xy[i, 0], xy[i, 1], f'{i}\n{w[i, i]:.2f}', color='white', fontsize=7, ha='center', va='center', zorder=3)
+        ax.text(xy[i, 0], xy[i, 1], f'{i}\n{w[i, i]:.2f}', color='white', fontsize=7, ha='center',
+                va='center', zorder=3)
     ax.set_title(title, fontsize=10)
     ax.set_aspect('equal')
     ax.axis('off')

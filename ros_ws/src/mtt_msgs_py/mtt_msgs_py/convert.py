@@ -162,10 +162,10 @@ def clock_to_step(msg: Clock, period_ns: int = STEP_PERIOD_NS) -> int:
 def _pack(preamble: Sequence[float], body: np.ndarray, labels: Sequence[str]) -> Float64MultiArray:
     """Float64MultiArray with ``preamble`` in front (skipped by ``data_offset``) and ``body``."""
     body = np.ascontiguousarray(body, dtype=np.float64)
-    shape = body.shape
+    shape = tuple(int(d) for d in body.shape)
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label=label, size=int(shape[i]),
-                                          stride=int(np.prod(shape[i:], dtype=np.int64)))
+                                          stride=math.prod(shape[i:]))
                       for i, label in enumerate(labels)]
     msg.layout.data_offset = len(preamble)
     head = np.asarray(preamble, dtype=np.float64)
@@ -192,7 +192,7 @@ def _unpack(msg: Float64MultiArray, labels: Sequence[str], preamble: Sequence[st
             raise DecodeError(f'layout.dim[{i}].size', f'expected {trailing[i - 1]}, got {dim.size}')
         shape.append(int(dim.size))
     for i, dim in enumerate(dims):
-        want = int(np.prod(shape[i:], dtype=np.int64))
+        want = math.prod(shape[i:])
         if dim.stride != want:
             raise DecodeError(f'layout.dim[{i}].stride', f'expected {want}, got {dim.stride}')
     p = len(preamble)
@@ -200,7 +200,7 @@ def _unpack(msg: Float64MultiArray, labels: Sequence[str], preamble: Sequence[st
         raise DecodeError('layout.data_offset', f'expected {p}, got {msg.layout.data_offset}')
     data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) \
         else np.asarray(msg.data, dtype=np.float64)
-    total = p + int(np.prod(shape, dtype=np.int64))
+    total = p + math.prod(shape)
     if data.shape != (total,):
         raise DecodeError('data', f'expected {total} values (offset {p} + dims {shape}), got {data.size}')
     finite = np.isfinite(data)

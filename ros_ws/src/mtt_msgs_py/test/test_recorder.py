@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +20,6 @@ from mtt_msgs_py import mcap_recorder as mr
 from mtt_msgs_py import qos, topics
 from mtt_msgs_py.recorder_ros import message_class
 
-REPO = Path(__file__).resolve().parents[4]
 PYTHON = sys.executable
 
 
@@ -143,7 +141,8 @@ def test_recorder_node_in_process_with_dds(tmp_path, monkeypatch):
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from std_msgs.msg import Float64MultiArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray, String
 
     from mtt_msgs_py.recorder_ros import RecorderNode
     from mtt_msgs_py.types import GaussianMixture, TGCPacket
@@ -158,18 +157,23 @@ def test_recorder_node_in_process_with_dds(tmp_path, monkeypatch):
         rec = RecorderNode(context=ctx, parameter_overrides=[
             rclpy.parameter.Parameter('output', value=str(out)),
             rclpy.parameter.Parameter('topics', value=[topics.tgc_topic(0), '/extra:std_msgs/msg/String']),
+            rclpy.parameter.Parameter('discover', value=True),
+            rclpy.parameter.Parameter('discovery_period', value=0.1),
         ])
         pub_node = Node('fake_team', context=ctx)
         clock_pub = pub_node.create_publisher(type(cv.clock_msg(0)), topics.CLOCK, qos.CLOCK)
         tgc_pub = pub_node.create_publisher(Float64MultiArray, topics.tgc_topic(0), qos.LOCKSTEP)
+        # Not in the list: found by discovery, subscribed with a profile compatible with it.
+        chatter_pub = pub_node.create_publisher(String, '/misc/chatter', QoSProfile(
+            depth=5, reliability=ReliabilityPolicy.BEST_EFFORT))
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(rec)
         executor.add_node(pub_node)
         deadline = time.monotonic() + 15.0
-        while (clock_pub.get_subscription_count() < 1 or tgc_pub.get_subscription_count() < 1) \
-                and time.monotonic() < deadline:
+        while (clock_pub.get_subscription_count() < 1 or tgc_pub.get_subscription_count() < 1
+               or chatter_pub.get_subscription_count() < 1) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-        assert tgc_pub.get_subscription_count() >= 1
+        assert tgc_pub.get_subscription_count() >= 1 and chatter_pub.get_subscription_count() >= 1
         sent = []
         for k in range(3):
             clock_pub.publish(cv.clock_msg(k))
@@ -179,8 +183,10 @@ def test_recorder_node_in_process_with_dds(tmp_path, monkeypatch):
             msg = cv.tgc_packet_to_msg(TGCPacket(0, k, 0, 0, 1.0, GaussianMixture.empty()))
             sent.append(msg)
             tgc_pub.publish(msg)
+        chatter_pub.publish(String(data='hello'))
         deadline = time.monotonic() + 10.0
-        while rec.recorder.counts.get(topics.tgc_topic(0), 0) < 3 and time.monotonic() < deadline:
+        while (rec.recorder.counts.get(topics.tgc_topic(0), 0) < 3
+               or rec.recorder.counts.get('/misc/chatter', 0) < 1) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         rec.close()
     finally:
@@ -195,6 +201,12 @@ def test_recorder_node_in_process_with_dds(tmp_path, monkeypatch):
     assert [t for t, _ in tgc] == [0, cv.STEP_PERIOD_NS, 2 * cv.STEP_PERIOD_NS]  # logged at /clock time
     assert [list(m.data) for _, m in tgc] == [list(s.data) for s in sent]
     assert [t for topic, t, _ in msgs if topic == topics.CLOCK] == [0, 10 ** 9, 2 * 10 ** 9]
+    assert [m.data for topic, _, m in msgs if topic == '/misc/chatter'] == ['hello']
+    with open(out, 'rb') as f:
+        channels = {c.topic: c for c in make_reader(f).get_summary().channels.values()}
+    offered = yaml.safe_load(channels['/misc/chatter'].metadata['offered_qos_profiles'])
+    # the publisher's offered profile, as discovered (DDS does not announce the history depth)
+    assert offered[0]['reliability'] == 'best_effort' and offered[0]['durability'] == 'volatile'
 
 
 def test_recorder_process_finishes_file_on_sigint(tmp_path):
@@ -213,7 +225,8 @@ def test_recorder_process_finishes_file_on_sigint(tmp_path):
     assert proc.returncode == 0, output.decode(errors='replace')
     with open(out, 'rb') as f:
         summary = make_reader(f).get_summary()
-    assert {c.topic for c in summary.channels.values()} == {t for t, _ in topics.all_topics(2)} - {topics.RECORDER_READY}
+    expected = {t for t, _ in topics.all_topics(2)} - {topics.RECORDER_READY}
+    assert {c.topic for c in summary.channels.values()} == expected
 
 
 def test_sim_time_reader_reads_each_message_own_time(synthetic_run):

@@ -3,11 +3,12 @@
 
 Usage::
 
-    inspect_bag.py PATH.mcap [--plots DIR]
+    inspect_bag.py PATH.mcap [--plots DIR] [--full]
 
 Prints every topic with its type, message count and rate in Hz of sim time (log time), the
 run's summary (the file's ``summary`` metadata, see :mod:`mtt_msgs_py.mcap_recorder`) and the
-base station's decision log. With ``--plots DIR`` it writes PNGs:
+base station's decision log (arrays of more than 16 numbers shown by their shape unless
+``--full``). With ``--plots DIR`` it writes PNGs:
 
 * ``reconfig_<e>_overhead.png``: the overhead view (robots, FOV discs, targets, estimates,
   edges) at the last step before configuration epoch ``e`` took effect, and at the last step it
@@ -214,16 +215,60 @@ def format_summary(summary: Optional[dict]) -> str:
     return '\n'.join(lines)
 
 
-def format_decisions(run: Run) -> str:
+def _shape(value) -> Optional[tuple]:
+    """Shape of a rectangular nested list of numbers, else None."""
+    if not isinstance(value, list):
+        return () if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+    if not value:
+        return (0,)
+    inner = [_shape(v) for v in value]
+    if inner[0] is None or any(x != inner[0] for x in inner):
+        return None
+    return (len(value),) + inner[0]
+
+
+def abbreviate(record: dict, max_numbers: int = 16) -> dict:
+    """``record`` with numeric arrays of more than ``max_numbers`` entries shown as their shape."""
+    out = {}
+    for k, v in record.items():
+        shape = _shape(v)
+        if shape and int(np.prod(shape)) > max_numbers:
+            out[k] = f'<array {"x".join(map(str, shape))}>'
+        elif isinstance(v, dict):
+            out[k] = abbreviate(v, max_numbers)
+        else:
+            out[k] = v
+    return out
+
+
+def format_decisions(run: Run, full: bool = False) -> str:
     if not run.decisions:
         return 'decision log: empty'
     lines = [f'decision log ({len(run.decisions)} entries):']
     for t, rec in run.decisions:
-        lines.append(f'  t={t * 1e-9:.3f} s  ' + json.dumps(rec, sort_keys=True))
+        lines.append(f'  t={t * 1e-9:.3f} s  ' + json.dumps(rec if full else abbreviate(rec), sort_keys=True))
     return '\n'.join(lines)
 
 
 # ------------------------------------------------------------------------------------------ plots
+
+
+def _degraded_at(run: Run, step: int) -> set:
+    """Robots whose sensor is degraded at ``step``: WARN diagnostics of that step, and every robot
+    named degraded (summary ``degradations``, decision records) at or before it."""
+    bad = set(run.degraded.get(step, set()))
+    events = []
+    if isinstance(run.summary, dict):
+        events += [e for e in run.summary.get('degradations', []) if isinstance(e, dict)]
+    events += [rec for _, rec in run.decisions]
+    for e in events:
+        try:
+            if int(e['step']) <= step:
+                bad.add(int(e['robot']))
+                bad.update(int(r) for r in e.get('also_degraded', []) or [])
+        except (KeyError, TypeError, ValueError):
+            continue
+    return bad
 
 
 def _config_at(run: Run, step: int):
@@ -238,10 +283,10 @@ def _overhead(ax, run: Run, step: int, title: str) -> None:
     from matplotlib.patches import Circle
     pos = run.poses.get(step)
     config = _config_at(run, step)
+    bad = _degraded_at(run, step)
     wp = run.waypoints.get(config.epoch) if config is not None else None
     if wp is not None and config.epoch > 0:
         ax.scatter(wp[:, 0], wp[:, 1], marker='x', s=40, c='#1a9a1a', zorder=3, label='waypoints')
-    bad = run.degraded.get(step, set())
     if pos is not None:
         for i, p in enumerate(pos):
             r = run.fov_radius.get(i, 20.0)
@@ -277,8 +322,9 @@ def _graph(ax, config, bad: set, title: str) -> None:
     xy = np.stack([np.cos(ang), np.sin(ang)], axis=1)
     w = config.weights
     for i, j in config.edges():
-        ax.plot(*zip(xy[i], xy[j]), '-', color='#d02020' if (i in bad or j in bad) else '#444444',
-                lw=0.5 + 6 * w[i, j], zorder=1)
+        # an edge of the graph that carries (almost) no weight is drawn dashed
+        ax.plot(*zip(xy[i], xy[j]), '-' if w[i, j] > 1e-3 else '--',
+                color='#d02020' if (i in bad or j in bad) else '#444444', lw=0.5 + 6 * w[i, j], zorder=1)
         mid = 0.5 * (xy[i] + xy[j])
         ax.text(mid[0], mid[1], f'{w[i, j]:.2f}', fontsize=7, ha='center', va='center',
                 bbox=dict(boxstyle='round,pad=0.1', fc='white', ec='none', alpha=0.8))
@@ -332,7 +378,7 @@ def write_plots(run: Run, out: Path) -> List[Path]:
         before_step = max(new.start_step - 1, 0)
         after_step = min([last] + [s - 1 for s in later])
         old = _config_at(run, before_step)
-        bad = run.degraded.get(before_step, set()) | run.degraded.get(after_step, set())
+        bad = _degraded_at(run, after_step)
         fig, axes = plt.subplots(1, 2, figsize=(12, 5.5), sharex=True, sharey=True)
         _overhead(axes[0], run, before_step, f'step {before_step}: before (epoch {old.epoch if old else "?"})')
         _overhead(axes[1], run, after_step, f'step {after_step}: after (epoch {e})')
@@ -381,6 +427,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('path', type=Path, help='MCAP file')
     parser.add_argument('--plots', type=Path, metavar='DIR', help='write PNG plots into DIR')
+    parser.add_argument('--full', action='store_true', help='print decision records in full (no array abbreviation)')
     args = parser.parse_args(argv)
     try:
         run = load(args.path)
@@ -388,7 +435,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print()
         print(format_summary(run.summary))
         print()
-        print(format_decisions(run))
+        print(format_decisions(run, full=args.full))
         if run.dropped:
             print(f'\n{run.dropped} messages failed validation and were skipped')
         if args.plots is not None:

@@ -97,7 +97,7 @@ def write_synthetic_run(path, seed=0, with_summary=True):
             if k == RECONFIG_STEP:
                 put(topics.CONFIGURATION, cv.configuration_to_msg(config1), k)
                 put(topics.WAYPOINTS, cv.waypoints_to_msg(Waypoints(1, goal), k), k)
-                put(topics.DECISION, cv.decision_to_msg({'step': k, 'epoch': 1, 'degraded': [2],
+                put(topics.DECISION, cv.decision_to_msg({'step': k, 'epoch': 1, 'robot': 2,
                                                          'edges_added': [[0, 3]], 'strategy': 'rcgmc'}), k)
             put(topics.BASE_STATION_DONE, cv.done_to_msg(topics.BASE_STATION_NAME, k), k)
             put(topics.VISUALIZATION, markers.build_markers(k, positions, 20.0, truth, estimates, config,

@@ -44,7 +44,7 @@ def test_prints_topics_summary_decisions_and_writes_plots(synthetic_run, tmp_pat
     assert float(rows[topics.tgc_topic(0)][3]) == pytest.approx(23 / 11, abs=1e-3)
     assert rows[topics.DECISION][3] == '-'
     assert 'mean_ospa: 0.65' in res.stdout
-    assert 'decision log (1 entries)' in res.stdout and '"edges_added": [[0, 3]]' in res.stdout
+    assert 'decision log (1 entries)' in res.stdout and '"robot": 2' in res.stdout and '"edges_added": [[0, 3]]' in res.stdout
     pngs = sorted(p.name for p in (tmp_path / 'plots').iterdir())
     assert pngs == ['metrics.png', 'reconfig_1_graph.png', 'reconfig_1_overhead.png']
     for p in (tmp_path / 'plots').iterdir():
@@ -97,3 +97,19 @@ def test_bad_input_exit_code_2_without_traceback(tmp_path, kind, synthetic_run):
     assert res.returncode == 2
     assert 'Traceback' not in res.stderr and res.stderr.startswith('error: ')
     assert str(path) in res.stderr
+
+
+def test_degraded_robots_and_abbreviated_records(tmp_path, write_run):
+    path = tmp_path / 'r.mcap'
+    write_run(path, with_summary=False)
+    mod = _module()
+    run = mod.load(path)
+    # diagnostics carry no WARN here before step 6; the decision names robot 2 from step 6 on
+    run.degraded.clear()
+    assert mod._degraded_at(run, 5) == set()
+    assert mod._degraded_at(run, 6) == {2} and mod._degraded_at(run, 11) == {2}
+    rec = {'covariances': np.ones((4, 2, 4, 4)).tolist(), 'weights': np.eye(4).tolist(), 'ragged': [[1], [1, 2]],
+           'nested': {'big': list(range(20))}, 'robot': 2}
+    short = mod.abbreviate(rec)
+    assert short['covariances'] == '<array 4x2x4x4>' and short['nested']['big'] == '<array 20>'
+    assert short['weights'] == rec['weights'] and short['ragged'] == rec['ragged'] and short['robot'] == 2

@@ -6,6 +6,7 @@ from scipy import integrate
 
 from mtt_msgs_py.types import GaussianMixture
 from tracker_node.amf import amf_exact, amf_fuse_tgcs, amf_reduce
+from tracker_node.association import gated_assignment, pairwise_mahalanobis2
 from tracker_node.gmf import gci_product, gmf_exact, gmf_fuse_tgcs
 
 
@@ -146,3 +147,18 @@ def test_fusion_rejects_unnormalised_weights():
         gmf_exact([mix, mix], [0.5, 0.6])
     with pytest.raises(ValueError, match='omegas'):
         amf_exact([mix, mix], [0.5, 0.6])
+
+
+def test_association_prefers_the_tight_partner_over_a_diffuse_blob():
+    tight = np.diag([0.5, 0.5, 0.1, 0.1])
+    own_means = np.array([[10.0, 10.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0]])   # a blob, then a track
+    own_covs = np.stack([400.0 * np.eye(4), tight])
+    nb_means = np.array([[1.5, -1.2, 0.0, 0.1]])
+    nb_covs = tight[None]
+    d2 = pairwise_mahalanobis2(own_means, own_covs, nb_means, nb_covs)
+    assert d2[0, 0] < d2[1, 0] <= 13.28          # the blob is "closer" by distance alone
+    ia, ib = gated_assignment(own_means, own_covs, nb_means, nb_covs, gate=13.28)
+    assert ia.tolist() == [1] and ib.tolist() == [0]
+    # outside the gate nothing is matched
+    ia, ib = gated_assignment(own_means[1:], own_covs[1:], nb_means + 10.0, nb_covs, gate=13.28)
+    assert ia.size == 0 and ib.size == 0

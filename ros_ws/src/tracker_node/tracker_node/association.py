@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Union
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -11,8 +11,10 @@ from mtt_msgs_py.types import GaussianMixture
 
 
 def pairwise_mahalanobis2(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarray,
-                          covs_b: np.ndarray) -> np.ndarray:
+                          covs_b: np.ndarray, with_logdet: bool = False) -> Union[np.ndarray, tuple]:
     """Squared distances ``(m_a - m_b)^T (P_a + P_b)^{-1} (m_a - m_b)`` for all pairs, (ma, mb).
+
+    With ``with_logdet`` also returns ``ln |P_a + P_b|`` (ma, mb).
 
     ``P_a + P_b`` is the covariance of the difference of two independent estimates of the same
     state, so the distance is chi-square with ``d`` degrees of freedom when both describe the same
@@ -21,16 +23,23 @@ def pairwise_mahalanobis2(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.n
     diff = means_a[:, None, :] - means_b[None, :, :]                  # (ma, mb, d)
     S = covs_a[:, None] + covs_b[None, :]                             # (ma, mb, d, d)
     sol = np.linalg.solve(S, diff[..., None])[..., 0]
-    return np.einsum('abd,abd->ab', diff, sol)
+    d2 = np.einsum('abd,abd->ab', diff, sol)
+    if with_logdet:
+        return d2, np.linalg.slogdet(S)[1]
+    return d2
 
 
 def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarray,
                      covs_b: np.ndarray, gate: float) -> tuple:
     """Optimal one-to-one matching of components of ``a`` and ``b`` within the gate.
 
-    Minimises the sum of squared Mahalanobis distances (:func:`pairwise_mahalanobis2`) over
-    one-to-one assignments (``scipy.optimize.linear_sum_assignment``, deterministic) and keeps
-    the pairs whose distance is ``<= gate``.
+    A pair is admissible when its squared Mahalanobis distance (:func:`pairwise_mahalanobis2`)
+    is ``<= gate``. Among admissible pairs, the one-to-one assignment minimises the summed
+    negative log-likelihood that both describe the same target,
+    ``d^2 + ln |P_a + P_b|`` (``scipy.optimize.linear_sum_assignment``, deterministic): with the
+    distance alone a diffuse component (an unconfirmed birth blob with a covariance of hundreds
+    of m^2) is "close" to everything and would steal the match from a tight component of the
+    same target.
 
     Returns
     -------
@@ -40,20 +49,19 @@ def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarra
     if means_a.shape[0] == 0 or means_b.shape[0] == 0:
         empty = np.zeros(0, dtype=np.intp)
         return empty, empty.copy()
-    d2 = pairwise_mahalanobis2(means_a, covs_a, means_b, covs_b)
+    d2, logdet = pairwise_mahalanobis2(means_a, covs_a, means_b, covs_b, with_logdet=True)
     ok = d2 <= gate
     if not ok.any():
         empty = np.zeros(0, dtype=np.intp)
         return empty, empty.copy()
     # pairs outside the gate get a cost larger than any sum of gated costs, so the optimum
     # never trades a gated pair for an ungated one
-    big = (gate + 1.0) * (min(d2.shape) + 1.0)
-    cost = np.where(ok, d2, big)
+    nll = d2 + logdet - logdet[ok].min()           # >= 0 on gated pairs
+    big = (nll[ok].max() + 1.0) * (min(d2.shape) + 1.0)
+    cost = np.where(ok, nll, big)
     ia, ib = linear_sum_assignment(cost)
     keep = ok[ia, ib]
     return ia[keep].astype(np.intp), ib[keep].astype(np.intp)
-
-
 
 
 class FusionRule:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -446,6 +447,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     except BagError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into head & co.
+        sys.stdout = open(os.devnull, 'w')
     return 0
 
 

@@ -351,6 +351,7 @@ def measurements_from_msg(msg: Float64MultiArray, n: int, step: Optional[int] = 
     k = _int(pre, MEASUREMENT_PREAMBLE, 'step')
     if step is not None and k != step:
         raise DecodeError('preamble.step', f'expected step {step}, got {k}')
+    _int(pre, MEASUREMENT_PREAMBLE, 'epoch')  # validated here too; read with measurements_epoch
     fov = float(pre[2])
     if fov <= 0:
         raise DecodeError('preamble.fov_radius', f'must be > 0, got {fov!r}')

@@ -313,6 +313,7 @@ def _samples():
         (cv.estimate_to_msg(Estimate(1, 3, 1, 2.0, random_gm(rng, 2))),
          lambda m: cv.estimate_from_msg(m, N, min_epoch=1)),
         (cv.measurements_to_msg(random_meas(rng, 3)), lambda m: cv.measurements_from_msg(m, N)),
+        (cv.measurements_to_msg(random_meas(rng, 2), epoch=4), cv.measurements_epoch),
         (cv.configuration_to_msg(metropolis_line(N)), lambda m: cv.configuration_from_msg(m, N, 1)),
         (cv.truth_to_msg(TruthSnapshot(4, rng.normal(size=(3, 4)), np.arange(3))), cv.truth_from_msg),
         (cv.sensor_quality_to_msg(qs), lambda m: cv.sensor_quality_from_msg(m, N)),
@@ -446,9 +447,11 @@ def test_scan_and_done_marker_epochs():
     msg = cdr(cv.measurements_to_msg(m, epoch=7))
     assert cv.measurements_epoch(msg) == 7
     assert cv.measurements_from_msg(msg, N).robot == 3
-    with pytest.raises(DecodeError) as info:
-        cv.measurements_epoch(_set(msg, len(cv.MEASUREMENT_PREAMBLE) - 1, 2.5))
-    assert info.value.field == 'preamble.epoch'
+    bad = _set(copy.deepcopy(msg), len(cv.MEASUREMENT_PREAMBLE) - 1, 2.5)
+    for decode in (cv.measurements_epoch, lambda m: cv.measurements_from_msg(m, N)):
+        with pytest.raises(DecodeError) as info:
+            decode(bad)
+        assert info.value.field == 'preamble.epoch'
     d = cv.done_from_msg(cdr(cv.done_to_msg('base_station', 4, epoch=3)), N)
     assert (d.sender, d.step, d.robot, d.epoch) == ('base_station', 4, None, 3)
     assert cv.done_from_msg(cv.done_to_msg('robot_2', 4), N).epoch is None

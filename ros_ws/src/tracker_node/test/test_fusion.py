@@ -162,3 +162,20 @@ def test_association_prefers_the_tight_partner_over_a_diffuse_blob():
     # outside the gate nothing is matched
     ia, ib = gated_assignment(own_means[1:], own_covs[1:], nb_means + 10.0, nb_covs, gate=13.28)
     assert ia.size == 0 and ib.size == 0
+
+
+@pytest.mark.parametrize('rule', ['gmf', 'amf'])
+def test_neighbour_tgc_fuses_with_own_component_that_missed_the_rank_cut(rule):
+    fuse = gmf_fuse_tgcs if rule == 'gmf' else amf_fuse_tgcs
+    P = np.diag([0.5, 0.5, 0.1, 0.1])
+    own = GaussianMixture.unchecked(np.array([0.9]), np.array([[0.0, 0.0, 1.0, 0.0]]), P[None])
+    reserve = GaussianMixture.unchecked(np.array([0.4, 0.3]), np.array([[20.0, 5.0, 0, 0], [-30.0, 0, 0, 0]]),
+                                        np.stack([P, P]))
+    nb = GaussianMixture.unchecked(np.array([0.9, 0.8]), np.array([[0.2, 0.1, 1.0, 0.0], [20.5, 5.2, 0, 0]]),
+                                   np.stack([P, P]))
+    fused, used = fuse(own, 0.5, [(0.5, nb)], 13.28, reserve)
+    np.testing.assert_array_equal(used, [True, False])
+    assert len(fused) == 2                      # no duplicate of the target at (20, 5)
+    alone, _ = fuse(reserve.take(np.array([0])), 0.5, [(0.5, nb.take(np.array([1])))], 13.28)
+    np.testing.assert_allclose(fused.weights[1], alone.weights[0], rtol=1e-12)
+    np.testing.assert_allclose(fused.means[1], alone.means[0], rtol=1e-12)

@@ -11,7 +11,8 @@ Two forms:
   that has no T-GC near it (it is annihilated, although that robot simply could not see it), and
   the number of components grows as the product of the mixture sizes. The practical rule fuses
   sequentially (own T-GCs first, then each neighbour in ascending id order): a gated optimal
-  one-to-one assignment (squared Mahalanobis distance with ``P_a + P_b``) decides which
+  one-to-one assignment (gate on the squared Mahalanobis distance with ``P_a + P_b``, cost
+  ``d^2 + ln |P_a + P_b|``, :func:`~tracker_node.association.gated_assignment`) decides which
   components describe the same target; matched pairs are combined with :func:`gci_product` using
   the fusion weights renormalised over the robots that contributed, and unmatched T-GCs are kept
   unchanged. Because an unnormalised product of powers is associative, the sequential result for

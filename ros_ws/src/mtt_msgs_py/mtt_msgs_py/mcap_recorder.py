@@ -16,7 +16,6 @@ What rosbag2 would write, and what Foxglove, ``mcap_ros2`` and ``rosbags`` read:
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import re
@@ -390,43 +389,45 @@ def add_summary(path: Union[str, Path], summary: Union[dict, str]) -> None:
     path = Path(path)
     text = summary if isinstance(summary, str) else json.dumps(summary, allow_nan=False)
     json.loads(text)
-    buf = io.BytesIO()
-    with open(path, 'rb') as f:
-        reader = make_reader(f)
-        out = Writer(buf, compression=CompressionType.ZSTD)
-        header = reader.get_header()
-        out.start(profile=header.profile or Profile.ROS2, library=header.library or 'mtt_msgs_py')
-        schema_ids: Dict[int, int] = {}
-        channel_ids: Dict[int, int] = {}
-        summary_rec = reader.get_summary()
-        if summary_rec is not None:
-            for sid, s in sorted(summary_rec.schemas.items()):
-                schema_ids[sid] = out.register_schema(s.name, s.encoding, s.data)
-            for cid, c in sorted(summary_rec.channels.items()):
-                channel_ids[cid] = out.register_channel(c.topic, c.message_encoding,
-                                                        schema_ids.get(c.schema_id, 0), dict(c.metadata))
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if schema is not None and schema.id not in schema_ids:
-                schema_ids[schema.id] = out.register_schema(schema.name, schema.encoding, schema.data)
-            if channel.id not in channel_ids:
-                channel_ids[channel.id] = out.register_channel(
-                    channel.topic, channel.message_encoding,
-                    schema_ids.get(channel.schema_id, 0), dict(channel.metadata))
-            out.add_message(channel_ids[channel.id], message.log_time, message.data,
-                            message.publish_time, message.sequence)
-        f.seek(0)
-        for md in make_reader(f).iter_metadata():
-            if md.name != SUMMARY_NAME:
-                out.add_metadata(md.name, dict(md.metadata))
-        f.seek(0)
-        for att in make_reader(f).iter_attachments():
-            if att.name != SUMMARY_ATTACHMENT:
-                out.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
-        out.add_metadata(SUMMARY_NAME, {'json': text})
-        out.add_attachment(0, 0, SUMMARY_ATTACHMENT, 'application/json', text.encode('utf-8'))
-        out.finish()
     tmp = path.with_suffix(path.suffix + '.tmp')
-    tmp.write_bytes(buf.getvalue())
+    try:
+        with open(path, 'rb') as f, open(tmp, 'wb') as dst:
+            reader = make_reader(f)
+            out = Writer(dst, compression=CompressionType.ZSTD)
+            header = reader.get_header()
+            out.start(profile=header.profile or Profile.ROS2, library=header.library or 'mtt_msgs_py')
+            schema_ids: Dict[int, int] = {}
+            channel_ids: Dict[int, int] = {}
+            summary_rec = reader.get_summary()
+            if summary_rec is not None:
+                for sid, s in sorted(summary_rec.schemas.items()):
+                    schema_ids[sid] = out.register_schema(s.name, s.encoding, s.data)
+                for cid, c in sorted(summary_rec.channels.items()):
+                    channel_ids[cid] = out.register_channel(c.topic, c.message_encoding,
+                                                            schema_ids.get(c.schema_id, 0), dict(c.metadata))
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                if schema is not None and schema.id not in schema_ids:
+                    schema_ids[schema.id] = out.register_schema(schema.name, schema.encoding, schema.data)
+                if channel.id not in channel_ids:
+                    channel_ids[channel.id] = out.register_channel(
+                        channel.topic, channel.message_encoding,
+                        schema_ids.get(channel.schema_id, 0), dict(channel.metadata))
+                out.add_message(channel_ids[channel.id], message.log_time, message.data,
+                                message.publish_time, message.sequence)
+            f.seek(0)
+            for md in make_reader(f).iter_metadata():
+                if md.name != SUMMARY_NAME:
+                    out.add_metadata(md.name, dict(md.metadata))
+            f.seek(0)
+            for att in make_reader(f).iter_attachments():
+                if att.name != SUMMARY_ATTACHMENT:
+                    out.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
+            out.add_metadata(SUMMARY_NAME, {'json': text})
+            out.add_attachment(0, 0, SUMMARY_ATTACHMENT, 'application/json', text.encode('utf-8'))
+            out.finish()
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
 
 

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 from rclpy.serialization import deserialize_message, serialize_message
@@ -127,6 +128,12 @@ def test_summary_metadata_and_rewrite(synthetic_run, tmp_path):
     assert mr.read_summary(tmp_path / 'empty.mcap') is None
     with pytest.raises(ValueError):
         mr.McapRecorder(tmp_path / 'x.mcap').attach_summary('{not json')
+    junk = tmp_path / 'junk.mcap'
+    junk.write_bytes(b'not an mcap file at all')
+    with pytest.raises(McapError):
+        mr.add_summary(junk, {'a': 1})
+    assert junk.read_bytes() == b'not an mcap file at all' and sorted(p.name for p in tmp_path.iterdir()
+                                                                        if p.name.startswith('junk')) == ['junk.mcap']
 
 
 def _ros_env(tmp_path):

@@ -19,8 +19,11 @@ $(STAMP): requirements.txt constraints.txt $(foreach p,$(PACKAGES),ros_ws/src/$(
 	$(PY) -m pip install --quiet --no-deps $(foreach p,$(PACKAGES),-e ros_ws/src/$(p))
 	touch $(STAMP)
 
+# The default team: 5 robots, a sensor degradation every 20 steps, team-centric GMF
+# reconfiguration, recorded to out/run.mcap (inspect it with scripts/inspect_bag.py).
 run: $(STAMP)
-	$(PY) scripts/run_default.py
+	$(PY) scripts/start_team.py --robots 5 --steps 60 --fault-every 20 --strategy tc --fusion gmf \
+		--record out/run.mcap --summary out/summary.json --out out/team
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -143,36 +143,66 @@ def _read_progress(path: Path) -> int:
 
 # -- in-process layout ------------------------------------------------------------------------
 
-def run_in_process(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
-                   timeout_s: Optional[float] = None) -> dict:
-    """Run every node in this process on one executor; return the summary dict."""
-    import rclpy
-    from rclpy.context import Context
+class InProcessTeam:
+    """Every node of a run in this process, in its own rclpy Context, on one executor.
 
-    from base_station.station_ros import BaseStationNode
-    from mtt_msgs_py.node_utils import make_executor
-    from sim_world.world_ros import WorldNode
-    from tracker_node.tracker_ros import TrackerNode
+    Use as a context manager; :meth:`run` spins until the world finishes. The nodes stay
+    reachable (``world``, ``base_station``, ``trackers``, ``recorder``) for tests.
+    """
 
-    domain = run.domain_id if run.domain_id is not None else pick_domain_id()
-    params = write_files(run)
-    env = run_environment(run, domain)
-    saved = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    context = Context()
-    rclpy.init(context=context, domain_id=domain, args=['--ros-args', '--params-file', str(params)])
-    nodes, executor = [], None
-    try:
-        if run.record is not None:
-            from sim_world.recorder_barrier import TeamRecorderNode
-            nodes.append(TeamRecorderNode(context=context))
-        nodes.append(BaseStationNode(context=context))
-        nodes.extend(TrackerNode(context=context, namespace=f'/{topics.robot_ns(i)}') for i in range(run.robots))
-        world = WorldNode(context=context)
-        nodes.append(world)
-        executor = make_executor(context=context)
-        for node in nodes:
-            executor.add_node(node)
+    def __init__(self, run: TeamRun) -> None:
+        self.run_cfg = run
+        self.domain = run.domain_id if run.domain_id is not None else pick_domain_id()
+        self.params = write_files(run)
+        self.env = run_environment(run, self.domain)
+        self.nodes: list = []
+        self.executor = None
+        self.context = None
+        self._saved: dict = {}
+
+    def __enter__(self) -> 'InProcessTeam':
+        import rclpy
+        from rclpy.context import Context
+
+        from base_station.station_ros import BaseStationNode
+        from mtt_msgs_py.node_utils import make_executor
+        from sim_world.world_ros import WorldNode
+        from tracker_node.tracker_ros import TrackerNode
+
+        run = self.run_cfg
+        self._saved = {k: os.environ.get(k) for k in self.env}
+        os.environ.update(self.env)
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=self.domain,
+                   args=['--ros-args', '--params-file', str(self.params)])
+        try:
+            self.recorder = None
+            if run.record is not None:
+                from sim_world.recorder_barrier import TeamRecorderNode
+                self.recorder = TeamRecorderNode(context=self.context)
+                self.nodes.append(self.recorder)
+            self.base_station = BaseStationNode(context=self.context)
+            self.trackers = [TrackerNode(context=self.context, namespace=f'/{topics.robot_ns(i)}')
+                             for i in range(run.robots)]
+            self.world = WorldNode(context=self.context)
+            self.nodes.extend([self.base_station, *self.trackers, self.world])
+            self.executor = make_executor(context=self.context)
+            for node in self.nodes:
+                self.executor.add_node(node)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def add_node(self, node) -> None:
+        """Spin an extra node (e.g. a test probe created in :attr:`context`) with the team."""
+        self.nodes.append(node)
+        self.executor.add_node(node)
+
+    def run(self, progress: Optional[Callable[[int, int], None]] = None,
+            timeout_s: Optional[float] = None) -> dict:
+        """Spin until the world has run every step; return its summary."""
+        world, run = self.world, self.run_cfg
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         shown = -1
         while not world.finished:
@@ -182,27 +212,40 @@ def run_in_process(run: TeamRun, progress: Optional[Callable[[int, int], None]] 
             if not world.started and time.monotonic() - world.created > run.start_timeout_s:
                 missing = sorted(world.expected_ready() - world.ready)
                 raise TeamError(f'ready barrier not passed within {run.start_timeout_s} s; waiting for {missing}')
-            executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.05)
             if progress is not None and len(world.evaluations) != shown:
                 shown = len(world.evaluations)
                 progress(shown, run.steps)
-        linger = time.monotonic() + 0.5
+        linger = time.monotonic() + 0.5  # the recorder receives the summary
         while time.monotonic() < linger:
-            executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.05)
         return world.summary
-    finally:
-        for node in reversed(nodes):
-            if executor is not None:
-                executor.remove_node(node)
+
+    def __exit__(self, *exc) -> None:
+        import rclpy
+        for node in reversed(self.nodes):
+            if self.executor is not None:
+                self.executor.remove_node(node)
             node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.shutdown(context=context)
-        for k, v in saved.items():
+        self.nodes = []
+        if self.executor is not None:
+            self.executor.shutdown()
+            self.executor = None
+        if self.context is not None:
+            rclpy.shutdown(context=self.context)
+            self.context = None
+        for k, v in self._saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def run_in_process(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
+                   timeout_s: Optional[float] = None) -> dict:
+    """Run every node in this process on one executor; return the summary dict."""
+    with InProcessTeam(run) as team:
+        return team.run(progress, timeout_s)
 
 
 # -- process-per-node layout ------------------------------------------------------------------

@@ -17,6 +17,7 @@ configuration's ``start_step``. Malformed messages are logged (throttled) and dr
 from __future__ import annotations
 
 import sys
+from collections import deque
 import time
 from typing import Optional
 
@@ -65,6 +66,8 @@ class TrackerNode(Node):
         self.waiting_scan = None  # a scan that names an epoch not received yet
         self.last_step = -1
         self.next_ready = 0.0
+        #: (step, round, epoch, senders fused) of every round, for inspection and tests
+        self.fusion_log: deque = deque(maxlen=100_000)
 
         self.pub_tgc = self.create_publisher(Float64MultiArray, topics.tgc_topic(self.robot), qos.qos_for_topic(topics.TGC))
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)
@@ -172,6 +175,7 @@ class TrackerNode(Node):
             good = {j: p for j, p in got.items() if j in needed and p.epoch == self.config.epoch}
             row = {j: float(self.config.weights[self.robot, j]) for j in [self.robot] + needed}
             self.core.fuse(row, good)
+            self.fusion_log.append((self.step, self.round, self.config.epoch, tuple(sorted(good))))
             self.inbox.pop((self.step, self.round), None)
             self.round += 1
             timed_out = False

@@ -1,0 +1,62 @@
+"""Shared fixtures: every test that touches DDS gets localhost-only discovery and its own domain."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import random
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = ROOT / 'scripts'
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """A ROS domain id for this test alone (tests of one session never share one)."""
+    used = domain_id.used  # type: ignore[attr-defined]
+    rng = random.SystemRandom()
+    while True:
+        d = rng.randint(1, 101)
+        if d not in used:
+            used.add(d)
+            return d
+
+
+domain_id.used = set()  # type: ignore[attr-defined]
+
+
+def scenario_with_events(events, preset: str = 'default', **sections):
+    """The preset scenario with an explicit degradation list ``[(step, robot), ...]``."""
+    from sim_world.config import load_scenario
+    sc = load_scenario(None, preset=preset)
+    deg = dataclasses.replace(sc.degradation, mode='list' if events else 'none',
+                              events=tuple(tuple(e) for e in events))
+    sc = dataclasses.replace(sc, degradation=deg)
+    for name, changes in sections.items():
+        sc = dataclasses.replace(sc, **{name: dataclasses.replace(getattr(sc, name), **changes)})
+    return sc
+
+
+def run_script(name: str, *args: str, timeout: float = 600, env=None):
+    """Run ``scripts/<name>`` as a user would; return the CompletedProcess."""
+    import subprocess
+    return subprocess.run([sys.executable, str(SCRIPTS / name), *args], capture_output=True, text=True,
+                          timeout=timeout, env=env, cwd=str(ROOT))
+
+
+@pytest.fixture
+def make_scenario():
+    """:func:`scenario_with_events` as a fixture."""
+    return scenario_with_events
+
+
+@pytest.fixture
+def script():
+    """:func:`run_script` as a fixture."""
+    return run_script

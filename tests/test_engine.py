@@ -1,0 +1,102 @@
+"""The headless team engine and scripts/simulate.py (no ROS)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sim_world.config import load_scenario
+from sim_world.team import HeadlessTeam
+
+SUMMARY_KEYS = {'robots', 'steps', 'seed', 'fusion', 'strategy', 'mean_ospa', 'nmse', 'wall_s', 'per_step',
+                'reconfigurations'}
+
+
+def _run(scenario, n=5, steps=40, seed=3, fusion='gmf', strategy='none'):
+    return HeadlessTeam(scenario, n, seed, fusion=fusion, strategy=strategy).run(steps).summary
+
+
+def test_same_seed_same_numbers_and_other_seed_differs(make_scenario):
+    sc = make_scenario([(10, 2)])
+    a, b = _run(sc, steps=25, strategy='greedy'), _run(sc, steps=25, strategy='greedy')
+    assert a['per_step'] == b['per_step']
+    assert [r['weights'] for r in a['reconfigurations']] == [r['weights'] for r in b['reconfigurations']]
+    c = _run(sc, steps=25, seed=4, strategy='greedy')
+    assert c['per_step'] != a['per_step']
+
+
+@pytest.mark.parametrize('fusion', ['gmf', 'amf'])
+def test_both_fusion_rules_run_and_report_per_robot_metrics(make_scenario, fusion):
+    s = _run(make_scenario([]), n=4, steps=20, fusion=fusion)
+    assert SUMMARY_KEYS <= set(s)
+    assert s['fusion'] == fusion and len(s['per_step']) == 20
+    for e in s['per_step']:
+        assert len(e['ospa']) == 4 and len(e['cardinality']) == 4
+        assert all(0.0 <= v <= 5.0 for v in e['ospa'])
+        assert e['truth_count'] <= e['truth_total']
+
+
+def test_paper_settings_five_robots_track_well_after_burn_in():
+    """5 robots, the paper's settings, no degradation.
+
+    Bound: OSPA (c = 5, p = 1) over the team's FOV is c times the fraction of unmatched
+    targets/estimates plus the mean localisation error of the matched ones. With P_D = 0.95,
+    R = I (1 m noise) and consensus over the team, a working tracker localises to about 1 m
+    and misses or falsely reports well under a third of the targets in view, so the mean after
+    burn-in must stay below 2.5 (a tracker that reported nothing would score about 4-5, one that
+    reported every target perfectly 0).
+    """
+    sc = load_scenario(None, preset='paper')
+    import dataclasses
+    sc = dataclasses.replace(sc, degradation=dataclasses.replace(sc.degradation, mode='none'))
+    s = HeadlessTeam(sc, 5, 11, fusion='gmf', strategy='none').run(60, burn_in=15).summary
+    assert s['mean_ospa_after_burn_in'] < 2.5, s['mean_ospa_after_burn_in']
+
+
+def test_degradation_triggers_reconfiguration_from_next_step(make_scenario):
+    team = HeadlessTeam(make_scenario([(6, 0)]), 3, 1, fusion='gmf', strategy='greedy')
+    configs = [team.step().configuration for _ in range(10)]
+    assert len(team.reconfigurations) == 1
+    rec = team.reconfigurations[0]
+    assert rec['step'] == 6 and rec['robot'] == 0 and rec['added'] == [[0, 2]]
+    assert [c.epoch for c in configs] == [0] * 7 + [1] * 3
+    assert configs[-1].neighbours(0) == [1, 2]
+
+
+def test_simulate_cli_writes_summary(script, tmp_path):
+    out = tmp_path / 's.json'
+    res = script('simulate.py', '--robots', '3', '--steps', '12', '--seed', '5', '--fusion', 'amf',
+                 '--strategy', 'random', '--fault-every', '5', '--summary', str(out))
+    assert res.returncode == 0, res.stderr
+    s = json.loads(out.read_text())
+    assert SUMMARY_KEYS <= set(s)
+    assert (s['robots'], s['steps'], s['seed'], s['fusion'], s['strategy']) == (3, 12, 5, 'amf', 'random')
+    assert [r['step'] for r in s['reconfigurations']] == [5, 10]
+    assert 'mean OSPA' in res.stdout
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['--robots', '0'], '--robots'),
+    (['--robots', 'x'], '--robots'),
+    (['--steps', '-3'], '--steps'),
+    (['--fusion', 'mean'], '--fusion'),
+    (['--strategy', 'best'], '--strategy'),
+    (['--robots', '31'], 'at most 30'),
+    (['--config', '/no/such/file.yaml'], '--config'),
+    (['--bogus'], 'unrecognized'),
+])
+def test_simulate_cli_rejects_bad_flags_with_usage(script, args, needle):
+    res = script('simulate.py', *args)
+    assert res.returncode == 2
+    assert 'usage:' in res.stderr and needle in res.stderr
+    assert 'Traceback' not in res.stderr
+
+
+def test_simulate_cli_rejects_bad_config_value(script, tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('sensor:\n  p_detect: 1.5\n')
+    res = script('simulate.py', '--config', str(bad))
+    assert res.returncode == 2 and 'sensor.p_detect' in res.stderr and '1.5' in res.stderr
+    assert 'Traceback' not in res.stderr

@@ -162,9 +162,16 @@ def main(args: Optional[Sequence[str]] = None) -> None:
     node = None
     try:
         node = RecorderNode()
-        executor = SingleThreadedExecutor()
+        try:
+            # Far less CPU than SingleThreadedExecutor for ~100 subscriptions; in rclpy 7.1.6
+            # only a spin_once loop works with it (DESIGN.md).
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        except ImportError:
+            executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

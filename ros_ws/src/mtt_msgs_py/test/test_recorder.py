@@ -216,24 +216,54 @@ def test_recorder_node_in_process_with_dds(tmp_path, monkeypatch):
     assert offered[0]['reliability'] == 'best_effort' and offered[0]['durability'] == 'volatile'
 
 
-def test_recorder_process_finishes_file_on_sigint(tmp_path):
+def test_recorder_process_records_and_finishes_file_on_sigint(tmp_path, monkeypatch):
+    """The console entry point as the orchestrator runs it: ready, record, SIGINT, valid file."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import Header
+
     out = tmp_path / 'proc.mcap'
     env = _ros_env(tmp_path)
+    for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID', 'ROS_LOG_DIR'):
+        monkeypatch.setenv(k, env[k])
     proc = subprocess.Popen([PYTHON, '-m', 'mtt_msgs_py.recorder_ros', '--ros-args', '-p', f'output:={out}',
                              '-p', 'team_size:=2'], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))
+    node = executor = None
     try:
-        deadline = time.monotonic() + 20
-        while not out.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(1.0)
+        node = Node('probe', context=ctx)
+        ready = []
+        node.create_subscription(Header, topics.RECORDER_READY, ready.append, qos.LATCHED)
+        clock_pub = node.create_publisher(type(cv.clock_msg(0)), topics.CLOCK, qos.CLOCK)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        deadline = time.monotonic() + 30
+        while (not ready or clock_pub.get_subscription_count() < 1) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert ready and ready[0].frame_id == 'recorder'
+        for k in range(3):
+            clock_pub.publish(cv.clock_msg(k))
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
     finally:
         proc.send_signal(signal.SIGINT)
-        output, _ = proc.communicate(timeout=20)
+        output, _ = proc.communicate(timeout=30)
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
     assert proc.returncode == 0, output.decode(errors='replace')
     with open(out, 'rb') as f:
         summary = make_reader(f).get_summary()
     expected = {t for t, _ in topics.all_topics(2)} - {topics.RECORDER_READY}
     assert {c.topic for c in summary.channels.values()} == expected
+    clock_id = next(i for i, c in summary.channels.items() if c.topic == topics.CLOCK)
+    assert summary.statistics.channel_message_counts.get(clock_id) == 3
 
 
 def test_sim_time_reader_reads_each_message_own_time(synthetic_run):

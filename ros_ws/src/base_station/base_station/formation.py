@@ -34,7 +34,7 @@ from typing import List, Optional
 import numpy as np
 
 from base_station.formation_objective import constraint_violations, coverage_objective
-from base_station.formation_search import FormationProblem, anneal, constructive_layout, polish
+from base_station.formation_search import FormationProblem, anneal, constructive_layout, polish, shift_into_reach
 from base_station.params import FormationParams
 
 #: A formation is feasible when its largest constraint violation is at most this [m].
@@ -186,8 +186,9 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
     rng : numpy.random.Generator
         The only source of randomness: the same seed gives the same result.
     initial : ndarray, shape (n, 3), optional
-        Current positions [m]: one search starts there (cooler annealing with a weak pull to
-        the current positions, so robots move less) and at least one from the constructive
+        Current positions [m]: one search starts there, rigidly shifted the least that brings
+        the centroid within reach (cooler annealing with a weak pull to those positions, so
+        robots move less), and at least one from the constructive
         layout; the warm result is kept unless the best other is feasible and better by more
         than ``params.warm_start_tolerance`` (relative objective).
 
@@ -215,9 +216,9 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
     runs = []  # (positions, violation, objective, warm)
     for attempt in range(attempts):
         warm = X0 is not None and attempt == 0
-        start = X0 if warm else constructive_layout(prob, rng)
+        start = shift_into_reach(prob, X0) if warm else constructive_layout(prob, rng)
         X = anneal(prob, start, rng, moves, *_schedule(params, warm), int(params.anneal_candidates),
-                   anchor=X0 if warm else None, anchor_weight=WARM_ANCHOR_WEIGHT)
+                   anchor=start if warm else None, anchor_weight=WARM_ANCHOR_WEIGHT)
         X = polish(prob, X, params.polish_max_iter, FEASIBILITY_TOL)
         viol = max(constraint_violations(X, adj, tgt, params).values())
         runs.append((X, viol, coverage_objective(X, params.d_sen), warm))

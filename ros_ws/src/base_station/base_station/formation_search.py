@@ -86,6 +86,21 @@ def _fit_translation(prob: FormationProblem, X: np.ndarray) -> np.ndarray:
     return X + shift
 
 
+def shift_into_reach(prob: FormationProblem, X: np.ndarray) -> np.ndarray:
+    """Shortest rigid translation of ``X`` that puts its ground centroid within ``E`` of the target
+    (``eqn: teamdist2target``) and, along each axis where its extent fits, inside the box."""
+    off = X[:, :2].mean(axis=0) - prob.target
+    dist = float(np.linalg.norm(off))
+    reach = 0.999 * prob.p.team_target_distance
+    shift = np.zeros(3)
+    if dist > reach:
+        shift[:2] = -off * (1.0 - reach / dist)
+    lo_shift, hi_shift = prob.lo - X.min(axis=0), prob.hi - X.max(axis=0)
+    fits = lo_shift <= hi_shift
+    shift[fits] = np.clip(shift[fits], lo_shift[fits], hi_shift[fits])
+    return X + shift
+
+
 def constructive_layout(prob: FormationProblem, rng: np.random.Generator, n_candidates: int = 48) -> np.ndarray:
     """Greedy BFS embedding of the graph: each robot at ``d_mc`` from its BFS parent.
 
@@ -262,19 +277,28 @@ def _active_set_slsqp(prob: FormationProblem, X0: np.ndarray, max_iter: int, pro
     anchor = X.copy() if project else None
     d = np.linalg.norm(X[ii] - X[jj], axis=1)
     active = edge | (d < p.d_safe + p.d_comm)
-    for _ in range(4):
-        X = _slsqp(prob, X, ii[active], jj[active], edge[active], max_iter, anchor)
+    # Box constraints cost SLSQP time too, so only coordinates near a box face get one.
+    reach = 2.0 * p.d_comm
+    near_lo, near_hi = X - prob.lo < reach, prob.hi - X < reach
+    for _ in range(6):
+        X = _slsqp(prob, X, ii[active], jj[active], edge[active], near_lo, near_hi, max_iter, anchor)
         d = np.linalg.norm(X[ii] - X[jj], axis=1)
         missed = ~active & (d < p.d_safe + 1e-3 * p.d_comm)
-        if not missed.any():
+        outside = (~near_lo & (X < prob.lo)) | (~near_hi & (X > prob.hi))
+        if not missed.any() and not outside.any():
             break
         active |= d < p.d_safe + p.d_comm
-    return X
+        near_lo |= X - prob.lo < reach
+        near_hi |= prob.hi - X < reach
+    return np.clip(X, prob.lo, prob.hi)
 
 
 def _slsqp(prob: FormationProblem, X0: np.ndarray, ii: np.ndarray, jj: np.ndarray, edge: np.ndarray,
-           max_iter: int, anchor: Optional[np.ndarray] = None) -> np.ndarray:
-    """One SLSQP run with collision constraints on the pairs ``(ii, jj)`` (``edge`` marks edges).
+           near_lo: np.ndarray, near_hi: np.ndarray, max_iter: int,
+           anchor: Optional[np.ndarray] = None) -> np.ndarray:
+    """One SLSQP run with collision constraints on the pairs ``(ii, jj)`` (``edge`` marks edges)
+    and the box faces ``X >= B_min`` / ``X <= B_max`` only on the coordinates flagged in
+    ``near_lo`` / ``near_hi`` (n, 3).
 
     Minimises the coverage deficit over all pairs, or with ``anchor`` (n, 3) the squared distance
     to it (projection onto the constraints).
@@ -331,8 +355,16 @@ def _slsqp(prob: FormationProblem, X0: np.ndarray, ii: np.ndarray, jj: np.ndarra
         J[-1, :, :2] = -2.0 * c / n
         return J.reshape(m_pairs + m_edges + 1, 3 * n)
 
-    bounds = list(zip(np.tile(prob.lo / L, n), np.tile(prob.hi / L, n)))
-    res = minimize(fun, X0.ravel() / L, jac=True, method='SLSQP', bounds=bounds,
-                   constraints=[{'type': 'ineq', 'fun': cons, 'jac': cons_jac}],
+    # The box as linear inequalities on the flagged coordinates (see _active_set_slsqp).
+    i_lo, i_hi = np.flatnonzero(near_lo.ravel()), np.flatnonzero(near_hi.ravel())
+    lo = np.tile(prob.lo / L, n)[i_lo]
+    hi = np.tile(prob.hi / L, n)[i_hi]
+    box_jac = np.zeros((i_lo.size + i_hi.size, 3 * n))
+    box_jac[np.arange(i_lo.size), i_lo] = 1.0
+    box_jac[i_lo.size + np.arange(i_hi.size), i_hi] = -1.0
+    box = {'type': 'ineq', 'fun': lambda y: np.concatenate([y[i_lo] - lo, hi - y[i_hi]]),
+           'jac': lambda y: box_jac}
+    res = minimize(fun, X0.ravel() / L, jac=True, method='SLSQP',
+                   constraints=[{'type': 'ineq', 'fun': cons, 'jac': cons_jac}, box],
                    options={'maxiter': int(max_iter), 'ftol': 1e-12})
-    return np.clip(res.x.reshape(n, 3) * L, prob.lo, prob.hi)
+    return res.x.reshape(n, 3) * L

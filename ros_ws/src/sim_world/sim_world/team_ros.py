@@ -36,6 +36,14 @@ from sim_world.robots import initial_positions
 
 LAYOUTS = ('process-per-node', 'in-process')
 
+#: Python module (with a ``main``) of each node kind in the process-per-node layout.
+NODE_MODULES = {
+    'recorder': 'sim_world.recorder_barrier',
+    'base_station': 'base_station.station_ros',
+    'tracker': 'tracker_node.tracker_ros',
+    'world': 'sim_world.world_ros',
+}
+
 
 class TeamError(RuntimeError):
     """A node failed to start or died; the message names it and quotes its log."""
@@ -307,12 +315,12 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     children: list = []
     try:
         if run.record is not None:
-            children.append(_spawn('recorder', 'sim_world.recorder_barrier', params, env, log_dir))
-        children.append(_spawn('base_station', 'base_station.station_ros', params, env, log_dir))
+            children.append(_spawn('recorder', NODE_MODULES['recorder'], params, env, log_dir))
+        children.append(_spawn('base_station', NODE_MODULES['base_station'], params, env, log_dir))
         for i in range(run.robots):
-            children.append(_spawn(f'robot_{i}/tracker', 'tracker_node.tracker_ros', params, env, log_dir,
+            children.append(_spawn(f'robot_{i}/tracker', NODE_MODULES['tracker'], params, env, log_dir,
                                    ('-r', f'__ns:=/{topics.robot_ns(i)}')))
-        world = _spawn('world', 'sim_world.world_ros', params, env, log_dir)
+        world = _spawn('world', NODE_MODULES['world'], params, env, log_dir)
         children.append(world)
         start = time.monotonic()
         shown = -1

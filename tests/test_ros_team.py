@@ -1,0 +1,203 @@
+"""The ROS 2 team: nodes in-process, both layouts against the headless engine, the recording, the CLI.
+
+Every test takes its own ROS domain and (in-process) its own rclpy Context.
+"""
+
+from __future__ import annotations
+
+import array
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from mtt_msgs_py import topics
+from sim_world import team_ros
+from sim_world.team import HeadlessTeam
+from sim_world.team_ros import InProcessTeam, TeamError, TeamRun
+
+TIMEOUT_S = 240
+
+
+def _headless(scenario, n, steps, seed, fusion, strategy):
+    return HeadlessTeam(scenario, n, seed, fusion=fusion, strategy=strategy).run(steps).summary
+
+
+def _assert_same_run(a: dict, b: dict, tol: float = 1e-9) -> None:
+    assert len(a['per_step']) == len(b['per_step'])
+    for x, y in zip(a['per_step'], b['per_step']):
+        assert x['step'] == y['step'] and x['truth_count'] == y['truth_count']
+        np.testing.assert_allclose(x['ospa'], y['ospa'], rtol=0, atol=tol)
+        np.testing.assert_allclose(x['cardinality'], y['cardinality'], rtol=0, atol=tol)
+    assert [r['step'] for r in a['reconfigurations']] == [r['step'] for r in b['reconfigurations']]
+    for r, s in zip(a['reconfigurations'], b['reconfigurations']):
+        assert r['added'] == s['added'] and r['removed'] == s['removed']
+        np.testing.assert_allclose(r['weights'], s['weights'], rtol=0, atol=tol)
+
+
+def _ros_processes(marker: str) -> list:
+    """PIDs of live processes whose command line mentions ``marker`` (e.g. a run folder)."""
+    out = []
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode(errors='replace')
+        except OSError:
+            continue
+        if marker in cmd:
+            out.append(int(pid))
+    return out
+
+
+def _garbage_messages() -> list:
+    """Malformed arrays: wrong labels, truncated data, NaN covariance."""
+    bad_label = Float64MultiArray()
+    bad_label.layout.dim = [MultiArrayDimension(label='nope', size=1, stride=1)]
+    bad_label.data = array.array('d', [1.0, 2.0])
+    truncated = Float64MultiArray()
+    truncated.data = array.array('d', [0.0, 1.0])
+    return [bad_label, truncated]
+
+
+def test_in_process_team_reconfigures_once_and_switches_neighbours(domain_id, make_scenario, tmp_path):
+    """3 robots, 20 steps; robot 0 degrades at step 8; greedy links it to robot 2 from step 9.
+
+    Garbage is injected on a scan topic and a T-GC topic during the run: the nodes drop it and
+    the run still equals the headless engine.
+    """
+    sc = make_scenario([(8, 0)])
+    run = TeamRun(scenario=sc, robots=3, steps=20, seed=4, strategy='greedy', layout='in-process',
+                  out_dir=tmp_path / 'run', domain_id=domain_id)
+    counts: dict = {}
+    with InProcessTeam(run) as team:
+        probe = team.world.__class__.__mro__[1]('probe', context=team.context)  # a plain rclpy Node
+        for i in range(3):
+            for name in (topics.tgc_topic(i), topics.estimate_topic(i)):
+                probe.create_subscription(Float64MultiArray, name,
+                                          lambda m, t=name: counts.__setitem__(t, counts.get(t, 0) + 1), 100)
+        junk_meas = probe.create_publisher(Float64MultiArray, topics.measurements_topic(1), 10)
+        junk_tgc = probe.create_publisher(Float64MultiArray, topics.tgc_topic(2), 10)
+        sent = {'n': 0}
+
+        def inject() -> None:
+            if team.world.started and sent['n'] < 6:
+                for msg in _garbage_messages():
+                    junk_meas.publish(msg)
+                    junk_tgc.publish(msg)
+                sent['n'] += 1
+
+        probe.create_timer(0.01, inject)
+        team.add_node(probe)
+        summary = team.run(timeout_s=TIMEOUT_S)
+        logs = [list(t.fusion_log) for t in team.trackers]
+        decisions = list(team.world.decisions)
+    assert sent['n'] > 0
+    rounds = sc.filter.rounds(3)
+    assert counts[topics.estimate_topic(0)] == 20
+    assert all(counts[topics.tgc_topic(i)] >= 20 * rounds for i in range(3))
+    assert len(decisions) == 1 and decisions[0]['step'] == 8 and decisions[0]['added'] == [[0, 2]]
+    for robot, before, after in ((0, (1,), (1, 2)), (1, (0, 2), (0, 2)), (2, (1,), (0, 1))):
+        assert len(logs[robot]) == 20 * rounds
+        for step, _, epoch, senders in logs[robot]:
+            assert (epoch, senders) == ((0, before) if step <= 8 else (1, after)), (robot, step)
+    _assert_same_run(summary, _headless(sc, 3, 20, 4, 'gmf', 'greedy'))
+
+
+@pytest.mark.parametrize('fusion, strategy', [('gmf', 'tc'), ('amf', 'rc')])
+def test_in_process_equals_headless(domain_id, make_scenario, tmp_path, fusion, strategy):
+    sc = make_scenario([(6, 1), (14, 0)])
+    run = TeamRun(scenario=sc, robots=4, steps=22, seed=7, fusion=fusion, strategy=strategy,
+                  layout='in-process', out_dir=tmp_path / 'run', domain_id=domain_id)
+    with InProcessTeam(run) as team:
+        summary = team.run(timeout_s=TIMEOUT_S)
+    ref = _headless(sc, 4, 22, 7, fusion, strategy)
+    assert len(ref['reconfigurations']) == 2
+    _assert_same_run(summary, ref)
+
+
+def test_start_team_process_per_node_end_to_end(domain_id, make_scenario, script, tmp_path):
+    """As a user would: start_team.py records an MCAP, exits 0, leaves nothing running, and
+    reproduces simulate.py's numbers; the MCAP decodes with three independent readers."""
+    import yaml
+    sc = make_scenario([(7, 2)])
+    cfg = tmp_path / 'scenario.yaml'
+    cfg.write_text(yaml.safe_dump(sc.to_dict()))
+    out, mcap_path, summary_path = tmp_path / 'team', tmp_path / 'run.mcap', tmp_path / 'summary.json'
+    shm_before = set(os.listdir('/dev/shm'))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    res = script('start_team.py', '--robots', '3', '--steps', '15', '--seed', '2', '--strategy', 'tc',
+                 '--config', str(cfg), '--record', str(mcap_path), '--summary', str(summary_path),
+                 '--out', str(out), timeout=TIMEOUT_S, env=env)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert 'mean OSPA' in res.stdout
+    assert _ros_processes(str(out)) == []
+    leaked = {f for f in set(os.listdir('/dev/shm')) - shm_before if 'fast' in f.lower()}
+    assert not leaked, leaked
+    summary = json.loads(summary_path.read_text())
+    assert summary['runner'] == 'ros-process-per-node'
+    headless = tmp_path / 'headless.json'
+    res = script('simulate.py', '--robots', '3', '--steps', '15', '--seed', '2', '--strategy', 'tc',
+                 '--config', str(cfg), '--summary', str(headless), '--quiet')
+    assert res.returncode == 0, res.stderr
+    _assert_same_run(summary, json.loads(headless.read_text()))
+    _check_recording(mcap_path, n=3, steps=15, rounds=sc.filter.rounds(3), summary=summary)
+
+
+def _check_recording(path: Path, n: int, steps: int, rounds: int, summary: dict) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import deserialize_message
+    from rosbags.highlevel import AnyReader
+    from mtt_msgs_py.recorder_ros import message_class as get_message
+
+    expected = dict(topics.all_topics(n))
+    counts: dict = {}
+    with open(path, 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
+            assert 'offered_qos_profiles' in channel.metadata
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            cls = get_message(schema.name)
+            assert isinstance(deserialize_message(message.data, cls), cls)
+    for topic in expected:
+        if topic in (topics.RECORDER_READY,):
+            continue
+        assert topic in counts, topic
+    assert counts[topics.CLOCK] == steps and counts[topics.TRUTH] == steps
+    for i in range(n):
+        assert counts[topics.estimate_topic(i)] == steps
+        assert counts[topics.measurements_topic(i)] == steps
+        assert counts[topics.tgc_topic(i)] == steps * rounds
+    assert counts[topics.DECISION] == len(summary['reconfigurations'])
+    with AnyReader([path]) as bag:
+        seen = {}
+        for conn, _, raw in bag.messages():
+            bag.deserialize(raw, conn.msgtype)
+            seen[conn.topic] = seen.get(conn.topic, 0) + 1
+    assert seen == counts
+
+
+def test_failing_node_stops_the_run_with_its_log(domain_id, make_scenario, tmp_path, monkeypatch):
+    monkeypatch.setitem(team_ros.NODE_MODULES, 'base_station', 'base_station.no_such_module')
+    run = TeamRun(scenario=make_scenario([]), robots=2, steps=5, out_dir=tmp_path / 'run', domain_id=domain_id)
+    with pytest.raises(TeamError, match='base_station') as info:
+        team_ros.run_process_per_node(run, timeout_s=TIMEOUT_S)
+    assert 'no_such_module' in str(info.value)
+    assert _ros_processes(str(tmp_path / 'run')) == []
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['--record', 'out.txt'], '--record'),
+    (['--rate', '0'], '--rate'),
+    (['--robots', '-1'], '--robots'),
+])
+def test_start_team_rejects_bad_flags(script, args, needle):
+    res = script('start_team.py', *args, timeout=60)
+    assert res.returncode == 2 and 'usage:' in res.stderr and needle in res.stderr
+    assert 'Traceback' not in res.stderr

@@ -7,8 +7,10 @@ tightened by Lagrangian bounds from the duals of *every* solve made so far (a so
 the objective of every integer point, not only those of its own node). Incumbents come from the
 "no change" configuration, then from rounding: the relaxation's few largest fractional additions
 are evaluated exactly. Nodes are explored best-first; free candidates whose "add this edge" bound
-cannot beat the incumbent are fixed to zero (reduced-cost fixing); branching is on the free
-candidate with the largest relaxed value. Ties (objectives within ``rel_gap``) go to the
+cannot beat the incumbent are fixed to zero (reduced-cost fixing). While at most one addition
+remains (always for ``e = 1``) branching is an SOS1 dichotomy: the free candidates holding the
+first half of the relaxed mass versus the rest; otherwise on the free candidate with the largest
+relaxed value. Ties (objectives within ``rel_gap``) go to the
 configuration with fewer added edges.
 """
 
@@ -166,15 +168,16 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
     """Run the search; returns ``(search, bound, status)``."""
     S = _Search(model, rel_gap, t0 + time_limit_s, t0)
     m, e = model.m, model.budget
-    S.evaluate(())
     if m == 0 or e == 0:
+        S.evaluate(())
         if S.inc_sol is None:
             return S, -np.inf, S.errors[0] if S.errors else 'infeasible'
         return S, S.inc_value, 'optimal'
     lo0, hi0 = np.zeros(m), np.ones(m)
     root = S.solve(lo0, hi0)
     if not root.ok:
-        # No relaxation: fall back on the incumbent, unproven.
+        # No relaxation: fall back on the current graph, unproven.
+        S.evaluate(())
         status = 'infeasible' if root.status == 'infeasible' and S.inc_sol is None else f'numerical: root {root.status}'
         return S, -np.inf, status
     # Rounding heuristic: the few largest relaxed additions, singly, then the top-e set.
@@ -186,6 +189,10 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
         top = tuple(int(c) for c in order[:e] if root.x[c] > INTEGRAL_TOL)
         if len(top) > 1:
             S.evaluate(top)
+    # "No change" is evaluated unless the duals already prove it worse than the incumbent (then
+    # no tie with it is possible either).
+    if not S.pool or S.pool_box(lo0, np.zeros(m)) <= S.inc_value + S.tol():
+        S.evaluate(())
     counter = 0
     heap = [(root.bound, counter, lo0, hi0, root)]
     unresolved_bound = np.inf
@@ -205,7 +212,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
         hi = hi.copy()
         add_lb = S.pool_add_one(lo, hi)
         hi[(lo < 0.5) & (add_lb >= S.inc_value - S.tol())] = 0.0
-        if np.any(sol.x > hi + INTEGRAL_TOL):
+        if np.any(sol.x > hi + INTEGRAL_TOL) or np.any(sol.x < lo - INTEGRAL_TOL):
             if S.timed_out():
                 heapq.heappush(heap, (bound, counter, lo, hi, sol))
                 status = 'time_limit'
@@ -233,10 +240,36 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
                             sorted(int(c) for c in top if x[c] > INTEGRAL_TOL))
             if rounded not in S.cache and not S.timed_out():
                 S.evaluate(rounded)
-        c = int(np.flatnonzero(frac)[np.argmax(x[frac])])
-        for val in (1.0, 0.0):
-            clo, chi = lo.copy(), hi.copy()
-            clo[c] = chi[c] = val
+        children = []
+        free_idx = np.flatnonzero((lo < 0.5) & (hi > 0.5))
+        positive = free_idx[x[free_idx] > INTEGRAL_TOL]
+        rest = e - int((lo > 0.5).sum())
+        if rest == 1 and positive.size >= 2:
+            # SOS1 dichotomy (at most one more addition): the candidates holding the first half
+            # of the relaxed mass, versus all the others. Both children cut off the current x.
+            order = positive[np.argsort(-x[positive], kind='stable')]
+            k = int(np.searchsorted(np.cumsum(x[order]), 0.5 * x[order].sum())) + 1
+            k = min(max(k, 1), order.size - 1)
+            group = order[:k]
+            a_hi = hi.copy()
+            a_hi[group] = 0.0
+            b_hi = np.zeros_like(hi)
+            b_hi[lo > 0.5] = 1.0
+            b_hi[group] = 1.0
+            children.append((lo.copy(), a_hi))
+            if k == 1:
+                b_lo = lo.copy()
+                b_lo[group] = 1.0
+                children.append((b_lo, b_hi))
+            else:
+                children.append((lo.copy(), b_hi))
+        else:
+            c = int(np.flatnonzero(frac)[np.argmax(x[frac])])
+            for val in (1.0, 0.0):
+                clo, chi = lo.copy(), hi.copy()
+                clo[c] = chi[c] = val
+                children.append((clo, chi))
+        for clo, chi in children:
             cb = max(bound, S.pool_box(clo, chi))
             if cb >= S.inc_value - S.tol():
                 continue
@@ -244,7 +277,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
                 heapq.heappush(heap, (cb, counter, clo, chi, sol))
                 status = 'time_limit'
                 continue
-            if val == 1.0 and int(clo.sum()) == e:
+            if int(clo.sum()) == e:
                 S.evaluate(tuple(int(i) for i in np.flatnonzero(clo > 0.5)))
                 continue
             csol = S.solve(clo, chi)
@@ -265,7 +298,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
 
 def generate_configuration(variant: str, covariances: list, adjacency: np.ndarray, degraded: int,
                            params: ReconfigParams, current_weights: Optional[np.ndarray] = None,
-                           time_limit_s: Optional[float] = None, heuristic_k: int = 3,
+                           time_limit_s: Optional[float] = None, heuristic_k: Optional[int] = None,
                            monolithic: bool = False) -> ConfigResult:
     """Solve one configuration-generation MISDP to proven optimality (or to the time limit).
 
@@ -286,8 +319,9 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         Weights kept when ``alpha = 0`` (default: Metropolis-Hastings of ``adjacency``).
     time_limit_s : float, optional
         Overrides ``params.time_limit_s``.
-    heuristic_k : int
-        How many of the root relaxation's largest additions are evaluated as incumbents.
+    heuristic_k : int, optional
+        How many of the root relaxation's largest additions are evaluated as incumbents
+        (default 2 for the linear variants, 3 for TCGMC, whose relaxation is weaker).
     monolithic : bool
         TCGMC: use the paper's single LMI (slow; for cross-checks).
 
@@ -315,6 +349,8 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
                             'no_tgcs' if covs.shape[1] == 0 else 'optimal')
     nu = connectivity_margin(n, params.nu)
     limit = params.time_limit_s if time_limit_s is None else float(time_limit_s)
+    if heuristic_k is None:
+        heuristic_k = 3 if variant == 'tcgmc' else 2
     try:
         model = RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag, int(params.edge_budget),
                                 monolithic=monolithic)

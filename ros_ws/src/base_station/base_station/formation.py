@@ -224,6 +224,8 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
         runs.append((X, viol, coverage_objective(X, params.d_sen), warm))
         if any(r[1] <= FEASIBILITY_TOL for r in runs) and (X0 is None or attempt >= 1):
             break
+        if time.perf_counter() - t0 > params.time_limit_s:
+            break
     X, viol, obj, warm = _choose(runs, params.warm_start_tolerance)
     feasible = viol <= FEASIBILITY_TOL
     if feasible:

@@ -233,26 +233,31 @@ def polish(prob: FormationProblem, X0: np.ndarray, max_iter: int, tol: float = 1
 
     Maximises the corrected ``eqn: obj-coverage`` subject to, as smooth inequalities,
     ``d_ij^2 >= d_s^2`` for every pair, ``d_ij^2 <= d_mc^2`` for every edge,
-    ``||c_xy - X_target||^2 <= E^2`` and the box as bounds. If SLSQP stops short of feasibility
+    ``||c_xy - X_target||^2 <= E^2`` and the box faces. If SLSQP stops short of ``tol / 100``
     (its line search fails when the coverage gradient fights tight constraints), the point is
     projected onto the constraints (minimum ``||X - X_k||^2``, a well-conditioned problem) and
-    the polish repeated from there; the result violates no constraint by more than ``tol`` [m]
-    whenever one of these stages reached feasibility.
+    the polish repeated from there. Returned: the best-covering stage within ``tol / 100``, else
+    within ``tol`` [m], else the least violating.
     """
     if prob.n < 2:
         return np.clip(X0, prob.lo, prob.hi)
+    # Aim well inside the tolerance: when d_s = d_mc no margin is possible and SLSQP can stop
+    # with a violation just under ``tol``.
+    strict = 1e-2 * tol
     X = _active_set_slsqp(prob, X0, max_iter, project=False)
-    v = _max_violation(prob, X)
-    if v <= tol:
-        return X
-    Xp = _active_set_slsqp(prob, X, max_iter, project=True)
-    vp = _max_violation(prob, Xp)
-    if vp > tol:
-        return Xp if vp < v else X
-    Xq = _active_set_slsqp(prob, Xp, max_iter, project=False)
-    if _max_violation(prob, Xq) <= tol and _deficit(prob, Xq) <= _deficit(prob, Xp):
-        return Xq
-    return Xp
+    runs = [(X, _max_violation(prob, X))]
+    if runs[0][1] > strict:
+        # The projection either succeeds quickly or the request is (nearly) infeasible: cap it.
+        Xp = _active_set_slsqp(prob, X, min(max_iter, 100), project=True)
+        runs.append((Xp, _max_violation(prob, Xp)))
+        if runs[-1][1] <= tol:
+            Xq = _active_set_slsqp(prob, Xp, max_iter, project=False)
+            runs.append((Xq, _max_violation(prob, Xq)))
+    for limit in (strict, tol):
+        ok = [r for r in runs if r[1] <= limit]
+        if ok:
+            return min(ok, key=lambda r: _deficit(prob, r[0]))[0]
+    return min(runs, key=lambda r: r[1])[0]
 
 
 def _max_violation(prob: FormationProblem, X: np.ndarray) -> float:

@@ -75,6 +75,9 @@ class FormationParams:
     warm_start_tolerance : float
         Relative coverage a warm-started formation (robots move less) may give up against the
         best cold-started one and still be chosen.
+    time_limit_s : float
+        No further attempt starts once this much wall time [s] has passed (one attempt is
+        always completed).
     """
 
     d_safe: float = 10.0
@@ -90,6 +93,7 @@ class FormationParams:
     polish_max_iter: int = 300
     restarts: int = 2
     warm_start_tolerance: float = 0.01
+    time_limit_s: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ('d_safe', 'd_comm', 'd_sen', 'team_target_distance'):
@@ -110,6 +114,8 @@ class FormationParams:
                 raise ValueError(f'{name}: must be >= 0, got {getattr(self, name)!r}')
         if int(self.anneal_candidates) < 2:
             raise ValueError(f'anneal_candidates: must be >= 2, got {self.anneal_candidates!r}')
+        if not (np.isfinite(self.time_limit_s) and self.time_limit_s > 0):
+            raise ValueError(f'time_limit_s: must be positive, got {self.time_limit_s!r}')
         if not (np.isfinite(self.warm_start_tolerance) and self.warm_start_tolerance >= 0):
             raise ValueError(f'warm_start_tolerance: must be >= 0, got {self.warm_start_tolerance!r}')
         if not (np.isfinite(self.anneal_penalty_weight) and self.anneal_penalty_weight > 0):

@@ -1,0 +1,142 @@
+#!/usr/bin/env python3
+"""Benchmark the full system: steps per second in lockstep, per layout and team size.
+
+For each n (default 5, 10, 30) it runs the same scenario (default preset, one degradation,
+strategy tc + gmf, recorder on) headless (scripts/simulate.py's engine), in-process (every node
+on one executor) and process-per-node, each in a fresh Python process, and reports:
+
+* ``steps_per_s``: steps / wall time from the first step to the last (start-up excluded);
+* ``pss_mib_per_robot``: proportional set size per robot [MiB] -- for process-per-node the
+  largest PSS of a tracker process seen during the run, otherwise the PSS of the whole
+  process divided by n;
+* ``ratio_vs_headless``: steps_per_s / the headless engine's in the same run.
+
+Example::
+
+    python scripts/bench_team.py --json out/bench_team.json [--sizes 5 10 30] [--steps 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+LAYOUTS = ('headless', 'in-process', 'process-per-node')
+
+
+def pss_kib(pid: int) -> int:
+    """Proportional set size of process ``pid`` [KiB] (0 if it is gone)."""
+    try:
+        for line in Path(f'/proc/{pid}/smaps_rollup').read_text().splitlines():
+            if line.startswith('Pss:'):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def tracker_pids(marker: str) -> list:
+    """PIDs of tracker processes whose command line mentions ``marker``."""
+    out = []
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        text = b' '.join(cmd).decode(errors='replace')
+        if marker in text and 'tracker_node.tracker_ros' in text:
+            out.append(int(pid))
+    return out
+
+
+def run_one(layout: str, n: int, steps: int, seed: int) -> dict:
+    """One measurement in this process (called in a fresh child by :func:`main`)."""
+    import dataclasses
+
+    from sim_world.config import load_scenario
+    from sim_world.team import HeadlessTeam
+    from sim_world.team_ros import TeamRun, run_team
+
+    sc = load_scenario(None, preset='default')
+    sc = dataclasses.replace(sc, degradation=dataclasses.replace(sc.degradation, mode='list',
+                                                                    events=((steps // 2, n // 2),)))
+    if layout == 'headless':
+        summary = HeadlessTeam(sc, n, seed, fusion='gmf', strategy='tc').run(steps).summary
+        return {'steps_per_s': steps / summary['wall_s'], 'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n}
+    out = Path(tempfile.mkdtemp(prefix=f'bench-{layout}-{n}-'))
+    run = TeamRun(scenario=sc, robots=n, steps=steps, seed=seed, strategy='tc', layout=layout, out_dir=out,
+                  record=out / 'run.mcap', start_timeout_s=300.0, step_timeout_s=120.0)
+    peak = {'kib': 0}
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            if layout == 'process-per-node':
+                for pid in tracker_pids(str(out)):
+                    peak['kib'] = max(peak['kib'], pss_kib(pid))
+            else:
+                peak['kib'] = max(peak['kib'], pss_kib(os.getpid()))
+            stop.wait(0.5)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    try:
+        summary = run_team(run, timeout_s=1800)
+    finally:
+        stop.set()
+        sampler.join()
+    per_robot = peak['kib'] / 1024 if layout == 'process-per-node' else peak['kib'] / 1024 / n
+    return {'steps_per_s': steps / summary['wall_s'], 'pss_mib_per_robot': per_robot}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--json', metavar='PATH', required=True, help='write the results here')
+    parser.add_argument('--sizes', type=int, nargs='+', default=[5, 10, 30], help='team sizes (default 5 10 30)')
+    parser.add_argument('--steps', type=int, default=20, help='steps per run (default 20)')
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--one', nargs=2, metavar=('LAYOUT', 'N'), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.steps < 2 or any(n < 1 or n > 30 for n in args.sizes):
+        parser.error('--steps must be >= 2 and --sizes within 1..30')
+    if args.one:
+        print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.seed)))
+        return 0
+    results = []
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    for n in args.sizes:
+        base = None
+        for layout in LAYOUTS:
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, __file__, '--json', '-', '--steps', str(args.steps),
+                                   '--seed', str(args.seed), '--one', layout, str(n)],
+                                  capture_output=True, text=True, env=env)
+            if proc.returncode != 0:
+                print(f'{layout} n={n} failed:\n{proc.stderr[-2000:]}', file=sys.stderr)
+                return 1
+            res = json.loads(proc.stdout.strip().splitlines()[-1])
+            res.update(layout=layout, n=n, steps=args.steps, total_s=time.perf_counter() - t0)
+            if layout == 'headless':
+                base = res['steps_per_s']
+            res['ratio_vs_headless'] = res['steps_per_s'] / base
+            results.append(res)
+            print(f"{layout:>17} n={n:>2}: {res['steps_per_s']:7.2f} steps/s ({res['ratio_vs_headless']:.2f}x "
+                  f"headless), {res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s with start-up",
+                  flush=True)
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    with open(args.json, 'w', encoding='utf-8') as fh:
+        json.dump({'results': results}, fh, indent=1)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -248,7 +248,7 @@ def polish(prob: FormationProblem, X0: np.ndarray, max_iter: int, tol: float = 1
     runs = [(X, _max_violation(prob, X))]
     if runs[0][1] > strict:
         # The projection either succeeds quickly or the request is (nearly) infeasible: cap it.
-        Xp = _active_set_slsqp(prob, X, min(max_iter, 100), project=True)
+        Xp = _active_set_slsqp(prob, X, min(max_iter, 100), project=True, rounds=2)
         runs.append((Xp, _max_violation(prob, Xp)))
         if runs[-1][1] <= tol:
             Xq = _active_set_slsqp(prob, Xp, max_iter, project=False)
@@ -269,7 +269,8 @@ def _deficit(prob: FormationProblem, X: np.ndarray) -> float:
     return float(np.sum(np.maximum(0.0, prob.two_sen - pair_distances(X)) ** 2))
 
 
-def _active_set_slsqp(prob: FormationProblem, X0: np.ndarray, max_iter: int, project: bool) -> np.ndarray:
+def _active_set_slsqp(prob: FormationProblem, X0: np.ndarray, max_iter: int, project: bool,
+                      rounds: int = 6) -> np.ndarray:
     """SLSQP with collision constraints on the pairs closer than ``d_s + d_mc`` only.
 
     SLSQP's cost grows with the number of constraints times the variables squared; pairs that end
@@ -285,7 +286,7 @@ def _active_set_slsqp(prob: FormationProblem, X0: np.ndarray, max_iter: int, pro
     # Box constraints cost SLSQP time too, so only coordinates near a box face get one.
     reach = 2.0 * p.d_comm
     near_lo, near_hi = X - prob.lo < reach, prob.hi - X < reach
-    for _ in range(6):
+    for _ in range(rounds):
         X = _slsqp(prob, X, ii[active], jj[active], edge[active], near_lo, near_hi, max_iter, anchor)
         d = np.linalg.norm(X[ii] - X[jj], axis=1)
         missed = ~active & (d < p.d_safe + 1e-3 * p.d_comm)

@@ -269,8 +269,8 @@ def test_star_at_kissing_number_is_feasible():
 
 def test_star_beyond_kissing_number_is_not_feasible():
     # 13 unit spheres cannot touch one unit sphere (kissing number 12): no proof is built in, the
-    # search must still say it found nothing feasible (one attempt keeps the test fast).
-    p = dataclasses.replace(PARAMS, d_comm=10.0, restarts=0)
+    # search must still say it found nothing feasible (one short attempt keeps the test fast).
+    p = dataclasses.replace(PARAMS, d_comm=10.0, restarts=0, polish_max_iter=50)
     result = synthesize_formation(star_graph(13), TARGET, p, np.random.default_rng(0))
     assert not result.feasible
     assert result.max_violation > FEASIBILITY_TOL

@@ -7,6 +7,10 @@ PACKAGES := mtt_msgs_py tracker_node base_station sim_world
 
 # DDS discovery stays on this machine (multicast must not leave it).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+# One BLAS thread per process: a team is many processes on 2 cores, and the cores' small
+# matrices gain nothing from threads (measured: formation tests 35 s -> 21 s under load).
+export OPENBLAS_NUM_THREADS := 1
+export OMP_NUM_THREADS := 1
 
 .PHONY: setup run test bench clean
 

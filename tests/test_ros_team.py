@@ -165,10 +165,13 @@ def _check_recording(path: Path, n: int, steps: int, rounds: int, summary: dict)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             cls = get_message(schema.name)
             assert isinstance(deserialize_message(message.data, cls), cls)
+    changed = sum(1 for r in summary['reconfigurations'] if r['epoch'] != r['previous_epoch'])
     for topic in expected:
-        if topic in (topics.RECORDER_READY,):
+        if topic in (topics.RECORDER_READY,) or (topic == topics.WAYPOINTS and not changed):
             continue
         assert topic in counts, topic
+    assert counts[topics.CONFIGURATION] == 1 + changed
+    assert counts.get(topics.WAYPOINTS, 0) == changed
     assert counts[topics.CLOCK] == steps and counts[topics.TRUTH] == steps
     for i in range(n):
         assert counts[topics.estimate_topic(i)] == steps

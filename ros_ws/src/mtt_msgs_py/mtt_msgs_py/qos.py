@@ -33,8 +33,18 @@ VISUALIZATION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 _LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY, topics.RECORDER_READY)
 
 
+#: T-GC packets: lockstep, but transient_local with a history of a few steps, so a tracker that
+#: subscribes to a new neighbour when a configuration arrives still receives every packet the
+#: neighbour published before the two endpoints matched (stale steps are dropped on receipt).
+TGC_DEPTH = 64
+TGC = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=TGC_DEPTH,
+                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 def qos_for_topic(topic: str) -> QoSProfile:
     """The profile publishers and subscribers of ``topic`` use (absolute name)."""
+    if topic.endswith('/' + topics.TGC):
+        return TGC
     if topic in _LATCHED_TOPICS:
         return LATCHED
     if topic == topics.CLOCK:
@@ -64,5 +74,5 @@ def to_rosbag2_dict(profile: QoSProfile) -> dict:
     }
 
 
-__all__ = ['LOCKSTEP_DEPTH', 'LATCHED_DEPTH', 'LOCKSTEP', 'LATCHED', 'CLOCK', 'VISUALIZATION',
+__all__ = ['LOCKSTEP_DEPTH', 'LATCHED_DEPTH', 'TGC_DEPTH', 'TGC', 'LOCKSTEP', 'LATCHED', 'CLOCK', 'VISUALIZATION',
            'qos_for_topic', 'to_rosbag2_dict']

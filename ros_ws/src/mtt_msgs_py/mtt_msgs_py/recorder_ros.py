@@ -109,6 +109,10 @@ class RecorderNode(Node):
                 try:
                     topics.topic_type(topic)
                     profile = qos.qos_for_topic(topic)
+                    if profile is qos.TGC:
+                        # a volatile reader matches volatile and transient-local writers alike,
+                        # and a recording wants live data, not a replayed history
+                        profile = qos.LOCKSTEP
                 except ValueError:
                     profile = self._profile_for(topic)
             self._mcap.add_channel(topic, type_name, offered or [qos.to_rosbag2_dict(profile)])

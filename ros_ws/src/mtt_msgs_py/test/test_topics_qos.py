@@ -42,9 +42,12 @@ def test_profiles_per_topic():
         assert p.reliability == ReliabilityPolicy.RELIABLE
     for name in (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY):
         assert qos.qos_for_topic(name).durability == DurabilityPolicy.TRANSIENT_LOCAL
-    for name in (topics.tgc_topic(2), topics.measurements_topic(0), topics.done_topic(1), topics.DIAGNOSTICS):
+    for name in (topics.measurements_topic(0), topics.done_topic(1), topics.DIAGNOSTICS):
         p = qos.qos_for_topic(name)
         assert p.durability == DurabilityPolicy.VOLATILE and p.depth >= 1000
+    # T-GC packets keep a few steps of history for neighbours that subscribe late
+    p = qos.qos_for_topic(topics.tgc_topic(2))
+    assert p.durability == DurabilityPolicy.TRANSIENT_LOCAL and p.depth >= 2 * 15
 
 
 def test_rosbag2_qos_yaml_parsed_by_rosbags():

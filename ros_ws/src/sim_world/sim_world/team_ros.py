@@ -99,6 +99,8 @@ def run_environment(run: TeamRun, domain_id: int) -> dict:
     env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', profile_path())
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env['PYTHONUNBUFFERED'] = '1'
+    env.setdefault('OPENBLAS_NUM_THREADS', '1')  # many processes on few cores: no BLAS threads
+    env.setdefault('OMP_NUM_THREADS', '1')
     env.update(run.extra_env)
     return env
 

@@ -69,7 +69,7 @@ class TrackerNode(Node):
         #: (step, round, epoch, senders fused) of every round, for inspection and tests
         self.fusion_log: deque = deque(maxlen=100_000)
 
-        self.pub_tgc = self.create_publisher(Float64MultiArray, topics.tgc_topic(self.robot), qos.qos_for_topic(topics.TGC))
+        self.pub_tgc = self.create_publisher(Float64MultiArray, topics.tgc_topic(self.robot), qos.TGC)
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.LOCKSTEP)
         self.pub_done = self.create_publisher(Header, topics.done_topic(self.robot), qos.LOCKSTEP)
@@ -100,7 +100,7 @@ class TrackerNode(Node):
         for j in neighbours:
             if j not in self.neighbour_subs:
                 self.neighbour_subs[j] = self.create_subscription(
-                    Float64MultiArray, topics.tgc_topic(j), self.on_tgc, qos.qos_for_topic(topics.TGC))
+                    Float64MultiArray, topics.tgc_topic(j), self.on_tgc, qos.TGC)
 
     def _config_for(self, step: int) -> Optional[Configuration]:
         """The configuration in force at ``step``: the latest epoch whose start_step <= step."""

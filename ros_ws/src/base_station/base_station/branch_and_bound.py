@@ -17,6 +17,7 @@ configuration with fewer added edges.
 from __future__ import annotations
 
 import heapq
+import itertools
 import time
 from dataclasses import dataclass, field
 from typing import Optional
@@ -29,6 +30,10 @@ from .misdp import (LINEAR_VARIANTS, VARIANTS, NodeSolution, RelaxationModel, ad
 from .params import ReconfigParams
 
 INTEGRAL_TOL = 1e-6
+#: Row-hull relaxation (TCGMC, e = 1): the plain root's largest candidates that get their own
+#: disjunct (the others of a row share one). All candidates individually was 4-10x slower per
+#: solve at n = 30 for little extra bound.
+HULL_INDIVIDUAL = 8
 
 
 @dataclass
@@ -103,6 +108,7 @@ class _Search:
         self.cache: dict = {}
         self.errors: list = []
         self.inaccurate = 0
+        self.relax_model: Optional[RelaxationModel] = None
 
     def tol(self) -> float:
         return self.rel_gap * max(abs(self.inc_value), 1e-12) if np.isfinite(self.inc_value) else 0.0
@@ -112,9 +118,11 @@ class _Search:
 
     def solve(self, lo: np.ndarray, hi: np.ndarray) -> NodeSolution:
         self.nodes += 1
-        sol = self.model.solve(lo, hi)
-        if sol.ok:
+        relax = self.relax_model is not None and not np.array_equal(lo, hi)
+        sol = (self.relax_model if relax else self.model).solve(lo, hi)
+        if sol.ok and sol.mu is not None:
             self.pool.append(sol)
+        if sol.ok:
             self.inaccurate += int(sol.inaccurate)
         elif sol.status != 'infeasible':
             self.errors.append(sol.status)
@@ -164,7 +172,7 @@ class _Search:
 
 
 def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: float, heuristic_k: int,
-                      t0: float) -> tuple:
+                      t0: float, hull_factory=None) -> tuple:
     """Run the search; returns ``(search, bound, status)``."""
     S = _Search(model, rel_gap, t0 + time_limit_s, t0)
     m, e = model.m, model.budget
@@ -189,12 +197,24 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
         top = tuple(int(c) for c in order[:e] if root.x[c] > INTEGRAL_TOL)
         if len(top) > 1:
             S.evaluate(top)
+    if hull_factory is not None and e == 1 and not S.timed_out():
+        # TCGMC: a stronger (row-hull) relaxation for the nodes, built around the candidates the
+        # plain root relaxation uses; evaluations stay on the plain model. The plain root's duals
+        # remain in the pool.
+        individual = {int(c) for c in np.argsort(-root.x, kind='stable')[:HULL_INDIVIDUAL]}
+        S.relax_model = hull_factory(individual)
+        plain_root = root
+        root = S.solve(lo0, hi0)
+        if not root.ok:
+            S.relax_model, root = None, plain_root
+        elif root.bound < plain_root.bound:
+            root = plain_root
     # "No change" is evaluated unless the duals already prove it worse than the incumbent (then
     # no tie with it is possible either).
     if not S.pool or S.pool_box(lo0, np.zeros(m)) <= S.inc_value + S.tol():
         S.evaluate(())
-    counter = 0
-    heap = [(root.bound, counter, lo0, hi0, root)]
+    tick = itertools.count(1)
+    heap = [(root.bound, 0, lo0, hi0, root)]
     unresolved_bound = np.inf
     status = 'optimal'
     while heap:
@@ -205,7 +225,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
         if bound >= S.inc_value - S.tol():
             continue
         if S.timed_out():
-            heapq.heappush(heap, (bound, counter, lo, hi, sol))
+            heapq.heappush(heap, (bound, next(tick), lo, hi, sol))
             status = 'time_limit'
             break
         # Reduced-cost fixing with every solve's duals.
@@ -214,7 +234,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
         hi[(lo < 0.5) & (add_lb >= S.inc_value - S.tol())] = 0.0
         if np.any(sol.x > hi + INTEGRAL_TOL) or np.any(sol.x < lo - INTEGRAL_TOL):
             if S.timed_out():
-                heapq.heappush(heap, (bound, counter, lo, hi, sol))
+                heapq.heappush(heap, (bound, next(tick), lo, hi, sol))
                 status = 'time_limit'
                 break
             sol = S.solve(lo, hi)
@@ -274,7 +294,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
             if cb >= S.inc_value - S.tol():
                 continue
             if S.timed_out():
-                heapq.heappush(heap, (cb, counter, clo, chi, sol))
+                heapq.heappush(heap, (cb, next(tick), clo, chi, sol))
                 status = 'time_limit'
                 continue
             if int(clo.sum()) == e:
@@ -285,8 +305,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
                 if csol.status != 'infeasible':
                     unresolved_bound = min(unresolved_bound, cb)
                 continue
-            counter += 1
-            heapq.heappush(heap, (max(cb, csol.bound), counter, clo, chi, csol))
+            heapq.heappush(heap, (max(cb, csol.bound), next(tick), clo, chi, csol))
     open_bound = min([h[0] for h in heap], default=np.inf)
     global_bound = min(open_bound, unresolved_bound, S.inc_value)
     if status == 'optimal' and np.isfinite(unresolved_bound) and unresolved_bound < S.inc_value - S.tol():
@@ -299,7 +318,7 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
 def generate_configuration(variant: str, covariances: list, adjacency: np.ndarray, degraded: int,
                            params: ReconfigParams, current_weights: Optional[np.ndarray] = None,
                            time_limit_s: Optional[float] = None, heuristic_k: Optional[int] = None,
-                           monolithic: bool = False) -> ConfigResult:
+                           monolithic: bool = False, hull: bool = True) -> ConfigResult:
     """Solve one configuration-generation MISDP to proven optimality (or to the time limit).
 
     Parameters
@@ -324,6 +343,9 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         (default 2 for the linear variants, 3 for TCGMC, whose relaxation is weaker).
     monolithic : bool
         TCGMC: use the paper's single LMI (slow; for cross-checks).
+    hull : bool
+        TCGMC with ``e = 1``: bound the nodes with the row-hull relaxation (default); False uses
+        the plain relaxation everywhere (for measuring what the hull buys).
 
     Returns
     -------
@@ -353,8 +375,13 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         heuristic_k = 3 if variant == 'tcgmc' else 2
     try:
         model = RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag, int(params.edge_budget),
-                                monolithic=monolithic)
-        S, bound, status = _branch_and_bound(model, params.rel_gap, limit, heuristic_k, t0)
+                                monolithic=monolithic, hull=False)
+        factory = None
+        if variant == 'tcgmc' and hull and not monolithic:
+            def factory(individual: set) -> RelaxationModel:
+                return RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag,
+                                       int(params.edge_budget), hull=True, hull_individual=individual)
+        S, bound, status = _branch_and_bound(model, params.rel_gap, limit, heuristic_k, t0, factory)
     except (ArithmeticError, np.linalg.LinAlgError, MemoryError) as exc:  # never crash the caller
         return ConfigResult(None, None, np.inf, -np.inf, np.inf, 0, time.perf_counter() - t0,
                             f'solver_error: {type(exc).__name__}: {exc}'[:300])

@@ -180,6 +180,12 @@ class RelaxationModel:
     strengthen : bool
         Add the valid inequalities below (default); False gives the plain relaxation
         ``A_c <= x_c`` (for measuring what they buy).
+    hull : bool, optional
+        TCGMC with ``e = 1``: per-row disjunctive formulation (see :meth:`_tcgmc_hull`); default on
+        exactly then.
+    hull_individual : set of int, optional
+        Candidates that get their own disjunct; the other candidates of a row share one
+        (a coarser but still valid hull). Default: every candidate.
 
     Notes
     -----
@@ -195,7 +201,8 @@ class RelaxationModel:
     """
 
     def __init__(self, variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int, nu: float,
-                 eps_diag: float, budget: int, monolithic: bool = False, strengthen: bool = True) -> None:
+                 eps_diag: float, budget: int, monolithic: bool = False, strengthen: bool = True,
+                 hull: Optional[bool] = None, hull_individual: Optional[set] = None) -> None:
         if variant not in VARIANTS:
             raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
         adj = check_adjacency(adjacency)
@@ -209,6 +216,9 @@ class RelaxationModel:
         self.candidates = non_edges(adj) if budget > 0 else []
         m = len(self.candidates)
         self.m = m
+        # The row hull needs "at most one addition" (e = 1) and is only worth it for TCGMC.
+        self.hull = (variant == 'tcgmc' and budget == 1 and m > 0 and not monolithic) if hull is None else bool(hull)
+        self.hull_individual = hull_individual
         A = cp.Variable((n, n), symmetric=True)
         self.A = A
         iu, ju = np.triu_indices(n, 1)
@@ -281,6 +291,8 @@ class RelaxationModel:
             M = cp.bmat([[P, np.eye(N)], [np.eye(N), Dbar]])
             cons.append(0.5 * (M + M.T) >> 0)
             return cp.trace(P) / (n * alpha)
+        if self.hull:
+            return self._tcgmc_hull(info_s, cons)
         total = 0
         for k in range(alpha):
             Dk = A @ info_s[:, k].reshape(n, d * d)
@@ -290,6 +302,48 @@ class RelaxationModel:
                 M = cp.bmat([[Y, eye], [eye, Delta]])
                 cons.append(0.5 * (M + M.T) >> 0)
                 total = total + cp.trace(Y)
+        return total / (n * alpha)
+
+    def _tcgmc_hull(self, info_s: np.ndarray, cons: list) -> cp.Expression:
+        """TCGMC objective through the per-row disjunctive (perspective) formulation, ``e = 1``.
+
+        With one addition at most, row ``r`` of ``A`` is supported either on its current closed
+        neighbourhood ``B_r`` (weight ``lam_0 = 1 - sum_{c at r} x_c``) or on ``B_r + {u_c}`` for one
+        candidate ``c = (r, u_c)`` (``lam_c = x_c``). Writing ``A_r = sum_d p_d`` with ``p_d >= 0``
+        supported on disjunct ``d`` and ``1^T p_d = lam_d``, the perspective of
+        ``Tr((sum_j a_j Q_jk)^-1)`` is ``lam^2 Tr(M^-1)``, i.e. ``[[Y, lam I], [lam I, M(p_d)]] >= 0``
+        (Ceria-Soares / Balas hull of the row's disjunction). At binary ``x`` it reproduces the
+        objective exactly; for fractional ``x`` it forbids the relaxation's trick of spreading a
+        little weight over many edges (the plain relaxation's main weakness).
+        """
+        A, n, alpha, d = self.A, self.n, self.alpha, STATE_DIM
+        adj = self.adjacency
+        eye = np.eye(d)
+        total = 0
+        for r in range(n):
+            base = [r] + [int(j) for j in np.flatnonzero(adj[r])]
+            inc = [(k, b if a == r else a) for k, (a, b) in enumerate(self.candidates) if r in (a, b)]
+            lam0 = 1 - cp.sum(self.x[[k for k, _ in inc]]) if inc else 1.0
+            own = [(k, u) for k, u in inc if self.hull_individual is None or k in self.hull_individual]
+            shared = [(k, u) for k, u in inc if not (self.hull_individual is None or k in self.hull_individual)]
+            parts = [(base, lam0)] + [(base + [u], self.x[k]) for k, u in own]
+            if shared:
+                # One disjunct for "the addition at r is one of these": their union support.
+                parts.append((base + [u for _, u in shared], cp.sum(self.x[[k for k, _ in shared]])))
+            sums = {j: 0 for j in base}
+            for support, lam in parts:
+                pvar = cp.Variable(len(support), nonneg=True)
+                cons.append(cp.sum(pvar) == lam)
+                for idx, j in enumerate(support):
+                    sums[j] = sums.get(j, 0) + pvar[idx]
+                for k in range(alpha):
+                    Mk = cp.reshape(pvar @ info_s[support, k].reshape(len(support), d * d), (d, d), order='C')
+                    Y = cp.Variable((d, d), symmetric=True)
+                    blk = cp.bmat([[Y, lam * eye], [lam * eye, Mk]])
+                    cons.append(0.5 * (blk + blk.T) >> 0)
+                    total = total + cp.trace(Y)
+            for j, expr in sums.items():
+                cons.append(A[r, j] == expr)
         return total / (n * alpha)
 
     def solve(self, lo: Optional[np.ndarray] = None, hi: Optional[np.ndarray] = None) -> NodeSolution:
@@ -313,7 +367,11 @@ class RelaxationModel:
         # and its bound weakened by INACCURATE_MARGIN (relative).
         inaccurate = st == 'optimal_inaccurate'
         sol = NodeSolution(status='optimal', value=value, weights=np.array(self.A.value), inaccurate=inaccurate)
-        if self.m:
+        if self.m and self.hull:
+            # x enters the hull's LMIs too: the link duals alone give no Lagrangian bound.
+            sol.x = np.clip(np.array(self.x.value), 0.0, 1.0)
+            sol.lagrangian = -np.inf
+        elif self.m:
             sol.x = np.clip(np.array(self.x.value), 0.0, 1.0)
             mu = self.link.dual_value
             sol.mu = np.maximum(np.zeros(self.m) if mu is None else np.array(mu), 0.0) * self.scale
@@ -340,8 +398,10 @@ class RelaxationModel:
         ones (``G`` as in :class:`NodeSolution`); the bound is the larger of the values with
         ``lam`` and with ``lam = 0``. For ``e = 1`` and the child "add c" it is ``G - mu_c``.
         """
-        if not self.m or sol.mu is None:
+        if not self.m:
             return sol.value
+        if sol.mu is None:
+            return -np.inf
         fixed1 = lo > 0.5
         free = (~fixed1) & (hi > 0.5)
         rest = self.budget - int(fixed1.sum())
@@ -367,7 +427,7 @@ def add_one_bounds(sol: NodeSolution, lo: np.ndarray, hi: np.ndarray, budget: in
     m = lo.shape[0]
     out = np.full(m, -np.inf)
     if sol.mu is None:
-        return np.full(m, sol.value)
+        return out
     fixed1 = lo > 0.5
     free = (~fixed1) & (hi > 0.5)
     r = budget - int(fixed1.sum()) - 1

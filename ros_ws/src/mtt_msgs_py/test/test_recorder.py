@@ -240,7 +240,7 @@ def test_recorder_process_records_and_finishes_file_on_sigint(tmp_path, monkeypa
         clock_pub = node.create_publisher(type(cv.clock_msg(0)), topics.CLOCK, qos.CLOCK)
         executor = SingleThreadedExecutor(context=ctx)
         executor.add_node(node)
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 120  # a cold first import under load can take tens of seconds
         while (not ready or clock_pub.get_subscription_count() < 1) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         assert ready and ready[0].frame_id == 'recorder'

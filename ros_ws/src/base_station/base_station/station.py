@@ -166,7 +166,8 @@ class BaseStation:
             except ValueError as exc:  # e.g. covariances a tracker produced that are not SPD
                 result = ConfigResult(None, None, np.inf, -np.inf, np.inf, 0, 0.0, f'solver_error: {exc}'[:300])
         record.update({'objective': _num(result.objective), 'bound': _num(result.bound), 'gap': _num(result.gap),
-                       'nodes': int(result.nodes), 'solve_s': float(result.solve_s), 'status': result.status})
+                       'nodes': int(result.nodes), 'solve_s': float(result.solve_s), 'status': result.status,
+                       'incumbent_s': float(result.heuristic_s), 'inaccurate_solves': int(result.inaccurate)})
         keep = result.adjacency is None or result.status in ('unchanged', 'no_tgcs')
         if not keep:
             try:

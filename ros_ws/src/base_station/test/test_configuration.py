@@ -228,3 +228,25 @@ def test_metropolis_hastings_and_density():
         np.testing.assert_allclose(W, W.T)
         assert np.diag(W).min() > 0 and np.all(W[~adj & ~np.eye(n, dtype=bool)] == 0)
         assert edge_density(W) == pytest.approx(np.triu(adj, 1).sum() / (n * (n - 1) / 2))
+
+
+@pytest.mark.parametrize('variant', MISDP_VARIANTS)
+def test_strengthened_relaxations_are_valid_and_tighter(variant):
+    from base_station.misdp import RelaxationModel
+
+    rng = np.random.default_rng(30)
+    n, degraded = 6, 2
+    covs = random_covariances(rng, n, 1, degraded)
+    stack = stack_covariances(covs, n)
+    adj = line_graph(n)
+    nu = connectivity_margin(n, 1e-3)
+    optimum = enumerate_configurations(variant, covs, adj, degraded, ReconfigParams(), additions_only=True).objective
+    plain = RelaxationModel(variant, stack, adj, degraded, nu, 1e-3, 1, strengthen=False, hull=False).solve()
+    cuts = RelaxationModel(variant, stack, adj, degraded, nu, 1e-3, 1, hull=False).solve()
+    tol = 1e-7 * abs(optimum)
+    assert plain.value <= cuts.value + tol <= optimum + 2 * tol
+    if variant == 'tcgmc':
+        hull = RelaxationModel(variant, stack, adj, degraded, nu, 1e-3, 1, hull=True).solve()
+        assert cuts.value - tol <= hull.value <= optimum + tol
+        same = generate_configuration(variant, covs, adj, degraded, ReconfigParams(), hull=False)
+        assert same.objective == pytest.approx(optimum, rel=1e-6)

@@ -204,3 +204,19 @@ def test_start_team_rejects_bad_flags(script, args, needle):
     res = script('start_team.py', *args, timeout=60)
     assert res.returncode == 2 and 'usage:' in res.stderr and needle in res.stderr
     assert 'Traceback' not in res.stderr
+
+
+def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_path):
+    """--rate: steps start on a real-time timer; the trackers stay on the world's step."""
+    import time
+    run = TeamRun(scenario=make_scenario([]), robots=3, steps=12, seed=1, layout='in-process',
+                  out_dir=tmp_path / 'run', domain_id=domain_id, rate_hz=5.0)
+    with InProcessTeam(run) as team:
+        t0 = time.monotonic()
+        summary = team.run(timeout_s=TIMEOUT_S)
+        elapsed = time.monotonic() - t0
+        last = [t.last_step for t in team.trackers]
+    assert len(summary['per_step']) == 12
+    assert elapsed >= 11 / 5.0  # the rate is honoured, not exceeded
+    assert min(last) >= 10  # every tracker processed the final scans
+    assert summary['per_step'][-1]['cardinality'][0] > 0

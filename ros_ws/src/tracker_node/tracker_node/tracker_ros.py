@@ -131,10 +131,17 @@ class TrackerNode(Node):
         if scan.robot != self.robot:
             self.throttle(self.get_logger().warn, 'meas-robot', f'dropped scan of robot {scan.robot}')
             return
-        if scan.step <= self.last_step or self.step is not None:
+        if scan.step <= self.last_step or (self.step is not None and scan.step <= self.step):
             self.throttle(self.get_logger().warn, 'meas-step',
                           f'dropped scan of step {scan.step} (last {self.last_step}, busy {self.step})')
             return
+        if self.step is not None:
+            # real-time mode: the next scan overran this step; publish what the rounds done so far
+            # give, so the team moves on together instead of drifting onto different steps
+            self.throttle(self.get_logger().warn, 'overrun',
+                          f'step {self.step} overrun by the scan of step {scan.step} after '
+                          f'{self.round} of {self.rounds} rounds')
+            self._finish_step()
         config = self._config_for(scan.step)
         if config is None or config.epoch < epoch:
             self.waiting_scan = msg  # the world is ahead of the configuration topic: wait for it

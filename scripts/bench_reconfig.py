@@ -6,8 +6,9 @@ degraded robot (index n // 3, covariances 20x larger), random T-GC covariances f
 generator: time to proven optimality of each variant, nodes, gap, the time at which the final
 incumbent was found, and in the same run the time of exhaustive enumeration over all candidate
 graphs (additions only: removals never help). Enumerations longer than ``--enum-max-s`` stop
-early and report ``enumeration_s`` extrapolated from the mean SDP time (``enumeration_complete``
-false). Machine load makes every timing noisy.
+early and report ``enumeration_s`` extrapolated (first SDP, which includes cvxpy's compilation,
+plus the mean time of the others; ``enumeration_complete`` false). Machine load makes every
+timing noisy.
 
 Usage: scripts/bench_reconfig.py --json out/bench_reconfig.json [--quick]
 """
@@ -63,7 +64,10 @@ def bench_case(variant: str, n: int, alpha: int, e: int, seed: int, enum_max_s: 
                                        time_limit_s=enum_max_s)
         complete = ref.evaluated == total
         row.update({'enumeration_complete': complete, 'enumeration_graphs': total,
-                    'enumeration_s': ref.solve_s if complete else ref.solve_s / max(ref.evaluated, 1) * total,
+                    # Extrapolation: the first SDP (with cvxpy's compilation) plus the mean of the others.
+                    'enumeration_s': ref.solve_s if complete else (
+                        ref.first_solve_s + (ref.solve_s - ref.first_solve_s) / max(ref.evaluated - 1, 1) * (total - 1)),
+                    'enumeration_evaluated': ref.evaluated,
                     'enumeration_objective': ref.objective if complete else None})
         if complete:
             row['matches_enumeration'] = bool(abs(ref.objective - res.objective) <= 1e-6 * max(abs(ref.objective), 1e-12))

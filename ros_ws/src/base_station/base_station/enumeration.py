@@ -43,6 +43,7 @@ class EnumerationResult:
     solve_s: float
     changed: int = 0
     failed_connected: int = 0
+    first_solve_s: float = 0.0
 
 
 class FixedGraphModel:
@@ -130,12 +131,15 @@ def enumerate_configurations(variant: str, covariances: list, adjacency: np.ndar
     model = FixedGraphModel(variant, covs, int(degraded), connectivity_margin(n, params.nu), params.eps_diag)
     best = (np.inf, 0, None, None)
     evaluated = infeasible = failed = failed_connected = 0
+    first_s = 0.0
     for pi, combo in admissible_graphs(adj, int(params.edge_budget), additions_only):
         if time_limit_s is not None and time.perf_counter() - t0 > time_limit_s:
             break
         evaluated += 1
         # Disconnected graphs are solved too: the connectivity LMI must reject them.
         status, value, A = model.solve(pi)
+        if evaluated == 1:
+            first_s = time.perf_counter() - t0  # includes cvxpy's one-off compilation
         if status == 'infeasible':
             infeasible += 1
             continue
@@ -149,10 +153,10 @@ def enumerate_configurations(variant: str, covariances: list, adjacency: np.ndar
             best = (value, eff, pi, A)
     if best[2] is None:
         return EnumerationResult(None, None, np.inf, evaluated, infeasible, failed, time.perf_counter() - t0,
-                                 failed_connected=failed_connected)
+                                 failed_connected=failed_connected, first_solve_s=first_s)
     w = clean_weights(best[3], best[2])
     return EnumerationResult(best[2], w, objective_value(variant, w, covs, int(degraded)), evaluated, infeasible,
-                             failed, time.perf_counter() - t0, best[1], failed_connected)
+                             failed, time.perf_counter() - t0, best[1], failed_connected, first_s)
 
 
 __all__ = ['EnumerationResult', 'FixedGraphModel', 'admissible_graphs', 'enumerate_configurations', 'SUPPORT_TOL']

@@ -8,7 +8,6 @@ from __future__ import annotations
 import array
 import json
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +51,32 @@ def _ros_processes(marker: str) -> list:
         if marker in cmd:
             out.append(int(pid))
     return out
+
+
+def _mapped_shm() -> set:
+    """Names of /dev/shm files some live process has mapped or open."""
+    names = set()
+    for pid in os.listdir('/proc'):
+        if not pid.isdigit():
+            continue
+        try:
+            for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
+                if '/dev/shm/' in line:
+                    names.add(line.split('/dev/shm/', 1)[1].strip())
+            for fd in os.listdir(f'/proc/{pid}/fd'):
+                target = os.readlink(f'/proc/{pid}/fd/{fd}')
+                if target.startswith('/dev/shm/'):
+                    names.add(target[len('/dev/shm/'):])
+        except OSError:
+            continue
+    return names
+
+
+def _leaked_shm(before: set) -> set:
+    """Fast DDS segments created since ``before`` that no live process uses (other runs on the
+    machine may own new segments too; those are still mapped)."""
+    new = {f for f in set(os.listdir('/dev/shm')) - before if 'fastrtps' in f and not f.startswith('sem.')}
+    return new - _mapped_shm()
 
 
 def _garbage_messages() -> list:
@@ -136,7 +161,7 @@ def test_start_team_process_per_node_end_to_end(domain_id, make_scenario, script
     assert res.returncode == 0, res.stdout + res.stderr
     assert 'mean OSPA' in res.stdout
     assert _ros_processes(str(out)) == []
-    leaked = {f for f in set(os.listdir('/dev/shm')) - shm_before if 'fast' in f.lower()}
+    leaked = _leaked_shm(shm_before)
     assert not leaked, leaked
     summary = json.loads(summary_path.read_text())
     assert summary['runner'] == 'ros-process-per-node'

@@ -15,10 +15,8 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header, String
 
@@ -26,7 +24,7 @@ from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, make_executor, ready_msg
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, ready_msg, run_node
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 
 
@@ -136,25 +134,7 @@ class BaseStationNode(Node):
 
 def main(args=None) -> int:
     """Console script ``base_station``: ``base_station --ros-args --params-file team.yaml``."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = BaseStationNode()
-        executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'base_station: bad parameter: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(BaseStationNode, 'base_station', args)
 
 
 if __name__ == '__main__':

@@ -60,3 +60,43 @@ def spin_until(executor, done: Callable[[], bool], timeout_s: Optional[float] = 
             return False
         executor.spin_once(timeout_sec=slice_s)
     return True
+
+
+def run_node(factory: Callable[[], object], name: str, args=None,
+             finished: Optional[Callable[[object], bool]] = None, linger_s: float = 0.0) -> int:
+    """The ``main()`` of every team node: init, build, spin, always shut down.
+
+    Spins the node built by ``factory`` on :func:`make_executor` until SIGINT / shutdown or,
+    if given, until ``finished(node)`` holds (then for ``linger_s`` more so the last messages
+    go out). A ``ValueError`` while building (a bad parameter) is printed naming the node and
+    ends with exit code 2, no traceback. Returns the process exit code (130 on SIGINT).
+    """
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node, code = None, 0
+    try:
+        node = factory()
+        executor = make_executor()
+        executor.add_node(node)
+        while rclpy.ok() and not (finished is not None and finished(node)):
+            executor.spin_once(timeout_sec=0.1)
+        end = time.monotonic() + linger_s
+        while rclpy.ok() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130 if finished is not None else 0
+    except ValueError as exc:
+        print(f'{name}: bad parameter: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            close = getattr(node, 'close', None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

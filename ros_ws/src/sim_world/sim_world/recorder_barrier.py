@@ -9,12 +9,10 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import Header
 
 from mtt_msgs_py import topics
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, make_executor, ready_msg
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, ready_msg, run_node
 from mtt_msgs_py.recorder_ros import RecorderNode
 
 #: Topics that may legitimately have no publisher when the run starts.
@@ -42,22 +40,7 @@ class TeamRecorderNode(RecorderNode):
 
 def main(args=None) -> int:
     """Record until SIGINT/SIGTERM, then finish the MCAP file."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TeamRecorderNode()
-        executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(TeamRecorderNode, 'recorder', args)
 
 
 if __name__ == '__main__':

@@ -20,7 +20,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from base_station.station import BaseStation, Decision
-from mtt_msgs_py.types import Configuration, Estimate, SensorQuality, TGCPacket
+from mtt_msgs_py.types import Configuration
 from sim_world.config import Scenario
 from sim_world.evaluation import StepEvaluation, burn_in_steps, evaluate_step, summarise
 from sim_world.world import World, WorldStep

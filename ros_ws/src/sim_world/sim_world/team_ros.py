@@ -283,7 +283,7 @@ def _tail(path: Path, lines: int = 15) -> str:
         return '(no log)'
 
 
-def stop_children(children: list, grace_s: float = 10.0) -> None:
+def stop_children(children: list, grace_s: float = 30.0) -> None:
     """SIGINT every live child, wait ``grace_s``, then SIGTERM, then SIGKILL the stragglers."""
     for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
         live = [c for c in children if c.proc.poll() is None]

@@ -20,9 +20,7 @@ import time
 from typing import Optional
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseArray, PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, Header, String
@@ -31,7 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
 from mtt_msgs_py.markers import build_markers
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, make_executor
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, run_node
 from mtt_msgs_py.params_ros import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from sim_world.config import load_scenario
@@ -269,30 +267,11 @@ class WorldNode(Node):
 
 
 def main(args=None) -> int:
-    """Console script ``world``: ``world --ros-args --params-file team.yaml``; exits after the run."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = WorldNode()
-        executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-        linger = time.monotonic() + 1.0  # let the recorder receive the summary
-        while rclpy.ok() and time.monotonic() < linger:
-            executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
-    except ValueError as exc:
-        print(f'world: bad parameter: {exc}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    """Console script ``world``: ``world --ros-args --params-file team.yaml``; exits after the run.
+
+    It lingers a second after the last step so the recorder receives the summary.
+    """
+    return run_node(WorldNode, 'world', args, finished=lambda node: node.finished, linger_s=1.0)
 
 
 if __name__ == '__main__':

@@ -21,15 +21,13 @@ from collections import deque
 import time
 from typing import Optional
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header
 from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, make_executor, ready_msg
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, ready_msg, run_node
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
@@ -224,25 +222,7 @@ class TrackerNode(Node):
 
 def main(args=None) -> int:
     """Console script ``tracker``: ``tracker --ros-args -r __ns:=/robot_0 --params-file team.yaml``."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrackerNode()
-        executor = make_executor()
-        executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f'tracker: bad parameter: {exc}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node(TrackerNode, 'tracker', args)
 
 
 if __name__ == '__main__':

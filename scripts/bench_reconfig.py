@@ -66,7 +66,8 @@ def bench_case(variant: str, n: int, alpha: int, e: int, seed: int, enum_max_s: 
         row.update({'enumeration_complete': complete, 'enumeration_graphs': total,
                     # Extrapolation: the first SDP (with cvxpy's compilation) plus the mean of the others.
                     'enumeration_s': ref.solve_s if complete else (
-                        ref.first_solve_s + (ref.solve_s - ref.first_solve_s) / max(ref.evaluated - 1, 1) * (total - 1)),
+                        ref.first_solve_s + (ref.solve_s - ref.first_solve_s) / (ref.evaluated - 1) * (total - 1)
+                        if ref.evaluated > 1 else None),
                     'enumeration_evaluated': ref.evaluated,
                     'enumeration_objective': ref.objective if complete else None})
         if complete:

@@ -72,7 +72,7 @@ class FixedGraphModel:
             terms = []
             for i in range(n):
                 for k in range(alpha):
-                    delta = sum(A[i, j] * info[j, k] for j in range(n))
+                    delta = cp.reshape(A[i, :] @ info[:, k].reshape(n, d * d), (d, d), order='C')
                     # Tr(Delta^-1) directly (cvxpy's tr_inv atom), not the Schur-complement blocks.
                     terms.append(cp.tr_inv(0.5 * (delta + delta.T)))
             obj = cp.sum(cp.hstack(terms)) / (n * alpha)

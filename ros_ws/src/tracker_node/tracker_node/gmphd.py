@@ -8,11 +8,11 @@ which only reads neighbour lists computed beforehand in one vectorised pass.
 Conventions
 -----------
 * ``merge_threshold`` is Vo & Ma's ``U`` of Table II, compared with the *squared* Mahalanobis
-  distance ``(m_j - m_i)^T P_i^{-1} (m_j - m_i) <= U`` (the quadratic form the table writes down,
+  distance (symmetric, with ``P_i + P_j``: see :func:`merge`) (the quadratic form the table writes down,
   and what Stone Soup's ``GaussianMixtureReducer`` does). The paper's "Mahalanobis distance of
   0.2" is therefore read as ``U = 0.2`` on the squared distance.
-* The detection probability is evaluated at each component's mean position: ``p_D`` inside the
-  FOV disc (``||m[:2] - position[:2]|| <= fov_radius``), 0 outside (Vo & Ma Section III-E).
+* The detection probability of a component is ``p_D`` times the probability that its position
+  lies in the FOV disc (:func:`detection_probability`), not ``p_D`` at its mean.
 * The clutter intensity is uniform over the FOV disc, ``kappa = clutter_rate / (pi d_sen^2)``; it is
   applied to every received measurement (a return that noise pushed just outside the disc still
   gets the in-FOV density, so the update never divides 0 by 0).
@@ -20,13 +20,18 @@ Conventions
 
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.stats import ncx2
 
 from mtt_msgs_py.types import GaussianMixture, Measurements
 from tracker_node.params import FilterParams
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
+#: Coverage probabilities below this count as 0 (no detection term is computed).
+_P_IN_MIN = 1e-9
 
 
 def symmetrise(covs: np.ndarray) -> np.ndarray:
@@ -91,10 +96,33 @@ def predict(mixture: GaussianMixture, F: np.ndarray, Q: np.ndarray, p_survival: 
 
 
 def detection_probability(means: np.ndarray, position: np.ndarray, fov_radius: float,
-                          p_detect: float) -> np.ndarray:
-    """FOV-dependent ``p_D`` at each component mean (m,): ``p_detect`` inside the disc, else 0."""
+                          p_detect: float, covs: Optional[np.ndarray] = None) -> np.ndarray:
+    r"""FOV-dependent ``p_D`` of each component (m,).
+
+    Without ``covs``: at the component mean, ``p_detect`` inside the disc, else 0 (Vo & Ma
+    Section III-E's approximation for a ``p_D`` that varies slowly over a component).
+
+    With ``covs``: averaged over the component's position distribution,
+    ``p_D = p_detect P(||x - c|| <= r)`` with ``x ~ N(m, P)``. A component with an isotropic
+    position covariance ``sigma^2 I`` has ``||x - c||^2 / sigma^2`` noncentral chi-square with 2
+    degrees of freedom and noncentrality ``||m - c||^2 / sigma^2``; we use
+    ``sigma^2 = tr(P_xy) / 2`` (exact for the isotropic, tight components of tracked targets;
+    an approximation for diffuse ones). The mean-point rule is wrong exactly where it matters
+    here: an undetected birth component (position std 10-20 m, against d_sen = 20 m) whose
+    mean lies just outside the disc is never updated, so a target entering the FOV finds no
+    component to explain its return for several scans, and once the mean crosses the edge the
+    component loses 95% of its mass although most of it lies outside the disc (the
+    missed-detection mass ``(1 - p_D) w`` is the expected number of targets that were *not*
+    seen, which is ``w`` minus the part inside the FOV). Averaging is the usual treatment of
+    sensor coverage in the GM-(C)PHD filter (Ulmke, Erdinc and Willett, IEEE TAES 2010).
+    """
     d2 = np.sum((means[:, :2] - position[None, :2]) ** 2, axis=1)
-    return np.where(d2 <= fov_radius ** 2, p_detect, 0.0)
+    if covs is None:
+        return np.where(d2 <= fov_radius ** 2, p_detect, 0.0)
+    var = 0.5 * (covs[:, 0, 0] + covs[:, 1, 1])
+    p_in = ncx2.cdf(fov_radius ** 2 / var, 2, d2 / var)
+    p_in = np.where(p_in >= _P_IN_MIN, p_in, 0.0)
+    return p_detect * p_in
 
 
 def update(mixture: GaussianMixture, meas: Measurements, p_detect: float,
@@ -116,7 +144,8 @@ def update(mixture: GaussianMixture, meas: Measurements, p_detect: float,
         The missed-detection copies of all components (in order), then, for each measurement in
         order, the updated copies of the components that can be detected (``p_D > 0``).
     """
-    pd = detection_probability(mixture.means, meas.position, meas.fov_radius, p_detect)
+    pd = detection_probability(mixture.means, meas.position, meas.fov_radius, p_detect,
+                               mixture.covs)
     missed = GaussianMixture.unchecked((1.0 - pd) * mixture.weights, mixture.means, mixture.covs)
     det = np.flatnonzero(pd > 0.0)
     q = meas.z.shape[0]
@@ -157,14 +186,24 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     r"""Mahalanobis merging, Vo & Ma Table II.
 
     Repeatedly take the heaviest remaining component ``j``, gather every remaining ``i`` with
-    squared Mahalanobis distance ``(m_i - m_j)^T P_j^{-1} (m_i - m_j) <= threshold`` (``U``) and
-    replace them by the moment-matched component
+    squared Mahalanobis distance ``(m_i - m_j)^T (P_i + P_j)^{-1} (m_i - m_j) <= threshold``
+    (``U``) and replace them by the moment-matched component
 
     .. math:: \tilde w = \sum w_i, \; \tilde m = \sum w_i m_i / \tilde w, \;
               \tilde P = \sum w_i (P_i + (\tilde m - m_i)(\tilde m - m_i)^T) / \tilde w .
 
+    **Deviation from Vo & Ma:** Table II measures the distance with the leader's covariance
+    ``P_j`` only. We use ``P_i + P_j``, the covariance of the difference of two estimates (the
+    same metric as the fusion gate, :mod:`tracker_node.association`): it is symmetric, so the
+    result no longer depends on which of two components happens to be heavier, and two tight
+    fragments of one target (which U = 0.2 with ``P_j`` alone leaves split, see the paper preset)
+    merge sooner. Measured (paper preset, seeds 11 and 3, single robot): mean OSPA after burn-in
+    2.04/2.39 with ``P_j``, 1.89/2.15 with ``P_i + P_j``. Diffuse never-detected components are
+    kept apart from tight ones by :func:`reduce_partitioned`, not by the criterion.
+
     Candidate pairs come from a k-d tree query: ``d^2 <= U`` implies a Euclidean distance of at
-    most ``sqrt(U lambda_max(P_j))``, so querying with the largest such radius misses no pair.
+    most ``sqrt(U lambda_max(P_i + P_j)) <= sqrt(2 U max lambda_max)``, so querying with that
+    radius misses no pair.
     The exact distances of the candidates are computed at once; the greedy pass over the leaders
     (heaviest first, ties by index) then only reads precomputed neighbour lists, and the
     moment matching of all groups is one vectorised pass. Output components come in the order of
@@ -177,16 +216,15 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     w, mu, P = mixture.weights, mixture.means, mixture.covs
     order = np.lexsort((np.arange(m), -w))                 # heaviest first, stable on ties
     lam_max = float(np.linalg.eigvalsh(P)[:, -1].max())
-    radius = np.sqrt(threshold * lam_max) * (1.0 + 1e-9) + 1e-12
+    radius = np.sqrt(2.0 * threshold * lam_max) * (1.0 + 1e-9) + 1e-12
     pairs = cKDTree(mu).query_pairs(radius, output_type='ndarray')
     label = np.full(m, -1, dtype=np.intp)
     if pairs.shape[0]:
         pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
         a, b = pairs[:, 0], pairs[:, 1]
-        P_inv = symmetrise(np.linalg.inv(P))
         diff = mu[b] - mu[a]
-        d_ab = np.einsum('ka,kab,kb->k', diff, P_inv[a], diff)       # leader a
-        d_ba = np.einsum('ka,kab,kb->k', diff, P_inv[b], diff)       # leader b
+        # symmetric criterion: (m_b - m_a)^T (P_a + P_b)^-1 (m_b - m_a) <= U, either leader
+        d_ab = d_ba = np.einsum('ka,kb,kab->k', diff, diff, symmetrise(np.linalg.inv(P[a] + P[b])))
         src = np.concatenate([a[d_ab <= threshold], b[d_ba <= threshold]])
         dst = np.concatenate([b[d_ab <= threshold], a[d_ba <= threshold]])
         srt = np.argsort(src, kind='stable')
@@ -253,6 +291,71 @@ def reduce_mixture(mixture: GaussianMixture, params: FilterParams) -> GaussianMi
     return cap(out, int(params.max_components))
 
 
+def reduce_partitioned(mixture: GaussianMixture, detected: np.ndarray,
+                       params: FilterParams) -> tuple:
+    """:func:`reduce_mixture` of a PHD split into its detected and undetected parts.
+
+    ``v = v_D + v_U`` (see :func:`update_partitioned`). Pruning and the cap act on the whole
+    mixture (the cap keeps the total weight, as in :func:`cap`); merging acts within each part
+    only, so a diffuse undetected component (a birth that travelled unobserved for tens of steps,
+    position covariance of hundreds of m^2) never swallows a tight detected one: Vo & Ma's
+    criterion uses the *leader's* covariance, under which everything within ~4 m of a heavy
+    diffuse leader is "close", and the merged result is a diffuse blob where a target was.
+
+    Returns
+    -------
+    mixture : GaussianMixture
+        The merged detected components (in order of their leaders), then the undetected ones,
+        capped (heaviest first) if there are more than ``max_components``.
+    detected : ndarray of bool
+        The part of each returned component.
+    """
+    detected = np.asarray(detected, dtype=bool)
+    keep = mixture.weights > params.prune_threshold
+    mixture, detected = mixture.take(keep), detected[keep]
+    d_part = merge(mixture.take(detected), params.merge_threshold)
+    u_part = merge(mixture.take(~detected), params.merge_threshold)
+    out = GaussianMixture.concatenate([d_part, u_part])
+    flags = np.concatenate([np.ones(len(d_part), dtype=bool), np.zeros(len(u_part), dtype=bool)])
+    if len(out) <= int(params.max_components):
+        return out, flags
+    order = np.lexsort((np.arange(len(out)), -out.weights))[:int(params.max_components)]
+    return cap(out, int(params.max_components)), flags[order]
+
+
+def predict_partitioned(mixture: GaussianMixture, detected: np.ndarray, F: np.ndarray,
+                        Q: np.ndarray, p_survival: float, birth: GaussianMixture) -> tuple:
+    """:func:`predict` carrying the detected/undetected flags; birth components are undetected."""
+    out = predict(mixture, F, Q, p_survival, birth)
+    return out, np.concatenate([np.asarray(detected, dtype=bool), np.zeros(len(birth), dtype=bool)])
+
+
+def update_partitioned(mixture: GaussianMixture, detected: np.ndarray, meas: Measurements,
+                       p_detect: float, clutter_rate: float) -> tuple:
+    r""":func:`update` carrying the split of the PHD into detected and undetected parts.
+
+    The GM-PHD intensity is the sum ``v = v_U + v_D`` of the intensity of targets that have
+    never been detected, ``v_U``, and of the rest, ``v_D`` -- the decomposition of the PMBM
+    filter's undetected Poisson part (J. L. Williams, "Marginal multi-Bernoulli filters: RFS
+    derivation of MHT, JIPDA and association-based MeMBer", IEEE TAES 2015), applied to the
+    GM-PHD recursion of Vo & Ma (2006) without changing it: births enter ``v_U``; prediction
+    keeps each component's part; the missed-detection term ``(1 - p_D) v`` keeps it; every
+    measurement-updated term belongs to ``v_D``. The filter itself (weights, means, covariances)
+    is exactly :func:`update`; only the flags are new.
+
+    Returns
+    -------
+    mixture : GaussianMixture
+        As :func:`update`.
+    detected : ndarray of bool
+        The flags of the missed-detection copies (unchanged), then ``True`` for every
+        measurement-updated component.
+    """
+    out = update(mixture, meas, p_detect, clutter_rate)
+    detected = np.asarray(detected, dtype=bool)
+    return out, np.concatenate([detected, np.ones(len(out) - len(mixture), dtype=bool)])
+
+
 def extract_states(mixture: GaussianMixture, threshold: float = 0.5) -> np.ndarray:
     """Vo & Ma Table III state extraction: each mean with ``w > threshold``, ``round(w)`` times.
 
@@ -303,4 +406,5 @@ class GMPHDFilter:
 
 __all__ = ['symmetrise', 'transition_matrix', 'process_noise_matrix', 'birth_mixture', 'predict',
            'detection_probability', 'update', 'prune', 'merge', 'cap', 'reduce_mixture',
-           'extract_states', 'GMPHDFilter']
+           'reduce_partitioned', 'predict_partitioned', 'update_partitioned', 'extract_states',
+           'GMPHDFilter']

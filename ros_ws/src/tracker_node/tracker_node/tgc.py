@@ -8,6 +8,8 @@ already publish one T-GC, i.e. report a target where almost surely there is none
 
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from mtt_msgs_py.types import GaussianMixture
@@ -26,15 +28,27 @@ def tgc_count(total_weight: float) -> int:
     return int(np.floor(total_weight + 0.5))
 
 
-def select_tgc_indices(mixture: GaussianMixture) -> np.ndarray:
-    """Indices of the T-GCs of ``mixture``: its ``tgc_count(sum w)`` heaviest components.
+def select_tgc_indices(mixture: GaussianMixture, eligible: Optional[np.ndarray] = None) -> np.ndarray:
+    """Indices of the T-GCs of ``mixture``: the rank rule, optionally on a part of the PHD.
+
+    Without ``eligible``: the ``tgc_count(sum w)`` heaviest components. With a boolean mask
+    ``eligible`` (m,): the ``tgc_count(sum of the eligible weights)`` heaviest eligible
+    components -- the rank rule applied to that part of the PHD only (the tracker passes its
+    detected part, see :class:`~tracker_node.tracker.Tracker`).
 
     Ties are broken by component index; the result is ordered heaviest first and never longer
-    than the mixture.
+    than the (eligible part of the) mixture.
     """
-    n = min(tgc_count(mixture.total_weight), len(mixture))
-    order = np.lexsort((np.arange(len(mixture)), -mixture.weights))
-    return order[:n]
+    if eligible is None:
+        n = min(tgc_count(mixture.total_weight), len(mixture))
+        order = np.lexsort((np.arange(len(mixture)), -mixture.weights))
+        return order[:n]
+    eligible = np.asarray(eligible, dtype=bool)
+    if eligible.shape != (len(mixture),):
+        raise ValueError(f'eligible: expected shape ({len(mixture)},), got {eligible.shape}')
+    idx = np.flatnonzero(eligible)
+    n = min(tgc_count(float(mixture.weights[idx].sum())), idx.size)
+    return idx[np.lexsort((idx, -mixture.weights[idx]))][:n]
 
 
 def select_tgcs(mixture: GaussianMixture) -> GaussianMixture:

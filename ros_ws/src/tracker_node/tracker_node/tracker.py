@@ -14,6 +14,20 @@ One consensus round (:meth:`Tracker.fuse`), after Li et al. (2018) partial conse
 4. the PHD becomes its non-T-GC components plus the fused T-GCs, reduced (prune, merge, cap: the
    paper merges "during fusion" too), then rescaled so its total weight is ``c_i``;
 5. the T-GCs are re-selected by the rank rule.
+
+T-GCs come from the detected part of the PHD only. The tracker keeps, per component, whether it
+belongs to ``v_D`` (descends from a measurement update, or from a fused T-GC) or to ``v_U``
+(births that no measurement has touched yet; :func:`~tracker_node.gmphd.update_partitioned`).
+With limited FOVs ``v_U`` is large and legitimate -- up to ``w_b / (1 - p_S)`` expected unseen
+targets per corner, travelling along the diagonals -- but it is not target-likely: Li et al.
+(2018) take the T-GCs among the components with the largest weights as the ones that stand for
+targets, and the rank rule over the whole PHD then picked mostly these diffuse never-seen
+components (position covariance trace 100-400 m^2) and left in-FOV targets out. So the rank
+rule runs on ``v_D``: ``N = round(sum of the v_D weights)`` heaviest ``v_D`` components (own
+undetected mass is also kept out of the fusion reserve, so a neighbour's T-GC is never fused
+with a diffuse blob). The cardinality consensus still runs on the whole PHD (``v_U`` included),
+as the paper's. Measured (paper preset, seed 11, 60 steps, burn-in 15): single robot 2.65 ->
+2.31 mean OSPA; the base station now gets T-GC covariances of tracked targets (trace ~1).
 """
 
 from __future__ import annotations
@@ -26,7 +40,7 @@ from mtt_msgs_py.types import Estimate, GaussianMixture, Measurements, SensorQua
 from tracker_node.amf import amf_fuse_tgcs
 from tracker_node.consensus import local_consensus, normalise_weights, rescale
 from tracker_node.gmf import gmf_fuse_tgcs
-from tracker_node.gmphd import GMPHDFilter, reduce_mixture
+from tracker_node.gmphd import GMPHDFilter, predict_partitioned, reduce_partitioned, update_partitioned
 from tracker_node.params import FilterParams
 from tracker_node.tgc import select_tgc_indices
 
@@ -64,6 +78,7 @@ class Tracker:
         self._filter = GMPHDFilter(params)
         self._fuse_rule = gmf_fuse_tgcs if fusion == 'gmf' else amf_fuse_tgcs
         self._phd = GaussianMixture.empty()
+        self._detected = np.zeros(0, dtype=bool)
         self._tgc_idx = np.zeros(0, dtype=np.intp)
         self._cardinality = 0.0
         self._trace_r: Optional[float] = None
@@ -79,9 +94,12 @@ class Tracker:
             raise ValueError(f'meas: expected Measurements, got {type(meas).__name__}')
         if meas.robot != self.robot:
             raise ValueError(f'meas.robot: expected {self.robot}, got {meas.robot!r}')
-        self._phd = self._filter.step(self._phd, meas)
+        f = self._filter
+        phd, det = predict_partitioned(self._phd, self._detected, f.F, f.Q, self.params.p_survival, f.birth)
+        phd, det = update_partitioned(phd, det, meas, self.params.p_detect, self.params.clutter_rate)
+        self._phd, self._detected = reduce_partitioned(phd, det, self.params)
         self._cardinality = self._phd.total_weight
-        self._tgc_idx = select_tgc_indices(self._phd)
+        self._select()
         self._trace_r = float(np.trace(meas.R))
 
     # -- communication ------------------------------------------------------------------------
@@ -135,15 +153,23 @@ class Tracker:
         neighbours = [(w[k], pk[k].tgcs) for k in sorted(w) if k != self.robot]
         rest = np.ones(len(self._phd), dtype=bool)
         rest[self._tgc_idx] = False
-        reserve = self._phd.take(rest)
+        reserve = self._phd.take(rest & self._detected)
+        undetected = self._phd.take(~self._detected)
         fused, used = self._fuse_rule(self.tgcs, w[self.robot], neighbours, self.params.fusion_gate,
                                       reserve)
         values = {k: (self._cardinality if k == self.robot else float(pk[k].cardinality)) for k in w}
         card = local_consensus(w, values)
-        phd = reduce_mixture(GaussianMixture.concatenate([reserve.take(~used), fused]), self.params)
-        self._phd = rescale(phd, card)
+        mix = GaussianMixture.concatenate([reserve.take(~used), fused, undetected])
+        det = np.concatenate([np.ones(len(mix) - len(undetected), dtype=bool),
+                              np.zeros(len(undetected), dtype=bool)])
+        phd, det = reduce_partitioned(mix, det, self.params)
+        self._phd, self._detected = rescale(phd, card), det
         self._cardinality = float(card)
-        self._tgc_idx = select_tgc_indices(self._phd)
+        self._select()
+
+    def _select(self) -> None:
+        """T-GCs: the rank rule on the detected part of the PHD (see the module docstring)."""
+        self._tgc_idx = select_tgc_indices(self._phd, self._detected)
 
     # -- outputs ------------------------------------------------------------------------------
     def estimate(self, step: int, epoch: int) -> Estimate:

@@ -76,16 +76,17 @@ def test_detection_probability_is_zero_outside_fov():
 def test_merge_moment_matches_and_respects_squared_threshold():
     P = np.eye(4)
     mix = GaussianMixture(np.array([0.6, 0.3, 0.1]),
-                          np.array([[0.0, 0, 0, 0], [0.4, 0, 0, 0], [0.5, 0, 0, 0]]),
+                          np.array([[0.0, 0, 0, 0], [0.4 * 2 ** 0.5, 0, 0, 0], [0.5 * 2 ** 0.5, 0, 0, 0]]),
                           np.stack([P, P, P]))
-    # squared distances from the heaviest: 0.16 and 0.25; U = 0.2 merges only the first
+    # squared distances from the heaviest with P_i + P_j = 2I: 0.16 and 0.25; U = 0.2 merges
+    # only the first
     out = merge(mix, 0.2)
     assert len(out) == 2
     np.testing.assert_allclose(out.weights, [0.9, 0.1])
-    m = (0.6 * 0.0 + 0.3 * 0.4) / 0.9
+    m = (0.6 * 0.0 + 0.3 * 0.4 * 2 ** 0.5) / 0.9
     np.testing.assert_allclose(out.means[0], [m, 0, 0, 0])
     exp_cov = P.copy()
-    exp_cov[0, 0] += (0.6 * m ** 2 + 0.3 * (0.4 - m) ** 2) / 0.9
+    exp_cov[0, 0] += (0.6 * m ** 2 + 0.3 * (0.4 * 2 ** 0.5 - m) ** 2) / 0.9
     np.testing.assert_allclose(out.covs[0], exp_cov)
     assert np.isclose(out.total_weight, mix.total_weight)
 
@@ -142,13 +143,14 @@ def test_static_scene_converges_to_true_cardinality(clutter_rate):
 
 
 def _merge_reference(mix, U):
-    """Vo & Ma Table II written out literally (brute force, one leader at a time)."""
+    """Vo & Ma Table II written out literally (brute force, one leader at a time), with the
+    symmetric distance (P_i + P_j) of :func:`tracker_node.gmphd.merge`."""
     w, mu, P = mix.weights, mix.means, mix.covs
     left = list(range(len(w)))
     out = []
     while left:
         j = max(left, key=lambda i: (w[i], -i))
-        grp = [i for i in left if (mu[i] - mu[j]) @ np.linalg.solve(P[j], mu[i] - mu[j]) <= U]
+        grp = [i for i in left if (mu[i] - mu[j]) @ np.linalg.solve(P[i] + P[j], mu[i] - mu[j]) <= U]
         left = [i for i in left if i not in grp]
         tw = w[grp].sum()
         m = (w[grp, None] * mu[grp]).sum(0) / tw

@@ -9,7 +9,13 @@ One consensus round (:meth:`Tracker.fuse`), after Li et al. (2018) partial conse
 1. drop neighbours whose packet is missing and renormalise the remaining weights of the row of A;
 2. fuse the own T-GCs with the neighbours' T-GCs (:func:`~tracker_node.gmf.gmf_fuse_tgcs` or
    :func:`~tracker_node.amf.amf_fuse_tgcs`, own first, then ascending sender); a neighbour T-GC
-   no own T-GC matches is matched against the rest of the own PHD before being added as new;
+   no own T-GC matches is added as new. (It used to be matched against the rest of the own PHD
+   first, the ``reserve`` of :func:`~tracker_node.association.sequential_fusion`; that fused a
+   neighbour's tracked target with a low-weight own fragment -- under GMF the geometric mean of
+   the weights, e.g. sqrt(0.05 * 0.9) = 0.21, took most of the target's mass away. Measured,
+   paper preset, 5 robots, seeds 11/3: GMF 2.80/2.46 -> 2.65/2.27, AMF 3.03/2.61 ->
+   2.41/2.09 mean OSPA without it. The duplicates it was meant to prevent are bounded by the
+   cardinality consensus and rescaling and by the merge.)
 3. cardinality consensus ``c_i <- sum_j A_ij c_j`` (``eqn: consnss crdinlty updte``);
 4. the PHD becomes its non-T-GC components plus the fused T-GCs, reduced (prune, merge, cap: the
    paper merges "during fusion" too), then rescaled so its total weight is ``c_i``;
@@ -23,9 +29,7 @@ targets per corner, travelling along the diagonals -- but it is not target-likel
 (2018) take the T-GCs among the components with the largest weights as the ones that stand for
 targets, and the rank rule over the whole PHD then picked mostly these diffuse never-seen
 components (position covariance trace 100-400 m^2) and left in-FOV targets out. So the rank
-rule runs on ``v_D``: ``N = round(sum of the v_D weights)`` heaviest ``v_D`` components (own
-undetected mass is also kept out of the fusion reserve, so a neighbour's T-GC is never fused
-with a diffuse blob). The cardinality consensus still runs on the whole PHD (``v_U`` included),
+rule runs on ``v_D``: ``N = round(sum of the v_D weights)`` heaviest ``v_D`` components. The cardinality consensus still runs on the whole PHD (``v_U`` included),
 as the paper's. Measured (paper preset, seed 11, 60 steps, burn-in 15): single robot 2.65 ->
 2.31 mean OSPA; the base station now gets T-GC covariances of tracked targets (trace ~1).
 """
@@ -155,11 +159,12 @@ class Tracker:
         rest[self._tgc_idx] = False
         reserve = self._phd.take(rest & self._detected)
         undetected = self._phd.take(~self._detected)
-        fused, used = self._fuse_rule(self.tgcs, w[self.robot], neighbours, self.params.fusion_gate,
-                                      reserve)
+        # no reserve matching (see the module docstring): neighbour T-GCs are fused with own
+        # T-GCs only
+        fused, _ = self._fuse_rule(self.tgcs, w[self.robot], neighbours, self.params.fusion_gate, None)
         values = {k: (self._cardinality if k == self.robot else float(pk[k].cardinality)) for k in w}
         card = local_consensus(w, values)
-        mix = GaussianMixture.concatenate([reserve.take(~used), fused, undetected])
+        mix = GaussianMixture.concatenate([reserve, fused, undetected])
         det = np.concatenate([np.ones(len(mix) - len(undetected), dtype=bool),
                               np.zeros(len(undetected), dtype=bool)])
         phd, det = reduce_partitioned(mix, det, self.params)

@@ -29,7 +29,8 @@ degradation:
   magnitude: 5.0        # not in the paper [m^2]
 filter:
   dt: 1.0
-  process_noise: 0.01   # tuning: above the truth's 0.001
+  process_noise: 0.01   # not in the paper; tuning: above the truth's 0.001. 0.003 measured the same
+                        # on average (5 robots, GMF, 8 seeds: mean OSPA 2.50 vs 2.52), so kept
   p_survival: 0.98
   p_detect: 0.95
   clutter_rate: 2.0
@@ -40,11 +41,13 @@ filter:
     - [42.02115439197134, -42.02115439197134, -1.41421356237309515, 1.41421356237309515]
     - [42.02115439197134, 42.02115439197134, -1.41421356237309515, -1.41421356237309515]
     - [-42.02115439197134, 42.02115439197134, 1.41421356237309515, -1.41421356237309515]
-  birth_weight: 0.25
+  birth_weight: 0.25    # not in the paper: the truth's lambda / 4. 0.1 and 0.5 were tried
+                        # (5 robots, GMF, seed 11: 2.90 and 2.39 vs 2.65); 0.5 overstates the
+                        # births twice and only offsets GMF's low cardinality, so not taken
   birth_std: [10.0, 10.0, 0.5, 0.5]
   prune_threshold: 1.0e-6
   merge_threshold: 0.2
-  max_components: 100
+  max_components: 100   # not in the paper; the cap keeps the total weight (gmphd.cap)
   consensus_rounds: null  # L = ceil(n / 2)
 reconfig:
   edge_budget: 1        # e = 1

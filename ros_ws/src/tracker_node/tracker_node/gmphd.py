@@ -120,7 +120,12 @@ def detection_probability(means: np.ndarray, position: np.ndarray, fov_radius: f
     if covs is None:
         return np.where(d2 <= fov_radius ** 2, p_detect, 0.0)
     var = 0.5 * (covs[:, 0, 0] + covs[:, 1, 1])
-    p_in = ncx2.cdf(fov_radius ** 2 / var, 2, d2 / var)
+    # more than 8 standard deviations from the edge: coverage 1 or 0 (ncx2 is the slow part)
+    dist, sd = np.sqrt(d2), np.sqrt(var)
+    p_in = np.where(dist + 8.0 * sd <= fov_radius, 1.0, 0.0)
+    edge = np.flatnonzero((dist + 8.0 * sd > fov_radius) & (dist - 8.0 * sd < fov_radius))
+    if edge.size:
+        p_in[edge] = ncx2.cdf(fov_radius ** 2 / var[edge], 2, d2[edge] / var[edge])
     p_in = np.where(p_in >= _P_IN_MIN, p_in, 0.0)
     return p_detect * p_in
 
@@ -215,9 +220,14 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
         return mixture
     w, mu, P = mixture.weights, mixture.means, mixture.covs
     order = np.lexsort((np.arange(m), -w))                 # heaviest first, stable on ties
-    lam_max = float(np.linalg.eigvalsh(P)[:, -1].max())
+    lam = np.linalg.eigvalsh(P)[:, -1]
+    lam_max = float(lam.max())
     radius = np.sqrt(2.0 * threshold * lam_max) * (1.0 + 1e-9) + 1e-12
     pairs = cKDTree(mu).query_pairs(radius, output_type='ndarray')
+    if pairs.shape[0]:
+        # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
+        gap = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1)
+        pairs = pairs[gap <= threshold * (lam[pairs[:, 0]] + lam[pairs[:, 1]]) * (1.0 + 1e-9) + 1e-12]
     label = np.full(m, -1, dtype=np.intp)
     if pairs.shape[0]:
         pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]

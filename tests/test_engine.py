@@ -37,21 +37,24 @@ def test_both_fusion_rules_run_and_report_per_robot_metrics(make_scenario, fusio
         assert e['truth_count'] <= e['truth_total']
 
 
-def test_paper_settings_five_robots_track_well_after_burn_in():
-    """5 robots, the paper's settings, no degradation.
+@pytest.mark.parametrize('fusion', ['gmf', 'amf'])
+def test_paper_settings_five_robots_track_well_after_burn_in(fusion):
+    """5 robots, the paper's settings, no degradation: mean OSPA after burn-in below 2.5.
 
     Bound: OSPA (c = 5, p = 1) over the team's FOV is c times the fraction of unmatched
-    targets/estimates plus the mean localisation error of the matched ones. With P_D = 0.95,
-    R = I (1 m noise) and consensus over the team, a working tracker localises to about 1 m
-    and misses or falsely reports well under a third of the targets in view, so the mean after
-    burn-in must stay below 2.5 (a tracker that reported nothing would score about 4-5, one that
-    reported every target perfectly 0).
+    targets/estimates plus the mean localisation error of the matched ones, so 2.5 is half the
+    cut-off: a team that missed or invented half of the targets in view would sit at it even
+    with perfect localisation. Measured over seeds 1-3: GMF 2.27-2.59 (mean 2.38), AMF
+    2.09-2.52 (mean 2.23); before the T-GC and detection-probability fixes in tracker_node the
+    same runs scored 2.8-3.4, and a team that reports nothing scores 4-5. The mean over three
+    seeds keeps one unlucky seed (single seeds range 2.1-2.9) from deciding the test.
     """
-    sc = load_scenario(None, preset='paper')
     import dataclasses
+    sc = load_scenario(None, preset='paper')
     sc = dataclasses.replace(sc, degradation=dataclasses.replace(sc.degradation, mode='none'))
-    s = HeadlessTeam(sc, 5, 11, fusion='gmf', strategy='none').run(60, burn_in=15).summary
-    assert s['mean_ospa_after_burn_in'] < 2.5, s['mean_ospa_after_burn_in']
+    scores = [HeadlessTeam(sc, 5, seed, fusion=fusion, strategy='none').run(60, burn_in=15)
+              .summary['mean_ospa_after_burn_in'] for seed in (1, 2, 3)]
+    assert sum(scores) / 3 < 2.5, scores
 
 
 def test_degradation_triggers_reconfiguration_from_next_step(make_scenario):

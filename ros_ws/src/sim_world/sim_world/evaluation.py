@@ -88,15 +88,16 @@ def summarise(per_step: Sequence[StepEvaluation], burn_in: int) -> dict:
 
     ``mean_ospa`` averages every robot's OSPA over every step; ``mean_ospa_after_burn_in``
     skips the first ``burn_in`` steps (while the filters fill up). ``nmse`` is
-    :func:`sim_world.metrics.nmse` of every robot's cardinality against the region's true
-    count, over all steps and robots.
+    :func:`sim_world.metrics.nmse` of every robot's cardinality against the number of true
+    targets in the whole box (``truth_total``), over all steps and robots: the cardinality is
+    the total mass of the PHD, which estimates the targets everywhere, seen or not.
     """
     if not per_step:
         return {'mean_ospa': float('nan'), 'mean_ospa_after_burn_in': float('nan'), 'nmse': float('nan'),
                 'burn_in': burn_in}
     ospa_mat = np.array([s.ospa for s in per_step], dtype=float)
     card = np.array([s.cardinality for s in per_step], dtype=float)
-    truth = np.array([s.truth_count for s in per_step], dtype=float)
+    truth = np.array([s.truth_total for s in per_step], dtype=float)
     late = ospa_mat[burn_in:] if len(per_step) > burn_in else ospa_mat[-1:]
     return {
         'mean_ospa': float(ospa_mat.mean()),

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Benchmark the full system: steps per second in lockstep, per layout and team size.
 
-For each n (default 5, 10, 30) it runs the same scenario (default preset, one degradation,
-strategy tc + gmf, recorder on) headless (scripts/simulate.py's engine), in-process (every node
+For each n (default 5, 10, 30) it runs the same scenario (default preset, one degradation
+unless --no-faults, strategy tc + gmf, recorder on) headless (scripts/simulate.py's engine), in-process (every node
 on one executor) and process-per-node, each in a fresh Python process, and reports:
 
 * ``steps_per_s``: steps / wall time from the first step to the last (start-up excluded);
@@ -58,7 +58,7 @@ def tracker_pids(marker: str) -> list:
     return out
 
 
-def run_one(layout: str, n: int, steps: int, seed: int) -> dict:
+def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True) -> dict:
     """One measurement in this process (called in a fresh child by :func:`main`)."""
     import dataclasses
 
@@ -67,8 +67,9 @@ def run_one(layout: str, n: int, steps: int, seed: int) -> dict:
     from sim_world.team_ros import TeamRun, run_team
 
     sc = load_scenario(None, preset='default')
-    sc = dataclasses.replace(sc, degradation=dataclasses.replace(sc.degradation, mode='list',
-                                                                    events=((steps // 2, n // 2),)))
+    events = ((steps // 2, n // 2),) if faults else ()
+    sc = dataclasses.replace(sc, degradation=dataclasses.replace(sc.degradation, mode='list' if faults else 'none',
+                                                                    events=events))
     if layout == 'headless':
         summary = HeadlessTeam(sc, n, seed, fusion='gmf', strategy='tc').run(steps).summary
         return {'steps_per_s': steps / summary['wall_s'], 'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n}
@@ -104,12 +105,15 @@ def main(argv=None) -> int:
     parser.add_argument('--sizes', type=int, nargs='+', default=[5, 10, 30], help='team sizes (default 5 10 30)')
     parser.add_argument('--steps', type=int, default=20, help='steps per run (default 20)')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--no-faults', action='store_true',
+                        help='no degradation (streaming throughput only; the reconfiguration solve is '
+                             'measured by bench_reconfig.py)')
     parser.add_argument('--one', nargs=2, metavar=('LAYOUT', 'N'), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.steps < 2 or any(n < 1 or n > 30 for n in args.sizes):
         parser.error('--steps must be >= 2 and --sizes within 1..30')
     if args.one:
-        print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.seed)))
+        print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.seed, not args.no_faults)))
         return 0
     results = []
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -118,13 +122,15 @@ def main(argv=None) -> int:
         for layout in LAYOUTS:
             t0 = time.perf_counter()
             proc = subprocess.run([sys.executable, __file__, '--json', '-', '--steps', str(args.steps),
-                                   '--seed', str(args.seed), '--one', layout, str(n)],
+                                   '--seed', str(args.seed), '--one', layout, str(n)]
+                                  + (['--no-faults'] if args.no_faults else []),
                                   capture_output=True, text=True, env=env)
             if proc.returncode != 0:
                 print(f'{layout} n={n} failed:\n{proc.stderr[-2000:]}', file=sys.stderr)
                 return 1
             res = json.loads(proc.stdout.strip().splitlines()[-1])
-            res.update(layout=layout, n=n, steps=args.steps, total_s=time.perf_counter() - t0)
+            res.update(layout=layout, n=n, steps=args.steps, faults=not args.no_faults,
+                       total_s=time.perf_counter() - t0)
             if layout == 'headless':
                 base = res['steps_per_s']
             res['ratio_vs_headless'] = res['steps_per_s'] / base

@@ -24,7 +24,9 @@ from typing import Optional
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.stats import ncx2
+# scipy.special's chndtr is the non-central chi-square CDF that scipy.stats.ncx2.cdf wraps
+# (bit-identical values); importing scipy.stats would add about 60 MiB to every tracker process.
+from scipy.special import chndtr
 
 from mtt_msgs_py.types import GaussianMixture, Measurements
 from tracker_node.params import FilterParams
@@ -120,12 +122,12 @@ def detection_probability(means: np.ndarray, position: np.ndarray, fov_radius: f
     if covs is None:
         return np.where(d2 <= fov_radius ** 2, p_detect, 0.0)
     var = 0.5 * (covs[:, 0, 0] + covs[:, 1, 1])
-    # more than 8 standard deviations from the edge: coverage 1 or 0 (ncx2 is the slow part)
+    # more than 8 standard deviations from the edge: coverage 1 or 0 (the CDF is the slow part)
     dist, sd = np.sqrt(d2), np.sqrt(var)
     p_in = np.where(dist + 8.0 * sd <= fov_radius, 1.0, 0.0)
     edge = np.flatnonzero((dist + 8.0 * sd > fov_radius) & (dist - 8.0 * sd < fov_radius))
     if edge.size:
-        p_in[edge] = ncx2.cdf(fov_radius ** 2 / var[edge], 2, d2[edge] / var[edge])
+        p_in[edge] = chndtr(fov_radius ** 2 / var[edge], 2, d2[edge] / var[edge])
     p_in = np.where(p_in >= _P_IN_MIN, p_in, 0.0)
     return p_detect * p_in
 

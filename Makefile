@@ -36,6 +36,7 @@ bench: $(STAMP)
 	$(PY) -m pip install --quiet -r requirements-bench.txt -c constraints.txt
 	$(PY) scripts/bench_filter.py --json out/bench_filter.json
 	$(PY) scripts/bench_reconfig.py --json out/bench_reconfig.json
+	$(PY) scripts/bench_formation.py --json out/bench_formation.json
 	$(PY) scripts/bench_team.py --json out/bench_team.json
 
 clean:

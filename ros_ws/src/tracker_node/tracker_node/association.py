@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -64,27 +65,28 @@ def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarra
     return ia[keep].astype(np.intp), ib[keep].astype(np.intp)
 
 
-class FusionRule:
+class FusionRule(ABC):
     """Interface of a pairwise fusion rule driven by :func:`sequential_fusion`.
 
     A rule keeps, per fused group, whatever running sums it needs in ``state`` (a dict of
     arrays with one row per group) and implements the four methods below, vectorised over rows.
     """
 
-    def init(self, mix: GaussianMixture, weight: float) -> dict:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def init(self, mix: GaussianMixture, weight: float) -> dict:
+        """Running sums of one new group per component of ``mix``."""
 
-    def current(self, state: dict) -> tuple:  # pragma: no cover - interface
+    @abstractmethod
+    def current(self, state: dict) -> tuple:
         """(means, covs) of the groups, used for gating."""
-        raise NotImplementedError
 
-    def combine(self, state: dict, rows: np.ndarray, mix: GaussianMixture,
-                weight: float) -> None:  # pragma: no cover - interface
+    @abstractmethod
+    def combine(self, state: dict, rows: np.ndarray, mix: GaussianMixture, weight: float) -> None:
         """Fuse component ``k`` of ``mix`` (fusion weight ``weight``) into group ``rows[k]``."""
-        raise NotImplementedError
 
-    def finalize(self, state: dict) -> GaussianMixture:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def finalize(self, state: dict) -> GaussianMixture:
+        """The fused mixture, one component per group."""
 
     def append(self, state: dict, mix: GaussianMixture, weight: float) -> dict:
         """New groups, one per component of ``mix`` (robot fusion weight ``weight``)."""

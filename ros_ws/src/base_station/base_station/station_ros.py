@@ -23,8 +23,7 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, ready_msg, run_node
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, ready_msg, run_node
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 
 
@@ -68,20 +67,16 @@ class BaseStationNode(Node):
         self.timer = self.create_timer(0.05, self.on_timer)
 
     def on_estimate(self, msg: Float64MultiArray) -> None:
-        try:
-            est = convert.estimate_from_msg(msg, self.n)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'est', f'dropped estimate: {exc}')
+        est = decode_or_drop(self, 'est', 'estimate', convert.estimate_from_msg, msg, self.n)
+        if est is None:
             return
         if est.step > self.last_step:
             self.estimates.setdefault(est.step, {})[est.robot] = est
             self._try_observe()
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
-        try:
-            reports = convert.sensor_quality_from_msg(msg, self.n)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'diag', f'dropped diagnostics: {exc}')
+        reports = decode_or_drop(self, 'diag', 'diagnostics', convert.sensor_quality_from_msg, msg, self.n)
+        if reports is None:
             return
         for q in reports:
             if q.step > self.last_step:
@@ -89,10 +84,8 @@ class BaseStationNode(Node):
         self._try_observe()
 
     def on_poses(self, msg: PoseArray) -> None:
-        try:
-            poses = convert.robot_poses_from_msg(msg, self.n)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'poses', f'dropped robot poses: {exc}')
+        poses = decode_or_drop(self, 'poses', 'robot poses', convert.robot_poses_from_msg, msg, self.n)
+        if poses is None:
             return
         if poses.step > self.last_step:
             self.poses[poses.step] = poses.positions

@@ -37,6 +37,20 @@ class Throttle:
             self.suppressed[key] = self.suppressed.get(key, 0) + 1
 
 
+def decode_or_drop(node, key: str, what: str, decoder: Callable, *args, **kwargs):
+    """``decoder(*args, **kwargs)``, or ``None`` after a throttled warning on a DecodeError.
+
+    The one way every node handles a bad message: log it naming the field, drop it, go on.
+    ``node`` must have a ``throttle`` (:class:`Throttle`) and a logger.
+    """
+    from mtt_msgs_py.errors import DecodeError
+    try:
+        return decoder(*args, **kwargs)
+    except DecodeError as exc:
+        node.throttle(node.get_logger().warn, key, f'dropped {what}: {exc}')
+        return None
+
+
 def ready_msg(name: str) -> Header:
     """The ready announcement of node ``name`` (frame_id = name)."""
     return Header(frame_id=name)

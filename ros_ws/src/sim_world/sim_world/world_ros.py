@@ -27,9 +27,8 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from visualization_msgs.msg import MarkerArray
 
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.errors import DecodeError
 from mtt_msgs_py.markers import build_markers
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, run_node
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, run_node
 from mtt_msgs_py.params_ros import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from sim_world.config import load_scenario
@@ -130,20 +129,16 @@ class WorldNode(Node):
     # -- inputs -------------------------------------------------------------------------------
 
     def on_estimate(self, msg: Float64MultiArray) -> None:
-        try:
-            est = convert.estimate_from_msg(msg, self.n)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'est', f'dropped estimate: {exc}')
+        est = decode_or_drop(self, 'est', 'estimate', convert.estimate_from_msg, msg, self.n)
+        if est is None:
             return
         if self.current is not None and est.step == self.current.step:
             self.estimates[est.robot] = est
             self._try_advance()
 
     def on_done(self, msg: Header) -> None:
-        try:
-            marker = convert.done_from_msg(msg, self.n, self.period_ns)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'done', f'dropped done marker: {exc}')
+        marker = decode_or_drop(self, 'done', 'done marker', convert.done_from_msg, msg, self.n, self.period_ns)
+        if marker is None:
             return
         if self.current is None or marker.step != self.current.step:
             return
@@ -154,25 +149,21 @@ class WorldNode(Node):
         self._try_advance()
 
     def on_waypoints(self, msg: PoseArray) -> None:
-        try:
-            wp = convert.waypoints_from_msg(msg, self.n)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'wp', f'dropped waypoints: {exc}')
+        wp = decode_or_drop(self, 'wp', 'waypoints', convert.waypoints_from_msg, msg, self.n)
+        if wp is None:
             return
         self.waypoints[wp.epoch] = wp
         self._try_advance()
 
     def on_configuration(self, msg: Float64MultiArray) -> None:
-        try:
-            self.config_latest = convert.configuration_from_msg(msg, self.n)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'config', f'dropped configuration: {exc}')
+        config = decode_or_drop(self, 'config', 'configuration', convert.configuration_from_msg, msg, self.n)
+        if config is not None:
+            self.config_latest = config
 
     def on_decision(self, msg: String) -> None:
-        try:
-            self.decisions.append(convert.decision_from_msg(msg))
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'decision', f'dropped decision record: {exc}')
+        record = decode_or_drop(self, 'decision', 'decision record', convert.decision_from_msg, msg)
+        if record is not None:
+            self.decisions.append(record)
 
     # -- stepping -----------------------------------------------------------------------------
 

@@ -27,7 +27,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, ready_msg, run_node
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, ready_msg, run_node
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
@@ -83,10 +83,8 @@ class TrackerNode(Node):
 
     def on_configuration(self, msg: Float64MultiArray) -> None:
         min_epoch = self.configs[-1].epoch + 1 if self.configs else 0
-        try:
-            config = convert.configuration_from_msg(msg, self.n, min_epoch=min_epoch)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'config', f'dropped configuration: {exc}')
+        config = decode_or_drop(self, 'config', 'configuration', convert.configuration_from_msg, msg, self.n, min_epoch=min_epoch)
+        if config is None:
             return
         self.configs.append(config)
         self._subscribe(config.neighbours(self.robot))
@@ -157,10 +155,8 @@ class TrackerNode(Node):
         self._try_fuse()
 
     def on_tgc(self, msg: Float64MultiArray) -> None:
-        try:
-            packet = convert.tgc_packet_from_msg(msg, self.n, max_round=self.rounds)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'tgc', f'dropped T-GC packet: {exc}')
+        packet = decode_or_drop(self, 'tgc', 'T-GC packet', convert.tgc_packet_from_msg, msg, self.n, max_round=self.rounds)
+        if packet is None:
             return
         if packet.step <= self.last_step:
             return  # history replayed to a new subscription, or a late packet

@@ -23,7 +23,7 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, ready_msg, run_node
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, ready_msg, run_node, steady_clock
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 
 
@@ -64,7 +64,7 @@ class BaseStationNode(Node):
                                                   qos.LOCKSTEP))
         self.subs.append(self.create_subscription(PoseArray, topics.ROBOT_POSES, self.on_poses, qos.LOCKSTEP))
         self.pub_config.publish(convert.configuration_to_msg(self.core.configuration))
-        self.timer = self.create_timer(0.05, self.on_timer)
+        self.timer = self.create_timer(0.05, self.on_timer, clock=steady_clock())
 
     def on_estimate(self, msg: Float64MultiArray) -> None:
         est = decode_or_drop(self, 'est', 'estimate', convert.estimate_from_msg, msg, self.n)

@@ -37,6 +37,17 @@ class Throttle:
             self.suppressed[key] = self.suppressed.get(key, 0) + 1
 
 
+def steady_clock():
+    """A steady (wall) clock for the nodes' housekeeping timers.
+
+    The nodes run on sim time (``use_sim_time``, driven by the world's ``/clock``), but the ready
+    barrier, deadlines and re-announcements must tick before the clock starts and while a
+    lockstep step waits, so their timers use this clock instead of the node's.
+    """
+    from rclpy.clock import Clock, ClockType
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
 def decode_or_drop(node, key: str, what: str, decoder: Callable, *args, **kwargs):
     """``decoder(*args, **kwargs)``, or ``None`` after a throttled warning on a DecodeError.
 

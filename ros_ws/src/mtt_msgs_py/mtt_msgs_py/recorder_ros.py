@@ -35,6 +35,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from . import qos, topics
+from .node_utils import steady_clock
 from .convert import STEP_PERIOD_NS
 from .mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader, normalize_type
 
@@ -91,7 +92,7 @@ class RecorderNode(Node):
             self.subscribe(name, type_name)
         self._ready_pub = self.create_publisher(Header, topics.RECORDER_READY, qos.LATCHED)
         self._ready_pub.publish(Header(frame_id=self.get_name()))
-        self._timer = self.create_timer(period, self._discover_topics) if self._discover else None
+        self._timer = self.create_timer(period, self._discover_topics, clock=steady_clock()) if self._discover else None
 
     @property
     def recorder(self) -> McapRecorder:

@@ -12,7 +12,7 @@ import time
 from std_msgs.msg import Header
 
 from mtt_msgs_py import topics
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, ready_msg, run_node
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, ready_msg, run_node, steady_clock
 from mtt_msgs_py.recorder_ros import RecorderNode
 
 #: Topics that may legitimately have no publisher when the run starts.
@@ -26,7 +26,7 @@ class TeamRecorderNode(RecorderNode):
         super().__init__('recorder', **kwargs)
         self._team_ready = self.create_publisher(Header, READY_TOPIC, READY_QOS)
         self._next_ready = 0.0
-        self._barrier_timer = self.create_timer(0.05, self._check_ready)
+        self._barrier_timer = self.create_timer(0.05, self._check_ready, clock=steady_clock())
 
     def _check_ready(self) -> None:
         # re-announced until the clock starts: a latched sample can be missed by a late reader

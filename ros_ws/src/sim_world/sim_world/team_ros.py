@@ -123,9 +123,10 @@ def write_files(run: TeamRun) -> Path:
         'burn_in': -1 if run.burn_in is None else int(run.burn_in),
         'progress_path': str((run.out_dir / 'progress').resolve()),
     }
-    tracker = {'n_robots': run.robots, 'fusion': run.fusion,
+    tracker = {'n_robots': run.robots, 'fusion': run.fusion, 'use_sim_time': True,
                'filter': dataclass_to_parameters(sc.filter)}
     base = {'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
+            'use_sim_time': True,
             'initial_positions': [float(v) for v in np.asarray(init, dtype=float).reshape(-1)],
             'reconfig': dataclass_to_parameters(sc.reconfig),
             'formation': dataclass_to_parameters(sc.formation)}
@@ -136,7 +137,7 @@ def write_files(run: TeamRun) -> Path:
     }
     if run.record is not None:
         params['/recorder'] = {'ros__parameters': {
-            'output': str(Path(run.record).resolve()), 'team_size': run.robots,
+            'output': str(Path(run.record).resolve()), 'team_size': run.robots, 'use_sim_time': True,
             'step_period_ns': int(round(sc.world.dt * 1e9))}}
     path = (run.out_dir / 'params.yaml').resolve()
     with open(path, 'w', encoding='utf-8') as fh:

@@ -28,7 +28,7 @@ from visualization_msgs.msg import MarkerArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, run_node
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, run_node, steady_clock
 from mtt_msgs_py.params_ros import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from sim_world.config import load_scenario
@@ -107,7 +107,7 @@ class WorldNode(Node):
         self.create_subscription(PoseArray, topics.WAYPOINTS, self.on_waypoints, qos.LATCHED)
         self.create_subscription(String, topics.DECISION, self.on_decision, qos.LATCHED)
         period = 1.0 / self.rate_hz if self.mode == 'rate' else 0.02
-        self.timer = self.create_timer(period, self.on_timer)
+        self.timer = self.create_timer(period, self.on_timer, clock=steady_clock())
 
     # -- barrier ------------------------------------------------------------------------------
 

@@ -27,7 +27,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, ready_msg, run_node
+from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, ready_msg, run_node, steady_clock
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
@@ -77,7 +77,7 @@ class TrackerNode(Node):
         self.sub_config = self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration,
                                                    qos.LATCHED)
         self.neighbour_subs: dict = {}
-        self.timer = self.create_timer(0.05, self.on_timer)
+        self.timer = self.create_timer(0.05, self.on_timer, clock=steady_clock())
 
     # -- configuration --------------------------------------------------------------------
 

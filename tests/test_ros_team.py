@@ -120,8 +120,11 @@ def test_in_process_team_reconfigures_once_and_switches_neighbours(domain_id, ma
         team.add_node(probe)
         summary = team.run(timeout_s=TIMEOUT_S)
         logs = [list(t.fusion_log) for t in team.trackers]
+        # every node but the world runs on the world's sim time: the last /clock is step 19
+        sim_now = {n.get_name(): n.get_clock().now().nanoseconds for n in (team.base_station, *team.trackers)}
         decisions = list(team.world.decisions)
     assert sent['n'] > 0
+    assert set(sim_now.values()) == {19 * 10 ** 9}, sim_now
     rounds = sc.filter.rounds(3)
     assert counts[topics.estimate_topic(0)] == 20
     assert all(counts[topics.tgc_topic(i)] >= 20 * rounds for i in range(3))

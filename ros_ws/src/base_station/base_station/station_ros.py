@@ -23,7 +23,8 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, ready_msg, run_node, steady_clock
+from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, decode_or_drop,
+                                     ready_msg, run_node, steady_clock)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 
 

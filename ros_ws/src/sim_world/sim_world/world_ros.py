@@ -28,7 +28,8 @@ from visualization_msgs.msg import MarkerArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, run_node, steady_clock
+from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle,
+                                     decode_or_drop, run_node, steady_clock)
 from mtt_msgs_py.params_ros import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from sim_world.config import load_scenario

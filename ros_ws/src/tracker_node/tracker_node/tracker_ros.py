@@ -27,7 +27,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, Throttle, decode_or_drop, ready_msg, run_node, steady_clock
+from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, decode_or_drop,
+                                     ready_msg, run_node, steady_clock)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams

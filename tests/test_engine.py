@@ -102,3 +102,13 @@ def test_simulate_cli_rejects_bad_config_value(script, tmp_path):
     res = script('simulate.py', '--config', str(bad))
     assert res.returncode == 2 and 'sensor.p_detect' in res.stderr and '1.5' in res.stderr
     assert 'Traceback' not in res.stderr
+
+
+def test_greedy_without_candidate_keeps_the_configuration(make_scenario):
+    """The middle robot of a 3-robot line has no non-neighbour: nothing changes, no new epoch."""
+    team = HeadlessTeam(make_scenario([(4, 1)]), 3, 2, fusion='gmf', strategy='greedy')
+    configs = [team.step().configuration for _ in range(7)]
+    (rec,) = team.reconfigurations
+    assert rec['robot'] == 1 and rec['added'] == [] and rec['epoch'] == rec['previous_epoch'] == 0
+    assert rec.get('unchanged') is True
+    assert {c.epoch for c in configs} == {0}

@@ -169,6 +169,11 @@ class BaseStation:
                        'nodes': int(result.nodes), 'solve_s': float(result.solve_s), 'status': result.status,
                        'incumbent_s': float(result.heuristic_s), 'inaccurate_solves': int(result.inaccurate)})
         keep = result.adjacency is None or result.status in ('unchanged', 'no_tgcs')
+        if (not keep and np.array_equal(np.asarray(result.adjacency, bool), prev.adjacency)
+                and np.allclose(result.weights, prev.weights, rtol=0.0, atol=1e-12)):
+            # e.g. greedy for a robot that is linked to everyone: nothing to change, no new epoch
+            keep = True
+            record['unchanged'] = True
         if not keep:
             try:
                 new = Configuration(prev.epoch + 1, int(step) + 1, result.adjacency, result.weights)

@@ -20,24 +20,21 @@ from sim_world.team import FUSIONS, STRATEGIES
 MAX_ROBOTS = 30
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected a positive integer, got {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'expected a positive integer, got {text!r}')
-    return value
+def _int_at_least(lowest: int, what: str):
+    """An argparse type: an integer >= ``lowest``, else a usage error naming the value."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < lowest:
+            raise argparse.ArgumentTypeError(f'expected a {what} integer, got {text!r}')
+        return value
+    return parse
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected a non-negative integer, got {text!r}') from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f'expected a non-negative integer, got {text!r}')
-    return value
+_positive_int = _int_at_least(1, 'positive')
+_non_negative_int = _int_at_least(0, 'non-negative')
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:

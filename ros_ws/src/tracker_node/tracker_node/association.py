@@ -6,9 +6,8 @@ from abc import ABC, abstractmethod
 from typing import Optional, Sequence, Union
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
-
 from mtt_msgs_py.types import GaussianMixture
+from tracker_node.assignment import min_cost_assignment
 
 
 def pairwise_mahalanobis2(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarray,
@@ -37,32 +36,40 @@ def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarra
     A pair is admissible when its squared Mahalanobis distance (:func:`pairwise_mahalanobis2`)
     is ``<= gate``. Among admissible pairs, the one-to-one assignment minimises the summed
     negative log-likelihood that both describe the same target,
-    ``d^2 + ln |P_a + P_b|`` (``scipy.optimize.linear_sum_assignment``, deterministic): with the
-    distance alone a diffuse component (an unconfirmed birth blob with a covariance of hundreds
-    of m^2) is "close" to everything and would steal the match from a tight component of the
-    same target.
+    ``d^2 + ln |P_a + P_b|`` (:func:`~tracker_node.assignment.min_cost_assignment`,
+    deterministic): with the distance alone a diffuse component (an unconfirmed birth blob with a
+    covariance of hundreds of m^2) is "close" to everything and would steal the match from a
+    tight component of the same target. The matching has the largest possible number of gated
+    pairs, and the smallest summed cost among those. When the gated pairs already form a matching
+    (no component has two candidates: the usual case) that matching is the answer and no solver
+    runs.
 
     Returns
     -------
     ia, ib : ndarray of int
         Matched indices into ``a`` and ``b`` (same length), ordered by ``ia``.
     """
+    empty = np.zeros(0, dtype=np.intp)
     if means_a.shape[0] == 0 or means_b.shape[0] == 0:
-        empty = np.zeros(0, dtype=np.intp)
         return empty, empty.copy()
     d2, logdet = pairwise_mahalanobis2(means_a, covs_a, means_b, covs_b, with_logdet=True)
     ok = d2 <= gate
-    if not ok.any():
-        empty = np.zeros(0, dtype=np.intp)
+    rows = np.flatnonzero(ok.any(axis=1))
+    if rows.size == 0:
         return empty, empty.copy()
+    cols = np.flatnonzero(ok.any(axis=0))
+    ok = ok[np.ix_(rows, cols)]
+    if ok.sum(axis=1).max() == 1 and ok.sum(axis=0).max() == 1:
+        ra, rb = np.nonzero(ok)
+        return rows[ra].astype(np.intp), cols[rb].astype(np.intp)
+    nll = (d2 + logdet)[np.ix_(rows, cols)]
+    nll = nll - nll[ok].min()                      # >= 0 on gated pairs
     # pairs outside the gate get a cost larger than any sum of gated costs, so the optimum
     # never trades a gated pair for an ungated one
-    nll = d2 + logdet - logdet[ok].min()           # >= 0 on gated pairs
-    big = (nll[ok].max() + 1.0) * (min(d2.shape) + 1.0)
-    cost = np.where(ok, nll, big)
-    ia, ib = linear_sum_assignment(cost)
-    keep = ok[ia, ib]
-    return ia[keep].astype(np.intp), ib[keep].astype(np.intp)
+    big = (nll[ok].max() + 1.0) * (min(ok.shape) + 1.0)
+    ra, rb = min_cost_assignment(np.where(ok, nll, big))
+    keep = ok[ra, rb]
+    return rows[ra[keep]].astype(np.intp), cols[rb[keep]].astype(np.intp)
 
 
 class FusionRule(ABC):

@@ -23,12 +23,8 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-from scipy.spatial import cKDTree
-# scipy.special's chndtr is the non-central chi-square CDF that scipy.stats.ncx2.cdf wraps
-# (bit-identical values); importing scipy.stats would add about 60 MiB to every tracker process.
-from scipy.special import chndtr
-
 from mtt_msgs_py.types import GaussianMixture, Measurements
+from tracker_node.coverage import disc_coverage
 from tracker_node.params import FilterParams
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -108,7 +104,7 @@ def detection_probability(means: np.ndarray, position: np.ndarray, fov_radius: f
     ``p_D = p_detect P(||x - c|| <= r)`` with ``x ~ N(m, P)``. A component with an isotropic
     position covariance ``sigma^2 I`` has ``||x - c||^2 / sigma^2`` noncentral chi-square with 2
     degrees of freedom and noncentrality ``||m - c||^2 / sigma^2``; we use
-    ``sigma^2 = tr(P_xy) / 2`` (exact for the isotropic, tight components of tracked targets;
+    ``sigma^2 = tr(P_xy) / 2`` (:func:`~tracker_node.coverage.disc_coverage`; exact for the isotropic, tight components of tracked targets;
     an approximation for diffuse ones). The mean-point rule is wrong exactly where it matters
     here: an undetected birth component (position std 10-20 m, against d_sen = 20 m) whose
     mean lies just outside the disc is never updated, so a target entering the FOV finds no
@@ -127,7 +123,7 @@ def detection_probability(means: np.ndarray, position: np.ndarray, fov_radius: f
     p_in = np.where(dist + 8.0 * sd <= fov_radius, 1.0, 0.0)
     edge = np.flatnonzero((dist + 8.0 * sd > fov_radius) & (dist - 8.0 * sd < fov_radius))
     if edge.size:
-        p_in[edge] = chndtr(fov_radius ** 2 / var[edge], 2, d2[edge] / var[edge])
+        p_in[edge] = disc_coverage(dist[edge], var[edge], fov_radius)
     p_in = np.where(p_in >= _P_IN_MIN, p_in, 0.0)
     return p_detect * p_in
 
@@ -189,6 +185,28 @@ def prune(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     return mixture.take(mixture.weights > threshold)
 
 
+def _candidate_pairs(x: np.ndarray, radius: float) -> np.ndarray:
+    """All index pairs ``(a, b)``, ``a < b``, with ``|x_a - x_b| <= radius`` (k, 2).
+
+    Sort and sweep: after sorting, the partners of each point form one contiguous run found by
+    ``searchsorted``; the runs are expanded into pairs without a Python loop. This replaces a
+    k-d tree (scipy.spatial, about 12 MiB per tracker process) at the same cost for the few
+    hundred components a merge sees.
+    """
+    m = x.shape[0]
+    order = np.argsort(x, kind='stable')
+    xs = x[order]
+    stop = np.searchsorted(xs, xs + radius, side='right')
+    count = stop - np.arange(m) - 1
+    total = int(count.sum())
+    if total == 0:
+        return np.zeros((0, 2), dtype=np.intp)
+    first = np.repeat(np.arange(m), count)
+    second = first + 1 + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
+    a, b = order[first], order[second]
+    return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1).astype(np.intp)
+
+
 def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     r"""Mahalanobis merging, Vo & Ma Table II.
 
@@ -208,9 +226,10 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     2.04/2.39 with ``P_j``, 1.89/2.15 with ``P_i + P_j``. Diffuse never-detected components are
     kept apart from tight ones by :func:`reduce_partitioned`, not by the criterion.
 
-    Candidate pairs come from a k-d tree query: ``d^2 <= U`` implies a Euclidean distance of at
-    most ``sqrt(U lambda_max(P_i + P_j)) <= sqrt(2 U max lambda_max)``, so querying with that
-    radius misses no pair.
+    Candidate pairs come from a sweep along the first coordinate (:func:`_candidate_pairs`):
+    ``d^2 <= U`` implies ``|m_i - m_j|^2 <= U lambda_max(P_i + P_j) <= U (lambda_i + lambda_j)``,
+    so pairs further apart than ``sqrt(2 U max lambda)`` in ``x`` alone are never candidates,
+    and the others are then filtered with their own ``lambda_i + lambda_j``.
     The exact distances of the candidates are computed at once; the greedy pass over the leaders
     (heaviest first, ties by index) then only reads precomputed neighbour lists, and the
     moment matching of all groups is one vectorised pass. Output components come in the order of
@@ -225,7 +244,7 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     lam = np.linalg.eigvalsh(P)[:, -1]
     lam_max = float(lam.max())
     radius = np.sqrt(2.0 * threshold * lam_max) * (1.0 + 1e-9) + 1e-12
-    pairs = cKDTree(mu).query_pairs(radius, output_type='ndarray')
+    pairs = _candidate_pairs(mu[:, 0], radius)
     if pairs.shape[0]:
         # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
         gap = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1)

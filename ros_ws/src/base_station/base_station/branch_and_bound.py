@@ -24,9 +24,10 @@ from typing import Optional
 
 import numpy as np
 
-from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected, metropolis_hastings
-from .misdp import (LINEAR_VARIANTS, VARIANTS, NodeSolution, RelaxationModel, add_one_bounds, clean_weights,
-                    objective_value, stack_covariances)
+from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected, metropolis_hastings, non_edges
+from .fixed_graph import FixedGraphSolver
+from .misdp import (LINEAR_VARIANTS, LINK_BOUND, VARIANTS, NodeSolution, RelaxationModel, add_one_bounds,
+                    clean_weights, objective_value, stack_covariances)
 from .params import ReconfigParams
 
 INTEGRAL_TOL = 1e-6
@@ -315,10 +316,184 @@ def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: floa
     return S, global_bound, status
 
 
+class _SubsetSearch:
+    """Branch and bound over sets of allowed candidates on the sparse fixed-graph solver.
+
+    A node ``(F, S, r)`` holds the graphs "current + F + at most r of S". Its bound is the
+    relaxation of :meth:`~base_station.fixed_graph.FixedGraphSolver.solve` over ``S`` (sparse when
+    ``S`` is small), raised by the dual bounds of every exact solve so far (``pool``). Every
+    relaxation's largest ``x`` is evaluated exactly (the incumbent heuristic) and leaves the node;
+    the rest is split in two by relaxed mass (``r = 1``, SOS1) or on that candidate (``r >= 2``).
+    With ``e = 1`` the root is not the dense all-candidate relaxation but a partition of the
+    candidates into stars (the degraded robot's star first, then by lower endpoint), each a sparse
+    relaxation.
+    """
+
+    def __init__(self, solver: FixedGraphSolver, candidates: list, budget: int, rel_gap: float,
+                 deadline: float, t0: float, degraded: int) -> None:
+        self.solver, self.cands, self.e = solver, [tuple(c) for c in candidates], int(budget)
+        self.ci = np.array(self.cands, np.int64).reshape(-1, 2)
+        self.m = len(self.cands)
+        self.rel_gap, self.deadline, self.t0, self.degraded = rel_gap, deadline, t0, int(degraded)
+        self.inc_value = np.inf
+        self.inc_set: Optional[tuple] = None
+        self.inc_sol = None
+        self.inc_time = 0.0
+        self.nodes = 0
+        self.cache: dict = {}
+        self.errors: list = []
+        self.inaccurate = 0
+        self.lb1 = np.full(self.m, -np.inf)  # pool bound on "current + c" (e = 1 pruning)
+        self.pool: list = []
+
+    def tol(self) -> float:
+        return self.rel_gap * max(abs(self.inc_value), 1e-12) if np.isfinite(self.inc_value) else 0.0
+
+    def remaining(self) -> float:
+        return self.deadline - time.perf_counter()
+
+    def timed_out(self) -> bool:
+        return self.remaining() <= 0
+
+    def _record(self, sol) -> None:
+        self.nodes += 1
+        if sol.ok:
+            self.inaccurate += int(sol.inaccurate)
+        elif sol.status != 'infeasible':
+            self.errors.append(sol.status)
+
+    def evaluate(self, chosen: tuple, limited: bool = True):
+        """Exact SDP of "current + chosen" (candidate indices), cached; offered as incumbent.
+
+        Solves stop at the deadline (Clarabel's own time limit, so one long solve cannot overrun it)
+        unless ``limited`` is False.
+        """
+        key = tuple(sorted(int(c) for c in chosen))
+        if key in self.cache:
+            return self.cache[key]
+        sol = self.solver.solve(tuple(self.cands[c] for c in key), time_limit_s=self.remaining() if limited else None)
+        self._record(sol)
+        self.cache[key] = sol
+        if sol.ok:
+            self.pool.append(sol)
+            if self.m:
+                self.lb1 = np.maximum(self.lb1, sol.bound(self.ci[:, None, :]))
+            self.offer(sol, key)
+        return sol
+
+    def offer(self, sol, chosen: tuple) -> None:
+        """Incumbent update; ties (within ``rel_gap``) go to fewer edges that carry weight."""
+        eff = tuple(c for c in chosen if sol.weights[self.cands[c]] > SUPPORT_TOL)
+        v, tol = sol.value, self.tol()
+        better = v < self.inc_value - tol
+        tie = (not better and abs(v - self.inc_value) <= tol and self.inc_set is not None
+               and len(eff) < len(self.inc_set))
+        if self.inc_set is None or better or tie:
+            self.inc_value, self.inc_set, self.inc_sol = v, eff, sol
+            self.inc_time = time.perf_counter() - self.t0
+
+    def pool_bound(self, F: tuple, S: np.ndarray, rest: int) -> float:
+        """Pool dual bound on "current + F + at most ``rest`` of S" (every pair's reduced cost <= 0 part)."""
+        best = -np.inf
+        Fp = self.ci[list(F)] if F else np.zeros((0, 2), np.int64)
+        for sol in self.pool:
+            base = float(sol.bound(Fp[None])[0])
+            if rest > 0 and S.size:
+                red = np.minimum(sol.red[self.ci[S, 0], self.ci[S, 1]], 0.0) * LINK_BOUND
+                base += float(np.sort(red)[:rest].sum())
+            best = max(best, base)
+        return best
+
+    def groups(self) -> list:
+        """Root partition for ``e = 1``: the degraded robot's star, then the others by lower endpoint."""
+        star = [k for k, (a, b) in enumerate(self.cands) if self.degraded in (a, b)]
+        rest: dict = {}
+        for k, (a, b) in enumerate(self.cands):
+            if self.degraded not in (a, b):
+                rest.setdefault(a, []).append(k)
+        out = [star] if star else []
+        return out + [rest[a] for a in sorted(rest)]
+
+    def run(self) -> tuple:
+        """Search; returns ``(bound, status)``."""
+        e, m = self.e, self.m
+        v0 = self.evaluate((), limited=False)  # the current graph: always a valid answer
+        if m == 0 or e == 0:
+            if self.inc_sol is None:
+                return -np.inf, self.errors[0] if self.errors else v0.status
+            return self.inc_value, 'optimal'
+        tick = itertools.count()
+        if e == 1:
+            heap = [(-np.inf, next(tick), (), np.array(g, np.int64), 1) for g in self.groups()]
+        else:
+            heap = [(-np.inf, next(tick), (), np.arange(m), e)]
+        unresolved = np.inf
+        status = 'optimal'
+        while heap:
+            bound, _, F, S, rest = heapq.heappop(heap)
+            if bound >= self.inc_value - self.tol():
+                continue
+            if self.timed_out():
+                heapq.heappush(heap, (bound, next(tick), F, S, rest))
+                status = 'time_limit'
+                break
+            if rest == 1:
+                if F:
+                    lb = np.array([self.pool_bound(F + (int(c),), np.zeros(0, np.int64), 0) for c in S])
+                else:
+                    lb = self.lb1[S]
+                S = S[lb < self.inc_value - self.tol()]
+                if S.size <= 2:
+                    for c in S:
+                        if self.timed_out():
+                            status = 'time_limit'
+                            unresolved = min(unresolved, bound)
+                            break
+                        sol = self.evaluate(F + (int(c),))
+                        if not sol.ok and sol.status != 'infeasible':
+                            unresolved = min(unresolved, bound)
+                    continue
+            bound = max(bound, self.pool_bound(F, S, rest))
+            if bound >= self.inc_value - self.tol():
+                continue
+            rel = self.solver.solve(tuple(self.cands[c] for c in F), tuple(self.cands[c] for c in S), rest,
+                                    time_limit_s=self.remaining())
+            self._record(rel)
+            if not rel.ok:
+                if rel.status != 'infeasible':
+                    unresolved = min(unresolved, bound)
+                continue
+            bound = max(bound, rel.value)
+            if bound >= self.inc_value - self.tol():
+                continue
+            order = np.argsort(-rel.x, kind='stable')
+            top = int(S[order[0]])
+            self.evaluate(F + (top,))
+            others = S[order[1:]]
+            xo = rel.x[order[1:]]
+            if rest == 1:
+                # SOS1 split of the remaining candidates: the first half of the relaxed mass vs the rest
+                if others.size == 0:
+                    continue
+                k = int(np.searchsorted(np.cumsum(xo), 0.5 * xo.sum())) + 1 if xo.sum() > 0 else others.size // 2
+                k = min(max(k, 1), max(others.size - 1, 1))
+                for part in (others[:k], others[k:]):
+                    if part.size:
+                        heapq.heappush(heap, (bound, next(tick), F, part, 1))
+            else:
+                heapq.heappush(heap, (bound, next(tick), F + (top,), others, rest - 1))
+                heapq.heappush(heap, (bound, next(tick), F, others, rest))
+        open_bound = min([h[0] for h in heap], default=np.inf)
+        global_bound = min(open_bound, unresolved, self.inc_value)
+        if status == 'optimal' and np.isfinite(unresolved) and unresolved < self.inc_value - self.tol():
+            status = f'numerical: {self.errors[0] if self.errors else "node failure"}'
+        return global_bound, status
+
+
 def generate_configuration(variant: str, covariances: list, adjacency: np.ndarray, degraded: int,
                            params: ReconfigParams, current_weights: Optional[np.ndarray] = None,
                            time_limit_s: Optional[float] = None, heuristic_k: Optional[int] = None,
-                           monolithic: bool = False, hull: bool = True) -> ConfigResult:
+                           monolithic: bool = False, hull: bool = True, method: str = 'subset') -> ConfigResult:
     """Solve one configuration-generation MISDP to proven optimality (or to the time limit).
 
     Parameters
@@ -345,7 +520,12 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         TCGMC: use the paper's single LMI (slow; for cross-checks).
     hull : bool
         TCGMC with ``e = 1``: bound the nodes with the row-hull relaxation (default); False uses
-        the plain relaxation everywhere (for measuring what the hull buys).
+        the plain relaxation everywhere (for measuring what the hull buys); ``method='dense'`` only.
+    method : str
+        ``'subset'`` (default): :class:`_SubsetSearch` on the sparse edge-weight solver of
+        :mod:`base_station.fixed_graph` (clarabel's API, no cvxpy). ``'dense'``: the cvxpy
+        :class:`~base_station.misdp.RelaxationModel` branch and bound (the former method, kept for
+        comparison; ``monolithic`` implies it).
 
     Returns
     -------
@@ -358,6 +538,8 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     t0 = time.perf_counter()
     if variant not in VARIANTS:
         raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
+    if method not in ('subset', 'dense'):
+        raise ValueError(f"method: expected 'subset' or 'dense', got {method!r}")
     adj = check_adjacency(adjacency)
     n = adj.shape[0]
     if not is_connected(adj):
@@ -374,14 +556,23 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     if heuristic_k is None:
         heuristic_k = 3 if variant == 'tcgmc' else 2
     try:
-        model = RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag, int(params.edge_budget),
-                                monolithic=monolithic, hull=False)
-        factory = None
-        if variant == 'tcgmc' and hull and not monolithic:
-            def factory(individual: set) -> RelaxationModel:
-                return RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag,
-                                       int(params.edge_budget), hull=True, hull_individual=individual)
-        S, bound, status = _branch_and_bound(model, params.rel_gap, limit, heuristic_k, t0, factory)
+        if method == 'subset' and not monolithic:
+            solver = FixedGraphSolver(variant, covs, adj, int(degraded), nu, params.eps_diag)
+            candidates = non_edges(adj) if int(params.edge_budget) > 0 else []
+            S = _SubsetSearch(solver, candidates, int(params.edge_budget), params.rel_gap, t0 + limit, t0,
+                              int(degraded))
+            bound, status = S.run()
+            cand_pairs = S.cands
+        else:
+            model = RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag, int(params.edge_budget),
+                                    monolithic=monolithic, hull=False)
+            factory = None
+            if variant == 'tcgmc' and hull and not monolithic:
+                def factory(individual: set) -> RelaxationModel:
+                    return RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag,
+                                           int(params.edge_budget), hull=True, hull_individual=individual)
+            S, bound, status = _branch_and_bound(model, params.rel_gap, limit, heuristic_k, t0, factory)
+            cand_pairs = model.candidates
     except (ArithmeticError, np.linalg.LinAlgError, MemoryError) as exc:  # never crash the caller
         return ConfigResult(None, None, np.inf, -np.inf, np.inf, 0, time.perf_counter() - t0,
                             f'solver_error: {type(exc).__name__}: {exc}'[:300])
@@ -392,7 +583,7 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     new_adj = adj.copy()
     added = []
     for c in S.inc_set:
-        i, j = model.candidates[c]
+        i, j = cand_pairs[c]
         new_adj[i, j] = new_adj[j, i] = True
         added.append([i, j])
     weights = clean_weights(S.inc_sol.weights, new_adj)

@@ -162,13 +162,18 @@ def test_time_limit_returns_best_found_with_gap():
     assert_valid(res, line_graph(n), 2)
 
 
-def test_solver_failure_is_reported_not_raised(monkeypatch):
-    from base_station import misdp
+@pytest.mark.parametrize('method', ['subset', 'dense'])
+def test_solver_failure_is_reported_not_raised(monkeypatch, method):
+    from base_station import fixed_graph, misdp
+    from base_station.fixed_graph import GraphSolution
     from base_station.misdp import NodeSolution
 
     monkeypatch.setattr(misdp.RelaxationModel, 'solve', lambda self, lo=None, hi=None: NodeSolution('solver_error: boom'))
+    monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve',
+                        lambda self, added=(), relax=(), budget=1, time_limit_s=None: GraphSolution('solver_error: boom'))
     rng = np.random.default_rng(8)
-    res = generate_configuration('rcgmc', random_covariances(rng, 4, 1, 0), line_graph(4), 0, ReconfigParams())
+    res = generate_configuration('rcgmc', random_covariances(rng, 4, 1, 0), line_graph(4), 0, ReconfigParams(),
+                                 method=method)
     assert not res.ok and res.status.startswith('solver_error')
 
 

@@ -1,0 +1,479 @@
+"""Fixed-graph SDPs in edge-weight (Laplacian) form on clarabel's Python API, and their dual bounds.
+
+For a fixed graph ``H`` with edges ``E_H`` every feasible ``A`` is ``A(w) = I - L(w)``,
+``L(w) = sum_{e in E_H} w_e b_e b_e^T`` (``b_e = e_i - e_j``), ``w >= 0``: this is
+``eqn:cons:unity sum`` and ``eqn:cons:adj off diag min/max`` with ``A`` symmetric by construction.
+The other constraints become (paper labels)
+
+* ``A in S^n_+``: ``I - L(w) >= 0``;
+* ``eqn:cons:connectivity``: ``(1/n) 1 1^T + (1 - nu) I - A >= 0`` is ``L(w) >= nu`` on
+  ``1^perp``, written as ``D^T L(w) D - nu D^T D >= 0`` with ``D`` the ``n x (n - 1)`` edge-incidence
+  matrix of a spanning tree of the current graph (its columns span ``1^perp``);
+* ``eqn:cons:adj diag``: ``1 - sum_{e at i} w_e >= eps``.
+
+Both LMIs have the sparsity of the graph (a path plus a few chords here), which Clarabel's chordal
+decomposition splits into small cliques: at ``n = 30`` one solve takes about 7 ms for the linear
+variants instead of 0.75 s for the dense ``A``-variable model through cvxpy, and there is no cvxpy
+compilation. The problem data are assembled directly with numpy/scipy (one column per edge).
+
+Dual bounds
+-----------
+A solve also returns a *linear minorant* ``l(w) = q0 + q^T w <= f(A(w))`` valid for every ``w``
+(the objective itself for RCGMC/RCAMC; ``sum_r p_r (A c)_r`` with the epigraph duals ``p`` in the
+simplex for TCAMC; the tangent ``sum_{rk} 2 Tr(G_rk) - <G_rk^2, Delta_rk(w)>``,
+``G_rk = Delta_rk(w*)^-1``, for TCGMC, a global under-estimator because ``Tr(Delta^-1)`` is
+convex: an outer-approximation cut) and the LMI/diagonal multipliers ``Z1, Z2 >= 0``, ``y >= 0``
+(projected onto their cones, so the bound is valid whatever the solver's accuracy). Weak duality
+then bounds the optimum of *any* graph ``H'`` (not only ``H``)::
+
+    f*(H') >= const + sum_{e in H'} min(0, r_e) u_e,
+    r_e = q_e + M_ii + M_jj - 2 M_ij + y_i + y_j,   M = Z1 - D Z2 D^T,
+    const = q0 - Tr(Z1) + nu <Z2, D^T D> - (1 - eps) 1^T y,
+
+with ``u_e = 1/2`` the bound on any off-diagonal entry of a feasible ``A`` (see
+:data:`base_station.misdp.LINK_BOUND`). ``r`` is computed for every pair at once, so one solve
+bounds every candidate graph.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Optional
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+from mtt_msgs_py.types import STATE_DIM
+
+from .graphs import check_adjacency, edges
+from .misdp import INACCURATE_MARGIN, LINK_BOUND, VARIANTS, covariance_scores, information_scores
+
+SQRT2 = float(np.sqrt(2.0))
+
+
+def svec_index(d: int) -> np.ndarray:
+    """``(d, d)`` map from an entry to its position in Clarabel's svec (upper triangle, by column)."""
+    idx = np.zeros((d, d), dtype=np.int64)
+    pos = 0
+    for j in range(d):
+        for i in range(j + 1):
+            idx[i, j] = idx[j, i] = pos
+            pos += 1
+    return idx
+
+
+def smat(z: np.ndarray, d: int) -> np.ndarray:
+    """Inverse of svec (off-diagonal entries carry a factor sqrt(2) in svec)."""
+    idx = svec_index(d)
+    M = np.asarray(z, float)[idx]
+    off = ~np.eye(d, dtype=bool)
+    M[off] /= SQRT2
+    return M
+
+
+def psd_project(M: np.ndarray) -> np.ndarray:
+    """Nearest PSD matrix (clip negative eigenvalues) of the symmetric part of ``M``."""
+    vals, vecs = np.linalg.eigh(0.5 * (M + M.T))
+    return (vecs * np.maximum(vals, 0.0)) @ vecs.T
+
+
+def spanning_tree_incidence(adjacency: np.ndarray) -> np.ndarray:
+    """``n x (n - 1)`` incidence matrix ``D`` of a BFS spanning tree (columns ``e_parent - e_child``)."""
+    adj = check_adjacency(adjacency)
+    n = adj.shape[0]
+    D = np.zeros((n, max(n - 1, 0)))
+    seen = np.zeros(n, bool)
+    seen[0] = True
+    queue, col = [0], 0
+    while queue:
+        u = queue.pop(0)
+        for v in np.flatnonzero(adj[u] & ~seen):
+            seen[v] = True
+            D[u, col], D[v, col] = 1.0, -1.0
+            col += 1
+            queue.append(int(v))
+    if col != n - 1:
+        raise ValueError('adjacency: current graph is not connected')
+    return D
+
+
+class _Builder:
+    """Accumulates cone blocks of ``A x + s = b`` (COO triplets, rows offset per block)."""
+
+    def __init__(self) -> None:
+        self.r, self.c, self.v, self.b, self.cones = [], [], [], [], []
+        self.rows = 0
+
+    def add(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, b: np.ndarray, cone) -> None:
+        self.r.append(np.asarray(rows, np.int64) + self.rows)
+        self.c.append(np.asarray(cols, np.int64))
+        self.v.append(np.asarray(vals, float))
+        self.b.append(np.asarray(b, float))
+        self.cones.append(cone)
+        self.rows += len(b)
+
+    def matrix(self, nvar: int) -> tuple:
+        A = sp.csc_matrix((np.concatenate(self.v), (np.concatenate(self.r), np.concatenate(self.c))),
+                          shape=(self.rows, nvar))
+        A.sum_duplicates()
+        A.eliminate_zeros()
+        return A, np.concatenate(self.b)
+
+
+@dataclass
+class GraphSolution:
+    """One fixed-graph solve.
+
+    ``value`` is the optimum of the graph ``edges`` (scaled back), ``weights`` the raw ``A``
+    (n, n); ``const`` and ``red`` (n, n, reduced cost per pair) define the dual bound of every graph
+    (module docstring), already in objective units.
+    """
+
+    status: str
+    edges: tuple = ()
+    value: float = np.inf
+    weights: Optional[np.ndarray] = None
+    const: float = -np.inf
+    red: Optional[np.ndarray] = None
+    inaccurate: bool = False
+    solve_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == 'optimal'
+
+    def bound(self, pairs: np.ndarray) -> np.ndarray:
+        """Dual lower bound for the graphs ``current + pairs[s]``, ``pairs`` (S, k, 2) of node indices.
+
+        The current graph's own edges contribute through :attr:`base_penalty`; see the module docstring.
+        """
+        if self.red is None:
+            return np.full(pairs.shape[0], -np.inf)
+        r = np.minimum(self.red[pairs[..., 0], pairs[..., 1]], 0.0) * LINK_BOUND
+        return self.const + self.base_penalty + r.sum(axis=-1)
+
+    base_penalty: float = 0.0
+    x: Optional[np.ndarray] = None
+    relax: tuple = ()
+
+
+class FixedGraphSolver:
+    """Fixed-graph SDP of one variant for one instance, assembled per graph for Clarabel.
+
+    Parameters
+    ----------
+    variant : str
+        One of :data:`base_station.misdp.VARIANTS`.
+    covs : ndarray, shape (n, alpha, 4, 4)
+        T-GC covariances, ``alpha >= 1``.
+    adjacency : ndarray of bool (n, n)
+        Current graph (connected); its spanning tree gives ``D`` and its edges are in every graph.
+    degraded : int
+        ``iota`` (robot-centric variants).
+    nu, eps_diag : float
+        Connectivity margin and diagonal lower bound.
+    """
+
+    def __init__(self, variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int, nu: float,
+                 eps_diag: float) -> None:
+        if variant not in VARIANTS:
+            raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
+        adj = check_adjacency(adjacency)
+        n = adj.shape[0]
+        if covs.ndim != 4 or covs.shape[0] != n or covs.shape[1] < 1:
+            raise ValueError(f'covs: expected shape (n, alpha >= 1, 4, 4), got {covs.shape}')
+        self.variant, self.n, self.alpha, self.degraded = variant, n, covs.shape[1], int(degraded)
+        self.nu, self.eps = float(nu), float(eps_diag)
+        self.adjacency = adj
+        self.base_edges = edges(adj)
+        self.D = spanning_tree_incidence(adj)
+        self.DtD = self.D.T @ self.D
+        self.idx1 = svec_index(n)
+        self.idx2 = svec_index(n - 1)
+        self.n1, self.n2 = n * (n + 1) // 2, (n - 1) * n // 2
+        if variant == 'tcgmc':
+            info = np.linalg.inv(covs)
+            self.scale = float(np.trace(covs, axis1=-2, axis2=-1).max()) / STATE_DIM
+            self.info = info * self.scale  # (n, alpha, 4, 4), unit-sized
+            self.coef = None
+        else:
+            coef = -information_scores(covs) if variant == 'rcgmc' else covariance_scores(covs)
+            self.scale = float(np.abs(coef).max())
+            self.coef = coef / self.scale
+            self.info = None
+        self.settings = clarabel.DefaultSettings()
+        self.settings.verbose = False
+
+    # -- assembly -------------------------------------------------------------------------------
+    def _lmi_columns(self, E: list) -> tuple:
+        """COO triplets of the ``I - L(w)`` and ``D^T L(w) D`` svec blocks for the edge columns ``E``."""
+        idx1, idx2, D = self.idx1, self.idx2, self.D
+        ei = np.array([e[0] for e in E], np.int64)
+        ej = np.array([e[1] for e in E], np.int64)
+        k = ei.size
+        # s1 = svec(I) - sum_e w_e svec(b_e b_e^T): the column of w_e is +svec(b_e b_e^T)
+        rows1 = np.concatenate([idx1[ei, ei], idx1[ej, ej], idx1[ei, ej]])
+        cols1 = np.tile(np.arange(k), 3)
+        vals1 = np.concatenate([np.ones(k), np.ones(k), np.full(k, -SQRT2)])
+        # s2 = svec(D^T L D) - nu svec(D^T D): the column of w_e is -svec(c_e c_e^T), c_e = D^T b_e
+        rows2, cols2, vals2 = [], [], []
+        Cm = D[ei] - D[ej]  # (k, n - 1)
+        for t in range(k):
+            nz = np.flatnonzero(Cm[t])
+            a, b = np.meshgrid(nz, nz, indexing='ij')
+            keep = a <= b
+            ak, bk = a[keep], b[keep]
+            rows2.append(idx2[ak, bk])
+            cols2.append(np.full(ak.size, t))
+            vals2.append(-np.where(ak == bk, 1.0, SQRT2) * Cm[t, ak] * Cm[t, bk])
+        return (rows1, cols1, vals1), (np.concatenate(rows2), np.concatenate(cols2), np.concatenate(vals2))
+
+    def _svec(self, M: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        d = M.shape[0]
+        iu, ju = np.triu_indices(d)
+        out = np.zeros(d * (d + 1) // 2)
+        out[idx[iu, ju]] = np.where(iu == ju, 1.0, SQRT2) * M[iu, ju]
+        return out
+
+    def solve(self, added: tuple = (), relax: tuple = (), budget: int = 1,
+              time_limit_s: Optional[float] = None) -> GraphSolution:
+        """Solve the graph "current + ``added``", or its relaxation over the candidate pairs ``relax``.
+
+        With ``relax`` empty this is the exact fixed-graph SDP and the solution carries the dual
+        bound data. Otherwise the pairs in ``relax`` get weights ``w_c <= x_c / 2``,
+        ``0 <= x_c <= 1``, ``sum x <= budget`` (the continuous relaxation of "at most ``budget``
+        of them") with the valid vertex and degree cuts of :class:`~base_station.misdp.RelaxationModel`,
+        and ``value`` lower-bounds every graph "current + added + at most ``budget`` of ``relax``".
+        """
+        t0 = time.perf_counter()
+        n = self.n
+        fixed = list(self.base_edges) + [tuple(int(v) for v in p) for p in added]
+        S = [tuple(int(v) for v in p) for p in relax]
+        E = fixed + S
+        k, kf, m = len(E), len(fixed), len(S)
+        ei = np.array([e[0] for e in E], np.int64)
+        ej = np.array([e[1] for e in E], np.int64)
+        var = self.variant
+        nx = m
+        ns = 1 if var == 'tcamc' else 0
+        nY = 10 * n * self.alpha if var == 'tcgmc' else 0
+        nvar = k + nx + ns + nY
+        xoff, soff, yoff = k, k + nx, k + nx + ns
+        bld = _Builder()
+        # w >= 0, eqn:cons:adj diag 1 - eps - sum_{e at i} w_e >= 0, and the relaxation's linear rows
+        r = [np.arange(k), k + ei, k + ej]
+        c = [np.arange(k), np.arange(k), np.arange(k)]
+        v = [np.full(k, -1.0), np.ones(k), np.ones(k)]
+        b = [np.zeros(k), np.full(n, 1.0 - self.eps)]
+        row = k + n
+        if m:
+            sx = np.arange(m)
+            # x_c <= 1; LINK_BOUND x_c - w_c >= 0; sum x <= budget
+            r += [row + sx, row + m + sx, row + m + sx, np.full(m, row + 2 * m)]
+            c += [xoff + sx, xoff + sx, kf + sx, xoff + sx]
+            v += [np.ones(m), np.full(m, -LINK_BOUND), np.ones(m), np.ones(m)]
+            b += [np.ones(m), np.zeros(m), [float(budget)]]
+            row += 2 * m + 1
+        epi_row = row
+        if var == 'tcamc':
+            cc = self.coef
+            # (A c)_r - s <= 0: slack = s - c_r - sum_{e at r} w_e (c_other - c_r)
+            r += [row + np.arange(n), row + ei, row + ej]
+            c += [np.full(n, soff), np.arange(k), np.arange(k)]
+            v += [np.full(n, -1.0), cc[ej] - cc[ei], cc[ei] - cc[ej]]
+            b += [-cc]
+            row += n
+        bld.add(np.concatenate(r), np.concatenate(c), np.concatenate(v), np.concatenate(b),
+                clarabel.NonnegativeConeT(row))
+        psd_row = bld.rows
+        (r1, c1, v1), (r2, c2, v2) = self._lmi_columns(E)
+        # A in S^n_+ : I - L(w) >= 0
+        bld.add(r1, c1, v1, self._svec(np.eye(n), self.idx1), clarabel.PSDTriangleConeT(n))
+        # eqn:cons:connectivity: D^T L(w) D - nu D^T D >= 0
+        bld.add(r2, c2, v2, -self.nu * self._svec(self.DtD, self.idx2), clarabel.PSDTriangleConeT(n - 1))
+        if m:
+            self._add_cuts(bld, E, ei, ej, S, kf, xoff, budget - 0)
+        q = np.zeros(nvar)
+        q0 = 0.0
+        if var in ('rcgmc', 'rcamc'):
+            cc, i = self.coef, self.degraded
+            # A_i. c = c_i + sum_{e = (i, j)} w_e (c_j - c_i)
+            q0 = float(cc[i])
+            q[:k] = np.where(ei == i, cc[ej] - cc[i], 0.0) + np.where(ej == i, cc[ei] - cc[i], 0.0)
+        elif var == 'tcamc_paper':
+            q0 = float(self.coef.sum() / n)  # the columns of A sum to one: a constant
+        elif var == 'tcamc':
+            q[soff] = 1.0
+        else:
+            q[yoff:] = self._add_tcgmc(bld, ei, ej, yoff)
+        Amat, bvec = bld.matrix(nvar)
+        settings = self.settings
+        settings.time_limit = float('inf') if time_limit_s is None else max(float(time_limit_s), 1e-3)
+        key = tuple(added)
+        try:
+            solver = clarabel.DefaultSolver(sp.csc_matrix((nvar, nvar)), q, Amat, bvec, bld.cones, settings)
+            res = solver.solve()
+        except BaseException as exc:  # clarabel raises PanicException (a BaseException) on bad data
+            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                raise
+            return GraphSolution(f'solver_error: {type(exc).__name__}: {exc}'[:300], key,
+                                 solve_s=time.perf_counter() - t0)
+        st = str(res.status)
+        if 'Infeasible' in st and 'Dual' not in st:
+            return GraphSolution('infeasible', key, solve_s=time.perf_counter() - t0)
+        if st not in ('Solved', 'AlmostSolved'):
+            return GraphSolution(f'solver_error: status {st}', key, solve_s=time.perf_counter() - t0)
+        x = np.array(res.x)
+        w = x[:k]
+        W = np.zeros((n, n))
+        W[ei, ej] = w
+        W[ej, ei] = w
+        np.fill_diagonal(W, 1.0 - W.sum(axis=1))
+        inaccurate = st == 'AlmostSolved'
+        if m:
+            # A bound: the smaller of the primal and dual objectives, less a margin if inaccurate.
+            val = (min(float(res.obj_val), float(res.obj_val_dual)) + q0) * self.scale
+            if inaccurate:
+                val -= INACCURATE_MARGIN * max(abs(val), 1.0)
+            sol = GraphSolution('optimal', key, val, W, inaccurate=inaccurate)
+            sol.x = np.clip(x[xoff:xoff + m], 0.0, 1.0)
+            sol.relax = tuple(S)
+        else:
+            if var == 'tcgmc':
+                value = self._tcgmc_value(W)
+            elif var == 'tcamc':
+                value = float((W @ self.coef).max())
+            else:
+                value = float(q[:k] @ w) + q0
+            sol = GraphSolution('optimal', key, value * self.scale, W, inaccurate=inaccurate)
+            z = np.array(res.z)
+            self._dual_bound(sol, W, z, k, psd_row, epi_row, ei, ej)
+        sol.solve_s = time.perf_counter() - t0
+        return sol
+
+    def _add_cuts(self, bld: '_Builder', E: list, ei: np.ndarray, ej: np.ndarray, S: list, kf: int, xoff: int,
+                  budget: int) -> None:
+        """Vertex cuts ``sum_{c in S at v} w_c <= budget sqrt(A_vv)`` and degree cuts
+        ``1 / A_vv <= deg_v + 1 + sum_{c in S at v} x_c`` (see :class:`~base_station.misdp.RelaxationModel`),
+        as 3-dimensional second-order cones."""
+        n = self.n
+        deg = np.bincount(np.concatenate([ei[:kf], ej[:kf]]), minlength=n)
+        si = np.array([p[0] for p in S])
+        sj = np.array([p[1] for p in S])
+        for vtx in range(n):
+            inc = np.flatnonzero((si == vtx) | (sj == vtx))
+            if inc.size == 0:
+                continue
+            at = np.flatnonzero((ei == vtx) | (ej == vtx))  # every edge column at v: A_vv = 1 - sum w
+            if inc.size > budget:
+                # (t / e)^2 <= u  <=>  ||(2 t / e, u - 1)|| <= u + 1, u = A_vv, t = sum_S_v w
+                rows = [np.zeros(at.size, np.int64), np.full(inc.size, 1), np.full(at.size, 2)]
+                cols = [at, kf + inc, at]
+                vals = [np.ones(at.size), np.full(inc.size, -2.0 / budget), np.ones(at.size)]
+                bld.add(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), np.array([2.0, 0.0, 0.0]),
+                        clarabel.SecondOrderConeT(3))
+            # u T >= 1  <=>  ||(2, u - T)|| <= u + T, T = deg_v + 1 + sum_S_v x
+            T0 = float(deg[vtx] + 1)
+            rows = [np.zeros(at.size, np.int64), np.zeros(inc.size, np.int64), np.full(at.size, 2),
+                    np.full(inc.size, 2)]
+            cols = [at, xoff + inc, at, xoff + inc]
+            vals = [np.ones(at.size), -np.ones(inc.size), np.ones(at.size), np.ones(inc.size)]
+            bld.add(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals),
+                    np.array([1.0 + T0, 2.0, 1.0 - T0]), clarabel.SecondOrderConeT(3))
+
+    # -- TCGMC ------------------------------------------------------------------------------------
+    def _add_tcgmc(self, bld: '_Builder', ei: np.ndarray, ej: np.ndarray, yoff: int) -> np.ndarray:
+        """``[[Y_rk, I], [I, Delta_rk(w)]] >= 0`` per robot r and T-GC k (``eqn:cons:schur complement``,
+        split by blocks); returns the objective on the ``Y`` variables, ``Tr(Y) / (n alpha)``."""
+        n, alpha, d = self.n, self.alpha, STATE_DIM
+        idx8 = svec_index(2 * d)
+        ia, ib = np.triu_indices(d)
+        nY = ia.size  # 10 free entries per Y
+        iu8, ju8 = np.triu_indices(2 * d)
+        wscale8 = np.where(iu8 == ju8, 1.0, SQRT2)
+        dpos = idx8[d + ia, d + ib]  # the Delta block, entries (d + a, d + b), a <= b
+        dsc = np.where(ia == ib, 1.0, SQRT2)
+        ypos = idx8[ia, ib]
+        base = np.zeros((2 * d, 2 * d))
+        base[:d, d:] = np.eye(d)
+        base[d:, :d] = np.eye(d)
+        bI = np.zeros(idx8.max() + 1)
+        bI[idx8[iu8, ju8]] = wscale8 * base[iu8, ju8]
+        qY = np.zeros(n * alpha * nY)
+        for r in range(n):
+            inc = np.flatnonzero((ei == r) | (ej == r))
+            other = np.where(ei[inc] == r, ej[inc], ei[inc])
+            for kk in range(alpha):
+                Q = self.info[:, kk]
+                bvec = bI.copy()
+                bvec[dpos] = dsc * Q[r][ia, ib]
+                blk = r * alpha + kk
+                rows = [ypos]
+                cols = [yoff + blk * nY + np.arange(nY)]
+                vals = [-dsc]
+                qY[blk * nY:(blk + 1) * nY] = (ia == ib) / (n * alpha)
+                # Delta_rk += w_e (Q_ok - Q_rk) for the edges e = (r, o)
+                dQ = (Q[other] - Q[r])[:, ia, ib]  # (deg, 10)
+                rows.append(np.tile(dpos, inc.size))
+                cols.append(np.repeat(inc, dpos.size))
+                vals.append((-dsc * dQ).ravel())
+                bld.add(np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), bvec,
+                        clarabel.PSDTriangleConeT(2 * d))
+        return qY
+
+    def _tcgmc_value(self, W: np.ndarray) -> float:
+        Delta = np.einsum('ij,jkab->ikab', W, self.info)
+        return float(np.trace(np.linalg.inv(Delta), axis1=-2, axis2=-1).sum() / (self.n * self.alpha))
+
+    # -- dual bound -------------------------------------------------------------------------------
+    def _dual_bound(self, sol: GraphSolution, W: np.ndarray, z: np.ndarray, k: int, off: int, epi_row: int,
+                    ei: np.ndarray, ej: np.ndarray) -> None:
+        n = self.n
+        y = np.maximum(z[k:k + n], 0.0)
+        Z1 = psd_project(smat(z[off:off + self.n1], n))
+        Z2 = psd_project(smat(z[off + self.n1:off + self.n1 + self.n2], n - 1))
+        var = self.variant
+        # Linear minorant l(w) = Q0 + sum_pairs Qp[i, j] w_ij of the objective, over all pairs.
+        Qp = np.zeros((n, n))
+        if var in ('rcgmc', 'rcamc'):
+            c, i = self.coef, self.degraded
+            Q0 = float(c[i])
+            Qp[i, :] += c - c[i]
+            Qp[:, i] += c - c[i]
+        elif var == 'tcamc_paper':
+            Q0 = float(self.coef.sum() / n)
+        elif var == 'tcamc':
+            p = np.maximum(z[epi_row:epi_row + n], 0.0)
+            p = p / p.sum() if p.sum() > 0 else np.full(n, 1.0 / n)
+            c = self.coef
+            Q0 = float(p @ c)
+            # sum_r p_r (A c)_r; w_ij moves weight c_j - c_i into row i and c_i - c_j into row j
+            diff = c[None, :] - c[:, None]  # diff[i, j] = c_j - c_i
+            Qp = p[:, None] * diff + p[None, :] * diff.T
+        else:  # tcgmc tangent at W
+            Delta = np.einsum('ij,jkab->ikab', W, self.info)
+            G = np.linalg.inv(Delta)
+            H = G @ G
+            T = np.einsum('rkab,jkab->rj', H, self.info)  # <H_rk, Q_jk> summed over k
+            na = n * self.alpha
+            Q0 = float((2 * np.trace(G, axis1=-2, axis2=-1).sum() - np.trace(T)) / na)
+            dT = np.diag(T)
+            # d/dw_ij: -( <H_i, Q_j - Q_i> + <H_j, Q_i - Q_j> ) / (n alpha)
+            Qp = -((T - dT[:, None]) + (T.T - dT[None, :])) / na
+        M = Z1 - self.D @ Z2 @ self.D.T
+        dM = np.diag(M)
+        red = Qp + dM[:, None] + dM[None, :] - 2 * M + y[:, None] + y[None, :]
+        const = Q0 - float(np.trace(Z1)) + self.nu * float(np.sum(Z2 * self.DtD)) - (1.0 - self.eps) * float(y.sum())
+        red = 0.5 * (red + red.T)
+        np.fill_diagonal(red, 0.0)
+        # The current graph's edges are in every graph: their negative reduced costs always count.
+        be = np.array(self.base_edges, np.int64).reshape(-1, 2)
+        base_pen = float(np.minimum(red[be[:, 0], be[:, 1]], 0.0).sum() * LINK_BOUND) if be.size else 0.0
+        sol.const = const * self.scale
+        sol.red = red * self.scale
+        sol.base_penalty = base_pen * self.scale
+
+
+__all__ = ['FixedGraphSolver', 'GraphSolution', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']

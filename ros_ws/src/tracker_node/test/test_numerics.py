@@ -102,3 +102,29 @@ def test_tracker_processes_do_not_import_scipy():
             'print(bad); sys.exit(1 if bad else 0)')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def _random_mixture(rng, m):
+    from mtt_msgs_py.types import GaussianMixture
+    means = rng.normal(0.0, 3.0, size=(m, 4))
+    A = rng.normal(size=(m, 4, 4)) * 0.6
+    covs = A @ np.swapaxes(A, 1, 2) + 0.2 * np.eye(4)
+    return GaussianMixture.unchecked(rng.uniform(0.01, 1.0, size=m), means, covs)
+
+
+def test_merge_small_and_large_paths_agree(monkeypatch):
+    import tracker_node.gmphd as gmphd
+    rng = np.random.default_rng(11)
+    merged = 0
+    for _ in range(60):
+        mix = _random_mixture(rng, int(rng.integers(2, 20)))
+        small = gmphd.merge(mix, 2.0)
+        monkeypatch.setattr(gmphd, '_ALL_PAIRS_MAX', 0)       # force the sweep-and-filter path
+        large = gmphd.merge(mix, 2.0)
+        monkeypatch.undo()
+        np.testing.assert_array_equal(small.weights, large.weights)
+        np.testing.assert_array_equal(small.means, large.means)
+        np.testing.assert_array_equal(small.covs, large.covs)
+        assert small.total_weight == pytest.approx(mix.total_weight, rel=1e-12)
+        merged += len(small) < len(mix)
+    assert merged >= 20                                        # the cases do exercise merging

@@ -120,3 +120,23 @@ def test_bad_inputs_rejected():
         t.fuse({0: 1.0}, {1: other.packet(0, 0, 0)})
     with pytest.raises(ValueError, match='sender'):
         t.fuse({0: 0.5, 2: 0.5}, {2: other.packet(0, 0, 0)})
+
+
+@pytest.mark.parametrize('fusion', ['gmf', 'amf'])
+def test_round_without_any_tgc_is_consensus_and_rescaling_only(fusion):
+    # no target anywhere yet: only birth mass, so no robot has a T-GC
+    params = FilterParams()
+    team = [Tracker(i, params, fusion) for i in range(3)]
+    for i, t in enumerate(team):
+        t.local_update(Measurements(i, 0, np.zeros((0, 2)), H, R, POS[i], 30.0))
+    assert all(len(t.tgcs) == 0 for t in team)
+    before = team[1].intensity
+    cards = [t.cardinality for t in team]
+    pk = {i: t.packet(0, 0, 0) for i, t in enumerate(team)}
+    team[1].fuse({0: 0.25, 1: 0.5, 2: 0.25}, {0: pk[0], 2: pk[2]})
+    want = 0.25 * cards[0] + 0.5 * cards[1] + 0.25 * cards[2]
+    after = team[1].intensity
+    assert team[1].cardinality == pytest.approx(want, rel=1e-12)
+    np.testing.assert_allclose(after.weights, before.weights * want / before.total_weight, rtol=1e-12)
+    np.testing.assert_array_equal(after.means, before.means)
+    np.testing.assert_array_equal(after.covs, before.covs)

@@ -52,8 +52,10 @@ def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarra
     empty = np.zeros(0, dtype=np.intp)
     if means_a.shape[0] == 0 or means_b.shape[0] == 0:
         return empty, empty.copy()
-    d2, logdet = pairwise_mahalanobis2(means_a, covs_a, means_b, covs_b, with_logdet=True)
+    d2 = pairwise_mahalanobis2(means_a, covs_a, means_b, covs_b)
     ok = d2 <= gate
+    if ok.size == 1:                               # one against one: the commonest case
+        return (np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp)) if ok[0, 0] else (empty, empty.copy())
     rows = np.flatnonzero(ok.any(axis=1))
     if rows.size == 0:
         return empty, empty.copy()
@@ -62,7 +64,9 @@ def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarra
     if ok.sum(axis=1).max() == 1 and ok.sum(axis=0).max() == 1:
         ra, rb = np.nonzero(ok)
         return rows[ra].astype(np.intp), cols[rb].astype(np.intp)
-    nll = (d2 + logdet)[np.ix_(rows, cols)]
+    # a real choice: only now are the log-determinants of the contested block needed
+    logdet = np.linalg.slogdet(covs_a[rows][:, None] + covs_b[cols][None, :])[1]
+    nll = d2[np.ix_(rows, cols)] + logdet
     nll = nll - nll[ok].min()                      # >= 0 on gated pairs
     # pairs outside the gate get a cost larger than any sum of gated costs, so the optimum
     # never trades a gated pair for an ungated one

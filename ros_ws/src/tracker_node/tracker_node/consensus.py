@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import numpy as np
@@ -47,16 +48,17 @@ def normalise_weights(weights: Mapping[int, float]) -> dict:
     ValueError
         If a weight is negative or not finite, or all are zero.
     """
+    # plain floats: a row of A has a handful of entries, numpy would only add call overhead
     keys = sorted(int(k) for k in weights)
-    vals = np.array([float(weights[k]) for k in keys])
-    if vals.size == 0:
+    vals = [float(weights[k]) for k in keys]
+    if not vals:
         raise ValueError('weights: empty')
-    if not np.all(np.isfinite(vals)) or np.any(vals < 0):
-        raise ValueError(f'weights: must be finite and >= 0, got {dict(zip(keys, vals.tolist()))}')
-    tot = vals.sum()
+    if not all(math.isfinite(v) and v >= 0.0 for v in vals):
+        raise ValueError(f'weights: must be finite and >= 0, got {dict(zip(keys, vals))}')
+    tot = math.fsum(vals)
     if tot <= 0.0:
         raise ValueError(f'weights: sum must be positive, got {tot!r}')
-    return {k: float(v / tot) for k, v in zip(keys, vals)}
+    return {k: v / tot for k, v in zip(keys, vals)}
 
 
 def local_consensus(weights: Mapping[int, float], values: Mapping[int, float]) -> float:

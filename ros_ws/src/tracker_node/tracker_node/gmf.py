@@ -139,30 +139,82 @@ def gmf_exact(mixtures: Sequence[GaussianMixture], omegas: Sequence[float]) -> G
     return GaussianMixture.unchecked(alpha, mean, cov)
 
 
+def _information(covs: np.ndarray) -> tuple:
+    """``(P^{-1}, ln |P|)`` of a stack of SPD covariances."""
+    return symmetrise(np.linalg.inv(covs)), np.linalg.slogdet(covs)[1]
+
+
+def _log(alphas: np.ndarray) -> np.ndarray:
+    """``ln alpha`` with ``ln 0 = -inf`` (a zero coefficient fuses to zero)."""
+    with np.errstate(divide='ignore'):
+        return np.log(alphas)
+
+
 class GMFRule(FusionRule):
-    """Pairwise GCI of groups: each group keeps its fused component and the summed omega ``acc``
-    of its contributors; combining with a component of weight ``w_j`` applies
-    :func:`gci_product` with exponents ``(acc / (acc + w_j), w_j / (acc + w_j))``."""
+    r"""Sequential GCI of groups, kept in information form.
+
+    Each group holds its current fused component (``alpha``, ``mean``, ``cov``; a group with a
+    single contributor holds that component bit for bit), the summed fusion weight ``acc`` and
+    the contributor count ``n``, and, once it has two contributors, the running sums of
+    :func:`gci_product` around a reference point ``ref`` (the first contributor's mean, so the
+    quadratic terms stay small whatever the distance from the origin):
+
+    .. math::
+        \Lambda = \sum_j w_j P_j^{-1}, \quad \eta = \sum_j w_j P_j^{-1} (\mu_j - r), \quad
+        c = \sum_j w_j \big(\ln\alpha_j - \tfrac12 \ln|P_j|
+            - \tfrac12 (\mu_j - r)^T P_j^{-1} (\mu_j - r)\big).
+
+    With the weights renormalised over the contributors, ``Omega = Lambda / acc``,
+    ``P = Omega^{-1}``, ``mu = r + Lambda^{-1} eta`` and
+    ``ln alpha = c / acc - 1/2 ln |Omega| + 1/2 (mu - r)^T Omega (mu - r)``: exactly
+    ``eqn: GMF covariance rule``, ``eqn: GMF state rule`` and ``eqn: GMF coeff rule`` over the
+    group's contributors (the product of powers is associative), but a combination costs two
+    small inverses instead of a full :func:`gci_product`.
+    """
 
     def init(self, mix: GaussianMixture, weight: float) -> dict:
+        m, d = mix.means.shape
         return {'alpha': mix.weights.astype(float).copy(), 'mean': mix.means.astype(float).copy(),
-                'cov': mix.covs.astype(float).copy(), 'acc': np.full(len(mix), float(weight))}
+                'cov': mix.covs.astype(float).copy(), 'acc': np.full(m, float(weight)),
+                'n': np.ones(m, dtype=np.intp), 'ref': mix.means.astype(float).copy(),
+                'lam': np.zeros((m, d, d)), 'eta': np.zeros((m, d)), 'c': np.zeros(m)}
 
     def current(self, state: dict) -> tuple:
         return state['mean'], state['cov']
 
     def combine(self, state: dict, rows: np.ndarray, mix: GaussianMixture, weight: float) -> None:
-        acc = state['acc'][rows]
-        tot = acc + weight
-        om = np.stack([acc / tot, weight / tot], axis=1)
-        a, m, c = gci_product(np.stack([state['alpha'][rows], mix.weights], axis=1),
-                              np.stack([state['mean'][rows], mix.means], axis=1),
-                              np.stack([state['cov'][rows], mix.covs], axis=1), om)
-        state['alpha'][rows], state['mean'][rows], state['cov'][rows] = a, m, c
-        state['acc'][rows] = tot
+        lam, eta, c = state['lam'][rows], state['eta'][rows], state['c'][rows]
+        acc, count = state['acc'][rows], state['n'][rows]
+        first = count == 1
+        if first.any():
+            lam0, logdet0 = _information(state['cov'][rows[first]])
+            lam[first] = acc[first, None, None] * lam0
+            eta[first] = 0.0
+            c[first] = acc[first] * (_log(state['alpha'][rows[first]]) - 0.5 * logdet0)
+        lam_k, logdet_k = _information(mix.covs)
+        ref = state['ref'][rows]
+        dm = mix.means - ref
+        lam_dm = np.einsum('kab,kb->ka', lam_k, dm)
+        lam += weight * lam_k
+        eta += weight * lam_dm
+        c += weight * (_log(mix.weights) - 0.5 * logdet_k - 0.5 * np.einsum('ka,ka->k', dm, lam_dm))
+        acc += weight
+        inv_lam = symmetrise(np.linalg.inv(lam))
+        state['lam'][rows], state['eta'][rows], state['c'][rows] = lam, eta, c
+        state['acc'][rows], state['n'][rows] = acc, count + 1
+        state['cov'][rows] = acc[:, None, None] * inv_lam
+        state['mean'][rows] = ref + np.einsum('kab,kb->ka', inv_lam, eta)
 
     def finalize(self, state: dict) -> GaussianMixture:
-        return GaussianMixture.unchecked(state['alpha'], state['mean'], state['cov'])
+        alpha = state['alpha'].copy()
+        fused = np.flatnonzero(state['n'] >= 2)
+        if fused.size:
+            acc = state['acc'][fused]
+            omega = state['lam'][fused] / acc[:, None, None]
+            dmu = state['mean'][fused] - state['ref'][fused]
+            quad = np.einsum('ka,kab,kb->k', dmu, omega, dmu)
+            alpha[fused] = np.exp(state['c'][fused] / acc - 0.5 * np.linalg.slogdet(omega)[1] + 0.5 * quad)
+        return GaussianMixture.unchecked(alpha, state['mean'], state['cov'])
 
 
 GMF_RULE = GMFRule()

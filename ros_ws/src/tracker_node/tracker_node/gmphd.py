@@ -20,6 +20,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 from typing import Optional
 
 import numpy as np
@@ -185,6 +186,19 @@ def prune(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     return mixture.take(mixture.weights > threshold)
 
 
+#: Mixtures up to this size are merged by checking every pair exactly (no candidate filter).
+_ALL_PAIRS_MAX = 24
+
+
+@functools.lru_cache(maxsize=_ALL_PAIRS_MAX + 1)
+def _all_pairs(m: int) -> np.ndarray:
+    """Every index pair ``(a, b)``, ``a < b``, of ``m`` items, lexicographic (k, 2); read-only."""
+    a, b = np.triu_indices(m, k=1)
+    pairs = np.stack([a, b], axis=1).astype(np.intp)
+    pairs.setflags(write=False)
+    return pairs
+
+
 def _candidate_pairs(x: np.ndarray, radius: float) -> np.ndarray:
     """All index pairs ``(a, b)``, ``a < b``, with ``|x_a - x_b| <= radius`` (k, 2).
 
@@ -226,7 +240,8 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     2.04/2.39 with ``P_j``, 1.89/2.15 with ``P_i + P_j``. Diffuse never-detected components are
     kept apart from tight ones by :func:`reduce_partitioned`, not by the criterion.
 
-    Candidate pairs come from a sweep along the first coordinate (:func:`_candidate_pairs`):
+    Mixtures of at most ``_ALL_PAIRS_MAX`` components check every pair. Larger ones take their
+    candidate pairs from a sweep along the first coordinate (:func:`_candidate_pairs`):
     ``d^2 <= U`` implies ``|m_i - m_j|^2 <= U lambda_max(P_i + P_j) <= U (lambda_i + lambda_j)``,
     so pairs further apart than ``sqrt(2 U max lambda)`` in ``x`` alone are never candidates,
     and the others are then filtered with their own ``lambda_i + lambda_j``.
@@ -241,14 +256,16 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
         return mixture
     w, mu, P = mixture.weights, mixture.means, mixture.covs
     order = np.lexsort((np.arange(m), -w))                 # heaviest first, stable on ties
-    lam = np.linalg.eigvalsh(P)[:, -1]
-    lam_max = float(lam.max())
-    radius = np.sqrt(2.0 * threshold * lam_max) * (1.0 + 1e-9) + 1e-12
-    pairs = _candidate_pairs(mu[:, 0], radius)
-    if pairs.shape[0]:
-        # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
-        gap = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1)
-        pairs = pairs[gap <= threshold * (lam[pairs[:, 0]] + lam[pairs[:, 1]]) * (1.0 + 1e-9) + 1e-12]
+    if m <= _ALL_PAIRS_MAX:
+        pairs = _all_pairs(m)       # small mixtures: checking every pair is cheaper than filtering
+    else:
+        lam = np.linalg.eigvalsh(P)[:, -1]
+        radius = np.sqrt(2.0 * threshold * float(lam.max())) * (1.0 + 1e-9) + 1e-12
+        pairs = _candidate_pairs(mu[:, 0], radius)
+        if pairs.shape[0]:
+            # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
+            gap = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1)
+            pairs = pairs[gap <= threshold * (lam[pairs[:, 0]] + lam[pairs[:, 1]]) * (1.0 + 1e-9) + 1e-12]
     label = np.full(m, -1, dtype=np.intp)
     if pairs.shape[0]:
         pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
@@ -323,7 +340,7 @@ def reduce_mixture(mixture: GaussianMixture, params: FilterParams) -> GaussianMi
 
 
 def reduce_partitioned(mixture: GaussianMixture, detected: np.ndarray,
-                       params: FilterParams) -> tuple:
+                       params: FilterParams, reduce_undetected: bool = True) -> tuple:
     """:func:`reduce_mixture` of a PHD split into its detected and undetected parts.
 
     ``v = v_D + v_U`` (see :func:`update_partitioned`). Pruning and the cap act on the whole
@@ -332,6 +349,10 @@ def reduce_partitioned(mixture: GaussianMixture, detected: np.ndarray,
     position covariance of hundreds of m^2) never swallows a tight detected one: Vo & Ma's
     criterion uses the *leader's* covariance, under which everything within ~4 m of a heavy
     diffuse leader is "close", and the merged result is a diffuse blob where a target was.
+
+    With ``reduce_undetected=False`` the undetected part is passed through unpruned and
+    unmerged (the cap still counts it): the tracker's fusion rounds use this, because fusion
+    never touches ``v_U`` and it was reduced at the end of the local update already.
 
     Returns
     -------
@@ -342,12 +363,21 @@ def reduce_partitioned(mixture: GaussianMixture, detected: np.ndarray,
         The part of each returned component.
     """
     detected = np.asarray(detected, dtype=bool)
-    keep = mixture.weights > params.prune_threshold
-    mixture, detected = mixture.take(keep), detected[keep]
-    d_part = merge(mixture.take(detected), params.merge_threshold)
-    u_part = merge(mixture.take(~detected), params.merge_threshold)
+    return reduce_parts(mixture.take(detected), mixture.take(~detected), params, reduce_undetected)
+
+
+def reduce_parts(d_part: GaussianMixture, u_part: GaussianMixture, params: FilterParams,
+                 reduce_undetected: bool = True) -> tuple:
+    """:func:`reduce_partitioned` of a PHD given as its detected and undetected parts.
+
+    Returns the same ``(mixture, detected)`` pair.
+    """
+    d_part = merge(d_part.take(d_part.weights > params.prune_threshold), params.merge_threshold)
+    if reduce_undetected:
+        u_part = merge(u_part.take(u_part.weights > params.prune_threshold), params.merge_threshold)
     out = GaussianMixture.concatenate([d_part, u_part])
-    flags = np.concatenate([np.ones(len(d_part), dtype=bool), np.zeros(len(u_part), dtype=bool)])
+    flags = np.zeros(len(out), dtype=bool)
+    flags[:len(d_part)] = True
     if len(out) <= int(params.max_components):
         return out, flags
     order = np.lexsort((np.arange(len(out)), -out.weights))[:int(params.max_components)]
@@ -437,5 +467,5 @@ class GMPHDFilter:
 
 __all__ = ['symmetrise', 'transition_matrix', 'process_noise_matrix', 'birth_mixture', 'predict',
            'detection_probability', 'update', 'prune', 'merge', 'cap', 'reduce_mixture',
-           'reduce_partitioned', 'predict_partitioned', 'update_partitioned', 'extract_states',
+           'reduce_partitioned', 'reduce_parts', 'predict_partitioned', 'update_partitioned', 'extract_states',
            'GMPHDFilter']

@@ -18,7 +18,9 @@ One consensus round (:meth:`Tracker.fuse`), after Li et al. (2018) partial conse
    cardinality consensus and rescaling and by the merge.)
 3. cardinality consensus ``c_i <- sum_j A_ij c_j`` (``eqn: consnss crdinlty updte``);
 4. the PHD becomes its non-T-GC components plus the fused T-GCs, reduced (prune, merge, cap: the
-   paper merges "during fusion" too), then rescaled so its total weight is ``c_i``;
+   paper merges "during fusion" too), then rescaled so its total weight is ``c_i``. Only the
+   detected part is pruned and merged: fusion never changes the undetected part, which the local
+   update has reduced already (re-merging it every round cost a third of the round's time);
 5. the T-GCs are re-selected by the rank rule.
 
 T-GCs come from the detected part of the PHD only. The tracker keeps, per component, whether it
@@ -44,7 +46,8 @@ from mtt_msgs_py.types import Estimate, GaussianMixture, Measurements, SensorQua
 from tracker_node.amf import amf_fuse_tgcs
 from tracker_node.consensus import local_consensus, normalise_weights, rescale
 from tracker_node.gmf import gmf_fuse_tgcs
-from tracker_node.gmphd import GMPHDFilter, predict_partitioned, reduce_partitioned, update_partitioned
+from tracker_node.gmphd import (GMPHDFilter, predict_partitioned, reduce_partitioned, reduce_parts,
+                               update_partitioned)
 from tracker_node.params import FilterParams
 from tracker_node.tgc import select_tgc_indices
 
@@ -150,11 +153,20 @@ class Tracker:
                 raise ValueError(f'packets: unexpected sender {k} (neighbours {sorted(keys - {self.robot})})')
             if int(p.sender) != k:
                 raise ValueError(f'packets[{k}].sender: expected {k}, got {p.sender!r}')
-        present = {int(k): float(v) for k, v in weights.items()
-                   if int(k) == self.robot or int(k) in {int(j) for j in packets}}
+        heard = {int(j) for j in packets}
+        present = {int(k): float(v) for k, v in weights.items() if int(k) == self.robot or int(k) in heard}
         w = normalise_weights(present)
         pk = {int(k): p for k, p in packets.items()}
+        values = {k: (self._cardinality if k == self.robot else float(pk[k].cardinality)) for k in w}
+        card = local_consensus(w, values)
         neighbours = [(w[k], pk[k].tgcs) for k in sorted(w) if k != self.robot]
+        if self._tgc_idx.size == 0 and all(len(g) == 0 for _, g in neighbours):
+            # nothing to fuse: the round is the cardinality consensus and the rescaling alone
+            # (the PHD was reduced when it was last changed)
+            self._phd = rescale(self._phd, card)
+            self._cardinality = float(card)
+            self._select()
+            return
         rest = np.ones(len(self._phd), dtype=bool)
         rest[self._tgc_idx] = False
         reserve = self._phd.take(rest & self._detected)
@@ -162,12 +174,8 @@ class Tracker:
         # no reserve matching (see the module docstring): neighbour T-GCs are fused with own
         # T-GCs only
         fused, _ = self._fuse_rule(self.tgcs, w[self.robot], neighbours, self.params.fusion_gate, None)
-        values = {k: (self._cardinality if k == self.robot else float(pk[k].cardinality)) for k in w}
-        card = local_consensus(w, values)
-        mix = GaussianMixture.concatenate([reserve, fused, undetected])
-        det = np.concatenate([np.ones(len(mix) - len(undetected), dtype=bool),
-                              np.zeros(len(undetected), dtype=bool)])
-        phd, det = reduce_partitioned(mix, det, self.params)
+        phd, det = reduce_parts(GaussianMixture.concatenate([reserve, fused]), undetected, self.params,
+                                reduce_undetected=False)
         self._phd, self._detected = rescale(phd, card), det
         self._cardinality = float(card)
         self._select()

@@ -12,6 +12,11 @@ Started in the robot's namespace (``/robot_<i>``), node name ``tracker``. Per st
 Configurations arrive on ``/base_station/configuration`` (latched); the node subscribes to a
 new neighbour's topic as soon as a configuration naming it arrives, and switches at the
 configuration's ``start_step``. Malformed messages are logged (throttled) and dropped.
+
+The hot topics skip Python message objects: scans and neighbours' T-GC packets are taken as
+CDR bytes (``raw=True``) and decoded by :mod:`mtt_msgs_py.convert` straight from them, and the
+node's own T-GC packets and estimates are published as bytes (``publish_raw``). The messages
+on the wire are the same Float64MultiArrays.
 """
 
 from __future__ import annotations
@@ -62,6 +67,8 @@ class TrackerNode(Node):
         self.round = 0
         self.deadline = 0.0
         self.inbox: dict = {}  # (step, round) -> {sender: TGCPacket}
+        self.needed: list = []  # the current step's neighbours
+        self.row: dict = {}     # the current step's fusion weights, own and neighbours'
         self.waiting_scan = None  # a scan that names an epoch not received yet
         self.last_step = -1
         self.next_ready = 0.0
@@ -74,7 +81,7 @@ class TrackerNode(Node):
         self.pub_done = self.create_publisher(Header, topics.done_topic(self.robot), qos.LOCKSTEP)
         self.pub_ready = self.create_publisher(Header, READY_TOPIC, READY_QOS)
         self.sub_meas = self.create_subscription(Float64MultiArray, topics.measurements_topic(self.robot),
-                                                 self.on_measurements, qos.LOCKSTEP)
+                                                 self.on_measurements, qos.LOCKSTEP, raw=True)
         self.sub_config = self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration,
                                                    qos.LATCHED)
         self.neighbour_subs: dict = {}
@@ -97,7 +104,7 @@ class TrackerNode(Node):
         for j in neighbours:
             if j not in self.neighbour_subs:
                 self.neighbour_subs[j] = self.create_subscription(
-                    Float64MultiArray, topics.tgc_topic(j), self.on_tgc, qos.TGC)
+                    Float64MultiArray, topics.tgc_topic(j), self.on_tgc, qos.TGC, raw=True)
 
     def _config_for(self, step: int) -> Optional[Configuration]:
         """The configuration in force at ``step``: the latest epoch whose start_step <= step."""
@@ -118,10 +125,9 @@ class TrackerNode(Node):
 
     # -- one step ---------------------------------------------------------------------------
 
-    def on_measurements(self, msg: Float64MultiArray) -> None:
+    def on_measurements(self, msg: bytes) -> None:
         try:
-            scan = convert.measurements_from_msg(msg, self.n)
-            epoch = convert.measurements_epoch(msg)
+            scan, epoch = convert.measurements_with_epoch_from_msg(msg, self.n)
         except DecodeError as exc:
             self.throttle(self.get_logger().warn, 'meas', f'dropped measurements: {exc}')
             return
@@ -144,6 +150,8 @@ class TrackerNode(Node):
             self.waiting_scan = msg  # the world is ahead of the configuration topic: wait for it
             return
         self.config = config
+        self.needed = config.neighbours(self.robot)
+        self.row = {j: float(config.weights[self.robot, j]) for j in [self.robot] + self.needed}
         self._prune_subscriptions()
         self.core.local_update(scan)
         self.step, self.round = scan.step, 0
@@ -151,11 +159,11 @@ class TrackerNode(Node):
 
     def _start_round(self) -> None:
         packet = self.core.packet(self.step, self.round, self.config.epoch)
-        self.pub_tgc.publish(convert.tgc_packet_to_msg(packet))
+        self.pub_tgc.publish(convert.tgc_packet_to_cdr(packet))
         self.deadline = time.monotonic() + self.round_timeout_s
         self._try_fuse()
 
-    def on_tgc(self, msg: Float64MultiArray) -> None:
+    def on_tgc(self, msg: bytes) -> None:
         packet = decode_or_drop(self, 'tgc', 'T-GC packet', convert.tgc_packet_from_msg, msg, self.n, max_round=self.rounds)
         if packet is None:
             return
@@ -166,7 +174,7 @@ class TrackerNode(Node):
 
     def _try_fuse(self, timed_out: bool = False) -> None:
         while self.step is not None:
-            needed = self.config.neighbours(self.robot)
+            needed = self.needed
             got = self.inbox.get((self.step, self.round), {})
             missing = [j for j in needed if j not in got]
             if missing and not timed_out:
@@ -175,8 +183,7 @@ class TrackerNode(Node):
                 self.get_logger().warn(f'step {self.step} round {self.round}: no packet from {missing} '
                                        f'within {self.round_timeout_s} s; fusing without them')
             good = {j: p for j, p in got.items() if j in needed and p.epoch == self.config.epoch}
-            row = {j: float(self.config.weights[self.robot, j]) for j in [self.robot] + needed}
-            self.core.fuse(row, good)
+            self.core.fuse(dict(self.row), good)
             self.fusion_log.append((self.step, self.round, self.config.epoch, tuple(sorted(good))))
             self.inbox.pop((self.step, self.round), None)
             self.round += 1
@@ -189,7 +196,7 @@ class TrackerNode(Node):
 
     def _finish_step(self) -> None:
         k, epoch = self.step, self.config.epoch
-        self.pub_est.publish(convert.estimate_to_msg(self.core.estimate(k, epoch)))
+        self.pub_est.publish(convert.estimate_to_cdr(self.core.estimate(k, epoch)))
         self.pub_diag.publish(convert.sensor_quality_to_msg([self.core.quality(k)]))
         self.pub_done.publish(convert.done_to_msg(self.name, k))
         self.last_step, self.step = k, None

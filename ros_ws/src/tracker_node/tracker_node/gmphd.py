@@ -272,9 +272,12 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
         a, b = pairs[:, 0], pairs[:, 1]
         diff = mu[b] - mu[a]
         # symmetric criterion: (m_b - m_a)^T (P_a + P_b)^-1 (m_b - m_a) <= U, either leader
-        d_ab = d_ba = np.einsum('ka,kb,kab->k', diff, diff, symmetrise(np.linalg.inv(P[a] + P[b])))
-        src = np.concatenate([a[d_ab <= threshold], b[d_ba <= threshold]])
-        dst = np.concatenate([b[d_ab <= threshold], a[d_ba <= threshold]])
+        d_ab = np.einsum('ka,kb,kab->k', diff, diff, symmetrise(np.linalg.inv(P[a] + P[b])))
+        close = d_ab <= threshold
+        if not close.any():
+            return mixture.take(order)      # nothing to merge: every component leads its own group
+        src = np.concatenate([a[close], b[close]])
+        dst = np.concatenate([b[close], a[close]])
         srt = np.argsort(src, kind='stable')
         src, dst = src[srt], dst[srt]
         start = np.searchsorted(src, np.arange(m), side='left')

@@ -9,6 +9,10 @@ Float64 payloads travel bit-exactly: arrays are copied into ``Float64MultiArray.
 ``array.array('d', arr.tobytes())`` and read back with ``np.frombuffer``; floats inside strings
 (diagnostic values, JSON) use ``repr``, which round-trips every float64.
 
+The hot Float64MultiArray payloads also have ``*_to_cdr`` encoders returning the serialized
+message (:mod:`mtt_msgs_py.cdr`), and every Float64MultiArray decoder takes either the message
+or those bytes (what a ``raw=True`` subscription delivers), through one validating path.
+
 Sim time: step ``k`` is stamped ``k * period_ns`` nanoseconds (``period_ns`` defaults to
 :data:`STEP_PERIOD_NS`, 1 s). The package README documents every layout.
 """
@@ -20,7 +24,7 @@ import functools
 import json
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, Optional, Sequence, TypeVar
+from typing import Callable, Iterable, Optional, Sequence, Tuple, TypeVar, Union
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -29,7 +33,7 @@ from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
 
-from . import topics
+from . import cdr, topics
 from .errors import DecodeError
 from .types import (MEAS_DIM, POSITION_DIM, STATE_DIM, Configuration, Estimate, GaussianMixture,
                     Measurements, SensorQuality, TGCPacket, TruthSnapshot, Waypoints,
@@ -159,13 +163,21 @@ def clock_to_step(msg: Clock, period_ns: int = STEP_PERIOD_NS) -> int:
 # Float64MultiArray packing
 
 
+#: What a Float64MultiArray decoder accepts: the message, or its CDR bytes (``raw=True``).
+F64Array = Union[Float64MultiArray, bytes]
+
+
+def _shape_strides(body: np.ndarray) -> tuple:
+    shape = tuple(int(d) for d in body.shape)
+    return shape, tuple(math.prod(shape[i:]) for i in range(len(shape)))
+
+
 def _pack(preamble: Sequence[float], body: np.ndarray, labels: Sequence[str]) -> Float64MultiArray:
     """Float64MultiArray with ``preamble`` in front (skipped by ``data_offset``) and ``body``."""
     body = np.ascontiguousarray(body, dtype=np.float64)
-    shape = tuple(int(d) for d in body.shape)
+    shape, strides = _shape_strides(body)
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=label, size=int(shape[i]),
-                                          stride=math.prod(shape[i:]))
+    msg.layout.dim = [MultiArrayDimension(label=label, size=shape[i], stride=strides[i])
                       for i, label in enumerate(labels)]
     msg.layout.data_offset = len(preamble)
     head = np.asarray(preamble, dtype=np.float64)
@@ -173,33 +185,53 @@ def _pack(preamble: Sequence[float], body: np.ndarray, labels: Sequence[str]) ->
     return msg
 
 
-def _unpack(msg: Float64MultiArray, labels: Sequence[str], preamble: Sequence[str],
+def _pack_cdr(preamble: Sequence[float], body: np.ndarray, labels: Sequence[str]) -> bytes:
+    """The CDR bytes of :func:`_pack`'s message (as ``serialize_message`` gives them)."""
+    body = np.ascontiguousarray(body, dtype=np.float64)
+    shape, strides = _shape_strides(body)
+    head = np.asarray(preamble, dtype=np.float64).reshape(-1)
+    return cdr.encode(labels, shape, strides, head.size, np.concatenate([head, body.reshape(-1)]))
+
+
+def _layout(msg: F64Array) -> tuple:
+    """``(labels, sizes, strides, data_offset, data (float64 view))`` of a message or its bytes."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        layout, data = cdr.decode(msg)
+        return layout.labels, layout.sizes, layout.strides, layout.data_offset, data
+    if not isinstance(msg, Float64MultiArray):
+        raise DecodeError('message', f'expected std_msgs/Float64MultiArray or its CDR bytes, '
+                                     f'got {type(msg).__name__}')
+    dims = msg.layout.dim
+    data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) \
+        else np.asarray(msg.data, dtype=np.float64)
+    return ([d.label for d in dims], [d.size for d in dims], [d.stride for d in dims],
+            msg.layout.data_offset, data)
+
+
+def _unpack(msg: F64Array, labels: Sequence[str], preamble: Sequence[str],
             trailing: Sequence[Optional[int]]) -> tuple:
     """Validate layout and finiteness; return ``(preamble (p,), body of shape from the dims)``.
 
+    ``msg`` is a Float64MultiArray or its CDR bytes: both take this one validating path.
     ``trailing`` gives the required size of every dimension after the first (``None`` = any).
     """
-    if not isinstance(msg, Float64MultiArray):
-        raise DecodeError('message', f'expected std_msgs/Float64MultiArray, got {type(msg).__name__}')
-    dims = msg.layout.dim
-    if len(dims) != len(labels):
-        raise DecodeError('layout.dim', f'expected {len(labels)} dimensions, got {len(dims)}')
+    got_labels, sizes, strides, data_offset, data = _layout(msg)
+    if len(got_labels) != len(labels):
+        raise DecodeError('layout.dim', f'expected {len(labels)} dimensions, got {len(got_labels)}')
     shape = []
-    for i, (dim, label) in enumerate(zip(dims, labels)):
-        if dim.label != label:
-            raise DecodeError(f'layout.dim[{i}].label', f'expected {label!r}, got {dim.label!r}')
-        if i > 0 and trailing[i - 1] is not None and dim.size != trailing[i - 1]:
-            raise DecodeError(f'layout.dim[{i}].size', f'expected {trailing[i - 1]}, got {dim.size}')
-        shape.append(int(dim.size))
-    for i, dim in enumerate(dims):
+    for i, (got, label) in enumerate(zip(got_labels, labels)):
+        if got != label:
+            raise DecodeError(f'layout.dim[{i}].label', f'expected {label!r}, got {got!r}')
+        if i > 0 and trailing[i - 1] is not None and sizes[i] != trailing[i - 1]:
+            raise DecodeError(f'layout.dim[{i}].size', f'expected {trailing[i - 1]}, got {sizes[i]}')
+        shape.append(int(sizes[i]))
+    for i, stride in enumerate(strides):
         want = math.prod(shape[i:])
-        if dim.stride != want:
-            raise DecodeError(f'layout.dim[{i}].stride', f'expected {want}, got {dim.stride}')
+        if stride != want:
+            raise DecodeError(f'layout.dim[{i}].stride', f'expected {want}, got {stride}')
     p = len(preamble)
-    if msg.layout.data_offset != p:
-        raise DecodeError('layout.data_offset', f'expected {p}, got {msg.layout.data_offset}')
-    data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) \
-        else np.asarray(msg.data, dtype=np.float64)
+    if data_offset != p:
+        raise DecodeError('layout.data_offset', f'expected {p}, got {data_offset}')
     total = p + math.prod(shape)
     if data.shape != (total,):
         raise DecodeError('data', f'expected {total} values (offset {p} + dims {shape}), got {data.size}')
@@ -265,20 +297,30 @@ def _cardinality(value: float) -> float:
     return float(value)
 
 
+def _tgc_preamble(packet: TGCPacket) -> list:
+    return [packet.sender, packet.step, packet.round, packet.epoch, packet.cardinality]
+
+
 def tgc_packet_to_msg(packet: TGCPacket) -> Float64MultiArray:
     """Encode a T-GC packet: preamble ``[sender, step, round, epoch, cardinality]``, one row
     ``[w, m (4), P (16, row-major)]`` per T-GC."""
-    pre = [packet.sender, packet.step, packet.round, packet.epoch, packet.cardinality]
-    return _pack(pre, _gm_body(packet.tgcs), TGC_LABELS)
+    return _pack(_tgc_preamble(packet), _gm_body(packet.tgcs), TGC_LABELS)
+
+
+def tgc_packet_to_cdr(packet: TGCPacket) -> bytes:
+    """:func:`tgc_packet_to_msg` as CDR bytes, for ``Publisher.publish`` (``publish_raw``)."""
+    return _pack_cdr(_tgc_preamble(packet), _gm_body(packet.tgcs), TGC_LABELS)
 
 
 @_decoder
-def tgc_packet_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0,
+def tgc_packet_from_msg(msg: F64Array, n: int, min_epoch: int = 0,
                         step: Optional[int] = None, max_round: Optional[int] = None) -> TGCPacket:
     """Decode and validate a T-GC packet of a team of ``n`` robots.
 
     Parameters
     ----------
+    msg : Float64MultiArray or bytes
+        The message, or its CDR bytes (a ``raw=True`` subscription).
     n : int
         Team size: the sender must be in ``0 .. n-1``.
     min_epoch : int
@@ -302,15 +344,24 @@ def tgc_packet_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0,
     return TGCPacket(sender=sender, step=k, round=rnd, epoch=epoch, cardinality=card, tgcs=tgcs)
 
 
+def _estimate_preamble(estimate: Estimate) -> list:
+    return [estimate.robot, estimate.step, estimate.epoch, estimate.cardinality]
+
+
 def estimate_to_msg(estimate: Estimate) -> Float64MultiArray:
     """Encode an estimate: preamble ``[robot, step, epoch, cardinality]``, rows as T-GC packets."""
-    pre = [estimate.robot, estimate.step, estimate.epoch, estimate.cardinality]
-    return _pack(pre, _gm_body(estimate.tgcs), ESTIMATE_LABELS)
+    return _pack(_estimate_preamble(estimate), _gm_body(estimate.tgcs), ESTIMATE_LABELS)
+
+
+def estimate_to_cdr(estimate: Estimate) -> bytes:
+    """:func:`estimate_to_msg` as CDR bytes, for ``Publisher.publish`` (``publish_raw``)."""
+    return _pack_cdr(_estimate_preamble(estimate), _gm_body(estimate.tgcs), ESTIMATE_LABELS)
 
 
 @_decoder
-def estimate_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0) -> Estimate:
-    """Decode and validate a robot's estimate (robot in ``0 .. n-1``, epoch >= ``min_epoch``)."""
+def estimate_from_msg(msg: F64Array, n: int, min_epoch: int = 0) -> Estimate:
+    """Decode and validate a robot's estimate (robot in ``0 .. n-1``, epoch >= ``min_epoch``);
+    ``msg`` is the message or its CDR bytes."""
     n = _team_size(n)
     pre, body = _unpack(msg, ESTIMATE_LABELS, ESTIMATE_PREAMBLE, (GM_COLUMNS,))
     robot = _int(pre, ESTIMATE_PREAMBLE, 'robot', 0, n)
@@ -325,33 +376,53 @@ def estimate_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0) -> Est
 # Measurements
 
 
+def _measurements_preamble(meas: Measurements, epoch: int) -> np.ndarray:
+    return np.concatenate([[meas.robot, meas.step, meas.fov_radius], meas.position,
+                           meas.H.ravel(), meas.R.ravel(), [epoch]])
+
+
 def measurements_to_msg(meas: Measurements, epoch: int = 0) -> Float64MultiArray:
     """Encode a scan: preamble ``[robot, step, fov_radius, position (3), H (8), R (4), epoch]``
     (row-major), one row ``[zx, zy]`` per measurement. ``epoch`` is the configuration epoch
     the world knows to be in force at this step: a tracker that has not received that
     configuration yet waits for it before processing the scan."""
-    pre = np.concatenate([[meas.robot, meas.step, meas.fov_radius], meas.position,
-                          meas.H.ravel(), meas.R.ravel(), [epoch]])
-    return _pack(pre, meas.z, MEASUREMENT_LABELS)
+    return _pack(_measurements_preamble(meas, epoch), meas.z, MEASUREMENT_LABELS)
+
+
+def measurements_to_cdr(meas: Measurements, epoch: int = 0) -> bytes:
+    """:func:`measurements_to_msg` as CDR bytes, for ``Publisher.publish`` (``publish_raw``)."""
+    return _pack_cdr(_measurements_preamble(meas, epoch), meas.z, MEASUREMENT_LABELS)
 
 
 @_decoder
-def measurements_epoch(msg: Float64MultiArray) -> int:
+def measurements_epoch(msg: F64Array) -> int:
     """The configuration epoch a scan names (see :func:`measurements_to_msg`)."""
     pre, _ = _unpack(msg, MEASUREMENT_LABELS, MEASUREMENT_PREAMBLE, (MEAS_DIM,))
     return _int(pre, MEASUREMENT_PREAMBLE, 'epoch')
 
 
 @_decoder
-def measurements_from_msg(msg: Float64MultiArray, n: int, step: Optional[int] = None) -> Measurements:
-    """Decode and validate a scan of robot ``0 .. n-1`` (R SPD, FOV radius > 0)."""
+def measurements_from_msg(msg: F64Array, n: int, step: Optional[int] = None) -> Measurements:
+    """Decode and validate a scan of robot ``0 .. n-1`` (R SPD, FOV radius > 0); ``msg`` is
+    the message or its CDR bytes."""
+    return _measurements(msg, n, step)[0]
+
+
+@_decoder
+def measurements_with_epoch_from_msg(msg: F64Array, n: int,
+                                     step: Optional[int] = None) -> Tuple[Measurements, int]:
+    """:func:`measurements_from_msg` and :func:`measurements_epoch` in one validation pass."""
+    return _measurements(msg, n, step)
+
+
+def _measurements(msg: F64Array, n: int, step: Optional[int]) -> Tuple[Measurements, int]:
     n = _team_size(n)
     pre, z = _unpack(msg, MEASUREMENT_LABELS, MEASUREMENT_PREAMBLE, (MEAS_DIM,))
     robot = _int(pre, MEASUREMENT_PREAMBLE, 'robot', 0, n)
     k = _int(pre, MEASUREMENT_PREAMBLE, 'step')
     if step is not None and k != step:
         raise DecodeError('preamble.step', f'expected step {step}, got {k}')
-    _int(pre, MEASUREMENT_PREAMBLE, 'epoch')  # validated here too; read with measurements_epoch
+    epoch = _int(pre, MEASUREMENT_PREAMBLE, 'epoch')
     fov = float(pre[2])
     if fov <= 0:
         raise DecodeError('preamble.fov_radius', f'must be > 0, got {fov!r}')
@@ -363,9 +434,10 @@ def measurements_from_msg(msg: Float64MultiArray, n: int, step: Optional[int] = 
     except ValueError as exc:
         raise DecodeError('preamble.R', str(exc).partition(': ')[2]) from None
     try:
-        return Measurements(robot=robot, step=k, z=z, H=H, R=R, position=position, fov_radius=fov)
+        meas = Measurements(robot=robot, step=k, z=z, H=H, R=R, position=position, fov_radius=fov)
     except ValueError as exc:
         raise _from_value_error('measurements', exc) from None
+    return meas, epoch
 
 
 # ---------------------------------------------------------------------------------------------
@@ -474,7 +546,7 @@ def configuration_to_msg(config: Configuration) -> Float64MultiArray:
 
 
 @_decoder
-def configuration_from_msg(msg: Float64MultiArray, n: int, min_epoch: int = 0) -> Configuration:
+def configuration_from_msg(msg: F64Array, n: int, min_epoch: int = 0) -> Configuration:
     """Decode and validate a configuration of a team of ``n`` (epoch >= ``min_epoch``).
 
     All of :class:`Configuration`'s checks apply (symmetric doubly stochastic weights with a
@@ -605,7 +677,7 @@ def truth_to_msg(truth: TruthSnapshot) -> Float64MultiArray:
 
 
 @_decoder
-def truth_from_msg(msg: Float64MultiArray) -> TruthSnapshot:
+def truth_from_msg(msg: F64Array) -> TruthSnapshot:
     """Decode ground truth (ids non-negative, unique integers)."""
     pre, body = _unpack(msg, TRUTH_LABELS, TRUTH_PREAMBLE, (1 + STATE_DIM,))
     step = _int(pre, TRUTH_PREAMBLE, 'step')
@@ -700,8 +772,10 @@ def decision_from_msg(msg: String) -> dict:
 
 __all__ = ['STEP_PERIOD_NS', 'MAP_FRAME', 'GM_COLUMNS', 'DoneMarker', 'RobotPoses',
            'step_to_time', 'time_to_ns', 'time_to_step', 'clock_msg', 'clock_to_step',
-           'tgc_packet_to_msg', 'tgc_packet_from_msg', 'estimate_to_msg', 'estimate_from_msg',
-           'measurements_to_msg', 'measurements_from_msg', 'sensor_quality_to_msg',
+           'F64Array', 'tgc_packet_to_msg', 'tgc_packet_to_cdr', 'tgc_packet_from_msg',
+           'estimate_to_msg', 'estimate_to_cdr', 'estimate_from_msg', 'measurements_to_msg',
+           'measurements_to_cdr', 'measurements_from_msg', 'measurements_with_epoch_from_msg',
+           'measurements_epoch', 'sensor_quality_to_msg',
            'sensor_quality_from_msg', 'configuration_to_msg', 'configuration_from_msg',
            'robot_poses_to_msg', 'robot_poses_from_msg', 'pose_to_msg', 'pose_from_msg',
            'waypoints_to_msg', 'waypoints_from_msg', 'truth_to_msg', 'truth_from_msg',

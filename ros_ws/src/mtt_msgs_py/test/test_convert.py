@@ -141,6 +141,60 @@ def test_truth_round_trip_bit_exact(m):
     assert np.array_equal(bits(u.states), bits(t.states))
 
 
+def _same_message(raw: bytes, msg) -> None:
+    """``raw`` is ``msg`` serialized: same length, same fields (padding may differ)."""
+    ref = serialize_message(msg)
+    assert len(raw) == len(ref)
+    assert deserialize_message(raw, type(msg)) == deserialize_message(ref, type(msg))
+
+
+@pytest.mark.parametrize('m', [0, 1, 7])
+def test_raw_encoders_give_the_serialized_messages(m):
+    rng = np.random.default_rng(20 + m)
+    p = TGCPacket(sender=4, step=123, round=2, epoch=3, cardinality=np.pi, tgcs=random_gm(rng, m))
+    _same_message(cv.tgc_packet_to_cdr(p), cv.tgc_packet_to_msg(p))
+    e = Estimate(robot=1, step=9, epoch=2, cardinality=1.0 / 3.0, tgcs=random_gm(rng, m))
+    _same_message(cv.estimate_to_cdr(e), cv.estimate_to_msg(e))
+    s = random_meas(rng, m)
+    _same_message(cv.measurements_to_cdr(s, epoch=5), cv.measurements_to_msg(s, epoch=5))
+
+
+@pytest.mark.parametrize('m', [0, 1, 7])
+def test_raw_round_trips_bit_exact(m):
+    rng = np.random.default_rng(30 + m)
+    p = TGCPacket(sender=4, step=123, round=2, epoch=3, cardinality=np.pi, tgcs=random_gm(rng, m))
+    q = cv.tgc_packet_from_msg(cv.tgc_packet_to_cdr(p), N, min_epoch=3, step=123, max_round=3)
+    assert (q.sender, q.step, q.round, q.epoch) == (4, 123, 2, 3)
+    assert bits([q.cardinality]) == bits([p.cardinality])
+    for name in ('weights', 'means', 'covs'):
+        assert np.array_equal(bits(getattr(q.tgcs, name)), bits(getattr(p.tgcs, name)))
+        assert getattr(q.tgcs, name).flags.writeable  # owned arrays, not views on the bytes
+    e = Estimate(robot=1, step=9, epoch=2, cardinality=0.1, tgcs=random_gm(rng, m))
+    f = cv.estimate_from_msg(cv.estimate_to_cdr(e), N)
+    assert (f.robot, f.step, f.epoch) == (1, 9, 2)
+    assert np.array_equal(bits(f.tgcs.covs), bits(e.tgcs.covs))
+    s = random_meas(rng, m)
+    r, epoch = cv.measurements_with_epoch_from_msg(cv.measurements_to_cdr(s, epoch=6), N, step=11)
+    assert epoch == 6 and cv.measurements_epoch(cv.measurements_to_cdr(s, epoch=6)) == 6
+    for name in ('z', 'H', 'R', 'position'):
+        assert np.array_equal(bits(getattr(r, name)), bits(getattr(s, name))), name
+
+
+def test_every_float64_decoder_reads_serialized_bytes():
+    """Truth and configuration travel as messages, but their decoders take bytes as well."""
+    rng = np.random.default_rng(4)
+    c = metropolis_line(N, epoch=2)
+    d = cv.configuration_from_msg(serialize_message(cv.configuration_to_msg(c)), N, min_epoch=2)
+    assert np.array_equal(bits(d.weights), bits(c.weights)) and np.array_equal(d.adjacency, c.adjacency)
+    t = TruthSnapshot(step=5, states=rng.normal(size=(3, 4)), ids=np.array([4, 1, 9]))
+    u = cv.truth_from_msg(serialize_message(cv.truth_to_msg(t)))
+    assert np.array_equal(u.ids, t.ids) and np.array_equal(bits(u.states), bits(t.states))
+    s = random_meas(rng)
+    for buf in (serialize_message(cv.measurements_to_msg(s, epoch=3)), bytearray(cv.measurements_to_cdr(s, 3)),
+                memoryview(cv.measurements_to_cdr(s, 3))):
+        assert cv.measurements_with_epoch_from_msg(buf, N)[1] == 3
+
+
 def test_done_clock_decision_round_trip():
     for sender, robot in (('robot_4', 4), ('base_station', None), ('world', None)):
         d = cv.done_from_msg(cdr(cv.done_to_msg(sender, 17)), N)
@@ -191,10 +245,12 @@ def _set(msg, k, value):
     (lambda m: _set(m, 5 + 21 + 5, -100.0), 'tgcs.covs[1]'),  # P00 < 0: not PD
 ])
 def test_tgc_packet_rejections_name_the_field(mutate, field):
-    with pytest.raises(DecodeError) as info:
-        cv.tgc_packet_from_msg(mutate(_packet_msg()), N)
-    assert info.value.field == field
-    assert field in str(info.value)
+    msg = mutate(_packet_msg())
+    for received in (msg, serialize_message(msg)):  # the message, or its bytes (raw=True)
+        with pytest.raises(DecodeError) as info:
+            cv.tgc_packet_from_msg(received, N)
+        assert info.value.field == field
+        assert field in str(info.value)
 
 
 def test_tgc_packet_stale_epoch_step_round():
@@ -231,6 +287,28 @@ def test_layout_rejections():
     with pytest.raises(DecodeError) as info:
         cv.tgc_packet_from_msg(msg, N)
     assert info.value.field == 'layout.data_offset'
+
+
+def test_raw_layout_rejections():
+    raw = cv.tgc_packet_to_cdr(TGCPacket(1, 3, 0, 2, 1.5, random_gm(np.random.default_rng(7), 3)))
+    cases = [
+        (raw[:3], 'cdr.encapsulation'),
+        (raw[:6], 'layout.dim'),
+        (raw[:20], 'layout.dim'),  # too short for two dimensions
+        (raw[:8] + (999).to_bytes(4, 'little') + raw[12:], 'layout.dim[0].label'),
+        (raw[:38], 'layout.dim[1].label'),
+        (raw[:66], 'layout.dim[1].size'),
+        (raw[:len(raw) - 1], 'data'),
+        (raw + bytes(8), 'data'),
+        (raw.replace(b'tgc_component', b'tgc_c0mponent'), 'layout.dim[0].label'),
+        (raw.replace(b'P33', b'P44'), 'layout.dim[1].label'),
+        (cv.estimate_to_cdr(Estimate(1, 3, 1, 1.0, GaussianMixture.empty())), 'layout.dim[0].label'),
+        (b'\x00\x07\x00\x00' + raw[4:], 'cdr.encapsulation'),
+    ]
+    for buf, field in cases:
+        with pytest.raises(DecodeError) as info:
+            cv.tgc_packet_from_msg(buf, N)
+        assert info.value.field == field, (field, info.value)
 
 
 def test_configuration_rejections():
@@ -411,12 +489,54 @@ def test_fuzz_decoders_raise_only_decode_error():
     assert counts['decode_error'] > 500
 
 
+def test_fuzz_raw_bytes_one_validating_path():
+    """Corrupted CDR handed to the decoders as bytes (what ``raw=True`` delivers): only
+    DecodeError comes out, and wherever rclpy can still deserialise the bytes, the message and
+    the bytes give the same result or the same rejected field."""
+    rng = np.random.default_rng(777)
+    counts = {'ok': 0, 'decode_error': 0, 'compared': 0}
+    for msg, decode in _samples():
+        if not isinstance(msg, Float64MultiArray):
+            continue
+        raw = serialize_message(msg)
+        for cut in range(len(raw)):  # truncated anywhere
+            with pytest.raises(DecodeError):
+                decode(raw[:cut])
+        for _ in range(150):
+            bad = _corrupt_bytes(raw, rng) if rng.random() < 0.7 else serialize_message(_corrupt_fields(msg, rng))
+            try:
+                got = ('ok', decode(bad))
+                counts['ok'] += 1
+            except DecodeError as exc:
+                assert isinstance(exc.field, str) and exc.field
+                got = ('error', exc.field)
+                counts['decode_error'] += 1
+            try:
+                as_msg = deserialize_message(bad, Float64MultiArray)
+            except Exception:  # noqa: BLE001 - garbage that does not even deserialise
+                continue
+            try:
+                want = ('ok', decode(as_msg))
+            except DecodeError as exc:
+                want = ('error', exc.field)
+            if got[0] == 'error' and got[1] == 'data' and len(bad) > len(serialize_message(as_msg)):
+                continue  # trailing bytes: rclpy ignores them, the codec refuses them
+            counts['compared'] += 1
+            assert got[0] == want[0], (got, want)
+            if got[0] == 'error':
+                assert got[1] == want[1]
+            else:
+                assert repr(got[1]) == repr(want[1])
+    assert counts['decode_error'] > 400 and counts['ok'] > 20 and counts['compared'] > 300
+
+
 def test_fuzz_random_arrays_of_the_wrong_kind():
     rng = np.random.default_rng(99)
     decoders = [lambda m: cv.tgc_packet_from_msg(m, N), lambda m: cv.estimate_from_msg(m, N),
                 lambda m: cv.measurements_from_msg(m, N), lambda m: cv.configuration_from_msg(m, N),
                 cv.truth_from_msg]
-    wrong = [String(data='{}'), Header(), DiagnosticArray(), PoseArray(), Clock(), None, 3.0]
+    wrong = [String(data='{}'), Header(), DiagnosticArray(), PoseArray(), Clock(), None, 3.0, b'', b'\x00\x01',
+             serialize_message(Header()), serialize_message(Float64MultiArray())]
     for decode in decoders:
         for w in wrong:
             with pytest.raises(DecodeError):

@@ -10,6 +10,9 @@ the waypoints of the epoch the base station announced), or until ``step_timeout_
 
 The world also evaluates each step (OSPA, cardinality) with the same functions as the headless
 engine and, at the end, writes the summary JSON and publishes it on ``/run/summary``.
+
+Scans are published as CDR bytes and estimates taken as bytes (``raw=True``): no Python
+message objects on the per-robot topics (:mod:`mtt_msgs_py.cdr`).
 """
 
 from __future__ import annotations
@@ -101,7 +104,8 @@ class WorldNode(Node):
         self.pub_summary = self.create_publisher(String, topics.SUMMARY, qos.LATCHED)
         self.create_subscription(Header, READY_TOPIC, self.on_ready, READY_QOS)
         for i in range(self.n):
-            self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate, qos.LOCKSTEP)
+            self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate, qos.LOCKSTEP,
+                                     raw=True)
             self.create_subscription(Header, topics.done_topic(i), self.on_done, qos.LOCKSTEP)
         self.create_subscription(Header, topics.BASE_STATION_DONE, self.on_done, qos.LOCKSTEP)
         self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration, qos.LATCHED)
@@ -129,7 +133,7 @@ class WorldNode(Node):
 
     # -- inputs -------------------------------------------------------------------------------
 
-    def on_estimate(self, msg: Float64MultiArray) -> None:
+    def on_estimate(self, msg: bytes) -> None:
         est = decode_or_drop(self, 'est', 'estimate', convert.estimate_from_msg, msg, self.n)
         if est is None:
             return
@@ -178,7 +182,7 @@ class WorldNode(Node):
         for i in range(self.n):
             self.pub_pose[i].publish(convert.pose_to_msg(k, ws.positions[i], self.period_ns))
         for i, scan in enumerate(ws.measurements):
-            self.pub_meas[i].publish(convert.measurements_to_msg(scan, epoch=self.epoch))
+            self.pub_meas[i].publish(convert.measurements_to_cdr(scan, epoch=self.epoch))
         R = self.core.R
         for robot in ws.degraded:
             self.degradations.append({'step': k, 'robot': int(robot), 'trace_r': float(np.trace(R[robot]))})

@@ -215,16 +215,16 @@ class SimTimeReader:
         if kind[0] == 'markers':
             return marker_array_stamp_ns(data)
         if kind[0] == 'preamble':
-            from rclpy.serialization import deserialize_message
-            from std_msgs.msg import Float64MultiArray
+            from .cdr import decode
+            from .errors import DecodeError
             try:
-                values = deserialize_message(bytes(data), Float64MultiArray).data
-            except Exception:  # noqa: BLE001 - garbage bytes: fall back to the clock
+                values = decode(data)[1]  # a view: no message objects, no copy
+            except DecodeError:  # garbage bytes: fall back to the clock
                 return None
             if len(values) <= kind[1]:
                 return None
-            step = values[kind[1]]
-            if not (step >= 0 and step == int(step) and step * self._period < 2 ** 63):
+            step = float(values[kind[1]])
+            if not (0 <= step < 2 ** 63 and step == int(step) and step * self._period < 2 ** 63):
                 return None
             return int(step) * self._period
         return None

@@ -282,3 +282,17 @@ def test_sim_time_reader_reads_each_message_own_time(synthetic_run):
     assert checked == 12 * 30  # every stamped or step-carrying message of the 12 steps
     assert reader('/other', 'std_msgs/msg/Float64MultiArray', serialize_message(written[topics.TRUTH][3])) is None
     assert mr.marker_array_stamp_ns(serialize_message(type(written[topics.VISUALIZATION][0])())) is None
+
+
+def test_sim_time_reader_falls_back_on_bad_preamble_steps():
+    """A step that is not a non-negative integer (or garbage bytes) gives None: the clock."""
+    import numpy as np
+    from mtt_msgs_py import cdr
+    reader = mr.SimTimeReader(mr.DefinitionSource(), cv.STEP_PERIOD_NS)
+    t = '/robot_1/tgc'
+    kind = 'std_msgs/msg/Float64MultiArray'
+    for step in (np.inf, -np.inf, np.nan, -1.0, 2.5, 1e300):
+        pre = np.array([1.0, step, 0.0, 0.0, 1.0])
+        assert reader(t, kind, cdr.encode(cv.TGC_LABELS, (0, 21), (0, 21), 5, pre)) is None, step
+    assert reader(t, kind, cdr.encode(cv.TGC_LABELS, (0, 21), (0, 21), 5, np.array([1.0, 7.0]))) == 7 * cv.STEP_PERIOD_NS
+    assert reader(t, kind, b'\x00\x01\x00\x00\x05') is None

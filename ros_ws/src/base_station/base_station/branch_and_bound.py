@@ -31,6 +31,16 @@ from .misdp import (LINEAR_VARIANTS, LINK_BOUND, VARIANTS, NodeSolution, Relaxat
 from .params import ReconfigParams
 
 INTEGRAL_TOL = 1e-6
+#: TCGMC: outer-approximation (tangent-cut) iterations per graph or node before an exact solve.
+OA_ITERATIONS = 4
+#: Subset search: single additions with the best dual bounds settled before the search.
+SUBSET_HEURISTIC_K = 8
+#: TCGMC: tangent-cut iterations per relaxation node (the node is split after them).
+OA_RELAX_ITERATIONS = 2
+#: Nodes with at most this many candidates left (one addition) are settled graph by graph.
+SUBSET_LEAF = 2
+#: TCGMC: tangents every OA solve starts from (the current graph's and the latest incumbents').
+OA_BASE_CUTS = 4
 #: Row-hull relaxation (TCGMC, e = 1): the plain root's largest candidates that get their own
 #: disjunct (the others of a row share one). All candidates individually was 4-10x slower per
 #: solve at n = 30 for little extra bound.
@@ -345,6 +355,37 @@ class _SubsetSearch:
         self.inaccurate = 0
         self.lb1 = np.full(self.m, -np.inf)  # pool bound on "current + c" (e = 1 pruning)
         self.pool: list = []
+        # TCGMC: bound with outer-approximation (tangent-cut) solves before any SDP-block solve.
+        self.oa = solver.variant == 'tcgmc'
+        self.base_cuts: list = []
+        self.oa_solved: dict = {}
+
+    def _kelley(self, added: tuple, relax: tuple, rest: int, bound: float):
+        """Outer-approximation loop (TCGMC): solve with the base tangents plus those of this loop, add
+        the tangent at each solution, stop once the bound prunes, the gap closes or after
+        OA_ITERATIONS. Returns ``(lower bound, last solution or None)``; every fixed-graph iterate
+        is a feasible configuration and is offered as incumbent."""
+        local: list = []
+        sol = None
+        for _ in range(OA_ITERATIONS if not relax else OA_RELAX_ITERATIONS):
+            if self.timed_out():
+                break
+            sol = self.solver.solve(added, relax, rest, time_limit_s=self.remaining(), oa=True,
+                                    cut_ids=self.base_cuts + local)
+            self._record(sol)
+            if not sol.ok:
+                return bound, sol
+            bound = max(bound, sol.lower)
+            local.append(self.solver.add_cut(sol.weights))
+            if not relax:
+                key = tuple(sorted(self.cands.index(p) for p in added))
+                self.add_to_pool(sol)
+                self.offer(sol, key)
+                if sol.value - bound <= self.tol() + self.rel_gap * abs(sol.value):
+                    break
+            if bound >= self.inc_value - self.tol():
+                break
+        return bound, sol
 
     def tol(self) -> float:
         return self.rel_gap * max(abs(self.inc_value), 1e-12) if np.isfinite(self.inc_value) else 0.0
@@ -375,11 +416,36 @@ class _SubsetSearch:
         self._record(sol)
         self.cache[key] = sol
         if sol.ok:
-            self.pool.append(sol)
-            if self.m:
-                self.lb1 = np.maximum(self.lb1, sol.bound(self.ci[:, None, :]))
+            self.add_to_pool(sol)
             self.offer(sol, key)
         return sol
+
+    def add_to_pool(self, sol) -> None:
+        """Keep a fixed-graph solve's dual bound (valid for every graph, see :mod:`base_station.fixed_graph`)."""
+        if sol.red is None:
+            return
+        if self.e > 1:
+            self.pool.append(sol)
+        if self.m:
+            self.lb1 = np.maximum(self.lb1, sol.bound(self.ci[:, None, :]))
+
+    def resolve_graph(self, chosen: tuple, bound: float) -> bool:
+        """Settle one graph: prune it by bound or find its optimum. False if a solve failed.
+
+        TCGMC first runs the outer-approximation loop (cheap); only a graph it can neither prune
+        nor close gets the exact SDP-block solve.
+        """
+        key = tuple(sorted(int(c) for c in chosen))
+        if key in self.cache:
+            return True
+        if self.oa:
+            lower, sol = self._kelley(tuple(self.cands[c] for c in key), (), 0, bound)
+            if sol is not None and sol.ok:
+                if lower >= self.inc_value - self.tol() or sol.value - lower <= self.rel_gap * abs(sol.value):
+                    self.cache[key] = sol
+                    return True
+        sol = self.evaluate(key)
+        return sol.ok or sol.status == 'infeasible'
 
     def offer(self, sol, chosen: tuple) -> None:
         """Incumbent update; ties (within ``rel_gap``) go to fewer edges that carry weight."""
@@ -391,6 +457,14 @@ class _SubsetSearch:
         if self.inc_set is None or better or tie:
             self.inc_value, self.inc_set, self.inc_sol = v, eff, sol
             self.inc_time = time.perf_counter() - self.t0
+            if self.oa and better and self.base_cuts:
+                # The incumbent's tangent is close for most graphs: every later OA solve starts with it.
+                self.base_cuts = self.base_cuts[:1] + self.base_cuts[1:][-(OA_BASE_CUTS - 2):] + \
+                    [self.solver.add_cut(sol.weights)]
+            if self.oa and better and self.base_cuts:
+                # The incumbent's tangent is close for most graphs: every later OA solve starts with it.
+                self.base_cuts = self.base_cuts[:1] + self.base_cuts[1:][-(OA_BASE_CUTS - 2):] + \
+                    [self.solver.add_cut(sol.weights)]
 
     def pool_bound(self, F: tuple, S: np.ndarray, rest: int) -> float:
         """Pool dual bound on "current + F + at most ``rest`` of S" (every pair's reduced cost <= 0 part)."""
@@ -418,13 +492,23 @@ class _SubsetSearch:
         """Search; returns ``(bound, status)``."""
         e, m = self.e, self.m
         v0 = self.evaluate((), limited=False)  # the current graph: always a valid answer
+        if self.oa and v0.ok:
+            self.base_cuts.append(self.solver.add_cut(v0.weights))
+        # Incumbent heuristic: the single additions the current graph's duals rate best.
+        for c in np.argsort(self.lb1, kind='stable')[:SUBSET_HEURISTIC_K]:
+            if self.timed_out() or self.lb1[c] >= self.inc_value - self.tol():
+                break
+            self.resolve_graph((int(c),), -np.inf)
         if m == 0 or e == 0:
             if self.inc_sol is None:
                 return -np.inf, self.errors[0] if self.errors else v0.status
             return self.inc_value, 'optimal'
         tick = itertools.count()
         if e == 1:
-            heap = [(-np.inf, next(tick), (), np.array(g, np.int64), 1) for g in self.groups()]
+            # Groups in the order of their best pool bound (the current graph's duals): the
+            # incumbent heuristic then looks where the duals say the gain is.
+            heap = [(float(self.lb1[g].min()), next(tick), (), np.array(g, np.int64), 1) for g in self.groups()]
+            heapq.heapify(heap)
         else:
             heap = [(-np.inf, next(tick), (), np.arange(m), e)]
         unresolved = np.inf
@@ -443,22 +527,29 @@ class _SubsetSearch:
                 else:
                     lb = self.lb1[S]
                 S = S[lb < self.inc_value - self.tol()]
-                if S.size <= 2:
+                if S.size <= SUBSET_LEAF:
                     for c in S:
                         if self.timed_out():
                             status = 'time_limit'
                             unresolved = min(unresolved, bound)
                             break
-                        sol = self.evaluate(F + (int(c),))
-                        if not sol.ok and sol.status != 'infeasible':
+                        if not self.resolve_graph(F + (int(c),), bound):
                             unresolved = min(unresolved, bound)
                     continue
-            bound = max(bound, self.pool_bound(F, S, rest))
+            # e = 1: every candidate's best pool bound is kept in lb1 (stronger than one pool bound for S)
+            bound = max(bound, float(self.lb1[S].min()) if rest == 1 and not F else self.pool_bound(F, S, rest))
             if bound >= self.inc_value - self.tol():
                 continue
-            rel = self.solver.solve(tuple(self.cands[c] for c in F), tuple(self.cands[c] for c in S), rest,
-                                    time_limit_s=self.remaining())
-            self._record(rel)
+            if self.oa:
+                bound, rel = self._kelley(tuple(self.cands[c] for c in F), tuple(self.cands[c] for c in S), rest,
+                                          bound)
+                if rel is None:
+                    unresolved = min(unresolved, bound)
+                    continue
+            else:
+                rel = self.solver.solve(tuple(self.cands[c] for c in F), tuple(self.cands[c] for c in S), rest,
+                                        time_limit_s=self.remaining())
+                self._record(rel)
             if not rel.ok:
                 if rel.status != 'infeasible':
                     unresolved = min(unresolved, bound)
@@ -468,7 +559,8 @@ class _SubsetSearch:
                 continue
             order = np.argsort(-rel.x, kind='stable')
             top = int(S[order[0]])
-            self.evaluate(F + (top,))
+            if not self.resolve_graph(F + (top,), bound):
+                unresolved = min(unresolved, bound)
             others = S[order[1:]]
             xo = rel.x[order[1:]]
             if rest == 1:

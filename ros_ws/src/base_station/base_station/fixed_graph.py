@@ -157,6 +157,8 @@ class GraphSolution:
     base_penalty: float = 0.0
     x: Optional[np.ndarray] = None
     relax: tuple = ()
+    lower: float = -np.inf
+    exact: bool = False
 
 
 class FixedGraphSolver:
@@ -205,6 +207,26 @@ class FixedGraphSolver:
             self.info = None
         self.settings = clarabel.DefaultSettings()
         self.settings.verbose = False
+        self.cut_c0: list = []
+        self.cut_T: list = []
+
+    def add_cut(self, weights: np.ndarray) -> int:
+        """TCGMC: store the tangent of ``Tr(Delta_rk^-1)`` at ``A = weights`` for every block (valid for any graph).
+
+        ``Tr(D^-1) >= 2 Tr(G) - <G^2, D>`` for all ``D > 0`` with ``G = D*^-1`` (convexity; equality at
+        ``D*``); stored as ``c0_rk = 2 Tr(G_rk) - <H_rk, Q_rk>`` and ``T_rk[j] = <H_rk, Q_jk>``,
+        ``H = G^2``, in the solver's scaled units.
+        """
+        if self.variant != 'tcgmc':
+            return -1
+        Delta = np.einsum('ij,jkab->ikab', np.asarray(weights, float), self.info)
+        G = np.linalg.inv(Delta)
+        H = G @ G
+        T = np.einsum('rkab,jkab->rkj', H, self.info)
+        own = T[np.arange(self.n), :, np.arange(self.n)]  # (n, alpha): <H_rk, Q_rk>
+        self.cut_c0.append(2 * np.trace(G, axis1=-2, axis2=-1) - own)
+        self.cut_T.append(T)
+        return len(self.cut_c0) - 1
 
     # -- assembly -------------------------------------------------------------------------------
     def _lmi_columns(self, E: list) -> tuple:
@@ -238,7 +260,8 @@ class FixedGraphSolver:
         return out
 
     def solve(self, added: tuple = (), relax: tuple = (), budget: int = 1,
-              time_limit_s: Optional[float] = None) -> GraphSolution:
+              time_limit_s: Optional[float] = None, oa: bool = False,
+              cut_ids: Optional[list] = None) -> GraphSolution:
         """Solve the graph "current + ``added``", or its relaxation over the candidate pairs ``relax``.
 
         With ``relax`` empty this is the exact fixed-graph SDP and the solution carries the dual
@@ -246,6 +269,11 @@ class FixedGraphSolver:
         ``0 <= x_c <= 1``, ``sum x <= budget`` (the continuous relaxation of "at most ``budget``
         of them") with the valid vertex and degree cuts of :class:`~base_station.misdp.RelaxationModel`,
         and ``value`` lower-bounds every graph "current + added + at most ``budget`` of ``relax``".
+
+        ``oa`` (TCGMC): replace the ``n alpha`` Schur-complement LMIs by the outer approximation
+        ``theta_rk >= 2 Tr(G) - <G^2, Delta_rk(w)>`` over the tangents collected by :meth:`add_cut`
+        (linear rows; as cheap as the linear variants), or those of ``cut_ids``. Then ``lower`` is a bound on the graph (or
+        node) and, for a fixed graph, ``value`` is the true objective of the feasible ``weights``.
         """
         t0 = time.perf_counter()
         n = self.n
@@ -258,7 +286,8 @@ class FixedGraphSolver:
         var = self.variant
         nx = m
         ns = 1 if var == 'tcamc' else 0
-        nY = 10 * n * self.alpha if var == 'tcgmc' else 0
+        oa = bool(oa) and var == 'tcgmc' and bool(self.cut_c0)
+        nY = (n * self.alpha if oa else 10 * n * self.alpha) if var == 'tcgmc' else 0
         nvar = k + nx + ns + nY
         xoff, soff, yoff = k, k + nx, k + nx + ns
         bld = _Builder()
@@ -293,6 +322,26 @@ class FixedGraphSolver:
         bld.add(r1, c1, v1, self._svec(np.eye(n), self.idx1), clarabel.PSDTriangleConeT(n))
         # eqn:cons:connectivity: D^T L(w) D - nu D^T D >= 0
         bld.add(r2, c2, v2, -self.nu * self._svec(self.DtD, self.idx2), clarabel.PSDTriangleConeT(n - 1))
+        if oa:
+            # Tangent cuts, one row per (cut, robot, T-GC): theta_rk - c0 + sum_{e=(r,o)} w_e (T_o - T_r) >= 0
+            ids = range(len(self.cut_c0)) if cut_ids is None else sorted(set(cut_ids))
+            C0 = np.stack([self.cut_c0[t] for t in ids])  # (t, n, alpha)
+            TT = np.stack([self.cut_T[t] for t in ids])  # (t, n, alpha, n)
+            nt, na = C0.shape[0], n * self.alpha
+            blk = np.arange(na)
+            rr, cc, vv = [], [], []
+            for t in range(nt):
+                base_row = t * na
+                rr.append(base_row + blk)
+                cc.append(yoff + blk)
+                vv.append(-np.ones(na))
+                for kk in range(self.alpha):
+                    # edge e = (i, j): row (i, k) gets T[i, k, j] - T[i, k, i]; row (j, k) T[j, k, i] - T[j, k, j]
+                    rr += [base_row + ei * self.alpha + kk, base_row + ej * self.alpha + kk]
+                    cc += [np.arange(k), np.arange(k)]
+                    vv += [-(TT[t, ei, kk, ej] - TT[t, ei, kk, ei]), -(TT[t, ej, kk, ei] - TT[t, ej, kk, ej])]
+            bld.add(np.concatenate(rr), np.concatenate(cc), np.concatenate(vv), -C0.reshape(-1),
+                    clarabel.NonnegativeConeT(nt * na))
         if m:
             self._add_cuts(bld, E, ei, ej, S, kf, xoff, budget - 0)
         q = np.zeros(nvar)
@@ -307,7 +356,7 @@ class FixedGraphSolver:
         elif var == 'tcamc':
             q[soff] = 1.0
         else:
-            q[yoff:] = self._add_tcgmc(bld, ei, ej, yoff)
+            q[yoff:] = 1.0 / (n * self.alpha) if oa else self._add_tcgmc(bld, ei, ej, yoff)
         Amat, bvec = bld.matrix(nvar)
         settings = self.settings
         settings.time_limit = float('inf') if time_limit_s is None else max(float(time_limit_s), 1e-3)
@@ -332,12 +381,12 @@ class FixedGraphSolver:
         W[ej, ei] = w
         np.fill_diagonal(W, 1.0 - W.sum(axis=1))
         inaccurate = st == 'AlmostSolved'
+        lower = (min(float(res.obj_val), float(res.obj_val_dual)) + q0) * self.scale
+        if inaccurate:
+            lower -= INACCURATE_MARGIN * max(abs(lower), 1.0)
         if m:
             # A bound: the smaller of the primal and dual objectives, less a margin if inaccurate.
-            val = (min(float(res.obj_val), float(res.obj_val_dual)) + q0) * self.scale
-            if inaccurate:
-                val -= INACCURATE_MARGIN * max(abs(val), 1.0)
-            sol = GraphSolution('optimal', key, val, W, inaccurate=inaccurate)
+            sol = GraphSolution('optimal', key, lower, W, inaccurate=inaccurate, lower=lower)
             sol.x = np.clip(x[xoff:xoff + m], 0.0, 1.0)
             sol.relax = tuple(S)
         else:
@@ -347,7 +396,9 @@ class FixedGraphSolver:
                 value = float((W @ self.coef).max())
             else:
                 value = float(q[:k] @ w) + q0
-            sol = GraphSolution('optimal', key, value * self.scale, W, inaccurate=inaccurate)
+            sol = GraphSolution('optimal', key, value * self.scale, W, inaccurate=inaccurate,
+                                lower=lower if oa else value * self.scale)
+            sol.exact = not oa
             z = np.array(res.z)
             self._dual_bound(sol, W, z, k, psd_row, epi_row, ei, ej)
         sol.solve_s = time.perf_counter() - t0

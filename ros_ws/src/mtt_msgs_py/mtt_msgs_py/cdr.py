@@ -23,9 +23,10 @@ encapsulations decode; :func:`encode` writes little-endian.
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
-from typing import Sequence, Tuple
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -184,4 +185,78 @@ def decode(buf: bytes) -> Tuple[Layout, np.ndarray]:
     return Layout(tuple(labels), tuple(sizes), tuple(strides), data_offset), data
 
 
-__all__ = ['CDR_LE_HEADER', 'Layout', 'encode', 'decode']
+class Template:
+    """Fast acceptance of one payload kind: fixed labels, trailing sizes and ``data_offset``,
+    any first size ``m``.
+
+    :meth:`match` compares the layout bytes with the ones :func:`encode` writes for that kind
+    (padding excepted, whose contents are unspecified) and reads ``m`` and the data; anything
+    else (another layout, big-endian, truncated, trailing bytes) gives ``None``, and the caller
+    takes the full :func:`decode` path, which names what is wrong. What ``match`` accepts,
+    :func:`decode` accepts with the same layout and data.
+
+    Parameters
+    ----------
+    labels : sequence of str
+        ``layout.dim[i].label``, at least one.
+    trailing : sequence of int
+        Sizes of dimensions ``1 ..`` (strides are the row-major products).
+    data_offset : int
+        ``layout.data_offset``.
+    """
+
+    def __init__(self, labels: Sequence[str], trailing: Sequence[int], data_offset: int) -> None:
+        if len(labels) != len(trailing) + 1:
+            raise ValueError(f'trailing: {len(labels)} labels need {len(labels) - 1} trailing sizes')
+        self.row = math.prod(int(t) for t in trailing)
+        self.data_offset = _u32('data_offset', data_offset)
+        pack = _U32['<'].pack
+        checks = [(0, CDR_LE_HEADER[:2]), (4, pack(len(labels)))]
+        pos = 8  # absolute offset (the payload starts at 4)
+        for i, label in enumerate(labels):
+            text = label.encode('utf-8') + b'\x00'
+            checks.append((pos, pack(len(text)) + text))
+            pos += 4 + len(text)
+            pos += -(pos - _HEADER_SIZE) % 4
+            if i == 0:
+                self._size_at = pos
+            else:
+                size = _u32(f'trailing[{i - 1}]', trailing[i - 1])
+                checks.append((pos, _U32X2['<'].pack(size, math.prod(int(t) for t in trailing[i - 1:]))))
+            pos += 8
+        checks.append((pos, pack(self.data_offset)))
+        self._count_at = pos + 4
+        self._data_at = pos + 8 + (-(pos + 8 - _HEADER_SIZE) % 8)
+        self._checks = tuple((off, off + len(exp), exp) for off, exp in checks)
+        strides = [0] + [math.prod(int(t) for t in trailing[i:]) for i in range(len(trailing))]
+        blank = encode(labels, [0, *trailing], strides, self.data_offset, np.zeros(0))
+        self._head = blank[:self._size_at]
+        self._mid = blank[self._size_at + 8:self._count_at]
+        self._pad = b'\x00' * (self._data_at - self._count_at - 4)
+
+    def encode(self, m: int, data: np.ndarray) -> bytes:
+        """:func:`encode` of this kind with first size ``m`` (``data`` flattened in C order)."""
+        values = np.ascontiguousarray(data, dtype=_F8['<']).reshape(-1)
+        m = _u32('m', m)
+        if values.size != self.data_offset + m * self.row:
+            raise ValueError(f'data: expected {self.data_offset + m * self.row} values, got {values.size}')
+        return b''.join((self._head, _U32X2['<'].pack(m, m * self.row), self._mid,
+                         _U32['<'].pack(values.size), self._pad, values.tobytes()))
+
+    def match(self, buf: bytes) -> Optional[Tuple[int, np.ndarray]]:
+        """``(m, data view)`` if ``buf`` is this kind's CDR message, else ``None``."""
+        if len(buf) < self._data_at:
+            return None
+        for start, stop, exp in self._checks:
+            if buf[start:stop] != exp:
+                return None
+        m, stride = _U32X2['<'].unpack_from(buf, self._size_at)
+        (count,) = _U32['<'].unpack_from(buf, self._count_at)
+        if stride != m * self.row or count != self.data_offset + m * self.row or count == 0:
+            return None
+        if not 0 <= len(buf) - self._data_at - 8 * count < 8:
+            return None
+        return m, np.frombuffer(buf, dtype=_F8['<'], count=count, offset=self._data_at)
+
+
+__all__ = ['CDR_LE_HEADER', 'Layout', 'Template', 'encode', 'decode']

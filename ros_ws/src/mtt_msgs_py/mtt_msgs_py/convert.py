@@ -187,10 +187,10 @@ def _pack(preamble: Sequence[float], body: np.ndarray, labels: Sequence[str]) ->
 
 def _pack_cdr(preamble: Sequence[float], body: np.ndarray, labels: Sequence[str]) -> bytes:
     """The CDR bytes of :func:`_pack`'s message (as ``serialize_message`` gives them)."""
-    body = np.ascontiguousarray(body, dtype=np.float64)
-    shape, strides = _shape_strides(body)
+    body = np.asarray(body, dtype=np.float64)
     head = np.asarray(preamble, dtype=np.float64).reshape(-1)
-    return cdr.encode(labels, shape, strides, head.size, np.concatenate([head, body.reshape(-1)]))
+    template = _template(tuple(labels), head.size, tuple(int(d) for d in body.shape[1:]))
+    return template.encode(body.shape[0], np.concatenate([head, body.reshape(-1)]))
 
 
 def _layout(msg: F64Array) -> tuple:
@@ -208,13 +208,27 @@ def _layout(msg: F64Array) -> tuple:
             msg.layout.data_offset, data)
 
 
+@functools.lru_cache(maxsize=64)
+def _template(labels: tuple, p: int, trailing: tuple) -> cdr.Template:
+    return cdr.Template(labels, trailing, p)
+
+
 def _unpack(msg: F64Array, labels: Sequence[str], preamble: Sequence[str],
-            trailing: Sequence[Optional[int]]) -> tuple:
+            trailing: Sequence[Optional[int]], copy: bool = True, fast: bool = True) -> tuple:
     """Validate layout and finiteness; return ``(preamble (p,), body of shape from the dims)``.
 
     ``msg`` is a Float64MultiArray or its CDR bytes: both take this one validating path.
     ``trailing`` gives the required size of every dimension after the first (``None`` = any).
+    With ``copy=False`` the body may be a read-only view on ``msg``'s buffer. Bytes of exactly
+    the expected layout are recognised by a :class:`cdr.Template` (``fast``); anything else
+    goes through :func:`cdr.decode` and the checks below, which name the field.
     """
+    p = len(preamble)
+    if fast and type(msg) is bytes and None not in trailing:
+        hit = _template(tuple(labels), p, tuple(trailing)).match(msg)
+        if hit is not None:
+            m, data = hit
+            return _split(data, p, [m, *trailing], preamble, copy)
     got_labels, sizes, strides, data_offset, data = _layout(msg)
     if len(got_labels) != len(labels):
         raise DecodeError('layout.dim', f'expected {len(labels)} dimensions, got {len(got_labels)}')
@@ -229,18 +243,22 @@ def _unpack(msg: F64Array, labels: Sequence[str], preamble: Sequence[str],
         want = math.prod(shape[i:])
         if stride != want:
             raise DecodeError(f'layout.dim[{i}].stride', f'expected {want}, got {stride}')
-    p = len(preamble)
     if data_offset != p:
         raise DecodeError('layout.data_offset', f'expected {p}, got {data_offset}')
     total = p + math.prod(shape)
     if data.shape != (total,):
         raise DecodeError('data', f'expected {total} values (offset {p} + dims {shape}), got {data.size}')
-    finite = np.isfinite(data)
-    if not finite.all():
-        k = int(np.flatnonzero(~finite)[0])
+    return _split(data, p, shape, preamble, copy)
+
+
+def _split(data: np.ndarray, p: int, shape: list, preamble: Sequence[str], copy: bool) -> tuple:
+    """Check finiteness; ``(preamble copy, body (shape))``."""
+    if not np.isfinite(data).all():
+        k = int(np.flatnonzero(~np.isfinite(data))[0])
         where = f'preamble.{preamble[k]}' if k < p else f'data[{k - p}]'
         raise DecodeError(where, f'NaN or inf ({data[k]!r})')
-    return data[:p].copy(), data[p:].reshape(shape).copy()
+    body = data[p:].reshape(shape)
+    return data[:p].copy(), body.copy() if copy else body
 
 
 def _int(preamble: np.ndarray, names: Sequence[str], name: str, lo: int = 0,
@@ -277,9 +295,10 @@ def _gm_body(gm: GaussianMixture) -> np.ndarray:
 
 
 def _gm_from_body(body: np.ndarray, field: str) -> GaussianMixture:
-    w = np.ascontiguousarray(body[:, 0])
-    means = np.ascontiguousarray(body[:, 1:1 + STATE_DIM])
-    covs = np.ascontiguousarray(body[:, 1 + STATE_DIM:]).reshape(-1, STATE_DIM, STATE_DIM)
+    # np.array copies always: body may be a read-only view on the received bytes
+    w = np.array(body[:, 0])
+    means = np.array(body[:, 1:1 + STATE_DIM])
+    covs = np.array(body[:, 1 + STATE_DIM:]).reshape(-1, STATE_DIM, STATE_DIM)
     if np.any(w < 0):
         k = int(np.flatnonzero(w < 0)[0])
         raise DecodeError(f'{field}.weights[{k}]', f'negative weight {w[k]!r}')
@@ -312,10 +331,20 @@ def tgc_packet_to_cdr(packet: TGCPacket) -> bytes:
     return _pack_cdr(_tgc_preamble(packet), _gm_body(packet.tgcs), TGC_LABELS)
 
 
+#: Decoded T-GC packets by their bytes and decoder arguments (insertion order, bounded). In the
+#: in-process layout a packet reaches 2-3 trackers of the same process, and is validated once.
+_TGC_CACHE: dict = {}
+_TGC_CACHE_SIZE = 256
+
+
 @_decoder
 def tgc_packet_from_msg(msg: F64Array, n: int, min_epoch: int = 0,
                         step: Optional[int] = None, max_round: Optional[int] = None) -> TGCPacket:
     """Decode and validate a T-GC packet of a team of ``n`` robots.
+
+    The packet's arrays are read-only: receivers share it (the same bytes decoded with the same
+    arguments give the same packet object, as the headless engine hands one packet object to
+    every neighbour).
 
     Parameters
     ----------
@@ -330,8 +359,27 @@ def tgc_packet_from_msg(msg: F64Array, n: int, min_epoch: int = 0,
     max_round : int, optional
         When given, the round must be below it (``L``).
     """
+    key = None
+    if type(msg) is bytes:
+        key = (msg, n, min_epoch, step, max_round)
+        hit = _TGC_CACHE.get(key)
+        if hit is not None:
+            return hit
+    packet = _tgc_packet(msg, n, min_epoch, step, max_round)
+    if key is not None:
+        if len(_TGC_CACHE) >= _TGC_CACHE_SIZE:
+            try:
+                del _TGC_CACHE[next(iter(_TGC_CACHE))]
+            except (KeyError, RuntimeError, StopIteration):  # another thread evicted first
+                pass
+        _TGC_CACHE[key] = packet
+    return packet
+
+
+def _tgc_packet(msg: F64Array, n: int, min_epoch: int, step: Optional[int],
+                max_round: Optional[int]) -> TGCPacket:
     n = _team_size(n)
-    pre, body = _unpack(msg, TGC_LABELS, TGC_PREAMBLE, (GM_COLUMNS,))
+    pre, body = _unpack(msg, TGC_LABELS, TGC_PREAMBLE, (GM_COLUMNS,), copy=False)
     sender = _int(pre, TGC_PREAMBLE, 'sender', 0, n)
     k = _int(pre, TGC_PREAMBLE, 'step')
     if step is not None and k != step:
@@ -341,6 +389,8 @@ def tgc_packet_from_msg(msg: F64Array, n: int, min_epoch: int = 0,
     _check_epoch(epoch, min_epoch)
     card = _cardinality(pre[4])
     tgcs = _gm_from_body(body, 'tgcs')
+    for arr in (tgcs.weights, tgcs.means, tgcs.covs):
+        arr.setflags(write=False)
     return TGCPacket(sender=sender, step=k, round=rnd, epoch=epoch, cardinality=card, tgcs=tgcs)
 
 
@@ -363,7 +413,7 @@ def estimate_from_msg(msg: F64Array, n: int, min_epoch: int = 0) -> Estimate:
     """Decode and validate a robot's estimate (robot in ``0 .. n-1``, epoch >= ``min_epoch``);
     ``msg`` is the message or its CDR bytes."""
     n = _team_size(n)
-    pre, body = _unpack(msg, ESTIMATE_LABELS, ESTIMATE_PREAMBLE, (GM_COLUMNS,))
+    pre, body = _unpack(msg, ESTIMATE_LABELS, ESTIMATE_PREAMBLE, (GM_COLUMNS,), copy=False)
     robot = _int(pre, ESTIMATE_PREAMBLE, 'robot', 0, n)
     k = _int(pre, ESTIMATE_PREAMBLE, 'step')
     epoch = _int(pre, ESTIMATE_PREAMBLE, 'epoch')

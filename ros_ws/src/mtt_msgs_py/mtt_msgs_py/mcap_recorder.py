@@ -183,15 +183,18 @@ class SimTimeReader:
 
     def __init__(self, definitions: DefinitionSource, period_ns: int) -> None:
         from . import convert, topics
+        from .cdr import Template
+        from .types import MEAS_DIM, STATE_DIM
         self._defs = definitions
         self._period = int(period_ns)
         self._kind: Dict[str, tuple] = {}
-        self._step_index = {
-            topics.TRUTH: convert.TRUTH_PREAMBLE.index('step'),
-            topics.MEASUREMENTS: convert.MEASUREMENT_PREAMBLE.index('step'),
-            topics.TGC: convert.TGC_PREAMBLE.index('step'),
-            topics.ESTIMATE: convert.ESTIMATE_PREAMBLE.index('step'),
-        }
+        kinds = {topics.TRUTH: (convert.TRUTH_LABELS, convert.TRUTH_PREAMBLE, (1 + STATE_DIM,)),
+                 topics.MEASUREMENTS: (convert.MEASUREMENT_LABELS, convert.MEASUREMENT_PREAMBLE, (MEAS_DIM,)),
+                 topics.TGC: (convert.TGC_LABELS, convert.TGC_PREAMBLE, (convert.GM_COLUMNS,)),
+                 topics.ESTIMATE: (convert.ESTIMATE_LABELS, convert.ESTIMATE_PREAMBLE, (convert.GM_COLUMNS,))}
+        self._step_index = {t: pre.index('step') for t, (_, pre, _) in kinds.items()}
+        # the usual layout of each payload is recognised without a full decode
+        self._templates = {t: Template(labels, trailing, len(pre)) for t, (labels, pre, trailing) in kinds.items()}
 
     def _classify(self, topic: str, type_name: str) -> tuple:
         from . import topics
@@ -203,7 +206,7 @@ class SimTimeReader:
         if t == topics.TYPE_FLOAT64_MULTI_ARRAY:
             key = topic if topic in self._step_index else topic.rsplit('/', 1)[-1]
             if key in self._step_index and (topic == topics.TRUTH or topic.count('/') == 2):
-                return ('preamble', self._step_index[key])
+                return ('preamble', self._step_index[key], self._templates[key])
         return ('none',)
 
     def __call__(self, topic: str, type_name: str, data: bytes) -> Optional[int]:
@@ -215,12 +218,16 @@ class SimTimeReader:
         if kind[0] == 'markers':
             return marker_array_stamp_ns(data)
         if kind[0] == 'preamble':
-            from .cdr import decode
-            from .errors import DecodeError
-            try:
-                values = decode(data)[1]  # a view: no message objects, no copy
-            except DecodeError:  # garbage bytes: fall back to the clock
-                return None
+            hit = kind[2].match(data) if type(data) is bytes else None
+            if hit is not None:
+                values = hit[1]
+            else:
+                from .cdr import decode
+                from .errors import DecodeError
+                try:
+                    values = decode(data)[1]  # a view: no message objects, no copy
+                except DecodeError:  # garbage bytes: fall back to the clock
+                    return None
             if len(values) <= kind[1]:
                 return None
             step = float(values[kind[1]])

@@ -174,3 +174,30 @@ def test_encode_rejects_what_cdr_cannot_carry():
         cdr.encode((), (), (), -1, np.zeros(0))
     with pytest.raises(ValueError, match='labels'):
         cdr.encode(('a', 'b'), (1,), (1,), 0, np.zeros(0))
+
+
+def test_template_encodes_and_matches_like_encode_and_decode():
+    rng = np.random.default_rng(8)
+    for labels, trailing, offset in [(('a',), (), 0), (('a',), (), 3), (('xy', 'abc'), (21,), 5),
+                                     (('p|q', 'row', 'col'), (3, 3), 3), (('', '\u03c3'), (2,), 19)]:
+        template = cdr.Template(labels, trailing, offset)
+        row = int(np.prod(trailing))
+        strides_of = lambda m: [m * row] + [int(np.prod(trailing[i:])) for i in range(len(trailing))]
+        for m in range(5):
+            data = rng.normal(size=offset + m * row)
+            ours = template.encode(m, data)
+            assert ours == cdr.encode(labels, [m, *trailing], strides_of(m), offset, data)
+            got = template.match(ours)
+            if data.size == 0:
+                assert got is None  # left to decode (with or without the padding)
+                continue
+            assert got[0] == m and np.array_equal(got[1], data)
+            layout, values = cdr.decode(ours)
+            assert layout.sizes[0] == m and np.array_equal(values, data)
+        wrong_stride = cdr.encode(labels, [2, *trailing], [2 * row + 1] + strides_of(2)[1:], offset,
+                                  np.zeros(offset + 2 * row))
+        assert template.match(wrong_stride) is None
+        assert template.match(cdr.encode(labels[::-1], [2, *trailing], strides_of(2), offset,
+                                         np.ones(offset + 2 * row))) is None or len(set(labels)) == 1
+    with pytest.raises(ValueError, match='data'):
+        cdr.Template(('a', 'b'), (2,), 1).encode(2, np.zeros(4))

@@ -163,21 +163,79 @@ def test_raw_encoders_give_the_serialized_messages(m):
 def test_raw_round_trips_bit_exact(m):
     rng = np.random.default_rng(30 + m)
     p = TGCPacket(sender=4, step=123, round=2, epoch=3, cardinality=np.pi, tgcs=random_gm(rng, m))
-    q = cv.tgc_packet_from_msg(cv.tgc_packet_to_cdr(p), N, min_epoch=3, step=123, max_round=3)
+    raw = cv.tgc_packet_to_cdr(p)
+    q = cv.tgc_packet_from_msg(raw, N, min_epoch=3, step=123, max_round=3)
     assert (q.sender, q.step, q.round, q.epoch) == (4, 123, 2, 3)
     assert bits([q.cardinality]) == bits([p.cardinality])
     for name in ('weights', 'means', 'covs'):
         assert np.array_equal(bits(getattr(q.tgcs, name)), bits(getattr(p.tgcs, name)))
-        assert getattr(q.tgcs, name).flags.writeable  # owned arrays, not views on the bytes
+        arr = getattr(q.tgcs, name)
+        # copies, not views on the bytes; read-only, as receivers share them
+        assert not np.shares_memory(arr, np.frombuffer(raw, np.uint8)) and not arr.flags.writeable
     e = Estimate(robot=1, step=9, epoch=2, cardinality=0.1, tgcs=random_gm(rng, m))
     f = cv.estimate_from_msg(cv.estimate_to_cdr(e), N)
     assert (f.robot, f.step, f.epoch) == (1, 9, 2)
+    assert f.tgcs.covs.flags.writeable and f.tgcs.means.flags.writeable
     assert np.array_equal(bits(f.tgcs.covs), bits(e.tgcs.covs))
     s = random_meas(rng, m)
     r, epoch = cv.measurements_with_epoch_from_msg(cv.measurements_to_cdr(s, epoch=6), N, step=11)
     assert epoch == 6 and cv.measurements_epoch(cv.measurements_to_cdr(s, epoch=6)) == 6
     for name in ('z', 'H', 'R', 'position'):
         assert np.array_equal(bits(getattr(r, name)), bits(getattr(s, name))), name
+
+
+def test_tgc_packets_decoded_once_per_bytes_and_arguments():
+    """Receivers in one process share the decoded packet; other arguments decode anew, and a
+    rejection is never remembered."""
+    rng = np.random.default_rng(40)
+    raw = cv.tgc_packet_to_cdr(TGCPacket(sender=2, step=8, round=1, epoch=1, cardinality=1.0,
+                                         tgcs=random_gm(rng, 3)))
+    first = cv.tgc_packet_from_msg(bytes(bytearray(raw)), N, max_round=3)
+    assert cv.tgc_packet_from_msg(bytes(bytearray(raw)), N, max_round=3) is first
+    assert cv.tgc_packet_from_msg(raw, N, max_round=4) is not first
+    for _ in range(3):
+        with pytest.raises(DecodeError):
+            cv.tgc_packet_from_msg(raw, N, min_epoch=2)
+    msg = deserialize_message(raw, Float64MultiArray)
+    assert cv.tgc_packet_from_msg(msg, N) is not cv.tgc_packet_from_msg(msg, N)
+    for i in range(cv._TGC_CACHE_SIZE + 10):  # bounded
+        cv.tgc_packet_from_msg(raw, N, max_round=10 + i)
+    assert len(cv._TGC_CACHE) <= cv._TGC_CACHE_SIZE
+
+
+def test_template_fast_path_agrees_with_the_full_path():
+    """Bytes of the expected layout are accepted by a byte template; for corrupted bytes the
+    template and the full decode give the same result or the same rejected field."""
+    rng = np.random.default_rng(41)
+    kinds = [
+        (cv.tgc_packet_to_cdr(TGCPacket(2, 3, 1, 1, 2.0, random_gm(rng, 4))), cv.TGC_LABELS, cv.TGC_PREAMBLE,
+         (cv.GM_COLUMNS,)),
+        (cv.estimate_to_cdr(Estimate(1, 3, 1, 2.0, random_gm(rng, 0))), cv.ESTIMATE_LABELS, cv.ESTIMATE_PREAMBLE,
+         (cv.GM_COLUMNS,)),
+        (cv.measurements_to_cdr(random_meas(rng, 3)), cv.MEASUREMENT_LABELS, cv.MEASUREMENT_PREAMBLE, (2,)),
+        (serialize_message(cv.configuration_to_msg(metropolis_line(N))), cv.CONFIGURATION_LABELS,
+         cv.CONFIGURATION_PREAMBLE, (N, N)),
+    ]
+    hits = 0
+    for raw, labels, pre, trailing in kinds:
+        assert cv._template(labels, len(pre), trailing).match(raw) is not None
+        for _ in range(300):
+            b = bytearray(raw)
+            for _ in range(int(rng.integers(1, 3))):
+                b[rng.integers(0, len(b))] = int(rng.integers(256))
+            if rng.random() < 0.2:
+                b = b[:rng.integers(0, len(b) + 1)] if rng.random() < 0.5 else b + bytes(int(rng.integers(1, 12)))
+            b = bytes(b)
+            hits += cv._template(labels, len(pre), trailing).match(b) is not None
+            out = []
+            for fast in (True, False):
+                try:
+                    p, body = cv._unpack(b, labels, pre, trailing, fast=fast)
+                    out.append(('ok', p.tobytes(), body.shape, body.tobytes()))
+                except DecodeError as exc:
+                    out.append(('error', exc.field))
+            assert out[0] == out[1]
+    assert hits > 300
 
 
 def test_every_float64_decoder_reads_serialized_bytes():

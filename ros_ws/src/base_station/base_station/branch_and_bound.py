@@ -593,7 +593,8 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     variant : str
         ``'rcgmc'``, ``'tcgmc'``, ``'rcamc'``, ``'tcamc'`` or ``'tcamc_paper'`` (see :mod:`base_station.misdp`).
     covariances : list of ndarray (alpha, 4, 4)
-        Per robot, its ``alpha`` T-GC covariances (``alpha`` the smallest T-GC count of the team).
+        Per robot, its ``alpha`` T-GC covariances (``alpha`` the smallest T-GC count of the team),
+        heaviest first: only the first ``params.max_alpha`` are used.
     adjacency : ndarray of bool (n, n)
         Current graph ``A_u[f_p - 1]`` (must be connected).
     degraded : int
@@ -639,6 +640,8 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     if not 0 <= int(degraded) < n:
         raise ValueError(f'degraded: must be in [0, {n}), got {degraded!r}')
     covs = stack_covariances(covariances, n)
+    # ReconfigParams.max_alpha: keep each robot's first (heaviest) T-GCs.
+    covs = covs[:, :int(params.max_alpha)]
     if covs.shape[1] == 0 or n == 1:
         w = metropolis_hastings(adj) if current_weights is None else np.asarray(current_weights, float)
         return ConfigResult(adj.copy(), w, 0.0, 0.0, 0.0, 0, time.perf_counter() - t0,

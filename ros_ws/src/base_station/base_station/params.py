@@ -23,6 +23,16 @@ class ReconfigParams:
         Branch-and-bound time limit [s]; on time-out the best configuration found is returned.
     rel_gap : float
         Relative optimality gap at which branch and bound stops.
+    max_alpha : int
+        Cap on ``alpha``, the T-GCs per robot in the MISDPs (TCGMC has ``n alpha`` LMIs, so a team
+        seeing many targets would otherwise make it arbitrarily slow). The T-GCs kept are the
+        ``max_alpha`` of *largest weight* (callers pass each robot's covariances heaviest first;
+        :class:`~base_station.station.BaseStation` does). Why weight: the T-GCs are chosen by the
+        rank rule as the components most likely to be targets, and the weight is that likelihood
+        (the expected number of targets the component stands for), so the heaviest are the real,
+        confirmed targets, and they are the same targets in every robot's list. Smallest trace
+        would keep the targets that are already tracked best and drop exactly the uncertain ones
+        fusion should improve; largest trace would favour broad, often spurious components.
     """
 
     edge_budget: int = 1
@@ -30,6 +40,7 @@ class ReconfigParams:
     eps_diag: float = 1e-3
     time_limit_s: float = 60.0
     rel_gap: float = 1e-7
+    max_alpha: int = 5
 
     def __post_init__(self) -> None:
         if int(self.edge_budget) < 0:
@@ -40,6 +51,8 @@ class ReconfigParams:
                 raise ValueError(f'{name}: must be positive, got {v!r}')
         if not (0.0 <= self.rel_gap < 1.0):
             raise ValueError(f'rel_gap: must be in [0, 1), got {self.rel_gap!r}')
+        if isinstance(self.max_alpha, bool) or int(self.max_alpha) != self.max_alpha or int(self.max_alpha) < 1:
+            raise ValueError(f'max_alpha: must be an integer >= 1, got {self.max_alpha!r}')
 
 
 @dataclass(frozen=True)

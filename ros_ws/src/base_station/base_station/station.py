@@ -142,7 +142,8 @@ class BaseStation:
         by_robot = {e.robot: e for e in estimates}
         if set(by_robot) != set(range(self.n)):
             raise ValueError(f'estimates: need one per robot 0..{self.n - 1}, got robots {sorted(by_robot)}')
-        alpha = min(len(by_robot[i].tgcs) for i in range(self.n))
+        # ReconfigParams.max_alpha caps the heaviest T-GCs per robot (see its docstring for why weight).
+        alpha = min(min(len(by_robot[i].tgcs) for i in range(self.n)), int(self.reconfig.max_alpha))
         covs = [self._heaviest_covs(by_robot[i], alpha) for i in range(self.n)]
         prev = self._config
         record = {'step': int(step), 'robot': int(degraded), 'also_degraded': [int(r) for r in others],

@@ -9,7 +9,7 @@ from base_station.baselines import greedy_configuration, none_configuration, ran
 from base_station.branch_and_bound import generate_configuration
 from base_station.enumeration import FixedGraphModel, admissible_graphs, enumerate_configurations
 from base_station.graphs import (connectivity_margin, edge_changes, edge_density, is_connected, line_graph,
-                                 metropolis_hastings, non_edges)
+                                 metropolis_hastings, non_edges, with_edges)
 from base_station.misdp import fused_amf_covariances, fused_gmf_covariances, objective_value, stack_covariances
 from base_station.params import ReconfigParams
 
@@ -255,3 +255,93 @@ def test_strengthened_relaxations_are_valid_and_tighter(variant):
         assert cuts.value - tol <= hull.value <= optimum + tol
         same = generate_configuration(variant, covs, adj, degraded, ReconfigParams(), hull=False)
         assert same.objective == pytest.approx(optimum, rel=1e-6)
+
+
+BOUND_CASES = [(n, seed) for n in (5, 6) for seed in (40, 41)]
+
+
+@pytest.mark.parametrize('n,seed', BOUND_CASES, ids=[f'n{n}-s{s}' for n, s in BOUND_CASES])
+@pytest.mark.parametrize('variant', MISDP_VARIANTS + ('tcamc_paper',))
+def test_sparse_solver_matches_cvxpy_and_its_bounds_are_valid(variant, n, seed):
+    """The edge-weight solver against the independent cvxpy model on every graph within two
+    additions; every dual bound, relaxation and outer approximation stays below the exact optima."""
+    from base_station.fixed_graph import FixedGraphSolver
+
+    rng = np.random.default_rng(seed)
+    degraded = int(rng.integers(n))
+    stack = stack_covariances(random_covariances(rng, n, 2, degraded), n)
+    adj = line_graph(n)
+    nu = connectivity_margin(n, 1e-3)
+    ref = FixedGraphModel(variant, stack, degraded, nu, 1e-3)
+    fast = FixedGraphSolver(variant, stack, adj, degraded, nu, 1e-3)
+    cands = non_edges(adj)
+    graphs = [()] + [(c,) for c in cands] + list(itertools.combinations(cands, 2))
+    exact = {}
+    for g in graphs:
+        sol = fast.solve(g)
+        st, val, _ = ref.solve(with_edges(adj, list(g)))
+        assert sol.ok and st == 'optimal'
+        assert sol.value == pytest.approx(val, rel=1e-6, abs=1e-9), g
+        exact[g] = min(sol.value, val)
+    tol = 1e-7 * max(abs(v) for v in exact.values())
+    # Dual bounds of a few solves hold for every graph, including graphs other than the solved one.
+    for solved in graphs[:4]:
+        sol = fast.solve(solved)
+        for g in graphs:
+            pairs = np.array(g, dtype=np.int64).reshape(1, -1, 2)
+            assert sol.bound(pairs)[0] <= exact[g] + tol, (solved, g)
+    # Relaxations over a candidate set bound every graph with at most `budget` of them.
+    for budget in (1, 2):
+        rel = fast.solve(relax=tuple(cands), budget=budget)
+        assert rel.ok and rel.value <= min(v for g, v in exact.items() if len(g) <= budget) + tol
+    rel = fast.solve(added=(cands[0],), relax=tuple(cands[1:]), budget=1)
+    assert rel.value <= min(v for g, v in exact.items() if cands[0] in g) + tol
+    if variant == 'tcgmc':
+        # Tangent cuts under-estimate: the outer approximation's bound is below the optimum, and its
+        # weights are feasible, so their true objective is above it.
+        fast.add_cut(fast.solve(()).weights)
+        for g in graphs[:8]:
+            oa = fast.solve(g, oa=True)
+            assert oa.lower <= exact[g] + tol and oa.value >= exact[g] - tol
+            fast.add_cut(oa.weights)
+
+
+def test_max_alpha_caps_to_the_heaviest_tgcs():
+    rng = np.random.default_rng(50)
+    n, degraded = 5, 1
+    covs = random_covariances(rng, n, 4, degraded)
+    assert ReconfigParams().max_alpha == 5
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match='max_alpha'):
+            ReconfigParams(max_alpha=bad)
+    adj = line_graph(n)
+    for variant in MISDP_VARIANTS:
+        capped = generate_configuration(variant, covs, adj, degraded, ReconfigParams(max_alpha=2))
+        first_two = generate_configuration(variant, [c[:2] for c in covs], adj, degraded, ReconfigParams())
+        assert capped.status == first_two.status == 'optimal'
+        assert capped.objective == pytest.approx(first_two.objective, rel=1e-9)
+        assert capped.added == first_two.added
+
+
+def test_one_solve_cannot_overrun_the_time_limit():
+    """Clarabel gets the remaining time: a single solve stops at the limit instead of after it."""
+    from base_station.fixed_graph import FixedGraphSolver
+    import time
+
+    rng = np.random.default_rng(51)
+    n = 16
+    stack = stack_covariances(random_covariances(rng, n, 3, 4), n)
+    adj = line_graph(n)
+    solver = FixedGraphSolver('tcgmc', stack, adj, 4, connectivity_margin(n, 1e-3), 1e-3)
+    t0 = time.perf_counter()
+    full = solver.solve()
+    full_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    cut = solver.solve(time_limit_s=1e-4)
+    assert not cut.ok and 'MaxTime' in cut.status
+    assert time.perf_counter() - t0 < 0.5 * full_s + 0.05
+    # The search itself: the current graph is always solved (a valid answer), then the limit holds.
+    limit = 0.3
+    res = generate_configuration('tcgmc', list(stack), adj, 4, ReconfigParams(edge_budget=2), time_limit_s=limit)
+    assert res.ok and res.status == 'time_limit' and res.bound <= res.objective
+    assert res.solve_s < full_s + limit + 0.5

@@ -18,6 +18,7 @@ message objects on the per-robot topics (:mod:`mtt_msgs_py.cdr`).
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from typing import Optional
@@ -93,6 +94,7 @@ class WorldNode(Node):
         self.barrier_at: Optional[float] = None
         self.config_latest = None
         self.summary: Optional[dict] = None
+        self._progress_fd: Optional[int] = None
 
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
         self.pub_truth = self.create_publisher(Float64MultiArray, topics.TRUTH, qos.LOCKSTEP)
@@ -220,12 +222,23 @@ class WorldNode(Node):
             self.epoch = self.base_done
         self.current = None
         if self.progress_path:
-            with open(self.progress_path, 'w', encoding='utf-8') as fh:
-                fh.write(str(len(self.evaluations)))
+            self._write_progress(len(self.evaluations))
         if len(self.evaluations) >= self.steps:
             self._finish()
         elif self.mode == 'lockstep':
             self._publish_step()
+
+    def _write_progress(self, done: int) -> None:
+        # one pwrite per step on a file kept open; the count only grows, so no truncation
+        if self._progress_fd is None:
+            self._progress_fd = os.open(self.progress_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.pwrite(self._progress_fd, str(done).encode(), 0)
+
+    def destroy_node(self) -> None:
+        if self._progress_fd is not None:
+            os.close(self._progress_fd)
+            self._progress_fd = None
+        super().destroy_node()
 
     def _finish(self) -> None:
         wall = time.perf_counter() - self.t_start

@@ -85,7 +85,9 @@ class TrackerNode(Node):
         self.sub_config = self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration,
                                                    qos.LATCHED)
         self.neighbour_subs: dict = {}
-        self.timer = self.create_timer(0.05, self.on_timer, clock=steady_clock())
+        # ready announcements and round timeouts only: a tenth of the timeout is resolution enough
+        period = min(0.25, max(0.05, self.round_timeout_s / 10))
+        self.timer = self.create_timer(period, self.on_timer, clock=steady_clock())
 
     # -- configuration --------------------------------------------------------------------
 

@@ -11,7 +11,7 @@ Rice distributed with ``nu = ||m - c|| / sigma``, so
 the non-central chi-square CDF with 2 degrees of freedom, ``1 - Q_1(rho / sigma, r / sigma)``
 (Marcum Q), with ``I_0^e(z) = e^{-z} I_0(z)`` the exponentially scaled Bessel function. The
 integrand is a bump of width ``sigma`` around ``t = rho``, so the integral is taken by
-Gauss-Legendre quadrature over ``[rho - 8 sigma, rho + 8 sigma]`` clipped to ``[0, r]`` (the
+48-point Gauss-Legendre quadrature over ``[rho - 8 sigma, rho + 8 sigma]`` clipped to ``[0, r]`` (the
 Rice density outside that window holds less than ``e^{-32}`` of the mass).
 
 numpy only: ``scipy.special.chndtr`` gives the same values but importing scipy.special costs
@@ -22,20 +22,23 @@ from __future__ import annotations
 
 import numpy as np
 
-_NODES, _WEIGHTS = np.polynomial.legendre.leggauss(64)
+_NODES, _WEIGHTS = np.polynomial.legendre.leggauss(48)
 #: Half-width of the integration window [standard deviations].
 _WINDOW = 8.0
 #: Below this argument ``I_0^e`` is summed as a power series, above it as the asymptotic series.
 _SERIES_MAX = 20.0
-_SERIES_TERMS = 70
+_SERIES_TERMS = 36
 _ASYMPTOTIC_TERMS = 25
+_SERIES_K2 = np.arange(1, _SERIES_TERMS, dtype=float) ** 2
+_K = np.arange(1, _ASYMPTOTIC_TERMS, dtype=float)
+_ASYMPTOTIC_RATIO = (2.0 * _K - 1.0) ** 2 / (8.0 * _K)
 
 
 def i0e(z: np.ndarray) -> np.ndarray:
     """Exponentially scaled modified Bessel function of order 0, ``e^{-z} I_0(z)``, for ``z >= 0``.
 
     ``z <= 20``: the power series ``I_0(z) = sum_k (z^2 / 4)^k / (k!)^2`` (all terms positive,
-    70 terms reach machine precision at z = 20); ``z > 20``: the asymptotic expansion
+    36 terms reach machine precision at z = 20); ``z > 20``: the asymptotic expansion
     ``I_0^e(z) = (2 pi z)^{-1/2} sum_k a_k z^{-k}``, ``a_k = ((2k - 1)!!)^2 / (k! 8^k)``, whose
     first omitted term at z = 20 is below 1e-16 relative.
     """
@@ -44,22 +47,14 @@ def i0e(z: np.ndarray) -> np.ndarray:
     small = z <= _SERIES_MAX
     zs = z[small]
     if zs.size:
-        q = 0.25 * zs * zs
-        term = np.ones_like(zs)
-        total = np.ones_like(zs)
-        for k in range(1, _SERIES_TERMS):
-            term = term * q / (k * k)
-            total += term
-        out[small] = total * np.exp(-zs)
+        # term_k / term_{k-1} = (z^2 / 4) / k^2: all terms at once by a cumulative product
+        ratios = (0.25 * zs * zs)[..., None] / _SERIES_K2
+        out[small] = (1.0 + np.cumprod(ratios, axis=-1).sum(axis=-1)) * np.exp(-zs)
     zl = z[~small]
     if zl.size:
-        inv = 1.0 / zl
-        term = np.ones_like(zl)
-        total = np.ones_like(zl)
-        for k in range(1, _ASYMPTOTIC_TERMS):
-            term = term * (2 * k - 1) ** 2 / (8.0 * k) * inv
-            total += term
-        out[~small] = total / np.sqrt(2.0 * np.pi * zl)
+        # a_k / a_{k-1} = (2k - 1)^2 / (8k), times 1 / z
+        ratios = _ASYMPTOTIC_RATIO / zl[..., None]
+        out[~small] = (1.0 + np.cumprod(ratios, axis=-1).sum(axis=-1)) / np.sqrt(2.0 * np.pi * zl)
     return out
 
 

@@ -240,9 +240,11 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     2.04/2.39 with ``P_j``, 1.89/2.15 with ``P_i + P_j``. Diffuse never-detected components are
     kept apart from tight ones by :func:`reduce_partitioned`, not by the criterion.
 
-    Mixtures of at most ``_ALL_PAIRS_MAX`` components check every pair. Larger ones take their
-    candidate pairs from a sweep along the first coordinate (:func:`_candidate_pairs`):
     ``d^2 <= U`` implies ``|m_i - m_j|^2 <= U lambda_max(P_i + P_j) <= U (lambda_i + lambda_j)``,
+    so only pairs that pass this test get the exact distance. Mixtures of at most
+    ``_ALL_PAIRS_MAX`` components test every pair, with ``lambda_i`` bounded by ``tr P_i``.
+    Larger ones take their candidate pairs from a sweep along the first coordinate
+    (:func:`_candidate_pairs`), with ``lambda_i`` the largest eigenvalue:
     so pairs further apart than ``sqrt(2 U max lambda)`` in ``x`` alone are never candidates,
     and the others are then filtered with their own ``lambda_i + lambda_j``.
     The exact distances of the candidates are computed at once; the greedy pass over the leaders
@@ -257,15 +259,17 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     w, mu, P = mixture.weights, mixture.means, mixture.covs
     order = np.lexsort((np.arange(m), -w))                 # heaviest first, stable on ties
     if m <= _ALL_PAIRS_MAX:
-        pairs = _all_pairs(m)       # small mixtures: checking every pair is cheaper than filtering
+        # small mixtures: every pair is a candidate, bounded with the trace (>= lambda_max)
+        pairs = _all_pairs(m)
+        lam = np.trace(P, axis1=1, axis2=2)
     else:
         lam = np.linalg.eigvalsh(P)[:, -1]
         radius = np.sqrt(2.0 * threshold * float(lam.max())) * (1.0 + 1e-9) + 1e-12
         pairs = _candidate_pairs(mu[:, 0], radius)
-        if pairs.shape[0]:
-            # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
-            gap = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1)
-            pairs = pairs[gap <= threshold * (lam[pairs[:, 0]] + lam[pairs[:, 1]]) * (1.0 + 1e-9) + 1e-12]
+    if pairs.shape[0]:
+        # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
+        gap = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1)
+        pairs = pairs[gap <= threshold * (lam[pairs[:, 0]] + lam[pairs[:, 1]]) * (1.0 + 1e-9) + 1e-12]
     label = np.full(m, -1, dtype=np.intp)
     if pairs.shape[0]:
         pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]

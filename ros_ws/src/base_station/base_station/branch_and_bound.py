@@ -1,17 +1,26 @@
 """Exact configuration generation: branch and bound over the candidate edge additions.
 
 The binary variables are the off-diagonal entries of ``Pi`` outside the current graph (removals
-never help, see :mod:`base_station.misdp`). Each node is a box ``lo <= x <= hi``; its bound is the
-continuous relaxation (one Clarabel solve of the compiled :class:`~base_station.misdp.RelaxationModel`),
-tightened by Lagrangian bounds from the duals of *every* solve made so far (a solve's duals bound
-the objective of every integer point, not only those of its own node). Incumbents come from the
-"no change" configuration, then from rounding: the relaxation's few largest fractional additions
-are evaluated exactly. Nodes are explored best-first; free candidates whose "add this edge" bound
-cannot beat the incumbent are fixed to zero (reduced-cost fixing). While at most one addition
-remains (always for ``e = 1``) branching is an SOS1 dichotomy: the free candidates holding the
-first half of the relaxed mass versus the rest; otherwise on the free candidate with the largest
-relaxed value. Ties (objectives within ``rel_gap``) go to the
-configuration with fewer added edges.
+never help, see :mod:`base_station.misdp`).
+
+Default method (``_SubsetSearch``, on :class:`~base_station.fixed_graph.FixedGraphSolver`): a node
+``(F, S, r)`` is "the current graph plus the fixed additions F plus at most r of the allowed
+candidates S". Its bound is the edge-weight relaxation over S only, whose LMIs stay sparse while
+S is small (Clarabel's chordal decomposition), raised by the dual bounds of every exact solve so
+far: weak duality makes one solve's multipliers a bound on *every* graph. For ``e = 1`` the root is
+a partition of the candidates into stars (the degraded robot's first) instead of one dense
+relaxation, and a candidate whose pool bound cannot beat the incumbent is dropped without a
+solve. Each relaxation's largest ``x`` is settled exactly (incumbent heuristic) and the rest is
+split by relaxed mass (SOS1, one addition left) or on that candidate. TCGMC settles graphs and
+bounds nodes first with outer approximations (tangent cuts of ``Tr(Delta^-1)``, Kelley iterations
+on linear-objective SDPs); only a graph they can neither prune nor close gets the exact
+Schur-complement SDP. Measured at n = 30, alpha = 3, e = 1 (2 cores, see
+``scripts/bench_reconfig.py``): RCGMC 0.1 s, RCAMC/TCAMC 0.5-0.7 s, TCGMC 8-10 s to proof.
+
+``method='dense'`` keeps the former search on the cvxpy :class:`~base_station.misdp.RelaxationModel`
+(one dense SDP per node, Lagrangian bounds from every solve's duals, reduced-cost fixing, the
+row-hull relaxation for TCGMC) for comparison. Ties (objectives within ``rel_gap``) go to the
+configuration with fewer added edges in both.
 """
 
 from __future__ import annotations
@@ -37,10 +46,13 @@ OA_ITERATIONS = 4
 SUBSET_HEURISTIC_K = 8
 #: TCGMC: tangent-cut iterations per relaxation node (the node is split after them).
 OA_RELAX_ITERATIONS = 2
-#: Nodes with at most this many candidates left (one addition) are settled graph by graph.
+#: Nodes with at most this many candidates left (one addition) are settled graph by graph (TCGMC:
+#: every such node; at n = 30 that took 5.5 s against 7.6 s with its OA relaxations).
 SUBSET_LEAF = 2
 #: TCGMC: tangents every OA solve starts from (the current graph's and the latest incumbents').
 OA_BASE_CUTS = 4
+#: TCGMC: weight moved onto a graph's new edges for its extra starting tangents (see _probe_cuts).
+OA_PROBES = (0.1, 0.25)
 #: Row-hull relaxation (TCGMC, e = 1): the plain root's largest candidates that get their own
 #: disjunct (the others of a row share one). All candidates individually was 4-10x slower per
 #: solve at n = 30 for little extra bound.
@@ -358,14 +370,14 @@ class _SubsetSearch:
         # TCGMC: bound with outer-approximation (tangent-cut) solves before any SDP-block solve.
         self.oa = solver.variant == 'tcgmc'
         self.base_cuts: list = []
-        self.oa_solved: dict = {}
+        self.ref_weights: Optional[np.ndarray] = None
 
     def _kelley(self, added: tuple, relax: tuple, rest: int, bound: float):
         """Outer-approximation loop (TCGMC): solve with the base tangents plus those of this loop, add
         the tangent at each solution, stop once the bound prunes, the gap closes or after
         OA_ITERATIONS. Returns ``(lower bound, last solution or None)``; every fixed-graph iterate
         is a feasible configuration and is offered as incumbent."""
-        local: list = []
+        local = self._probe_cuts(added) if not relax else []
         sol = None
         for _ in range(OA_ITERATIONS if not relax else OA_RELAX_ITERATIONS):
             if self.timed_out():
@@ -428,6 +440,29 @@ class _SubsetSearch:
             self.pool.append(sol)
         if self.m:
             self.lb1 = np.maximum(self.lb1, sol.bound(self.ci[:, None, :]))
+
+    def _probe_cuts(self, added: tuple) -> list:
+        """Tangents at the current graph's optimal weights with ``delta`` moved onto the added edges
+        (``A_ij += delta``, ``A_ii, A_jj -= delta``), for each ``delta`` in OA_PROBES.
+
+        A first outer approximation with only the current graph's tangent over-rates a new edge
+        (the linearisation sees no curvature) and puts much weight on it; a tangent taken where the
+        new edge already carries weight corrects that before any solve. Measured at n = 30 (TCGMC,
+        alpha = 3): the first solve pruned 60 of 270 candidates without, 260 with ``delta = 0.2``.
+        """
+        if self.ref_weights is None or not added:
+            return []
+        ids = []
+        for delta in OA_PROBES:
+            W = self.ref_weights.copy()
+            for i, j in added:
+                d = min(delta, 0.5 * W[i, i], 0.5 * W[j, j])
+                W[i, j] += d
+                W[j, i] += d
+                W[i, i] -= d
+                W[j, j] -= d
+            ids.append(self.solver.add_cut(W))
+        return ids
 
     def resolve_graph(self, chosen: tuple, bound: float) -> bool:
         """Settle one graph: prune it by bound or find its optimum. False if a solve failed.
@@ -494,6 +529,7 @@ class _SubsetSearch:
         v0 = self.evaluate((), limited=False)  # the current graph: always a valid answer
         if self.oa and v0.ok:
             self.base_cuts.append(self.solver.add_cut(v0.weights))
+            self.ref_weights = v0.weights
         # Incumbent heuristic: the single additions the current graph's duals rate best.
         for c in np.argsort(self.lb1, kind='stable')[:SUBSET_HEURISTIC_K]:
             if self.timed_out() or self.lb1[c] >= self.inc_value - self.tol():
@@ -527,7 +563,8 @@ class _SubsetSearch:
                 else:
                     lb = self.lb1[S]
                 S = S[lb < self.inc_value - self.tol()]
-                if S.size <= SUBSET_LEAF:
+                # TCGMC settles single graphs cheaply (tangent cuts); its relaxations did not pay.
+                if S.size <= SUBSET_LEAF or (self.oa and not F):
                     for c in S:
                         if self.timed_out():
                             status = 'time_limit'

@@ -37,6 +37,7 @@ bounds every candidate graph.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from typing import Optional
@@ -53,8 +54,12 @@ from .misdp import INACCURATE_MARGIN, LINK_BOUND, VARIANTS, covariance_scores, i
 SQRT2 = float(np.sqrt(2.0))
 
 
+@functools.lru_cache(maxsize=16)
 def svec_index(d: int) -> np.ndarray:
-    """``(d, d)`` map from an entry to its position in Clarabel's svec (upper triangle, by column)."""
+    """``(d, d)`` map from an entry to its position in Clarabel's svec (upper triangle, by column).
+
+    Cached: callers must not modify the returned array.
+    """
     idx = np.zeros((d, d), dtype=np.int64)
     pos = 0
     for j in range(d):
@@ -209,6 +214,7 @@ class FixedGraphSolver:
         self.settings.verbose = False
         self.cut_c0: list = []
         self.cut_T: list = []
+        self._col_cache: dict = {}
 
     def add_cut(self, weights: np.ndarray) -> int:
         """TCGMC: store the tangent of ``Tr(Delta_rk^-1)`` at ``A = weights`` for every block (valid for any graph).
@@ -229,28 +235,35 @@ class FixedGraphSolver:
         return len(self.cut_c0) - 1
 
     # -- assembly -------------------------------------------------------------------------------
+    def _edge_columns(self, e: tuple) -> tuple:
+        """svec rows and values of edge ``e`` in ``I - L(w)`` and in ``D^T L(w) D`` (cached per pair)."""
+        hit = self._col_cache.get(e)
+        if hit is not None:
+            return hit
+        i, j = e
+        idx1, idx2 = self.idx1, self.idx2
+        # s1 = svec(I) - sum_e w_e svec(b_e b_e^T): the column of w_e is +svec(b_e b_e^T)
+        c1 = (np.array([idx1[i, i], idx1[j, j], idx1[i, j]], np.int64), np.array([1.0, 1.0, -SQRT2]))
+        # s2 = svec(D^T L D) - nu svec(D^T D): the column of w_e is -svec(c_e c_e^T), c_e = D^T b_e
+        ce = self.D[i] - self.D[j]
+        nz = np.flatnonzero(ce)
+        a, b = np.meshgrid(nz, nz, indexing='ij')
+        keep = a <= b
+        ak, bk = a[keep], b[keep]
+        c2 = (idx2[ak, bk], -np.where(ak == bk, 1.0, SQRT2) * ce[ak] * ce[bk])
+        self._col_cache[e] = (c1, c2)
+        return c1, c2
+
     def _lmi_columns(self, E: list) -> tuple:
         """COO triplets of the ``I - L(w)`` and ``D^T L(w) D`` svec blocks for the edge columns ``E``."""
-        idx1, idx2, D = self.idx1, self.idx2, self.D
-        ei = np.array([e[0] for e in E], np.int64)
-        ej = np.array([e[1] for e in E], np.int64)
-        k = ei.size
-        # s1 = svec(I) - sum_e w_e svec(b_e b_e^T): the column of w_e is +svec(b_e b_e^T)
-        rows1 = np.concatenate([idx1[ei, ei], idx1[ej, ej], idx1[ei, ej]])
-        cols1 = np.tile(np.arange(k), 3)
-        vals1 = np.concatenate([np.ones(k), np.ones(k), np.full(k, -SQRT2)])
-        # s2 = svec(D^T L D) - nu svec(D^T D): the column of w_e is -svec(c_e c_e^T), c_e = D^T b_e
-        rows2, cols2, vals2 = [], [], []
-        Cm = D[ei] - D[ej]  # (k, n - 1)
-        for t in range(k):
-            nz = np.flatnonzero(Cm[t])
-            a, b = np.meshgrid(nz, nz, indexing='ij')
-            keep = a <= b
-            ak, bk = a[keep], b[keep]
-            rows2.append(idx2[ak, bk])
-            cols2.append(np.full(ak.size, t))
-            vals2.append(-np.where(ak == bk, 1.0, SQRT2) * Cm[t, ak] * Cm[t, bk])
-        return (rows1, cols1, vals1), (np.concatenate(rows2), np.concatenate(cols2), np.concatenate(vals2))
+        cols = [self._edge_columns(e) for e in E]
+        r1 = np.concatenate([c[0][0] for c in cols])
+        v1 = np.concatenate([c[0][1] for c in cols])
+        k1 = np.repeat(np.arange(len(E)), [c[0][0].size for c in cols])
+        r2 = np.concatenate([c[1][0] for c in cols])
+        v2 = np.concatenate([c[1][1] for c in cols])
+        k2 = np.repeat(np.arange(len(E)), [c[1][0].size for c in cols])
+        return (r1, k1, v1), (r2, k2, v2)
 
     def _svec(self, M: np.ndarray, idx: np.ndarray) -> np.ndarray:
         d = M.shape[0]

@@ -23,6 +23,7 @@ import array
 import functools
 import json
 import math
+import struct
 from dataclasses import dataclass
 from typing import Callable, Iterable, Optional, Sequence, Tuple, TypeVar, Union
 
@@ -101,7 +102,7 @@ def _decoder(fn: Callable[..., _T]) -> Callable[..., _T]:
         except DecodeError:
             raise
         except (ValueError, TypeError, AttributeError, IndexError, KeyError, OverflowError,
-                UnicodeError, np.linalg.LinAlgError) as exc:
+                UnicodeError, struct.error, np.linalg.LinAlgError) as exc:
             raise DecodeError('message', f'malformed ({type(exc).__name__}: {exc})') from None
 
     return wrapper

@@ -10,7 +10,11 @@ early and report ``enumeration_s`` extrapolated (first SDP, which includes cvxpy
 plus the mean time of the others; ``enumeration_complete`` false). Machine load makes every
 timing noisy.
 
-Usage: scripts/bench_reconfig.py --json out/bench_reconfig.json [--quick]
+``--method dense`` measures the former cvxpy branch and bound. ``max_alpha`` is raised to the
+benchmark's alpha so the cap does not change the instance.
+
+Usage: scripts/bench_reconfig.py --json out/bench_reconfig.json [--sizes 30 --alphas 3 --variants X
+--no-enumeration --no-e2 --seeds 0,1,2 --formation-sizes '']
 """
 
 from __future__ import annotations
@@ -46,14 +50,14 @@ def random_covariances(rng: np.random.Generator, n: int, alpha: int, degraded: i
 
 
 def bench_case(variant: str, n: int, alpha: int, e: int, seed: int, enum_max_s: float, time_limit: float,
-               enumerate_: bool) -> dict:
+               enumerate_: bool, method: str = 'subset') -> dict:
     rng = np.random.default_rng(seed)
     degraded = n // 3
     covs = random_covariances(rng, n, alpha, degraded)
     adj = line_graph(n)
-    params = ReconfigParams(edge_budget=e, time_limit_s=time_limit)
-    res = generate_configuration(variant, covs, adj, degraded, params)
-    row = {'variant': variant, 'n': n, 'alpha': alpha, 'e': e, 'seed': seed, 'solve_s': res.solve_s,
+    params = ReconfigParams(edge_budget=e, time_limit_s=time_limit, max_alpha=max(alpha, 1))
+    res = generate_configuration(variant, covs, adj, degraded, params, method=method)
+    row = {'variant': variant, 'n': n, 'alpha': alpha, 'e': e, 'seed': seed, 'method': method, 'solve_s': res.solve_s,
            'nodes': res.nodes, 'gap': res.gap, 'status': res.status, 'objective': res.objective,
            'incumbent_s': res.heuristic_s, 'added': res.added,
            'enumeration_s': None, 'enumeration_complete': None, 'enumeration_objective': None}
@@ -97,6 +101,8 @@ def main(argv: list | None = None) -> int:
     ap.add_argument('--time-limit', type=float, default=600.0, help='branch-and-bound time limit [s]')
     ap.add_argument('--no-enumeration', action='store_true')
     ap.add_argument('--no-e2', action='store_true')
+    ap.add_argument('--method', default='subset', choices=('subset', 'dense'),
+                    help="branch and bound: 'subset' (sparse solver, default) or 'dense' (cvxpy relaxations)")
     ap.add_argument('--formation-sizes', default='5,10,20,30')
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(',') if s]
@@ -110,7 +116,7 @@ def main(argv: list | None = None) -> int:
     for v, n, a, e in cases:
         for seed in seeds:
             row = bench_case(v, n, a, e, seed, args.enum_max_s, args.time_limit,
-                             not args.no_enumeration and not (e == 2 and n > 10))
+                             not args.no_enumeration and not (e == 2 and n > 10), args.method)
             out['results'].append(row)
             print(json.dumps({k: row[k] for k in ('variant', 'n', 'alpha', 'e', 'solve_s', 'enumeration_s', 'nodes',
                                                    'gap', 'status', 'incumbent_s')}), flush=True)

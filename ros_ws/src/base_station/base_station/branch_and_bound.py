@@ -441,6 +441,17 @@ class _SubsetSearch:
         if self.m:
             self.lb1 = np.maximum(self.lb1, sol.bound(self.ci[:, None, :]))
 
+    def probe(self, sol) -> None:
+        """TCGMC: raise lb1 by :meth:`~base_station.fixed_graph.FixedGraphSolver.probe_bounds` of ``sol``."""
+        if not (self.oa and self.m and sol.ok and sol.mult is not None):
+            return
+        open_ = np.flatnonzero(self.lb1 < self.inc_value - self.tol())
+        for delta in OA_PROBES + (0.2,):
+            if open_.size == 0:
+                break
+            self.lb1[open_] = np.maximum(self.lb1[open_], self.solver.probe_bounds(sol, self.ci[open_], delta))
+            open_ = open_[self.lb1[open_] < self.inc_value - self.tol()]
+
     def _probe_cuts(self, added: tuple) -> list:
         """Tangents at the current graph's optimal weights with ``delta`` moved onto the added edges
         (``A_ij += delta``, ``A_ii, A_jj -= delta``), for each ``delta`` in OA_PROBES.
@@ -530,6 +541,7 @@ class _SubsetSearch:
         if self.oa and v0.ok:
             self.base_cuts.append(self.solver.add_cut(v0.weights))
             self.ref_weights = v0.weights
+            self.probe(v0)
         # Incumbent heuristic: the single additions the current graph's duals rate best.
         for c in np.argsort(self.lb1, kind='stable')[:SUBSET_HEURISTIC_K]:
             if self.timed_out() or self.lb1[c] >= self.inc_value - self.tol():

@@ -164,6 +164,7 @@ class GraphSolution:
     relax: tuple = ()
     lower: float = -np.inf
     exact: bool = False
+    mult: Optional[tuple] = None
 
 
 class FixedGraphSolver:
@@ -538,6 +539,56 @@ class FixedGraphSolver:
         sol.const = const * self.scale
         sol.red = red * self.scale
         sol.base_penalty = base_pen * self.scale
+        if var == 'tcgmc':
+            # The multipliers' part alone, for probe_bounds (another minorant, same multipliers).
+            mred = dM[:, None] + dM[None, :] - 2 * M + y[:, None] + y[None, :]
+            sol.mult = (const - Q0, 0.5 * (mred + mred.T))
+
+    def probe_bounds(self, sol: GraphSolution, pairs: np.ndarray, delta: float) -> np.ndarray:
+        """TCGMC: dual bounds on the graphs "current + pairs[c]" (one pair each) from ``sol``'s multipliers
+        with, for each ``c``, the tangent at ``sol.weights`` with ``delta`` moved onto ``c``.
+
+        Weak duality holds for any linear minorant with the same multipliers (module docstring), so
+        the objective's tangent may be taken at a point suited to each candidate: where the new edge
+        already carries weight, the tangent does not over-rate it. Only the tangents of rows ``i``
+        and ``j`` change; no solve is needed.
+        """
+        m = pairs.shape[0]
+        if sol.mult is None or m == 0:
+            return np.full(m, -np.inf)
+        n, alpha, na = self.n, self.alpha, self.n * self.alpha
+        Q = self.info
+        W = sol.weights
+        Delta = np.einsum('ij,jkab->ikab', W, Q)
+        G = np.linalg.inv(Delta)
+        H = G @ G
+        T = np.einsum('rkab,jkab->rj', H, Q)  # T[r, j] = sum_k <H_rk, Q_jk>
+        c0 = 2 * np.trace(G, axis1=-2, axis2=-1).sum(axis=1) - np.diag(T)  # per row, sum over k
+        const_m, mred = sol.mult
+        be = np.array(self.base_edges, np.int64).reshape(-1, 2)
+        pi, pj = pairs[:, 0], pairs[:, 1]
+        d = np.minimum(delta, 0.5 * np.minimum(W[pi, pi], W[pj, pj]))[:, None, None, None]
+        # rows i and j after moving d onto (i, j): Delta_i += d (Q_j - Q_i), Delta_j += d (Q_i - Q_j)
+        rows_T, rows_c0 = [], []
+        for a, b in ((pi, pj), (pj, pi)):
+            Da = Delta[a] + d * (Q[b] - Q[a])
+            Ga = np.linalg.inv(Da)
+            Ha = Ga @ Ga
+            Ta = np.einsum('mkab,jkab->mj', Ha, Q)
+            rows_T.append(Ta)
+            rows_c0.append(2 * np.trace(Ga, axis1=-2, axis2=-1).sum(axis=1) - Ta[np.arange(m), a])
+        out = np.empty(m)
+        for t in range(m):
+            i, j = int(pi[t]), int(pj[t])
+            Tn = T.copy()
+            Tn[i], Tn[j] = rows_T[0][t], rows_T[1][t]
+            Q0 = (c0.sum() - c0[i] - c0[j] + rows_c0[0][t] + rows_c0[1][t]) / na
+            ea = np.concatenate([be[:, 0], [i]])
+            eb = np.concatenate([be[:, 1], [j]])
+            dT = np.diag(Tn)
+            qp = -((Tn[ea, eb] - dT[ea]) + (Tn[eb, ea] - dT[eb])) / na
+            out[t] = Q0 + const_m + LINK_BOUND * np.minimum(qp + mred[ea, eb], 0.0).sum()
+        return out * self.scale
 
 
 __all__ = ['FixedGraphSolver', 'GraphSolution', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']

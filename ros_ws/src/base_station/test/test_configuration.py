@@ -299,6 +299,13 @@ def test_sparse_solver_matches_cvxpy_and_its_bounds_are_valid(variant, n, seed):
     if variant == 'tcgmc':
         # Tangent cuts under-estimate: the outer approximation's bound is below the optimum, and its
         # weights are feasible, so their true objective is above it.
+        # Probe bounds: the solved graph's multipliers with a tangent moved onto each candidate.
+        singles = np.array(cands, dtype=np.int64)
+        for solved in graphs[:3]:
+            sol = fast.solve(solved)
+            for delta in (0.1, 0.25, 0.5):
+                pb = fast.probe_bounds(sol, singles, delta)
+                assert np.all(pb <= np.array([exact[(c,)] for c in cands]) + tol), (solved, delta)
         fast.add_cut(fast.solve(()).weights)
         for g in graphs[:8]:
             oa = fast.solve(g, oa=True)

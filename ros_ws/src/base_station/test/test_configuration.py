@@ -352,3 +352,24 @@ def test_one_solve_cannot_overrun_the_time_limit():
     res = generate_configuration('tcgmc', list(stack), adj, 4, ReconfigParams(edge_budget=2), time_limit_s=limit)
     assert res.ok and res.status == 'time_limit' and res.bound <= res.objective
     assert res.solve_s < full_s + limit + 0.5
+
+
+@pytest.mark.parametrize('seed', (60, 61))
+def test_branch_and_bound_on_a_general_current_graph(seed):
+    """After a reconfiguration the current graph is no longer a line: a star-and-cycle graph
+    (the spanning tree behind the connectivity LMI then has a hub) against the enumeration."""
+    rng = np.random.default_rng(seed)
+    n = 6
+    adj = line_graph(n)
+    for i, j in ((0, 2), (0, 3), (0, 4), (2, 5)):
+        adj[i, j] = adj[j, i] = True
+    degraded = int(rng.integers(n))
+    covs = random_covariances(rng, n, 2, degraded)
+    for e in (1, 2):
+        params = ReconfigParams(edge_budget=e)
+        for variant in MISDP_VARIANTS:
+            res = generate_configuration(variant, covs, adj, degraded, params)
+            ref = enumerate_configurations(variant, covs, adj, degraded, params, additions_only=True)
+            assert res.status == 'optimal', (variant, res.status)
+            assert res.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-9), (variant, e)
+            assert_valid(res, adj, e)

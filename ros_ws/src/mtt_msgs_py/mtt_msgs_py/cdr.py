@@ -4,8 +4,9 @@ The hot topics (T-GC packets, scans, estimates) travel as the serialized message
 rclpy publishes ``bytes`` with ``publish_raw`` and hands ``raw=True`` subscriptions the bytes
 it took, so no Python message objects (one per dimension, plus ``array.array`` copies) are
 built on either side. The bytes are the ones ``rclpy.serialization.serialize_message``
-produces (classic CDR, XCDR1, as rmw_fastrtps and rmw_cyclonedds use), so every subscriber,
-recording and viewer sees the same messages.
+produces (classic CDR, what rmw_fastrtps sends), so every subscriber, recording and viewer sees
+the same messages. :class:`Template` is the fast path for one payload kind whose layout only
+varies in the first size: it encodes by splicing, and recognises such bytes without parsing.
 
 Wire format (offsets after the 4-byte encapsulation header; every primitive aligned to its
 size relative to that point)::

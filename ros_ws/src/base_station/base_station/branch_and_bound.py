@@ -51,6 +51,8 @@ OA_RELAX_ITERATIONS = 2
 SUBSET_LEAF = 2
 #: TCGMC: tangents every OA solve starts from (the current graph's and the latest incumbents').
 OA_BASE_CUTS = 4
+#: e >= 2: share of the time limit the greedy incumbent (repeated e = 1 searches) may use.
+GREEDY_SHARE = 0.25
 #: TCGMC: weight moved onto a graph's new edges for its extra starting tangents (see _probe_cuts).
 OA_PROBES = (0.1, 0.25)
 #: Row-hull relaxation (TCGMC, e = 1): the plain root's largest candidates that get their own
@@ -352,8 +354,9 @@ class _SubsetSearch:
     """
 
     def __init__(self, solver: FixedGraphSolver, candidates: list, budget: int, rel_gap: float,
-                 deadline: float, t0: float, degraded: int) -> None:
+                 deadline: float, t0: float, degraded: int, factory=None) -> None:
         self.solver, self.cands, self.e = solver, [tuple(c) for c in candidates], int(budget)
+        self.factory = factory  # adjacency -> FixedGraphSolver (greedy incumbent for e >= 2)
         self.ci = np.array(self.cands, np.int64).reshape(-1, 2)
         self.m = len(self.cands)
         self.rel_gap, self.deadline, self.t0, self.degraded = rel_gap, deadline, t0, int(degraded)
@@ -366,6 +369,7 @@ class _SubsetSearch:
         self.errors: list = []
         self.inaccurate = 0
         self.lb1 = np.full(self.m, -np.inf)  # pool bound on "current + c" (e = 1 pruning)
+        self.hit_time_limit = False  # a solve stopped at the deadline (Clarabel's MaxTime)
         self.pool: list = []
         # TCGMC: bound with outer-approximation (tangent-cut) solves before any SDP-block solve.
         self.oa = solver.variant == 'tcgmc'
@@ -414,6 +418,8 @@ class _SubsetSearch:
             self.inaccurate += int(sol.inaccurate)
         elif sol.status != 'infeasible':
             self.errors.append(sol.status)
+            if 'MaxTime' in sol.status:
+                self.hit_time_limit = True
 
     def evaluate(self, chosen: tuple, limited: bool = True):
         """Exact SDP of "current + chosen" (candidate indices), cached; offered as incumbent.
@@ -524,6 +530,45 @@ class _SubsetSearch:
             best = max(best, base)
         return best
 
+    def greedy_incumbent(self) -> None:
+        """``e >= 2``: add the best single edge ``e`` times (each an exact ``e = 1`` subset search from
+        the graph so far, within GREEDY_SHARE of the remaining time) and settle that set.
+
+        The ``e = 1`` searches are fast (their bounds prune most candidates), while the pair
+        relaxations of the main search are weak early on; a good incumbent first makes them prune.
+        """
+        adj = self.solver.adjacency.copy()
+        stop = time.perf_counter() + GREEDY_SHARE * self.remaining()
+        chosen: list = []
+        for _ in range(self.e):
+            cands = non_edges(adj)
+            if not cands or time.perf_counter() >= stop:
+                break
+            sub = _SubsetSearch(self.factory(adj), cands, 1, self.rel_gap, stop, time.perf_counter(), self.degraded)
+            sub.run()
+            self.nodes += sub.nodes
+            if sub.inc_sol is None or not sub.inc_set:
+                break
+            i, j = sub.cands[sub.inc_set[0]]
+            chosen.append(self.cands.index((i, j)))
+            adj[i, j] = adj[j, i] = True
+        if chosen and not self.timed_out():
+            self.resolve_graph(tuple(chosen), -np.inf)
+
+    def fixed_bounds(self, F: tuple, S: np.ndarray) -> np.ndarray:
+        """Bounds on "current + F + c" for every ``c`` in S: every pool solve's dual bound and, for
+        TCGMC, the probe bounds of the graph "current + F"'s own solve."""
+        Fp = self.ci[list(F)]
+        pairs = np.concatenate([np.repeat(Fp[None], S.size, axis=0), self.ci[S][:, None, :]], axis=1)
+        lb = np.full(S.size, -np.inf)
+        for sol in self.pool:
+            lb = np.maximum(lb, sol.bound(pairs))
+        own = self.cache.get(tuple(sorted(F)))
+        if self.oa and own is not None and own.ok and own.mult is not None:
+            for delta in OA_PROBES + (0.2,):
+                lb = np.maximum(lb, self.solver.probe_bounds(own, self.ci[S], delta, fixed=Fp))
+        return lb
+
     def groups(self) -> list:
         """Root partition for ``e = 1``: the degraded robot's star, then the others by lower endpoint."""
         star = [k for k, (a, b) in enumerate(self.cands) if self.degraded in (a, b)]
@@ -547,6 +592,8 @@ class _SubsetSearch:
             if self.timed_out() or self.lb1[c] >= self.inc_value - self.tol():
                 break
             self.resolve_graph((int(c),), -np.inf)
+        if e >= 2 and m and self.factory is not None:
+            self.greedy_incumbent()
         if m == 0 or e == 0:
             if self.inc_sol is None:
                 return -np.inf, self.errors[0] if self.errors else v0.status
@@ -570,10 +617,7 @@ class _SubsetSearch:
                 status = 'time_limit'
                 break
             if rest == 1:
-                if F:
-                    lb = np.array([self.pool_bound(F + (int(c),), np.zeros(0, np.int64), 0) for c in S])
-                else:
-                    lb = self.lb1[S]
+                lb = self.fixed_bounds(F, S) if F else self.lb1[S]
                 S = S[lb < self.inc_value - self.tol()]
                 # TCGMC settles single graphs cheaply (tangent cuts); its relaxations did not pay.
                 if S.size <= SUBSET_LEAF or (self.oa and not F):
@@ -627,7 +671,7 @@ class _SubsetSearch:
         open_bound = min([h[0] for h in heap], default=np.inf)
         global_bound = min(open_bound, unresolved, self.inc_value)
         if status == 'optimal' and np.isfinite(unresolved) and unresolved < self.inc_value - self.tol():
-            status = f'numerical: {self.errors[0] if self.errors else "node failure"}'
+            status = 'time_limit' if self.hit_time_limit else f'numerical: {self.errors[0] if self.errors else "node failure"}'
         return global_bound, status
 
 
@@ -703,8 +747,10 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         if method == 'subset' and not monolithic:
             solver = FixedGraphSolver(variant, covs, adj, int(degraded), nu, params.eps_diag)
             candidates = non_edges(adj) if int(params.edge_budget) > 0 else []
+            def make_solver(graph: np.ndarray) -> FixedGraphSolver:
+                return FixedGraphSolver(variant, covs, graph, int(degraded), nu, params.eps_diag)
             S = _SubsetSearch(solver, candidates, int(params.edge_budget), params.rel_gap, t0 + limit, t0,
-                              int(degraded))
+                              int(degraded), make_solver)
             bound, status = S.run()
             cand_pairs = S.cands
         else:

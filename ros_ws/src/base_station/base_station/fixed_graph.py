@@ -544,9 +544,10 @@ class FixedGraphSolver:
             mred = dM[:, None] + dM[None, :] - 2 * M + y[:, None] + y[None, :]
             sol.mult = (const - Q0, 0.5 * (mred + mred.T))
 
-    def probe_bounds(self, sol: GraphSolution, pairs: np.ndarray, delta: float) -> np.ndarray:
-        """TCGMC: dual bounds on the graphs "current + pairs[c]" (one pair each) from ``sol``'s multipliers
-        with, for each ``c``, the tangent at ``sol.weights`` with ``delta`` moved onto ``c``.
+    def probe_bounds(self, sol: GraphSolution, pairs: np.ndarray, delta: float,
+                     fixed: Optional[np.ndarray] = None) -> np.ndarray:
+        """TCGMC: dual bounds on the graphs "current + fixed + pairs[c]" (one pair each) from ``sol``'s
+        multipliers with, for each ``c``, the tangent at ``sol.weights`` with ``delta`` moved onto ``c``.
 
         Weak duality holds for any linear minorant with the same multipliers (module docstring), so
         the objective's tangent may be taken at a point suited to each candidate: where the new edge
@@ -566,6 +567,8 @@ class FixedGraphSolver:
         c0 = 2 * np.trace(G, axis1=-2, axis2=-1).sum(axis=1) - np.diag(T)  # per row, sum over k
         const_m, mred = sol.mult
         be = np.array(self.base_edges, np.int64).reshape(-1, 2)
+        if fixed is not None and len(fixed):
+            be = np.concatenate([be, np.asarray(fixed, np.int64).reshape(-1, 2)])
         pi, pj = pairs[:, 0], pairs[:, 1]
         d = np.minimum(delta, 0.5 * np.minimum(W[pi, pi], W[pj, pj]))[:, None, None, None]
         # rows i and j after moving d onto (i, j): Delta_i += d (Q_j - Q_i), Delta_j += d (Q_i - Q_j)

@@ -295,6 +295,19 @@ def _gm_body(gm: GaussianMixture) -> np.ndarray:
                            gm.covs.reshape(m, STATE_DIM * STATE_DIM)], axis=1)
 
 
+def _gm_cdr(preamble: Sequence[float], gm: GaussianMixture, labels: tuple) -> bytes:
+    """CDR bytes of a mixture payload, filled in place (what ``_pack_cdr(pre, _gm_body(gm))``
+    gives, without the intermediate arrays)."""
+    m, p = len(gm), len(preamble)
+    out = np.empty(p + m * GM_COLUMNS)
+    out[:p] = preamble
+    body = out[p:].reshape(m, GM_COLUMNS)
+    body[:, 0] = gm.weights
+    body[:, 1:1 + STATE_DIM] = gm.means.reshape(m, STATE_DIM)
+    body[:, 1 + STATE_DIM:] = gm.covs.reshape(m, STATE_DIM * STATE_DIM)
+    return _template(labels, p, (GM_COLUMNS,)).encode(m, out)
+
+
 def _gm_from_body(body: np.ndarray, field: str) -> GaussianMixture:
     # np.array copies always: body may be a read-only view on the received bytes
     w = np.array(body[:, 0])
@@ -329,7 +342,7 @@ def tgc_packet_to_msg(packet: TGCPacket) -> Float64MultiArray:
 
 def tgc_packet_to_cdr(packet: TGCPacket) -> bytes:
     """:func:`tgc_packet_to_msg` as CDR bytes, for ``Publisher.publish`` (``publish_raw``)."""
-    return _pack_cdr(_tgc_preamble(packet), _gm_body(packet.tgcs), TGC_LABELS)
+    return _gm_cdr(_tgc_preamble(packet), packet.tgcs, TGC_LABELS)
 
 
 #: Decoded T-GC packets by their bytes and decoder arguments (insertion order, bounded). In the
@@ -406,7 +419,7 @@ def estimate_to_msg(estimate: Estimate) -> Float64MultiArray:
 
 def estimate_to_cdr(estimate: Estimate) -> bytes:
     """:func:`estimate_to_msg` as CDR bytes, for ``Publisher.publish`` (``publish_raw``)."""
-    return _pack_cdr(_estimate_preamble(estimate), _gm_body(estimate.tgcs), ESTIMATE_LABELS)
+    return _gm_cdr(_estimate_preamble(estimate), estimate.tgcs, ESTIMATE_LABELS)
 
 
 @_decoder

@@ -32,7 +32,19 @@ then bounds the optimum of *any* graph ``H'`` (not only ``H``)::
 
 with ``u_e = 1/2`` the bound on any off-diagonal entry of a feasible ``A`` (see
 :data:`base_station.misdp.LINK_BOUND`). ``r`` is computed for every pair at once, so one solve
-bounds every candidate graph.
+bounds every candidate graph. Because weak duality holds for *any* minorant with the same
+multipliers, TCGMC's tangent may be re-taken per candidate at a point where the new edge already
+carries weight (:meth:`FixedGraphSolver.probe_bounds`, no solve needed): at n = 30, alpha = 3 the
+current graph's multipliers then rule out 337 of the 406 single additions instead of 136.
+
+Relaxations and outer approximations
+------------------------------------
+``solve(added, relax=S)`` is the continuous relaxation over a candidate set ``S``
+(``w_c <= x_c / 2``, ``sum x <= budget``, with the vertex and degree cuts of
+:class:`~base_station.misdp.RelaxationModel`); sparse while ``S`` is small. ``solve(..., oa=True)``
+(TCGMC) replaces the ``n alpha`` Schur-complement LMIs by tangent cuts collected with
+:meth:`FixedGraphSolver.add_cut` (outer approximation: a lower bound, and for a fixed graph a
+feasible ``A`` whose true objective is an upper bound), about 15 ms instead of 150 ms at n = 30.
 """
 
 from __future__ import annotations
@@ -131,9 +143,12 @@ class _Builder:
 class GraphSolution:
     """One fixed-graph solve.
 
-    ``value`` is the optimum of the graph ``edges`` (scaled back), ``weights`` the raw ``A``
-    (n, n); ``const`` and ``red`` (n, n, reduced cost per pair) define the dual bound of every graph
-    (module docstring), already in objective units.
+    ``value`` is the optimum of the graph ``edges`` (scaled back; for a relaxation its bound; for an
+    outer approximation the true objective of ``weights``), ``lower`` a lower bound on it,
+    ``weights`` the raw ``A`` (n, n); ``const``, ``base_penalty`` and ``red`` (n, n, reduced cost per
+    pair) define the dual bound of every graph, ``mult`` (TCGMC) the multipliers' part for
+    :meth:`FixedGraphSolver.probe_bounds` (module docstring), all in objective units except
+    ``mult`` (solver units). ``x`` are a relaxation's relaxed additions (in the order of ``relax``).
     """
 
     status: str
@@ -557,7 +572,7 @@ class FixedGraphSolver:
         m = pairs.shape[0]
         if sol.mult is None or m == 0:
             return np.full(m, -np.inf)
-        n, alpha, na = self.n, self.alpha, self.n * self.alpha
+        na = self.n * self.alpha
         Q = self.info
         W = sol.weights
         Delta = np.einsum('ij,jkab->ikab', W, Q)

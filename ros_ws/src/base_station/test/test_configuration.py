@@ -341,7 +341,7 @@ def test_one_solve_cannot_overrun_the_time_limit():
     adj = line_graph(n)
     solver = FixedGraphSolver('tcgmc', stack, adj, 4, connectivity_margin(n, 1e-3), 1e-3)
     t0 = time.perf_counter()
-    full = solver.solve()
+    assert solver.solve().ok
     full_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     cut = solver.solve(time_limit_s=1e-4)

@@ -13,9 +13,12 @@ relaxation, and a candidate whose pool bound cannot beat the incumbent is droppe
 solve. Each relaxation's largest ``x`` is settled exactly (incumbent heuristic) and the rest is
 split by relaxed mass (SOS1, one addition left) or on that candidate. TCGMC settles graphs and
 bounds nodes first with outer approximations (tangent cuts of ``Tr(Delta^-1)``, Kelley iterations
-on linear-objective SDPs); only a graph they can neither prune nor close gets the exact
-Schur-complement SDP. Measured at n = 30, alpha = 3, e = 1 (2 cores, see
-``scripts/bench_reconfig.py``): RCGMC 0.1 s, RCAMC/TCAMC 0.5-0.7 s, TCGMC 8-10 s to proof.
+on linear-objective SDPs, started from "probe" tangents where the new edge carries weight); only a
+graph they can neither prune nor close gets the exact Schur-complement SDP. Its ``e = 1`` search
+settles the candidates one by one (no relaxations): the probe bounds of the current graph's
+multipliers (:meth:`~base_station.fixed_graph.FixedGraphSolver.probe_bounds`) leave few. With
+``e >= 2`` a greedy incumbent (``e`` successive exact ``e = 1`` searches) comes first. Measured at n = 30, alpha = 3, e = 1 (2 cores, see
+``scripts/bench_reconfig.py``): RCGMC 0.06-0.13 s, RCAMC/TCAMC 0.25-0.6 s, TCGMC 1.2-2.9 s to proof.
 
 ``method='dense'`` keeps the former search on the cvxpy :class:`~base_station.misdp.RelaxationModel`
 (one dense SDP per node, Lagrangian bounds from every solve's duals, reduced-cost fixing, the

@@ -533,6 +533,59 @@ class _SubsetSearch:
             best = max(best, base)
         return best
 
+    def _run_pairs(self) -> tuple:
+        """TCGMC, ``e = 2``: bound every single addition and every pair, settle those left.
+
+        Pair relaxations of TCGMC are weak and dense (the former search and the subset search both
+        ended at the time limit at n = 20), while bounds per graph are cheap: the pool's dual bounds
+        and the current graph's probe bounds (about 86 % of the pairs at n = 20), then, per pair,
+        the probe bounds of its two single additions' own solves.
+        """
+        m = self.m
+        unresolved = np.inf
+        status = 'optimal'
+        left = []
+        for c in np.argsort(self.lb1, kind='stable'):
+            if self.lb1[c] >= self.inc_value - self.tol():
+                continue
+            if self.timed_out():
+                status = 'time_limit'
+                left.append(float(self.lb1[c]))
+                continue
+            if not self.resolve_graph((int(c),), float(self.lb1[c])):
+                unresolved = min(unresolved, float(self.lb1[c]))
+        ia, ib = np.triu_indices(m, 1)
+        sets = np.stack([self.ci[ia], self.ci[ib]], axis=1)  # (P, 2, 2)
+        plb = np.full(ia.size, -np.inf)
+        for sol in self.pool:
+            plb = np.maximum(plb, sol.bound(sets))
+        v0 = self.cache.get(())
+        if v0 is not None and v0.ok and v0.mult is not None:
+            open_ = np.flatnonzero(plb < self.inc_value - self.tol())
+            plb[open_] = np.maximum(plb[open_], self.solver.probe_bounds_sets(v0, sets[open_], 0.2))
+        for t in np.argsort(plb, kind='stable'):
+            b = float(plb[t])
+            if b >= self.inc_value - self.tol():
+                continue
+            if self.timed_out():
+                status = 'time_limit'
+                left.append(b)
+                continue
+            a, c = int(ia[t]), int(ib[t])
+            for own, other in ((a, c), (c, a)):
+                sol = self.cache.get((own,))
+                if sol is not None and sol.ok and sol.mult is not None and b < self.inc_value - self.tol():
+                    b = max(b, float(sol.bound(sets[t][None])[0]),
+                            float(self.solver.probe_bounds(sol, self.ci[[other]], 0.2, fixed=self.ci[[own]])[0]))
+            if b >= self.inc_value - self.tol():
+                continue
+            if not self.resolve_graph((a, c), b):
+                unresolved = min(unresolved, b)
+        global_bound = min([self.inc_value, unresolved] + left)
+        if status == 'optimal' and np.isfinite(unresolved) and unresolved < self.inc_value - self.tol():
+            status = 'time_limit' if self.hit_time_limit else f'numerical: {self.errors[0] if self.errors else "node failure"}'
+        return global_bound, status
+
     def greedy_incumbent(self) -> None:
         """``e >= 2``: add the best single edge ``e`` times (each an exact ``e = 1`` subset search from
         the graph so far, within GREEDY_SHARE of the remaining time) and settle that set.
@@ -601,6 +654,8 @@ class _SubsetSearch:
             if self.inc_sol is None:
                 return -np.inf, self.errors[0] if self.errors else v0.status
             return self.inc_value, 'optimal'
+        if self.oa and e == 2:
+            return self._run_pairs()
         tick = itertools.count()
         if e == 1:
             # Groups in the order of their best pool bound (the current graph's duals): the

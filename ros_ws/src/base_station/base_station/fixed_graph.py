@@ -609,4 +609,46 @@ class FixedGraphSolver:
         return out * self.scale
 
 
+    def probe_bounds_sets(self, sol: GraphSolution, sets: np.ndarray, delta: float) -> np.ndarray:
+        """TCGMC: :meth:`probe_bounds` for the graphs "current + sets[t]", ``sets`` (S, k, 2): the
+        tangent is taken with ``delta`` (at most a third of the smaller diagonal entry per edge, so
+        every ``Delta`` stays positive definite) moved onto each of the ``k`` pairs."""
+        S = sets.shape[0]
+        if sol.mult is None or S == 0:
+            return np.full(S, -np.inf)
+        na = self.n * self.alpha
+        Q = self.info
+        W = sol.weights
+        Delta = np.einsum('ij,jkab->ikab', W, Q)
+        G = np.linalg.inv(Delta)
+        T = np.einsum('rkab,jkab->rj', G @ G, Q)
+        c0 = 2 * np.trace(G, axis1=-2, axis2=-1).sum(axis=1) - np.diag(T)
+        const_m, mred = sol.mult
+        be = np.array(self.base_edges, np.int64).reshape(-1, 2)
+        k = sets.shape[1]
+        out = np.empty(S)
+        for t in range(S):
+            E = [(int(a), int(b)) for a, b in sets[t]]
+            d = {e: min(delta, min(W[e[0], e[0]], W[e[1], e[1]]) / 3.0) for e in E}
+            rows = sorted({v for e in E for v in e})
+            Dn = Delta[rows].copy()
+            for ri, r in enumerate(rows):
+                for (a, b) in E:
+                    if r in (a, b):
+                        o = b if r == a else a
+                        Dn[ri] += d[(a, b)] * (Q[o] - Q[r])
+            Gn = np.linalg.inv(Dn)
+            Tr_ = np.einsum('rkab,jkab->rj', Gn @ Gn, Q)
+            Tn = T.copy()
+            Tn[rows] = Tr_
+            c0n = c0.copy()
+            c0n[rows] = 2 * np.trace(Gn, axis1=-2, axis2=-1).sum(axis=1) - Tr_[np.arange(len(rows)), rows]
+            ea = np.concatenate([be[:, 0], sets[t, :, 0]])
+            eb = np.concatenate([be[:, 1], sets[t, :, 1]])
+            dT = np.diag(Tn)
+            qp = -((Tn[ea, eb] - dT[ea]) + (Tn[eb, ea] - dT[eb])) / na
+            out[t] = c0n.sum() / na + const_m + LINK_BOUND * np.minimum(qp + mred[ea, eb], 0.0).sum()
+        del k
+        return out * self.scale
+
 __all__ = ['FixedGraphSolver', 'GraphSolution', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']

@@ -306,6 +306,9 @@ def test_sparse_solver_matches_cvxpy_and_its_bounds_are_valid(variant, n, seed):
             for delta in (0.1, 0.25, 0.5):
                 pb = fast.probe_bounds(sol, singles, delta)
                 assert np.all(pb <= np.array([exact[(c,)] for c in cands]) + tol), (solved, delta)
+                twos = [g for g in graphs if len(g) == 2]
+                pb2 = fast.probe_bounds_sets(sol, np.array(twos, dtype=np.int64), delta)
+                assert np.all(pb2 <= np.array([exact[g] for g in twos]) + tol), (solved, delta)
         fast.add_cut(fast.solve(()).weights)
         for g in graphs[:8]:
             oa = fast.solve(g, oa=True)

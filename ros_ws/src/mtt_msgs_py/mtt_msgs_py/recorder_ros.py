@@ -29,13 +29,13 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from . import qos, topics
-from .node_utils import steady_clock
+from .node_utils import SliceSpinner, make_executor, steady_clock
 from .convert import STEP_PERIOD_NS
 from .mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader, normalize_type
 
@@ -167,16 +167,10 @@ def main(args: Optional[Sequence[str]] = None) -> None:
     node = None
     try:
         node = RecorderNode()
-        try:
-            # Far less CPU than SingleThreadedExecutor for ~100 subscriptions; in rclpy 7.1.6
-            # only a spin_once loop works with it (DESIGN.md).
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        except ImportError:
-            executor = SingleThreadedExecutor()
+        # Far less CPU than SingleThreadedExecutor for ~100 subscriptions (DESIGN.md)
+        executor = make_executor()
         executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        SliceSpinner(executor, node, 0.1).spin_until(lambda: not rclpy.ok())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

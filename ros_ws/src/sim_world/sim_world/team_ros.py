@@ -5,7 +5,8 @@ Two layouts, same nodes, same parameters file:
 * ``process-per-node`` (default): every node in its own Python process (children inherit the
   environment, are stopped with SIGINT so Fast DDS releases its shared memory, and a failing
   child stops the whole run with its log tail);
-* ``in-process``: every node in this process, on one EventsExecutor driven by ``spin_once``.
+* ``in-process``: every node in this process, on one EventsExecutor (spun in slices,
+  :class:`~mtt_msgs_py.node_utils.SliceSpinner`).
 
 Every run gets localhost-only discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` plus the
 loopback-only Fast DDS profile shipped in mtt_msgs_py), its own ``ROS_DOMAIN_ID`` unless the
@@ -213,9 +214,12 @@ class InProcessTeam:
     def run(self, progress: Optional[Callable[[int, int], None]] = None,
             timeout_s: Optional[float] = None) -> dict:
         """Spin until the world has run every step; return its summary."""
+        from mtt_msgs_py.node_utils import SliceSpinner
+
         world, run = self.world, self.run_cfg
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         shown = -1
+        spinner = SliceSpinner(self.executor, world, 0.05)
         while not world.finished:
             if deadline is not None and time.monotonic() > deadline:
                 raise TeamError(f'run did not finish within {timeout_s} s '
@@ -223,13 +227,12 @@ class InProcessTeam:
             if not world.started and time.monotonic() - world.created > run.start_timeout_s:
                 missing = sorted(world.expected_ready() - world.ready)
                 raise TeamError(f'ready barrier not passed within {run.start_timeout_s} s; waiting for {missing}')
-            self.executor.spin_once(timeout_sec=0.05)
+            spinner.spin_slice()
             if progress is not None and len(world.evaluations) != shown:
                 shown = len(world.evaluations)
                 progress(shown, run.steps)
         linger = time.monotonic() + 0.5  # the recorder receives the summary
-        while time.monotonic() < linger:
-            self.executor.spin_once(timeout_sec=0.05)
+        spinner.spin_until(lambda: time.monotonic() >= linger)
         return world.summary
 
     def __exit__(self, *exc) -> None:

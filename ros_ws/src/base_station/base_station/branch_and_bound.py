@@ -562,7 +562,9 @@ class _SubsetSearch:
         v0 = self.cache.get(())
         if v0 is not None and v0.ok and v0.mult is not None:
             open_ = np.flatnonzero(plb < self.inc_value - self.tol())
-            plb[open_] = np.maximum(plb[open_], self.solver.probe_bounds_sets(v0, sets[open_], 0.2))
+            for delta in (0.2,) + OA_PROBES:
+                plb[open_] = np.maximum(plb[open_], self.solver.probe_bounds_sets(v0, sets[open_], delta))
+                open_ = open_[plb[open_] < self.inc_value - self.tol()]
         for t in np.argsort(plb, kind='stable'):
             b = float(plb[t])
             if b >= self.inc_value - self.tol():

@@ -563,7 +563,11 @@ class _SubsetSearch:
         if v0 is not None and v0.ok and v0.mult is not None:
             open_ = np.flatnonzero(plb < self.inc_value - self.tol())
             for delta in (0.2,) + OA_PROBES:
-                plb[open_] = np.maximum(plb[open_], self.solver.probe_bounds_sets(v0, sets[open_], delta))
+                # in chunks: about 0.1 ms a pair, so the deadline is checked in between
+                for chunk in np.array_split(open_, max(1, open_.size // 500)):
+                    if self.timed_out():
+                        break
+                    plb[chunk] = np.maximum(plb[chunk], self.solver.probe_bounds_sets(v0, sets[chunk], delta))
                 open_ = open_[plb[open_] < self.inc_value - self.tol()]
         for t in np.argsort(plb, kind='stable'):
             b = float(plb[t])

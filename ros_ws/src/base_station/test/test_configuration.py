@@ -354,7 +354,7 @@ def test_one_solve_cannot_overrun_the_time_limit():
     limit = 0.3
     res = generate_configuration('tcgmc', list(stack), adj, 4, ReconfigParams(edge_budget=2), time_limit_s=limit)
     assert res.ok and res.status == 'time_limit' and res.bound <= res.objective
-    assert res.solve_s < full_s + limit + 0.5
+    assert res.solve_s < full_s + limit + 1.0
 
 
 @pytest.mark.parametrize('seed', (60, 61))

@@ -357,8 +357,11 @@ class _SubsetSearch:
     """
 
     def __init__(self, solver: FixedGraphSolver, candidates: list, budget: int, rel_gap: float,
-                 deadline: float, t0: float, degraded: int, factory=None) -> None:
+                 deadline: float, t0: float, degraded: int, factory=None, root_limited: bool = False) -> None:
         self.solver, self.cands, self.e = solver, [tuple(c) for c in candidates], int(budget)
+        # the top-level search solves the current graph without a time limit (it must always have
+        # an answer); a sub-search's root is bounded by the deadline like every other solve
+        self.root_limited = bool(root_limited)
         self.factory = factory  # adjacency -> FixedGraphSolver (greedy incumbent for e >= 2)
         self.ci = np.array(self.cands, np.int64).reshape(-1, 2)
         self.m = len(self.cands)
@@ -492,7 +495,9 @@ class _SubsetSearch:
         """
         key = tuple(sorted(int(c) for c in chosen))
         if key in self.cache:
-            return True
+            # a cached failure (solver error, time limit) has settled nothing
+            cached = self.cache[key]
+            return cached.ok or cached.status == 'infeasible'
         if self.oa:
             lower, sol = self._kelley(tuple(self.cands[c] for c in key), (), 0, bound)
             if sol is not None and sol.ok:
@@ -512,10 +517,6 @@ class _SubsetSearch:
         if self.inc_set is None or better or tie:
             self.inc_value, self.inc_set, self.inc_sol = v, eff, sol
             self.inc_time = time.perf_counter() - self.t0
-            if self.oa and better and self.base_cuts:
-                # The incumbent's tangent is close for most graphs: every later OA solve starts with it.
-                self.base_cuts = self.base_cuts[:1] + self.base_cuts[1:][-(OA_BASE_CUTS - 2):] + \
-                    [self.solver.add_cut(sol.weights)]
             if self.oa and better and self.base_cuts:
                 # The incumbent's tangent is close for most graphs: every later OA solve starts with it.
                 self.base_cuts = self.base_cuts[:1] + self.base_cuts[1:][-(OA_BASE_CUTS - 2):] + \
@@ -606,7 +607,8 @@ class _SubsetSearch:
             cands = non_edges(adj)
             if not cands or time.perf_counter() >= stop:
                 break
-            sub = _SubsetSearch(self.factory(adj), cands, 1, self.rel_gap, stop, time.perf_counter(), self.degraded)
+            sub = _SubsetSearch(self.factory(adj), cands, 1, self.rel_gap, stop, time.perf_counter(), self.degraded,
+                                root_limited=True)
             sub.run()
             self.nodes += sub.nodes
             if sub.inc_sol is None or not sub.inc_set:
@@ -644,7 +646,7 @@ class _SubsetSearch:
     def run(self) -> tuple:
         """Search; returns ``(bound, status)``."""
         e, m = self.e, self.m
-        v0 = self.evaluate((), limited=False)  # the current graph: always a valid answer
+        v0 = self.evaluate((), limited=self.root_limited)  # the current graph: always a valid answer
         if self.oa and v0.ok:
             self.base_cuts.append(self.solver.add_cut(v0.weights))
             self.ref_weights = v0.weights

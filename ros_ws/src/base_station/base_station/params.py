@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,7 +52,8 @@ class ReconfigParams:
                 raise ValueError(f'{name}: must be positive, got {v!r}')
         if not (0.0 <= self.rel_gap < 1.0):
             raise ValueError(f'rel_gap: must be in [0, 1), got {self.rel_gap!r}')
-        if isinstance(self.max_alpha, bool) or int(self.max_alpha) != self.max_alpha or int(self.max_alpha) < 1:
+        if (isinstance(self.max_alpha, bool) or not isinstance(self.max_alpha, (int, float, np.integer, np.floating))
+                or not math.isfinite(self.max_alpha) or int(self.max_alpha) != self.max_alpha or int(self.max_alpha) < 1):
             raise ValueError(f'max_alpha: must be an integer >= 1, got {self.max_alpha!r}')
 
 

@@ -321,7 +321,7 @@ def test_max_alpha_caps_to_the_heaviest_tgcs():
     n, degraded = 5, 1
     covs = random_covariances(rng, n, 4, degraded)
     assert ReconfigParams().max_alpha == 5
-    for bad in (0, -1, 1.5, True):
+    for bad in (0, -1, 1.5, True, None, 'x', float('nan')):
         with pytest.raises(ValueError, match='max_alpha'):
             ReconfigParams(max_alpha=bad)
     adj = line_graph(n)
@@ -354,7 +354,7 @@ def test_one_solve_cannot_overrun_the_time_limit():
     limit = 0.3
     res = generate_configuration('tcgmc', list(stack), adj, 4, ReconfigParams(edge_budget=2), time_limit_s=limit)
     assert res.ok and res.status == 'time_limit' and res.bound <= res.objective
-    assert res.solve_s < full_s + limit + 1.0
+    assert res.solve_s < full_s + limit + 0.6, (res.solve_s, full_s)
 
 
 @pytest.mark.parametrize('seed', (60, 61))
@@ -376,3 +376,42 @@ def test_branch_and_bound_on_a_general_current_graph(seed):
             assert res.status == 'optimal', (variant, res.status)
             assert res.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-9), (variant, e)
             assert_valid(res, adj, e)
+
+
+@pytest.mark.parametrize('variant', ['rcgmc', 'tcgmc', 'rcamc'])
+def test_a_failed_solve_of_the_optimum_is_never_reported_optimal(variant, monkeypatch):
+    # the exact solve of the true optimal graph fails; the search may not then claim optimality
+    # with a worse configuration (a cached failure once counted as "settled")
+    from base_station import fixed_graph
+    from base_station.enumeration import enumerate_configurations
+    from base_station.graphs import line_graph
+    orig = fixed_graph.FixedGraphSolver.solve
+    checked = 0
+    for seed in range(4):
+        n = 5
+        rng = np.random.default_rng(seed)
+        deg = int(rng.integers(n))
+        covs = random_covariances(rng, n, 2, deg)
+        params = ReconfigParams(edge_budget=1)
+        ref = enumerate_configurations(variant, covs, line_graph(n), deg, params, additions_only=True)
+        new = ref.adjacency & ~line_graph(n)
+        added = [(int(i), int(j)) for i, j in zip(*np.nonzero(np.triu(new)))]
+        if not added:
+            continue
+        bad = tuple(added[0])
+
+        def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None, _bad=bad):
+            if not relax and tuple(tuple(int(v) for v in p) for p in added) == (_bad,):
+                return fixed_graph.GraphSolution('solver_error: injected', tuple(added))
+            return orig(self, added, relax, budget, time_limit_s, oa, cut_ids)
+
+        monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve', solve)
+        res = generate_configuration(variant, covs, line_graph(n), deg, params)
+        monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve', orig)
+        checked += 1
+        assert res.adjacency is not None                    # the current graph is still an answer
+        if res.status == 'optimal':
+            assert res.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-9)
+        else:
+            assert res.bound <= ref.objective + 1e-6 * max(1.0, abs(ref.objective))
+    assert checked >= 2

@@ -100,3 +100,24 @@ def test_bad_arguments():
         BaseStation(N, ReconfigParams(), FormationParams(), 'rc', 'xmf', 0, positions())
     with pytest.raises(ValueError, match='initial_positions'):
         BaseStation(N, ReconfigParams(), FormationParams(), 'rc', 'gmf', 0, np.zeros((N, 2)))
+
+
+def test_max_alpha_keeps_each_robots_heaviest_tgcs():
+    # T-GCs in no particular weight order, every covariance distinct: the record's inputs must be
+    # the covariances of the max_alpha largest weights of each robot, heaviest first
+    rng = np.random.default_rng(7)
+    counts = (4, 5, 4, 4, 6)
+    est = []
+    for i, m in enumerate(counts):
+        w = rng.permutation(np.linspace(0.3, 0.95, m))
+        covs = np.stack([np.eye(4) * (1.0 + i + 0.1 * k) for k in range(m)])
+        est.append(Estimate(i, 0, 0, float(w.sum()), GaussianMixture(w, rng.normal(size=(m, 4)) * 10, covs)))
+    bs = BaseStation(N, ReconfigParams(max_alpha=3), FormationParams(), 'tc', 'gmf', 0, positions())
+    for k in (0, 1):
+        assert bs.observe(k, [SensorQuality(i, k, 2.0) for i in range(N)], est, positions()) is None
+    d = bs.observe(2, [SensorQuality(i, 2, 6.0 if i == 2 else 2.0) for i in range(N)], est, positions())
+    got = np.array(d.record['covariances'])
+    assert got.shape == (N, 3, 4, 4) and d.record['alpha'] == 3
+    for i, e in enumerate(est):
+        heaviest = np.argsort(-e.tgcs.weights, kind='stable')[:3]
+        np.testing.assert_array_equal(got[i], e.tgcs.covs[heaviest])

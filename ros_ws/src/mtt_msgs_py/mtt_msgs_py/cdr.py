@@ -108,7 +108,8 @@ def decode(buf: bytes) -> Tuple[Layout, np.ndarray]:
     -------
     layout : Layout
     data : ndarray, shape (count,), float64
-        A read-only view on ``buf`` (a native-order copy for a big-endian message).
+        A view on ``buf`` (read-only for ``bytes``; writable if ``buf`` is a writable buffer
+        such as a ``bytearray``), or a native-order copy for a big-endian message.
 
     Raises
     ------
@@ -239,6 +240,7 @@ class Template:
         """:func:`encode` of this kind with first size ``m`` (``data`` flattened in C order)."""
         values = np.ascontiguousarray(data, dtype=_F8['<']).reshape(-1)
         m = _u32('m', m)
+        _u32('m * row', m * self.row)
         if values.size != self.data_offset + m * self.row:
             raise ValueError(f'data: expected {self.data_offset + m * self.row} values, got {values.size}')
         return b''.join((self._head, _U32X2['<'].pack(m, m * self.row), self._mid,

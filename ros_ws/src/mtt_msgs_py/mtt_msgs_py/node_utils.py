@@ -67,7 +67,7 @@ def ready_msg(name: str) -> Header:
     return Header(frame_id=name)
 
 
-def make_executor(context=None):
+def make_executor(context: Optional[object] = None):
     """The executor the team uses: rclpy's EventsExecutor (low overhead for many nodes).
 
     Drive it with :class:`SliceSpinner` (or a ``spin_once`` loop): in rclpy 7.1.6 its ``spin()``
@@ -84,17 +84,36 @@ class SliceSpinner:
     costs less per event than a Python loop around ``spin_once`` (measured: a 30-robot team in
     one process, 15 % less wall time per step). But rclpy 7.1.6 checks that call's timeout only
     when no event is pending, so a busy executor would never return. Here a steady-clock timer
-    on ``node`` completes each slice's future, so :meth:`spin_slice` returns every ``slice_s``
-    however busy the executor is (and after ``2 slice_s`` at most when idle), and the caller can
-    check its own conditions (run finished, deadlines, progress) between slices.
+    on ``node``, restarted at the start of every slice, completes the slice's future, so
+    :meth:`spin_slice` returns after about ``slice_s`` however busy the executor is (and after
+    ``2 slice_s`` at most when idle), and the caller can check its own conditions (run
+    finished, deadlines, progress) between slices. :meth:`close` removes the timer.
+
+    Parameters
+    ----------
+    executor : rclpy EventsExecutor
+        The executor to spin.
+    node : rclpy.node.Node
+        A node spun by ``executor`` (it carries the slice timer).
+    slice_s : float
+        Slice length [s], ``> 0``.
+
+    Raises
+    ------
+    ValueError
+        If ``slice_s`` is not positive or ``node`` is not spun by ``executor`` (its timer would
+        never fire and a busy executor would never return).
     """
 
     def __init__(self, executor, node, slice_s: float = 0.05) -> None:
         from rclpy.task import Future
         if not slice_s > 0.0:
             raise ValueError(f'slice_s: must be > 0, got {slice_s!r}')
+        if node not in executor.get_nodes():
+            raise ValueError(f'node: {node.get_name()!r} is not spun by this executor')
         self.executor = executor
         self.slice_s = float(slice_s)
+        self._node = node
         self._future = Future()
         self._timer = node.create_timer(self.slice_s, self._tick, clock=steady_clock())
 
@@ -106,6 +125,7 @@ class SliceSpinner:
         """Process events for about one slice."""
         from rclpy.task import Future
         self._future = Future()
+        self._timer.reset()
         self.executor.spin_until_future_complete(self._future, timeout_sec=2.0 * self.slice_s)
 
     def spin_until(self, done: Callable[[], bool], timeout_s: Optional[float] = None) -> bool:
@@ -116,6 +136,12 @@ class SliceSpinner:
                 return False
             self.spin_slice()
         return True
+
+    def close(self) -> None:
+        """Remove the slice timer from the node (idempotent)."""
+        if self._timer is not None:
+            self._node.destroy_timer(self._timer)
+            self._timer = None
 
 
 def run_node(factory: Callable[[], object], name: str, args=None,

@@ -67,3 +67,26 @@ def test_spin_until_honours_done_and_timeout(context):
         SliceSpinner(executor, node, 0.0)
     executor.shutdown()
     node.destroy_node()
+
+
+def test_a_slice_lasts_about_its_length_and_the_node_must_be_spun(context):
+    import rclpy
+
+    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    node = rclpy.create_node('paced', context=context)
+    other = rclpy.create_node('not_spun', context=context)
+    executor = make_executor(context=context)
+    executor.add_node(node)
+    with pytest.raises(ValueError, match='not spun'):
+        SliceSpinner(executor, other, 0.05)
+    spinner = SliceSpinner(executor, node, 0.2)
+    spinner.spin_slice()
+    time.sleep(0.3)               # longer than a slice: the timer must restart with the slice
+    t0 = time.monotonic()
+    spinner.spin_slice()
+    assert 0.15 <= time.monotonic() - t0 < 0.6
+    spinner.close()
+    spinner.close()               # idempotent
+    executor.shutdown()
+    node.destroy_node()
+    other.destroy_node()

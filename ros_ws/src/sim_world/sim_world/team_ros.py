@@ -220,19 +220,23 @@ class InProcessTeam:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         shown = -1
         spinner = SliceSpinner(self.executor, world, 0.05)
-        while not world.finished:
-            if deadline is not None and time.monotonic() > deadline:
-                raise TeamError(f'run did not finish within {timeout_s} s '
-                                f'(step {len(world.evaluations)} of {run.steps})')
-            if not world.started and time.monotonic() - world.created > run.start_timeout_s:
-                missing = sorted(world.expected_ready() - world.ready)
-                raise TeamError(f'ready barrier not passed within {run.start_timeout_s} s; waiting for {missing}')
-            spinner.spin_slice()
-            if progress is not None and len(world.evaluations) != shown:
-                shown = len(world.evaluations)
-                progress(shown, run.steps)
-        linger = time.monotonic() + 0.5  # the recorder receives the summary
-        spinner.spin_until(lambda: time.monotonic() >= linger)
+        try:
+            while not world.finished:
+                if deadline is not None and time.monotonic() > deadline:
+                    raise TeamError(f'run did not finish within {timeout_s} s '
+                                    f'(step {len(world.evaluations)} of {run.steps})')
+                if not world.started and time.monotonic() - world.created > run.start_timeout_s:
+                    missing = sorted(world.expected_ready() - world.ready)
+                    raise TeamError(f'ready barrier not passed within {run.start_timeout_s} s; '
+                                    f'waiting for {missing}')
+                spinner.spin_slice()
+                if progress is not None and len(world.evaluations) != shown:
+                    shown = len(world.evaluations)
+                    progress(shown, run.steps)
+            linger = time.monotonic() + 0.5  # the recorder receives the summary
+            spinner.spin_until(lambda: time.monotonic() >= linger)
+        finally:
+            spinner.close()
         return world.summary
 
     def __exit__(self, *exc) -> None:

@@ -128,3 +128,41 @@ def test_merge_small_and_large_paths_agree(monkeypatch):
         assert small.total_weight == pytest.approx(mix.total_weight, rel=1e-12)
         merged += len(small) < len(mix)
     assert merged >= 20                                        # the cases do exercise merging
+
+
+def _reference_merge(mix, U):
+    """Vo & Ma Table II with the symmetric criterion, written as the plain greedy loop."""
+    w, mu, P = mix.weights, mix.means, mix.covs
+    left = list(range(len(w)))
+    out_w, out_m, out_P = [], [], []
+    while left:
+        j = max(left, key=lambda i: (w[i], -i))            # heaviest, ties by index
+        group = [i for i in left
+                 if (mu[i] - mu[j]) @ np.linalg.solve(P[i] + P[j], mu[i] - mu[j]) <= U]
+        if len(group) == 1:
+            out_w.append(w[j]), out_m.append(mu[j]), out_P.append(P[j])
+        else:
+            tw = w[group].sum()
+            m = (w[group, None] * mu[group]).sum(0) / tw
+            C = sum(w[i] * (P[i] + np.outer(m - mu[i], m - mu[i])) for i in group) / tw
+            out_w.append(tw), out_m.append(m), out_P.append(C)
+        left = [i for i in left if i not in group]
+    return np.array(out_w), np.array(out_m), np.array(out_P)
+
+
+def test_merge_equals_the_plain_greedy_loop(monkeypatch):
+    import tracker_node.gmphd as gmphd
+    rng = np.random.default_rng(13)
+    merged = 0
+    for trial in range(80):
+        mix = _random_mixture(rng, int(rng.integers(2, 40)))
+        if trial % 2:
+            monkeypatch.setattr(gmphd, '_ALL_PAIRS_MAX', 0)    # the sweep path too
+        got = gmphd.merge(mix, 2.0)
+        monkeypatch.undo()
+        w, m, P = _reference_merge(mix, 2.0)
+        np.testing.assert_allclose(got.weights, w, rtol=1e-12)
+        np.testing.assert_allclose(got.means, m, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(got.covs, P, rtol=1e-9, atol=1e-12)
+        merged += len(got) < len(mix)
+    assert merged >= 30

@@ -41,6 +41,16 @@ def i0e(z: np.ndarray) -> np.ndarray:
     36 terms reach machine precision at z = 20); ``z > 20``: the asymptotic expansion
     ``I_0^e(z) = (2 pi z)^{-1/2} sum_k a_k z^{-k}``, ``a_k = ((2k - 1)!!)^2 / (k! 8^k)``, whose
     first omitted term at z = 20 is below 1e-16 relative.
+
+    Parameters
+    ----------
+    z : ndarray
+        Arguments, ``>= 0``.
+
+    Returns
+    -------
+    ndarray
+        ``e^{-z} I_0(z)``, same shape as ``z``.
     """
     z = np.asarray(z, dtype=float)
     out = np.empty_like(z)

@@ -61,7 +61,7 @@ import scipy.sparse as sp
 from mtt_msgs_py.types import STATE_DIM
 
 from .graphs import check_adjacency, edges
-from .misdp import INACCURATE_MARGIN, LINK_BOUND, VARIANTS, covariance_scores, information_scores
+from .misdp import INACCURATE_MARGIN, LINK_BOUND, check_problem, covariance_scores, information_scores
 
 SQRT2 = float(np.sqrt(2.0))
 
@@ -201,12 +201,8 @@ class FixedGraphSolver:
 
     def __init__(self, variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int, nu: float,
                  eps_diag: float) -> None:
-        if variant not in VARIANTS:
-            raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
-        adj = check_adjacency(adjacency)
+        adj = check_problem(variant, covs, adjacency, degraded)
         n = adj.shape[0]
-        if covs.ndim != 4 or covs.shape[0] != n or covs.shape[1] < 1:
-            raise ValueError(f'covs: expected shape (n, alpha >= 1, 4, 4), got {covs.shape}')
         self.variant, self.n, self.alpha, self.degraded = variant, n, covs.shape[1], int(degraded)
         self.nu, self.eps = float(nu), float(eps_diag)
         self.adjacency = adj
@@ -372,7 +368,7 @@ class FixedGraphSolver:
             bld.add(np.concatenate(rr), np.concatenate(cc), np.concatenate(vv), -C0.reshape(-1),
                     clarabel.NonnegativeConeT(nt * na))
         if m:
-            self._add_cuts(bld, E, ei, ej, S, kf, xoff, budget - 0)
+            self._add_cuts(bld, E, ei, ej, S, kf, xoff, budget)
         q = np.zeros(nvar)
         q0 = 0.0
         if var in ('rcgmc', 'rcamc'):
@@ -559,6 +555,16 @@ class FixedGraphSolver:
             mred = dM[:, None] + dM[None, :] - 2 * M + y[:, None] + y[None, :]
             sol.mult = (const - Q0, 0.5 * (mred + mred.T))
 
+    def _tangent_terms(self, W: np.ndarray) -> tuple:
+        """TCGMC tangent at the weights ``W``: ``(Delta, T, c0)`` with ``Delta_i = sum_j W_ij Q_j``,
+        ``T[r, j] = sum_k <G_rk^2, Q_jk>`` (``G = Delta^{-1}``) and the per-row constant ``c0``."""
+        Q = self.info
+        Delta = np.einsum('ij,jkab->ikab', W, Q)
+        G = np.linalg.inv(Delta)
+        T = np.einsum('rkab,jkab->rj', G @ G, Q)
+        c0 = 2 * np.trace(G, axis1=-2, axis2=-1).sum(axis=1) - np.diag(T)  # per row, sum over k
+        return Delta, T, c0
+
     def probe_bounds(self, sol: GraphSolution, pairs: np.ndarray, delta: float,
                      fixed: Optional[np.ndarray] = None) -> np.ndarray:
         """TCGMC: dual bounds on the graphs "current + fixed + pairs[c]" (one pair each) from ``sol``'s
@@ -575,11 +581,7 @@ class FixedGraphSolver:
         na = self.n * self.alpha
         Q = self.info
         W = sol.weights
-        Delta = np.einsum('ij,jkab->ikab', W, Q)
-        G = np.linalg.inv(Delta)
-        H = G @ G
-        T = np.einsum('rkab,jkab->rj', H, Q)  # T[r, j] = sum_k <H_rk, Q_jk>
-        c0 = 2 * np.trace(G, axis1=-2, axis2=-1).sum(axis=1) - np.diag(T)  # per row, sum over k
+        Delta, T, c0 = self._tangent_terms(W)
         const_m, mred = sol.mult
         be = np.array(self.base_edges, np.int64).reshape(-1, 2)
         if fixed is not None and len(fixed):
@@ -608,7 +610,6 @@ class FixedGraphSolver:
             out[t] = Q0 + const_m + LINK_BOUND * np.minimum(qp + mred[ea, eb], 0.0).sum()
         return out * self.scale
 
-
     def probe_bounds_sets(self, sol: GraphSolution, sets: np.ndarray, delta: float) -> np.ndarray:
         """TCGMC: :meth:`probe_bounds` for the graphs "current + sets[t]", ``sets`` (S, k, 2): the
         tangent is taken with ``delta`` (at most a third of the smaller diagonal entry per edge, so
@@ -619,13 +620,9 @@ class FixedGraphSolver:
         na = self.n * self.alpha
         Q = self.info
         W = sol.weights
-        Delta = np.einsum('ij,jkab->ikab', W, Q)
-        G = np.linalg.inv(Delta)
-        T = np.einsum('rkab,jkab->rj', G @ G, Q)
-        c0 = 2 * np.trace(G, axis1=-2, axis2=-1).sum(axis=1) - np.diag(T)
+        Delta, T, c0 = self._tangent_terms(W)
         const_m, mred = sol.mult
         be = np.array(self.base_edges, np.int64).reshape(-1, 2)
-        k = sets.shape[1]
         out = np.empty(S)
         for t in range(S):
             E = [(int(a), int(b)) for a, b in sets[t]]
@@ -648,7 +645,7 @@ class FixedGraphSolver:
             dT = np.diag(Tn)
             qp = -((Tn[ea, eb] - dT[ea]) + (Tn[eb, ea] - dT[eb])) / na
             out[t] = c0n.sum() / na + const_m + LINK_BOUND * np.minimum(qp + mred[ea, eb], 0.0).sum()
-        del k
         return out * self.scale
+
 
 __all__ = ['FixedGraphSolver', 'GraphSolution', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']

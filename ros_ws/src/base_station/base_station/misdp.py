@@ -85,6 +85,26 @@ def covariance_scores(covs: np.ndarray) -> np.ndarray:
     return np.trace(covs, axis1=-2, axis2=-1).mean(axis=1)
 
 
+def check_problem(variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int) -> np.ndarray:
+    """Validate the inputs of one configuration problem; return the adjacency as a bool array.
+
+    Raises
+    ------
+    ValueError
+        On an unknown variant, ``covs`` not of shape (n, alpha >= 1, 4, 4) for the n robots of
+        ``adjacency``, or ``degraded`` outside ``[0, n)``.
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
+    adj = check_adjacency(adjacency)
+    n = adj.shape[0]
+    if covs.ndim != 4 or covs.shape[0] != n or covs.shape[1] < 1:
+        raise ValueError(f'covs: expected shape (n, alpha >= 1, 4, 4), got {covs.shape}')
+    if not 0 <= degraded < n:
+        raise ValueError(f'degraded: must be in [0, {n}), got {degraded!r}')
+    return adj
+
+
 def objective_value(variant: str, weights: np.ndarray, covs: np.ndarray, degraded: int) -> float:
     """Evaluate a variant's objective at the weights ``A`` with numpy (independent of cvxpy)."""
     A = np.asarray(weights, float)
@@ -203,14 +223,8 @@ class RelaxationModel:
     def __init__(self, variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int, nu: float,
                  eps_diag: float, budget: int, monolithic: bool = False, strengthen: bool = True,
                  hull: Optional[bool] = None, hull_individual: Optional[set] = None) -> None:
-        if variant not in VARIANTS:
-            raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
-        adj = check_adjacency(adjacency)
+        adj = check_problem(variant, covs, adjacency, degraded)
         n = adj.shape[0]
-        if covs.ndim != 4 or covs.shape[0] != n or covs.shape[1] < 1:
-            raise ValueError(f'covs: expected shape (n, alpha >= 1, 4, 4), got {covs.shape}')
-        if not 0 <= degraded < n:
-            raise ValueError(f'degraded: must be in [0, {n}), got {degraded!r}')
         self.variant, self.n, self.alpha, self.degraded = variant, n, covs.shape[1], int(degraded)
         self.covs, self.adjacency, self.budget = covs, adj, int(budget)
         self.candidates = non_edges(adj) if budget > 0 else []

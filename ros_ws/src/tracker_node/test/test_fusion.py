@@ -109,6 +109,44 @@ def test_gmf_practical_equals_exact_gci_over_contributors():
     assert out.weights[1] == 0.7
 
 
+def test_group_started_by_one_neighbour_fuses_with_the_next():
+    # neighbour 1 brings a target the robot does not see; neighbour 2 sees it too: the group
+    # neighbour 1 started must fuse with neighbour 2's T-GC, over those two robots only
+    rng = np.random.default_rng(15)
+    own_t = np.array([40.0, 40.0, 0.0, 0.0])
+    tgt = np.array([-10.0, 5.0, 1.0, -1.0])
+    P1, P2 = np.diag([1.0, 0.8, 0.2, 0.3]), np.diag([0.6, 1.1, 0.4, 0.2])
+    own = GaussianMixture.unchecked(np.array([0.9]), own_t[None], np.eye(4)[None])
+    nb1 = GaussianMixture.unchecked(np.array([0.8]), (tgt + rng.normal(0, 0.2, 4))[None], P1[None])
+    nb2 = GaussianMixture.unchecked(np.array([0.7]), (tgt + rng.normal(0, 0.2, 4))[None], P2[None])
+    w = [0.5, 0.3, 0.2]
+    out, _ = gmf_fuse_tgcs(own, w[0], [(w[1], nb1), (w[2], nb2)], gate=13.28)
+    assert len(out) == 2
+    np.testing.assert_array_equal(out.means[0], own_t)           # own target untouched
+    exact = gmf_exact([nb1, nb2], [0.6, 0.4])
+    np.testing.assert_allclose(out.weights[1], exact.weights[0], rtol=1e-10)
+    np.testing.assert_allclose(out.means[1], exact.means[0], atol=1e-9)
+    np.testing.assert_allclose(out.covs[1], exact.covs[0], atol=1e-10)
+    out, _ = amf_fuse_tgcs(own, w[0], [(w[1], nb1), (w[2], nb2)], gate=13.28)
+    alpha, mean, cov = amf_reduce(np.array([0.8, 0.7]), np.stack([nb1.means[0], nb2.means[0]]),
+                                  np.stack([P1, P2]), np.array([0.3, 0.2]))
+    assert len(out) == 2
+    np.testing.assert_allclose(out.weights[1], alpha, rtol=1e-12)
+    np.testing.assert_allclose(out.means[1], mean, atol=1e-12)
+    np.testing.assert_allclose(out.covs[1], cov, atol=1e-12)
+
+
+def test_fusion_with_no_own_tgcs_and_empty_neighbours():
+    rng = np.random.default_rng(16)
+    nb = _mixture(rng, 3)
+    for fuse in (gmf_fuse_tgcs, amf_fuse_tgcs):
+        out, used = fuse(GaussianMixture.empty(), 0.5, [(0.25, GaussianMixture.empty()), (0.25, nb)], 13.28)
+        assert len(out) == 3 and used.size == 0
+        np.testing.assert_allclose(out.means, nb.means, rtol=1e-12)
+        out, _ = fuse(GaussianMixture.empty(), 1.0, [], 13.28)
+        assert len(out) == 0
+
+
 def test_amf_exact_and_identity():
     rng = np.random.default_rng(15)
     mix = _mixture(rng, 5)

@@ -88,30 +88,49 @@ class AMFRule(FusionRule):
     ``sum w mu``, ``sum w P``, ``sum w``), reduced at the end with the rules of
     :func:`amf_reduce`."""
 
-    def init(self, mix: GaussianMixture, weight: float) -> dict:
+    def start(self, own: GaussianMixture, weight: float, sources: Sequence[GaussianMixture]) -> dict:
+        parts = [own, *sources]
+        offset = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
+        alpha = np.concatenate([p.weights for p in parts]).astype(float, copy=False)
+        mean = np.concatenate([p.means for p in parts]).astype(float, copy=False)
+        cov = np.concatenate([p.covs for p in parts]).astype(float, copy=False)
         w = float(weight)
-        return {'wa': w * mix.weights.astype(float), 'wam': w * mix.weights[:, None] * mix.means,
-                'wm': w * mix.means.astype(float), 'wp': w * mix.covs.astype(float),
-                'w': np.full(len(mix), w)}
+        return {'src_alpha': alpha, 'src_mean': mean, 'src_cov': cov, 'offset': offset, 'size': len(own),
+                'wa': w * alpha, 'wam': w * alpha[:, None] * mean, 'wm': w * mean, 'wp': w * cov,
+                'w': np.full(alpha.shape[0], w)}
 
     def current(self, state: dict) -> tuple:
-        wa, w = state['wa'], state['w']
+        size = state['size']
+        wa, w = state['wa'][:size], state['w'][:size]
         safe = np.where(wa > 0.0, wa, 1.0)
-        mean = np.where((wa > 0.0)[:, None], state['wam'] / safe[:, None], state['wm'] / w[:, None])
-        return mean, symmetrise(state['wp'] / w[:, None, None])
+        mean = np.where((wa > 0.0)[:, None], state['wam'][:size] / safe[:, None], state['wm'][:size] / w[:, None])
+        return mean, symmetrise(state['wp'][:size] / w[:, None, None])
 
-    def combine(self, state: dict, rows: np.ndarray, mix: GaussianMixture, weight: float) -> None:
-        state['wa'][rows] += weight * mix.weights
-        state['wam'][rows] += weight * mix.weights[:, None] * mix.means
-        state['wm'][rows] += weight * mix.means
-        state['wp'][rows] += weight * mix.covs
+    def combine(self, state: dict, rows: np.ndarray, source: int, index: np.ndarray, weight: float) -> None:
+        g = state['offset'][source + 1] + index
+        alpha, mean = state['src_alpha'][g], state['src_mean'][g]
+        state['wa'][rows] += weight * alpha
+        state['wam'][rows] += weight * alpha[:, None] * mean
+        state['wm'][rows] += weight * mean
+        state['wp'][rows] += weight * state['src_cov'][g]
         state['w'][rows] += weight
 
+    def add(self, state: dict, source: int, index: np.ndarray, weight: float) -> None:
+        g = state['offset'][source + 1] + index
+        rows = np.arange(state['size'], state['size'] + g.size)
+        alpha, mean = state['src_alpha'][g], state['src_mean'][g]
+        state['wa'][rows] = weight * alpha
+        state['wam'][rows] = weight * alpha[:, None] * mean
+        state['wm'][rows] = weight * mean
+        state['wp'][rows] = weight * state['src_cov'][g]
+        state['w'][rows] = weight
+        state['size'] += g.size
+
     def finalize(self, state: dict) -> GaussianMixture:
-        if state['w'].size == 0:
+        if state['size'] == 0:
             return GaussianMixture.empty()
         mean, cov = self.current(state)
-        return GaussianMixture.unchecked(state['wa'], mean, cov)
+        return GaussianMixture.unchecked(state['wa'][:state['size']], mean, cov)
 
 
 AMF_RULE = AMFRule()

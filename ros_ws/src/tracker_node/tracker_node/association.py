@@ -56,14 +56,13 @@ def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarra
     ok = d2 <= gate
     if ok.size == 1:                               # one against one: the commonest case
         return (np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp)) if ok[0, 0] else (empty, empty.copy())
-    rows = np.flatnonzero(ok.any(axis=1))
-    if rows.size == 0:
-        return empty, empty.copy()
-    cols = np.flatnonzero(ok.any(axis=0))
-    ok = ok[np.ix_(rows, cols)]
-    if ok.sum(axis=1).max() == 1 and ok.sum(axis=0).max() == 1:
+    per_row, per_col = ok.sum(axis=1), ok.sum(axis=0)
+    if per_row.max() <= 1 and per_col.max() <= 1:
+        # the gated pairs already form a matching (row-major order, so sorted by ia)
         ra, rb = np.nonzero(ok)
-        return rows[ra].astype(np.intp), cols[rb].astype(np.intp)
+        return ra.astype(np.intp, copy=False), rb.astype(np.intp, copy=False)
+    rows, cols = np.flatnonzero(per_row), np.flatnonzero(per_col)
+    ok = ok[np.ix_(rows, cols)]
     # a real choice: only now are the log-determinants of the contested block needed
     logdet = np.linalg.slogdet(covs_a[rows][:, None] + covs_b[cols][None, :])[1]
     nll = d2[np.ix_(rows, cols)] + logdet
@@ -79,30 +78,33 @@ def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarra
 class FusionRule(ABC):
     """Interface of a pairwise fusion rule driven by :func:`sequential_fusion`.
 
-    A rule keeps, per fused group, whatever running sums it needs in ``state`` (a dict of
-    arrays with one row per group) and implements the four methods below, vectorised over rows.
+    A fusion starts from the own components, one group each, and knows in advance every
+    mixture (``sources``) whose components may later join a group or start one, so a rule can
+    precompute per-component terms (GMF: the information matrices) in one batched call. The
+    rule keeps, per group, whatever running sums it needs in ``state`` (a dict of preallocated
+    arrays with one row per possible group, ``state['size']`` of them in use) and implements the
+    methods below, vectorised over rows.
     """
 
     @abstractmethod
-    def init(self, mix: GaussianMixture, weight: float) -> dict:
-        """Running sums of one new group per component of ``mix``."""
+    def start(self, own: GaussianMixture, weight: float, sources: Sequence[GaussianMixture]) -> dict:
+        """One group per component of ``own`` (fusion weight ``weight``), room for all of ``sources``."""
 
     @abstractmethod
     def current(self, state: dict) -> tuple:
-        """(means, covs) of the groups, used for gating."""
+        """(means, covs) of the groups in use, for gating."""
 
     @abstractmethod
-    def combine(self, state: dict, rows: np.ndarray, mix: GaussianMixture, weight: float) -> None:
-        """Fuse component ``k`` of ``mix`` (fusion weight ``weight``) into group ``rows[k]``."""
+    def combine(self, state: dict, rows: np.ndarray, source: int, index: np.ndarray, weight: float) -> None:
+        """Fuse component ``index[k]`` of ``sources[source]`` (fusion weight ``weight``) into group ``rows[k]``."""
+
+    @abstractmethod
+    def add(self, state: dict, source: int, index: np.ndarray, weight: float) -> None:
+        """New groups ``size, size + 1, ...``, one per component ``index[k]`` of ``sources[source]``."""
 
     @abstractmethod
     def finalize(self, state: dict) -> GaussianMixture:
-        """The fused mixture, one component per group."""
-
-    def append(self, state: dict, mix: GaussianMixture, weight: float) -> dict:
-        """New groups, one per component of ``mix`` (robot fusion weight ``weight``)."""
-        new = self.init(mix, weight)
-        return {k: np.concatenate([state[k], new[k]]) for k in state}
+        """The fused mixture, one component per group in use."""
 
 
 def sequential_fusion(rule: FusionRule, own: GaussianMixture, own_weight: float,
@@ -126,32 +128,34 @@ def sequential_fusion(rule: FusionRule, own: GaussianMixture, own_weight: float,
     used : ndarray of bool, shape (len(reserve),)
         Reserve components absorbed into ``fused`` (drop them from the PHD).
     """
-    state = rule.init(own, float(own_weight))
+    active = [(float(w_j), mix) for w_j, mix in neighbours if len(mix) and float(w_j) > 0.0]
     n_res = 0 if reserve is None else len(reserve)
+    sources = [mix for _, mix in active] + ([reserve] if n_res else [])
+    own_weight = float(own_weight)
+    state = rule.start(own, own_weight, sources)
     used = np.zeros(n_res, dtype=bool)
-    for w_j, mix in neighbours:
-        w_j = float(w_j)
-        if len(mix) == 0 or w_j <= 0.0:
-            continue
+    for j, (w_j, mix) in enumerate(active):
         mean, cov = rule.current(state)
         ia, ib = gated_assignment(mean, cov, mix.means, mix.covs, gate)
         if ia.size:
-            rule.combine(state, ia, mix.take(ib), w_j)
+            rule.combine(state, ia, j, ib, w_j)
+            if ia.size == len(mix):
+                continue
         rem = np.ones(len(mix), dtype=bool)
         rem[ib] = False
-        if rem.any() and n_res and not used.all():
+        if n_res and not used.all():
             free = np.flatnonzero(~used)
             left = np.flatnonzero(rem)
             ra, rb = gated_assignment(reserve.means[free], reserve.covs[free], mix.means[left],
                                       mix.covs[left], gate)
             if ra.size:
                 used[free[ra]] = True
-                start = len(rule.current(state)[0])
-                state = rule.append(state, reserve.take(free[ra]), float(own_weight))
-                rule.combine(state, start + np.arange(ra.size), mix.take(left[rb]), w_j)
+                first = state['size']
+                rule.add(state, len(active), free[ra], own_weight)
+                rule.combine(state, first + np.arange(ra.size), j, left[rb], w_j)
                 rem[left[rb]] = False
         if rem.any():
-            state = rule.append(state, mix.take(rem), w_j)
+            rule.add(state, j, np.flatnonzero(rem), w_j)
     return rule.finalize(state), used
 
 

@@ -139,11 +139,6 @@ def gmf_exact(mixtures: Sequence[GaussianMixture], omegas: Sequence[float]) -> G
     return GaussianMixture.unchecked(alpha, mean, cov)
 
 
-def _information(covs: np.ndarray) -> tuple:
-    """``(P^{-1}, ln |P|)`` of a stack of SPD covariances."""
-    return symmetrise(np.linalg.inv(covs)), np.linalg.slogdet(covs)[1]
-
-
 def _log(alphas: np.ndarray) -> np.ndarray:
     """``ln alpha`` with ``ln 0 = -inf`` (a zero coefficient fuses to zero)."""
     with np.errstate(divide='ignore'):
@@ -154,10 +149,10 @@ class GMFRule(FusionRule):
     r"""Sequential GCI of groups, kept in information form.
 
     Each group holds its current fused component (``alpha``, ``mean``, ``cov``; a group with a
-    single contributor holds that component bit for bit), the summed fusion weight ``acc`` and
-    the contributor count ``n``, and, once it has two contributors, the running sums of
-    :func:`gci_product` around a reference point ``ref`` (the first contributor's mean, so the
-    quadratic terms stay small whatever the distance from the origin):
+    single contributor holds that component bit for bit), the summed fusion weight ``acc``, the
+    contributor count ``n`` and the running sums of :func:`gci_product` around a reference point
+    ``ref`` (the first contributor's mean, so the quadratic terms stay small whatever the
+    distance from the origin):
 
     .. math::
         \Lambda = \sum_j w_j P_j^{-1}, \quad \eta = \sum_j w_j P_j^{-1} (\mu_j - r), \quad
@@ -168,53 +163,87 @@ class GMFRule(FusionRule):
     ``P = Omega^{-1}``, ``mu = r + Lambda^{-1} eta`` and
     ``ln alpha = c / acc - 1/2 ln |Omega| + 1/2 (mu - r)^T Omega (mu - r)``: exactly
     ``eqn: GMF covariance rule``, ``eqn: GMF state rule`` and ``eqn: GMF coeff rule`` over the
-    group's contributors (the product of powers is associative), but a combination costs two
-    small inverses instead of a full :func:`gci_product`.
+    group's contributors (the product of powers is associative).
+
+    :meth:`start` inverts every covariance that can take part (own and sources) in one batched
+    call; a combination then only adds to the sums, and a group's mean and covariance are
+    recomputed (one small inverse) only when they are read, for gating or at the end.
     """
 
-    def init(self, mix: GaussianMixture, weight: float) -> dict:
-        m, d = mix.means.shape
-        return {'alpha': mix.weights.astype(float).copy(), 'mean': mix.means.astype(float).copy(),
-                'cov': mix.covs.astype(float).copy(), 'acc': np.full(m, float(weight)),
-                'n': np.ones(m, dtype=np.intp), 'ref': mix.means.astype(float).copy(),
-                'lam': np.zeros((m, d, d)), 'eta': np.zeros((m, d)), 'c': np.zeros(m)}
+    def start(self, own: GaussianMixture, weight: float, sources: Sequence[GaussianMixture]) -> dict:
+        parts = [own, *sources]
+        sizes = [len(p) for p in parts]
+        offset = np.concatenate([[0], np.cumsum(sizes)])
+        cap = int(offset[-1])
+        d = own.means.shape[1]
+        if len(parts) > 1:
+            alpha = np.concatenate([p.weights for p in parts]).astype(float, copy=False)
+            mean = np.concatenate([p.means for p in parts]).astype(float, copy=False)
+            cov = np.concatenate([p.covs for p in parts]).astype(float, copy=False)
+        else:
+            alpha, mean, cov = (own.weights.astype(float), own.means.astype(float), own.covs.astype(float))
+        if cap:
+            lam = symmetrise(np.linalg.inv(cov))
+            # ln alpha - 1/2 ln |P| of every component: its share of c per unit weight
+            base = _log(alpha) - 0.5 * np.linalg.slogdet(cov)[1]
+        else:
+            lam, base = np.zeros((0, d, d)), np.zeros(0)
+        m = sizes[0]
+        state = {'src_alpha': alpha, 'src_mean': mean, 'src_cov': cov, 'src_lam': lam, 'src_base': base,
+                 'offset': offset, 'size': m,
+                 'alpha': alpha.copy(), 'mean': mean.copy(), 'cov': cov.copy(), 'ref': mean.copy(),
+                 'acc': np.full(cap, float(weight)), 'n': np.ones(cap, dtype=np.intp),
+                 'lam': lam.copy(), 'eta': np.zeros((cap, d)), 'c': float(weight) * base,
+                 'dirty': np.zeros(cap, dtype=bool)}
+        if m:
+            state['lam'][:m] *= float(weight)
+        return state
 
     def current(self, state: dict) -> tuple:
-        return state['mean'], state['cov']
+        size = state['size']
+        dirty = np.flatnonzero(state['dirty'][:size])
+        if dirty.size:
+            inv_lam = symmetrise(np.linalg.inv(state['lam'][dirty]))
+            state['cov'][dirty] = state['acc'][dirty, None, None] * inv_lam
+            state['mean'][dirty] = state['ref'][dirty] + np.einsum('kab,kb->ka', inv_lam, state['eta'][dirty])
+            state['dirty'][dirty] = False
+        return state['mean'][:size], state['cov'][:size]
 
-    def combine(self, state: dict, rows: np.ndarray, mix: GaussianMixture, weight: float) -> None:
-        lam, eta, c = state['lam'][rows], state['eta'][rows], state['c'][rows]
-        acc, count = state['acc'][rows], state['n'][rows]
-        first = count == 1
-        if first.any():
-            lam0, logdet0 = _information(state['cov'][rows[first]])
-            lam[first] = acc[first, None, None] * lam0
-            eta[first] = 0.0
-            c[first] = acc[first] * (_log(state['alpha'][rows[first]]) - 0.5 * logdet0)
-        lam_k, logdet_k = _information(mix.covs)
-        ref = state['ref'][rows]
-        dm = mix.means - ref
+    def combine(self, state: dict, rows: np.ndarray, source: int, index: np.ndarray, weight: float) -> None:
+        g = state['offset'][source + 1] + index
+        lam_k = state['src_lam'][g]
+        dm = state['src_mean'][g] - state['ref'][rows]
         lam_dm = np.einsum('kab,kb->ka', lam_k, dm)
-        lam += weight * lam_k
-        eta += weight * lam_dm
-        c += weight * (_log(mix.weights) - 0.5 * logdet_k - 0.5 * np.einsum('ka,ka->k', dm, lam_dm))
-        acc += weight
-        inv_lam = symmetrise(np.linalg.inv(lam))
-        state['lam'][rows], state['eta'][rows], state['c'][rows] = lam, eta, c
-        state['acc'][rows], state['n'][rows] = acc, count + 1
-        state['cov'][rows] = acc[:, None, None] * inv_lam
-        state['mean'][rows] = ref + np.einsum('kab,kb->ka', inv_lam, eta)
+        state['lam'][rows] += weight * lam_k
+        state['eta'][rows] += weight * lam_dm
+        state['c'][rows] += weight * (state['src_base'][g] - 0.5 * np.einsum('ka,ka->k', dm, lam_dm))
+        state['acc'][rows] += weight
+        state['n'][rows] += 1
+        state['dirty'][rows] = True
+
+    def add(self, state: dict, source: int, index: np.ndarray, weight: float) -> None:
+        g = state['offset'][source + 1] + index
+        rows = np.arange(state['size'], state['size'] + g.size)
+        for key in ('alpha', 'mean', 'cov', 'lam'):
+            state[key][rows] = state['src_' + key][g]
+        state['ref'][rows] = state['src_mean'][g]
+        state['lam'][rows] *= weight
+        state['c'][rows] = weight * state['src_base'][g]
+        state['acc'][rows] = weight
+        state['size'] += g.size
 
     def finalize(self, state: dict) -> GaussianMixture:
-        alpha = state['alpha'].copy()
-        fused = np.flatnonzero(state['n'] >= 2)
+        mean, cov = self.current(state)
+        size = state['size']
+        alpha = state['alpha'][:size].copy()
+        fused = np.flatnonzero(state['n'][:size] >= 2)
         if fused.size:
             acc = state['acc'][fused]
             omega = state['lam'][fused] / acc[:, None, None]
-            dmu = state['mean'][fused] - state['ref'][fused]
+            dmu = mean[fused] - state['ref'][fused]
             quad = np.einsum('ka,kab,kb->k', dmu, omega, dmu)
             alpha[fused] = np.exp(state['c'][fused] / acc - 0.5 * np.linalg.slogdet(omega)[1] + 0.5 * quad)
-        return GaussianMixture.unchecked(alpha, state['mean'], state['cov'])
+        return GaussianMixture.unchecked(alpha, mean, cov)
 
 
 GMF_RULE = GMFRule()

@@ -191,12 +191,13 @@ _ALL_PAIRS_MAX = 24
 
 
 @functools.lru_cache(maxsize=_ALL_PAIRS_MAX + 1)
-def _all_pairs(m: int) -> np.ndarray:
-    """Every index pair ``(a, b)``, ``a < b``, of ``m`` items, lexicographic (k, 2); read-only."""
+def _all_pairs(m: int) -> tuple:
+    """Every index pair ``(a, b)``, ``a < b``, of ``m`` items, lexicographic: arrays ``a``, ``b`` (k,); read-only."""
     a, b = np.triu_indices(m, k=1)
-    pairs = np.stack([a, b], axis=1).astype(np.intp)
-    pairs.setflags(write=False)
-    return pairs
+    a, b = a.astype(np.intp), b.astype(np.intp)
+    a.setflags(write=False)
+    b.setflags(write=False)
+    return a, b
 
 
 def _candidate_pairs(x: np.ndarray, radius: float) -> np.ndarray:
@@ -257,47 +258,46 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     if m <= 1:
         return mixture
     w, mu, P = mixture.weights, mixture.means, mixture.covs
-    order = np.lexsort((np.arange(m), -w))                 # heaviest first, stable on ties
+    order = np.argsort(-w, kind='stable')                 # heaviest first, ties by index
     if m <= _ALL_PAIRS_MAX:
         # small mixtures: every pair is a candidate, bounded with the trace (>= lambda_max)
-        pairs = _all_pairs(m)
-        lam = np.trace(P, axis1=1, axis2=2)
+        a, b = _all_pairs(m)
+        lam = np.einsum('kii->k', P)
     else:
         lam = np.linalg.eigvalsh(P)[:, -1]
         radius = np.sqrt(2.0 * threshold * float(lam.max())) * (1.0 + 1e-9) + 1e-12
         pairs = _candidate_pairs(mu[:, 0], radius)
-    if pairs.shape[0]:
-        # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
-        gap = np.sum((mu[pairs[:, 0]] - mu[pairs[:, 1]]) ** 2, axis=1)
-        pairs = pairs[gap <= threshold * (lam[pairs[:, 0]] + lam[pairs[:, 1]]) * (1.0 + 1e-9) + 1e-12]
-    label = np.full(m, -1, dtype=np.intp)
-    if pairs.shape[0]:
-        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
         a, b = pairs[:, 0], pairs[:, 1]
-        diff = mu[b] - mu[a]
-        # symmetric criterion: (m_b - m_a)^T (P_a + P_b)^-1 (m_b - m_a) <= U, either leader
-        d_ab = np.einsum('ka,kb,kab->k', diff, diff, symmetrise(np.linalg.inv(P[a] + P[b])))
-        close = d_ab <= threshold
-        if not close.any():
-            return mixture.take(order)      # nothing to merge: every component leads its own group
-        src = np.concatenate([a[close], b[close]])
-        dst = np.concatenate([b[close], a[close]])
-        srt = np.argsort(src, kind='stable')
-        src, dst = src[srt], dst[srt]
-        start = np.searchsorted(src, np.arange(m), side='left')
-        stop = np.searchsorted(src, np.arange(m), side='right')
-        for j in order:
-            if label[j] >= 0:
-                continue
-            label[j] = j
-            if stop[j] > start[j]:
-                nb = dst[start[j]:stop[j]]
-                label[nb[label[nb] < 0]] = j
-    else:
-        label = np.arange(m)
-    leaders = order[label[order] == order]
-    if leaders.size == m:
-        return mixture.take(leaders)
+    if a.size:
+        # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
+        diff = mu[a] - mu[b]
+        near = np.einsum('ka,ka->k', diff, diff) <= threshold * (lam[a] + lam[b]) * (1.0 + 1e-9) + 1e-12
+        a, b, diff = a[near], b[near], diff[near]
+    if not a.size:
+        return mixture.take(order)
+    # symmetric criterion: (m_b - m_a)^T (P_a + P_b)^-1 (m_b - m_a) <= U, either leader
+    d_ab = np.einsum('ka,kb,kab->k', diff, diff, symmetrise(np.linalg.inv(P[a] + P[b])))
+    close = np.flatnonzero(d_ab <= threshold)
+    if not close.size:
+        return mixture.take(order)          # nothing to merge: every component leads its own group
+    # the greedy pass (heaviest remaining leader takes every unassigned partner) on plain lists:
+    # a few dozen items, where numpy calls would cost more than the work
+    partners: dict = {}
+    for i, j in zip(a[close].tolist(), b[close].tolist()):
+        partners.setdefault(i, []).append(j)
+        partners.setdefault(j, []).append(i)
+    label = [-1] * m
+    leaders = []
+    for j in order.tolist():
+        if label[j] >= 0:
+            continue
+        label[j] = j
+        leaders.append(j)
+        for i in partners.get(j, ()):
+            if label[i] < 0:
+                label[i] = j
+    leaders = np.array(leaders, dtype=np.intp)
+    label = np.array(label, dtype=np.intp)
     gid = np.empty(m, dtype=np.intp)
     gid[leaders] = np.arange(leaders.size)
     g = gid[label]

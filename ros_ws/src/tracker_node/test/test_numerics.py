@@ -10,7 +10,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.special import chndtr
 from scipy.special import i0e as scipy_i0e
 
-from tracker_node.assignment import min_cost_assignment
+from tracker_node.assignment import _augment_all_rows, _augment_all_rows_lists, min_cost_assignment
 from tracker_node.coverage import disc_coverage, i0e
 from tracker_node.gmphd import _candidate_pairs
 
@@ -44,6 +44,16 @@ def test_assignment_matches_scipy_on_larger_matrices():
         rows, cols = min_cost_assignment(cost)
         ref_r, ref_c = linear_sum_assignment(cost)
         assert cost[rows, cols].sum() == pytest.approx(cost[ref_r, ref_c].sum(), rel=1e-12)
+
+
+def test_assignment_list_path_equals_the_numpy_path():
+    # the same algorithm step for step: identical matchings, ties included
+    rng = np.random.default_rng(8)
+    for trial in range(400):
+        r = int(rng.integers(1, 8))
+        c = int(rng.integers(r, 9))
+        cost = rng.normal(size=(r, c)) if trial % 2 else rng.integers(0, 3, size=(r, c)).astype(float)
+        assert _augment_all_rows_lists(cost.tolist()) == _augment_all_rows(cost).tolist()
 
 
 def test_assignment_edge_cases():

@@ -49,12 +49,72 @@ def min_cost_assignment(cost: np.ndarray) -> tuple:
     transposed = cost.shape[0] > cost.shape[1]
     if transposed:
         cost = cost.T
-    col4row = _augment_all_rows(cost)
+    if cost.size <= _LIST_MAX:
+        col4row = np.array(_augment_all_rows_lists(cost.tolist()), dtype=np.intp)
+    else:
+        col4row = _augment_all_rows(cost)
     rows = np.arange(cost.shape[0], dtype=np.intp)
     if transposed:
         order = np.argsort(col4row, kind='stable')
         return col4row[order].astype(np.intp), rows[order]
     return rows, col4row.astype(np.intp)
+
+
+#: Cost matrices up to this many entries are solved on Python lists (:func:`_augment_all_rows_lists`).
+_LIST_MAX = 64
+
+
+def _augment_all_rows_lists(cost: list) -> list:
+    """:func:`_augment_all_rows` on nested lists, step for step (the same floating-point
+    operations in the same order, so the same result): for the small matrices of the T-GC
+    matching, where a numpy call per column scan costs more than the arithmetic."""
+    nr, nc = len(cost), len(cost[0])
+    inf = float('inf')
+    u = [0.0] * nr
+    v = [0.0] * nc
+    col4row = [-1] * nr
+    row4col = [-1] * nc
+    for start in range(nr):
+        shortest = [inf] * nc
+        path = [-1] * nc
+        col_done = [False] * nc
+        rows_seen = [start]
+        i, dist, sink = start, 0.0, -1
+        while sink < 0:
+            ci, ui = cost[i], u[i]
+            best, j = inf, -1
+            for c in range(nc):
+                if col_done[c]:
+                    continue
+                reduced = dist + ci[c] - ui - v[c]
+                if reduced < shortest[c]:
+                    shortest[c] = reduced
+                    path[c] = i
+                s_c = shortest[c]
+                # the first unassigned column among the shortest, else the first shortest
+                if s_c < best or (s_c == best and row4col[j] >= 0 and row4col[c] < 0):
+                    best, j = s_c, c
+            dist = shortest[j]
+            col_done[j] = True
+            if row4col[j] < 0:
+                sink = j
+            else:
+                i = row4col[j]
+                rows_seen.append(i)
+        u[start] += dist
+        for r in rows_seen[1:]:
+            u[r] += dist - shortest[col4row[r]]
+        for c in range(nc):
+            if col_done[c]:
+                v[c] -= dist - shortest[c]
+        j = sink
+        while True:
+            r = path[j]
+            row4col[j] = r
+            col4row[r], j = j, col4row[r]
+            if r == start:
+                break
+    return col4row
 
 
 def _augment_all_rows(cost: np.ndarray) -> np.ndarray:

@@ -9,7 +9,12 @@ on one executor) and process-per-node, each in a fresh Python process, and repor
 * ``pss_mib_per_robot``: proportional set size per robot [MiB] -- for process-per-node the
   largest PSS of a tracker process seen during the run, otherwise the PSS of the whole
   process divided by n;
-* ``ratio_vs_headless``: steps_per_s / the headless engine's in the same run.
+* ``ratio_vs_headless``: steps_per_s / the headless engine's in the same run;
+* ``reconfiguration_s``: base-station time spent in configuration generation and formation
+  synthesis (the summary's ``solve_s + formation_s``, summed over reconfigurations);
+* ``steps_per_s_without_reconfiguration``: steps / (wall time - ``reconfiguration_s``), the
+  streaming rate of the filter, the L rounds and the recorder alone. In lockstep the team waits
+  for the base station, so one reconfiguration (seconds at n = 30) weighs on a short run.
 
 Example::
 
@@ -72,7 +77,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True) -> 
                                                                     events=events))
     if layout == 'headless':
         summary = HeadlessTeam(sc, n, seed, fusion='gmf', strategy='tc').run(steps).summary
-        return {'steps_per_s': steps / summary['wall_s'], 'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n}
+        return _rates(summary, steps) | {'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n}
     out = Path(tempfile.mkdtemp(prefix=f'bench-{layout}-{n}-'))
     run = TeamRun(scenario=sc, robots=n, steps=steps, seed=seed, strategy='tc', layout=layout, out_dir=out,
                   record=out / 'run.mcap', start_timeout_s=300.0, step_timeout_s=120.0)
@@ -96,7 +101,16 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True) -> 
         stop.set()
         sampler.join()
     per_robot = peak['kib'] / 1024 if layout == 'process-per-node' else peak['kib'] / 1024 / n
-    return {'steps_per_s': steps / summary['wall_s'], 'pss_mib_per_robot': per_robot}
+    return _rates(summary, steps) | {'pss_mib_per_robot': per_robot}
+
+
+def _rates(summary: dict, steps: int) -> dict:
+    """Steps per second with and without the base station's reconfiguration time."""
+    reconf = sum(float(r.get('solve_s') or 0.0) + float(r.get('formation_s') or 0.0)
+                 for r in summary.get('reconfigurations', []))
+    wall = float(summary['wall_s'])
+    return {'steps_per_s': steps / wall, 'reconfiguration_s': reconf,
+            'steps_per_s_without_reconfiguration': steps / max(wall - reconf, 1e-9)}
 
 
 def main(argv=None) -> int:
@@ -136,8 +150,9 @@ def main(argv=None) -> int:
             res['ratio_vs_headless'] = res['steps_per_s'] / base
             results.append(res)
             print(f"{layout:>17} n={n:>2}: {res['steps_per_s']:7.2f} steps/s ({res['ratio_vs_headless']:.2f}x "
-                  f"headless), {res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s with start-up",
-                  flush=True)
+                  f"headless; {res['steps_per_s_without_reconfiguration']:.2f} without the "
+                  f"{res['reconfiguration_s']:.1f} s of reconfiguration), "
+                  f"{res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s with start-up", flush=True)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     with open(args.json, 'w', encoding='utf-8') as fh:
         json.dump({'results': results}, fh, indent=1)

@@ -565,6 +565,15 @@ class FixedGraphSolver:
         c0 = 2 * np.trace(G, axis1=-2, axis2=-1).sum(axis=1) - np.diag(T)  # per row, sum over k
         return Delta, T, c0
 
+    def _probe_terms(self, sol: GraphSolution) -> tuple:
+        """What both probe-bound forms start from: ``n alpha``, the information matrices, ``sol``'s
+        weights, their tangent terms (:meth:`_tangent_terms`), its multipliers and the base edges."""
+        W = sol.weights
+        Delta, T, c0 = self._tangent_terms(W)
+        const_m, mred = sol.mult
+        be = np.array(self.base_edges, np.int64).reshape(-1, 2)
+        return self.n * self.alpha, self.info, W, Delta, T, c0, const_m, mred, be
+
     def probe_bounds(self, sol: GraphSolution, pairs: np.ndarray, delta: float,
                      fixed: Optional[np.ndarray] = None) -> np.ndarray:
         """TCGMC: dual bounds on the graphs "current + fixed + pairs[c]" (one pair each) from ``sol``'s
@@ -578,12 +587,7 @@ class FixedGraphSolver:
         m = pairs.shape[0]
         if sol.mult is None or m == 0:
             return np.full(m, -np.inf)
-        na = self.n * self.alpha
-        Q = self.info
-        W = sol.weights
-        Delta, T, c0 = self._tangent_terms(W)
-        const_m, mred = sol.mult
-        be = np.array(self.base_edges, np.int64).reshape(-1, 2)
+        na, Q, W, Delta, T, c0, const_m, mred, be = self._probe_terms(sol)
         if fixed is not None and len(fixed):
             be = np.concatenate([be, np.asarray(fixed, np.int64).reshape(-1, 2)])
         pi, pj = pairs[:, 0], pairs[:, 1]
@@ -617,12 +621,7 @@ class FixedGraphSolver:
         S = sets.shape[0]
         if sol.mult is None or S == 0:
             return np.full(S, -np.inf)
-        na = self.n * self.alpha
-        Q = self.info
-        W = sol.weights
-        Delta, T, c0 = self._tangent_terms(W)
-        const_m, mred = sol.mult
-        be = np.array(self.base_edges, np.int64).reshape(-1, 2)
+        na, Q, W, Delta, T, c0, const_m, mred, be = self._probe_terms(sol)
         out = np.empty(S)
         for t in range(S):
             E = [(int(a), int(b)) for a, b in sets[t]]

@@ -48,11 +48,13 @@ def check_covariances(name: str, covs: np.ndarray, tol: float = MATRIX_TOL) -> N
     """
     if covs.size == 0:
         return
-    asym = np.abs(covs - np.swapaxes(covs, -1, -2)).max(axis=(-1, -2))
-    scale = np.maximum(np.abs(covs).max(axis=(-1, -2)), 1.0)
-    bad = np.flatnonzero(asym.reshape(-1) > tol * scale.reshape(-1))
-    if bad.size:
-        raise ValueError(f'{name}[{int(bad[0])}]: not symmetric (asymmetry {asym.reshape(-1)[bad[0]]:.3g})')
+    skew = covs - np.swapaxes(covs, -1, -2)
+    if skew.any():      # exactly symmetric (every sender symmetrises) skips the tolerance test
+        asym = np.abs(skew).max(axis=(-1, -2))
+        scale = np.maximum(np.abs(covs).max(axis=(-1, -2)), 1.0)
+        bad = np.flatnonzero(asym.reshape(-1) > tol * scale.reshape(-1))
+        if bad.size:
+            raise ValueError(f'{name}[{int(bad[0])}]: not symmetric (asymmetry {asym.reshape(-1)[bad[0]]:.3g})')
     try:
         np.linalg.cholesky(covs)
     except np.linalg.LinAlgError:

@@ -15,7 +15,7 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py.errors import DecodeError
 from mtt_msgs_py.types import (Configuration, Estimate, GaussianMixture, Measurements, SensorQuality,
-                               TGCPacket, TruthSnapshot, Waypoints)
+                               TGCPacket, TruthSnapshot, Waypoints, check_covariances)
 
 N = 5
 
@@ -637,3 +637,18 @@ def test_scan_and_done_marker_epochs():
         with pytest.raises(DecodeError) as info:
             cv.done_from_msg(Header(frame_id=bad), N)
         assert info.value.field == 'frame_id'
+
+
+def test_check_covariances_tolerance_and_errors():
+    P = np.stack([np.diag([1.0, 2.0, 3.0, 4.0]), 5.0 * np.eye(4)])
+    check_covariances('covs', P)                       # exactly symmetric
+    Q = P.copy()
+    Q[1, 0, 1] += 1e-9                                 # within MATRIX_TOL relative to |P| = 5
+    check_covariances('covs', Q)
+    Q[1, 0, 1] += 1e-3
+    with pytest.raises(ValueError, match=r'covs\[1\]: not symmetric'):
+        check_covariances('covs', Q)
+    Q = P.copy()
+    Q[0, 2, 2] = -1.0
+    with pytest.raises(ValueError, match=r'covs\[0\]: not positive definite'):
+        check_covariances('covs', Q)

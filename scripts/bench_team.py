@@ -109,8 +109,9 @@ def _rates(summary: dict, steps: int) -> dict:
     reconf = sum(float(r.get('solve_s') or 0.0) + float(r.get('formation_s') or 0.0)
                  for r in summary.get('reconfigurations', []))
     wall = float(summary['wall_s'])
+    # None if the base station's time is not inside the wall time (it overlapped the stepping)
     return {'steps_per_s': steps / wall, 'reconfiguration_s': reconf,
-            'steps_per_s_without_reconfiguration': steps / max(wall - reconf, 1e-9)}
+            'steps_per_s_without_reconfiguration': steps / (wall - reconf) if wall > reconf else None}
 
 
 def main(argv=None) -> int:
@@ -150,7 +151,7 @@ def main(argv=None) -> int:
             res['ratio_vs_headless'] = res['steps_per_s'] / base
             results.append(res)
             print(f"{layout:>17} n={n:>2}: {res['steps_per_s']:7.2f} steps/s ({res['ratio_vs_headless']:.2f}x "
-                  f"headless; {res['steps_per_s_without_reconfiguration']:.2f} without the "
+                  f"headless; {res['steps_per_s_without_reconfiguration'] or float('nan'):.2f} without the "
                   f"{res['reconfiguration_s']:.1f} s of reconfiguration), "
                   f"{res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s with start-up", flush=True)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)

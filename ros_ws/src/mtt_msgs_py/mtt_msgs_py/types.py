@@ -48,6 +48,8 @@ def check_covariances(name: str, covs: np.ndarray, tol: float = MATRIX_TOL) -> N
     """
     if covs.size == 0:
         return
+    if not np.isfinite(covs).all():
+        raise ValueError(f'{name}: contains NaN or inf')
     skew = covs - np.swapaxes(covs, -1, -2)
     if skew.any():      # exactly symmetric (every sender symmetrises) skips the tolerance test
         asym = np.abs(skew).max(axis=(-1, -2))

@@ -652,3 +652,8 @@ def test_check_covariances_tolerance_and_errors():
     Q[0, 2, 2] = -1.0
     with pytest.raises(ValueError, match=r'covs\[0\]: not positive definite'):
         check_covariances('covs', Q)
+    for bad in (np.nan, np.inf):
+        Q = P.copy()
+        Q[1, 3, 3] = bad
+        with pytest.raises(ValueError, match='covs: contains NaN or inf'):
+            check_covariances('covs', Q)

@@ -136,6 +136,15 @@ def test_group_started_by_one_neighbour_fuses_with_the_next():
     np.testing.assert_allclose(out.covs[1], cov, atol=1e-12)
 
 
+def test_gmf_zero_weights_raise_no_floating_point_warning():
+    rng = np.random.default_rng(17)
+    own, nb = _mixture(rng, 2), _mixture(rng, 2)
+    nb = GaussianMixture.unchecked(np.array([0.0, 0.5]), nb.means, nb.covs)   # a zero coefficient
+    with np.errstate(all='raise'):
+        out, _ = gmf_fuse_tgcs(own, 0.0, [(1.0, nb)], 1e9)
+    assert len(out) >= 2
+
+
 def test_fusion_with_no_own_tgcs_and_empty_neighbours():
     rng = np.random.default_rng(16)
     nb = _mixture(rng, 3)

@@ -50,10 +50,16 @@ def test_assignment_list_path_equals_the_numpy_path():
     # the same algorithm step for step: identical matchings, ties included
     rng = np.random.default_rng(8)
     for trial in range(400):
-        r = int(rng.integers(1, 8))
-        c = int(rng.integers(r, 9))
+        r = int(rng.integers(1, 9))
+        c = int(rng.integers(r, 10)) if trial % 3 else 8   # 8 x 8: the largest list case, _LIST_MAX
+        r = min(r, c)
         cost = rng.normal(size=(r, c)) if trial % 2 else rng.integers(0, 3, size=(r, c)).astype(float)
         assert _augment_all_rows_lists(cost.tolist()) == _augment_all_rows(cost).tolist()
+        if cost.size <= 30:
+            # through the public entry point, both orientations, against brute force
+            for m in (cost, cost.T):
+                rows, cols = min_cost_assignment(m)
+                assert m[rows, cols].sum() == pytest.approx(_brute_force_min(m), abs=1e-9)
 
 
 def test_assignment_edge_cases():

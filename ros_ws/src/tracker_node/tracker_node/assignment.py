@@ -7,13 +7,18 @@ rarely larger than 10 x 10 and usually a plain matching already. This module sol
 with the shortest-augmenting-path method (Jonker and Volgenant, Computing 38, 1987; in the
 rectangular form of D. F. Crouse, "On implementing 2D rectangular assignment algorithms", IEEE
 TAES 52(4), 2016): one Dijkstra search per row on reduced costs, with the dual potentials kept
-feasible, so every augmentation keeps the partial assignment optimal. Each Dijkstra iteration
-is a vectorised pass over the columns; the Python loop runs over rows and path lengths only.
+feasible, so every augmentation keeps the partial assignment optimal. For larger matrices each
+Dijkstra iteration is a vectorised pass over the columns; matrices of at most ``_LIST_MAX``
+entries (the usual T-GC matching) run the same steps on Python lists, where a numpy call per
+column scan would cost more than the arithmetic.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+#: Cost matrices up to this many entries are solved on Python lists (:func:`_augment_all_rows_lists`).
+_LIST_MAX = 64
 
 
 def min_cost_assignment(cost: np.ndarray) -> tuple:
@@ -60,14 +65,12 @@ def min_cost_assignment(cost: np.ndarray) -> tuple:
     return rows, col4row.astype(np.intp)
 
 
-#: Cost matrices up to this many entries are solved on Python lists (:func:`_augment_all_rows_lists`).
-_LIST_MAX = 64
-
-
 def _augment_all_rows_lists(cost: list) -> list:
-    """:func:`_augment_all_rows` on nested lists, step for step (the same floating-point
-    operations in the same order, so the same result): for the small matrices of the T-GC
-    matching, where a numpy call per column scan costs more than the arithmetic."""
+    """:func:`_augment_all_rows` on nested lists, step for step.
+
+    The same floating-point operations in the same order and the same tie-breaking, so the same
+    result (for the small matrices of the T-GC matching).
+    """
     nr, nc = len(cost), len(cost[0])
     inf = float('inf')
     u = [0.0] * nr
@@ -92,7 +95,7 @@ def _augment_all_rows_lists(cost: list) -> list:
                     path[c] = i
                 s_c = shortest[c]
                 # the first unassigned column among the shortest, else the first shortest
-                if s_c < best or (s_c == best and row4col[j] >= 0 and row4col[c] < 0):
+                if j < 0 or s_c < best or (s_c == best and row4col[j] >= 0 and row4col[c] < 0):
                     best, j = s_c, c
             dist = shortest[j]
             col_done[j] = True

@@ -82,8 +82,9 @@ class FusionRule(ABC):
     mixture (``sources``) whose components may later join a group or start one, so a rule can
     precompute per-component terms (GMF: the information matrices) in one batched call. The
     rule keeps, per group, whatever running sums it needs in ``state`` (a dict of preallocated
-    arrays with one row per possible group, ``state['size']`` of them in use) and implements the
-    methods below, vectorised over rows.
+    arrays with one row per possible group) and implements the methods below, vectorised over
+    rows. ``state['size']``, the number of groups in use, is the one key :func:`sequential_fusion`
+    reads: :meth:`start` sets it to ``len(own)`` and :meth:`add` increases it.
     """
 
     @abstractmethod
@@ -119,7 +120,8 @@ def sequential_fusion(rule: FusionRule, own: GaussianMixture, own_weight: float,
     a matched reserve component joins the fusion as an own component (weight ``own_weight``).
     This stops a neighbour's T-GC from being added next to an own component for the same target
     that merely missed the rank-rule cut, which would duplicate the target and inflate the
-    cardinality at every round. What is still unmatched starts a new group.
+    cardinality at every round. What is still unmatched starts a new group. A neighbour whose
+    weight is not positive (0, or NaN) or that sent no T-GC is skipped.
 
     Returns
     -------

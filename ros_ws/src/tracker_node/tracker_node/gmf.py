@@ -166,8 +166,10 @@ class GMFRule(FusionRule):
     group's contributors (the product of powers is associative).
 
     :meth:`start` inverts every covariance that can take part (own and sources) in one batched
-    call; a combination then only adds to the sums, and a group's mean and covariance are
-    recomputed (one small inverse) only when they are read, for gating or at the end.
+    call, so all of them must be SPD (the :class:`GaussianMixture` contract; an exactly singular
+    one raises ``LinAlgError`` even if it is never fused). A combination then only adds to the
+    sums and marks the group stale; a stale group's mean and covariance are recomputed (one small
+    inverse) when they are read, by :meth:`current` for gating or by :meth:`finalize`.
     """
 
     def start(self, own: GaussianMixture, weight: float, sources: Sequence[GaussianMixture]) -> dict:
@@ -176,12 +178,9 @@ class GMFRule(FusionRule):
         offset = np.concatenate([[0], np.cumsum(sizes)])
         cap = int(offset[-1])
         d = own.means.shape[1]
-        if len(parts) > 1:
-            alpha = np.concatenate([p.weights for p in parts]).astype(float, copy=False)
-            mean = np.concatenate([p.means for p in parts]).astype(float, copy=False)
-            cov = np.concatenate([p.covs for p in parts]).astype(float, copy=False)
-        else:
-            alpha, mean, cov = (own.weights.astype(float), own.means.astype(float), own.covs.astype(float))
+        alpha = np.concatenate([p.weights for p in parts]).astype(float, copy=False)
+        mean = np.concatenate([p.means for p in parts]).astype(float, copy=False)
+        cov = np.concatenate([p.covs for p in parts]).astype(float, copy=False)
         if cap:
             lam = symmetrise(np.linalg.inv(cov))
             # ln alpha - 1/2 ln |P| of every component: its share of c per unit weight
@@ -193,10 +192,12 @@ class GMFRule(FusionRule):
                  'offset': offset, 'size': m,
                  'alpha': alpha.copy(), 'mean': mean.copy(), 'cov': cov.copy(), 'ref': mean.copy(),
                  'acc': np.full(cap, float(weight)), 'n': np.ones(cap, dtype=np.intp),
-                 'lam': lam.copy(), 'eta': np.zeros((cap, d)), 'c': float(weight) * base,
+                 'lam': lam.copy(), 'eta': np.zeros((cap, d)), 'c': np.zeros(cap),
                  'dirty': np.zeros(cap, dtype=bool)}
         if m:
+            # the rows of later groups are written by add()
             state['lam'][:m] *= float(weight)
+            state['c'][:m] = float(weight) * base[:m]
         return state
 
     def current(self, state: dict) -> tuple:

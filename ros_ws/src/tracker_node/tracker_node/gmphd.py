@@ -192,7 +192,10 @@ _ALL_PAIRS_MAX = 24
 
 @functools.lru_cache(maxsize=_ALL_PAIRS_MAX + 1)
 def _all_pairs(m: int) -> tuple:
-    """Every index pair ``(a, b)``, ``a < b``, of ``m`` items, lexicographic: arrays ``a``, ``b`` (k,); read-only."""
+    """Every index pair ``(a, b)``, ``a < b``, of ``m`` items in lexicographic order.
+
+    Returns read-only arrays ``a`` and ``b``, shape (k,).
+    """
     a, b = np.triu_indices(m, k=1)
     a, b = a.astype(np.intp), b.astype(np.intp)
     a.setflags(write=False)
@@ -271,7 +274,7 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     if a.size:
         # per pair, d^2 <= U needs |m_a - m_b|^2 <= U (lambda_max(P_a) + lambda_max(P_b))
         diff = mu[a] - mu[b]
-        near = np.einsum('ka,ka->k', diff, diff) <= threshold * (lam[a] + lam[b]) * (1.0 + 1e-9) + 1e-12
+        near = np.sum(diff * diff, axis=1) <= threshold * (lam[a] + lam[b]) * (1.0 + 1e-9) + 1e-12
         a, b, diff = a[near], b[near], diff[near]
     if not a.size:
         return mixture.take(order)
@@ -286,18 +289,18 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     for i, j in zip(a[close].tolist(), b[close].tolist()):
         partners.setdefault(i, []).append(j)
         partners.setdefault(j, []).append(i)
-    label = [-1] * m
-    leaders = []
+    owner = [-1] * m
+    heads = []
     for j in order.tolist():
-        if label[j] >= 0:
+        if owner[j] >= 0:
             continue
-        label[j] = j
-        leaders.append(j)
+        owner[j] = j
+        heads.append(j)
         for i in partners.get(j, ()):
-            if label[i] < 0:
-                label[i] = j
-    leaders = np.array(leaders, dtype=np.intp)
-    label = np.array(label, dtype=np.intp)
+            if owner[i] < 0:
+                owner[i] = j
+    leaders = np.array(heads, dtype=np.intp)
+    label = np.array(owner, dtype=np.intp)
     gid = np.empty(m, dtype=np.intp)
     gid[leaders] = np.arange(leaders.size)
     g = gid[label]

@@ -31,22 +31,10 @@ import numpy as np
 from base_station.branch_and_bound import generate_configuration
 from base_station.enumeration import enumerate_configurations
 from base_station.graphs import line_graph, non_edges
+from base_station.instances import random_covariances
 from base_station.params import FormationParams, ReconfigParams
 
 VARIANTS = ('rcgmc', 'rcamc', 'tcamc', 'tcgmc')
-
-
-def random_covariances(rng: np.random.Generator, n: int, alpha: int, degraded: int) -> list:
-    """SPD covariances (alpha, 4, 4) per robot; the degraded robot's are 20x larger."""
-    out = []
-    for i in range(n):
-        covs = []
-        for _ in range(alpha):
-            M = rng.normal(size=(4, 4))
-            P = M @ M.T + rng.uniform(0.5, 2.0) * np.eye(4)
-            covs.append(P * (20.0 if i == degraded else rng.uniform(0.5, 3.0)))
-        out.append(np.array(covs))
-    return out
 
 
 def bench_case(variant: str, n: int, alpha: int, e: int, seed: int, enum_max_s: float, time_limit: float,

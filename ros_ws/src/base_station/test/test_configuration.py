@@ -10,23 +10,11 @@ from base_station.branch_and_bound import generate_configuration
 from base_station.enumeration import FixedGraphModel, admissible_graphs, enumerate_configurations
 from base_station.graphs import (connectivity_margin, edge_changes, edge_density, is_connected, line_graph,
                                  metropolis_hastings, non_edges, with_edges)
+from base_station.instances import random_covariances
 from base_station.misdp import fused_amf_covariances, fused_gmf_covariances, objective_value, stack_covariances
 from base_station.params import ReconfigParams
 
 MISDP_VARIANTS = ('rcgmc', 'tcgmc', 'rcamc', 'tcamc')
-
-
-def random_covariances(rng, n, alpha, degraded, scale=20.0):
-    """Random SPD T-GC covariances (alpha, 4, 4) per robot; the degraded robot's are ``scale`` x larger."""
-    out = []
-    for i in range(n):
-        covs = []
-        for _ in range(alpha):
-            M = rng.normal(size=(4, 4))
-            P = M @ M.T + rng.uniform(0.5, 2.0) * np.eye(4)
-            covs.append(P * (scale if i == degraded else rng.uniform(0.5, 3.0)))
-        out.append(np.array(covs).reshape(alpha, 4, 4))
-    return out
 
 
 def assert_valid(res, adjacency, budget):

@@ -166,6 +166,9 @@ def test_start_team_process_per_node_end_to_end(domain_id, make_scenario, script
     assert _ros_processes(str(out)) == []
     leaked = _leaked_shm(shm_before)
     assert not leaked, leaked
+    for log in (out / 'log').iterdir():  # the SIGINT at the end stops every node in order
+        text = log.read_text(errors='replace')
+        assert 'FATAL' not in text and 'Traceback' not in text, f'{log.name}:\n{text[-2000:]}'
     summary = json.loads(summary_path.read_text())
     assert summary['runner'] == 'ros-process-per-node'
     headless = tmp_path / 'headless.json'

@@ -5,6 +5,7 @@ ROS-side only (nodes and the orchestrator); the cores never import this module.
 
 from __future__ import annotations
 
+import signal
 import time
 from typing import Callable, Optional
 
@@ -144,30 +145,71 @@ class SliceSpinner:
             self._timer = None
 
 
+class StopSignal:
+    """Turn the first SIGINT or SIGTERM into a stop request; a second one raises KeyboardInterrupt.
+
+    rclpy's own handler shuts the context down and then raises ``KeyboardInterrupt`` wherever
+    the main thread happens to be; inside a callback that the EventsExecutor runs from C++ this
+    is logged as a FATAL "Exception in 'timers' callback" although the node only stops as told
+    (seen at the end of process-per-node runs). Nodes therefore init rclpy without its signal
+    handlers and install this one: the spin loop checks :attr:`requested` between slices and the
+    node shuts down in order. A node stuck in a long callback (a solve) still yields to a second
+    signal. :meth:`restore` puts the previous handlers back.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def restore(self) -> None:
+        """Reinstall the handlers that were in place before (idempotent)."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+
+def init_without_signal_handlers(args=None) -> StopSignal:
+    """``rclpy.init`` for a node process, with :class:`StopSignal` instead of rclpy's handlers."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    return StopSignal()
+
+
 def run_node(factory: Callable[[], object], name: str, args=None,
              finished: Optional[Callable[[object], bool]] = None, linger_s: float = 0.0) -> int:
     """The ``main()`` of every team node: init, build, spin, always shut down.
 
-    Spins the node built by ``factory`` on :func:`make_executor` until SIGINT / shutdown or,
-    if given, until ``finished(node)`` holds (then for ``linger_s`` more so the last messages
-    go out). A ``ValueError`` while building (a bad parameter) is printed naming the node and
-    ends with exit code 2, no traceback. Returns the process exit code (130 on SIGINT).
+    Spins the node built by ``factory`` on :func:`make_executor` until SIGINT / SIGTERM /
+    shutdown or, if given, until ``finished(node)`` holds (then for ``linger_s`` more so the last
+    messages go out). Signals are handled by :class:`StopSignal`. A ``ValueError`` while building
+    (a bad parameter) is printed naming the node and ends with exit code 2, no traceback. Returns
+    the process exit code: 0, or 130 when a node that has a ``finished`` condition is stopped by a
+    signal before it holds.
     """
     import sys
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    rclpy.init(args=args)
+    stop = init_without_signal_handlers(args)
     node, code = None, 0
     try:
         node = factory()
         executor = make_executor()
         executor.add_node(node)
         spinner = SliceSpinner(executor, node, 0.1)
-        spinner.spin_until(lambda: not rclpy.ok() or (finished is not None and finished(node)))
-        end = time.monotonic() + linger_s
-        spinner.spin_until(lambda: not rclpy.ok() or time.monotonic() >= end)
+        spinner.spin_until(lambda: stop.requested or not rclpy.ok() or (finished is not None and finished(node)))
+        if stop.requested:
+            code = 130 if finished is not None and not finished(node) else 0
+        else:
+            end = time.monotonic() + linger_s
+            spinner.spin_until(lambda: stop.requested or not rclpy.ok() or time.monotonic() >= end)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 130 if finished is not None else 0
     except ValueError as exc:
@@ -180,4 +222,5 @@ def run_node(factory: Callable[[], object], name: str, args=None,
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.restore()
     return code

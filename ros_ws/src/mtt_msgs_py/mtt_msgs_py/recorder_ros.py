@@ -35,7 +35,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from . import qos, topics
-from .node_utils import SliceSpinner, make_executor, steady_clock
+from .node_utils import SliceSpinner, init_without_signal_handlers, make_executor, steady_clock
 from .convert import STEP_PERIOD_NS
 from .mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader, normalize_type
 
@@ -163,14 +163,14 @@ class RecorderNode(Node):
 
 def main(args: Optional[Sequence[str]] = None) -> None:
     """Console script ``recorder``: record until SIGINT/SIGTERM, then finish the file."""
-    rclpy.init(args=args)
+    stop = init_without_signal_handlers(args)
     node = None
     try:
         node = RecorderNode()
         # Far less CPU than SingleThreadedExecutor for ~100 subscriptions (DESIGN.md)
         executor = make_executor()
         executor.add_node(node)
-        SliceSpinner(executor, node, 0.1).spin_until(lambda: not rclpy.ok())
+        SliceSpinner(executor, node, 0.1).spin_until(lambda: stop.requested or not rclpy.ok())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -178,6 +178,7 @@ def main(args: Optional[Sequence[str]] = None) -> None:
             node.close()
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.restore()
 
 
 if __name__ == '__main__':

@@ -90,3 +90,51 @@ def test_a_slice_lasts_about_its_length_and_the_node_must_be_spun(context):
     executor.shutdown()
     node.destroy_node()
     other.destroy_node()
+
+
+_BUSY_NODE = '''
+import sys, time
+import rclpy.node
+from mtt_msgs_py.node_utils import run_node
+
+class Busy(rclpy.node.Node):
+    def __init__(self):
+        super().__init__('busy')
+        self.create_timer(0.01, self.work)
+        print('ready', flush=True)
+
+    def work(self):
+        end = time.monotonic() + 0.05      # Python work inside a callback most of the time
+        while time.monotonic() < end:
+            pass
+
+sys.exit(run_node(Busy, 'busy'))
+'''
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_a_signal_stops_a_node_in_order_not_inside_a_callback(sig, tmp_path):
+    # rclpy's own handler raised KeyboardInterrupt inside whichever callback was running, which
+    # the EventsExecutor logged as FATAL; StopSignal ends the spin between slices instead
+    import os
+    import signal
+    import subprocess
+    import sys
+    script = tmp_path / 'busy.py'
+    script.write_text(_BUSY_NODE)
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)))
+    for _ in range(3):
+        proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                env=env)
+        try:
+            assert proc.stdout.readline().strip() == b'ready'
+            time.sleep(0.5)
+            proc.send_signal(getattr(signal, sig))
+            _, err = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        text = err.decode(errors='replace')
+        assert proc.returncode == 0, text
+        assert 'FATAL' not in text and 'Traceback' not in text and 'Exception in' not in text, text

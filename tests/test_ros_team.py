@@ -251,3 +251,38 @@ def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_p
     assert elapsed >= 11 / 5.0  # the rate is honoured, not exceeded
     assert min(last) >= 10  # every tracker processed the final scans
     assert summary['per_step'][-1]['cardinality'][0] > 0
+
+
+def test_ctrl_c_stops_an_in_process_team_cleanly(domain_id, tmp_path):
+    """SIGINT mid-run: exit 130 with a one-line message, no FATAL log or traceback from inside a
+    node's callback, and a finished MCAP."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mcap.reader import make_reader
+    root = Path(__file__).resolve().parents[1]
+    mcap_path = tmp_path / 'run.mcap'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen([sys.executable, str(root / 'scripts' / 'start_team.py'), '--robots', '4', '--steps', '100000',
+                             '--no-faults', '--in-process', '--record', str(mcap_path), '--out', str(tmp_path / 'team')],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=str(root))
+    try:
+        seen = b''
+        while b'ready barrier passed' not in seen:   # the team is stepping
+            line = proc.stdout.readline()
+            assert line, seen.decode(errors='replace')
+            seen += line
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = (seen + out).decode(errors='replace')
+    assert proc.returncode == 130, text
+    assert 'interrupted; every node was stopped' in text
+    assert 'FATAL' not in text and 'Traceback' not in text, text
+    with open(mcap_path, 'rb') as fh:
+        assert make_reader(fh).get_summary() is not None

@@ -154,12 +154,16 @@ class StopSignal:
     (seen at the end of process-per-node runs). Nodes therefore init rclpy without its signal
     handlers and install this one: the spin loop checks :attr:`requested` between slices and the
     node shuts down in order. A node stuck in a long callback (a solve) still yields to a second
-    signal. :meth:`restore` puts the previous handlers back.
+    signal. :meth:`restore` puts the previous handlers back. Outside the main thread (where
+    Python allows no signal handlers) it installs nothing and never requests a stop.
     """
 
     def __init__(self) -> None:
+        import threading
         self.requested = False
-        self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        self._previous: dict = {}
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.requested:

@@ -214,14 +214,18 @@ class InProcessTeam:
     def run(self, progress: Optional[Callable[[int, int], None]] = None,
             timeout_s: Optional[float] = None) -> dict:
         """Spin until the world has run every step; return its summary."""
-        from mtt_msgs_py.node_utils import SliceSpinner
+        from mtt_msgs_py.node_utils import SliceSpinner, StopSignal
 
         world, run = self.world, self.run_cfg
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         shown = -1
         spinner = SliceSpinner(self.executor, world, 0.05)
+        # Ctrl-C interrupts between slices, not inside a node's callback (see StopSignal)
+        stop = StopSignal()
         try:
             while not world.finished:
+                if stop.requested:
+                    raise KeyboardInterrupt
                 if deadline is not None and time.monotonic() > deadline:
                     raise TeamError(f'run did not finish within {timeout_s} s '
                                     f'(step {len(world.evaluations)} of {run.steps})')
@@ -234,8 +238,9 @@ class InProcessTeam:
                     shown = len(world.evaluations)
                     progress(shown, run.steps)
             linger = time.monotonic() + 0.5  # the recorder receives the summary
-            spinner.spin_until(lambda: time.monotonic() >= linger)
+            spinner.spin_until(lambda: stop.requested or time.monotonic() >= linger)
         finally:
+            stop.restore()
             spinner.close()
         return world.summary
 

@@ -146,16 +146,19 @@ class SliceSpinner:
 
 
 class StopSignal:
-    """Turn the first SIGINT or SIGTERM into a stop request; a second one raises KeyboardInterrupt.
+    """Turn SIGINT and SIGTERM into a stop request; a SIGTERM after that raises KeyboardInterrupt.
 
     rclpy's own handler shuts the context down and then raises ``KeyboardInterrupt`` wherever
     the main thread happens to be; inside a callback that the EventsExecutor runs from C++ this
     is logged as a FATAL "Exception in 'timers' callback" although the node only stops as told
     (seen at the end of process-per-node runs). Nodes therefore init rclpy without its signal
     handlers and install this one: the spin loop checks :attr:`requested` between slices and the
-    node shuts down in order. A node stuck in a long callback (a solve) still yields to a second
-    signal. :meth:`restore` puts the previous handlers back. Outside the main thread (where
-    Python allows no signal handlers) it installs nothing and never requests a stop.
+    node shuts down in order. Repeated SIGINTs only repeat the request: a Ctrl-C in a terminal
+    reaches every node of a process-per-node run and the orchestrator then sends its own SIGINT,
+    which must not interrupt the recorder while it finishes the MCAP. A node stuck in a long
+    callback (a solve) yields to the SIGTERM the orchestrator sends after its grace period.
+    :meth:`restore` puts the previous handlers back. Outside the main thread (where Python
+    allows no signal handlers) it installs nothing and never requests a stop.
     """
 
     def __init__(self) -> None:
@@ -166,7 +169,7 @@ class StopSignal:
             self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def _handle(self, signum: int, frame: object) -> None:
-        if self.requested:
+        if self.requested and signum == signal.SIGTERM:
             raise KeyboardInterrupt
         self.requested = True
 

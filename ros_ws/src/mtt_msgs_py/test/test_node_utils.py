@@ -112,7 +112,7 @@ sys.exit(run_node(Busy, 'busy'))
 '''
 
 
-@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM', 'SIGINT twice'])
 def test_a_signal_stops_a_node_in_order_not_inside_a_callback(sig, tmp_path):
     # rclpy's own handler raised KeyboardInterrupt inside whichever callback was running, which
     # the EventsExecutor logged as FATAL; StopSignal ends the spin between slices instead
@@ -130,7 +130,8 @@ def test_a_signal_stops_a_node_in_order_not_inside_a_callback(sig, tmp_path):
         try:
             assert proc.stdout.readline().strip() == b'ready'
             time.sleep(0.5)
-            proc.send_signal(getattr(signal, sig))
+            for name in sig.split()[0:1] * (2 if sig.endswith('twice') else 1):
+                proc.send_signal(getattr(signal, name))   # twice: the terminal's and the orchestrator's
             _, err = proc.communicate(timeout=20)
         finally:
             if proc.poll() is None:
@@ -138,3 +139,27 @@ def test_a_signal_stops_a_node_in_order_not_inside_a_callback(sig, tmp_path):
         text = err.decode(errors='replace')
         assert proc.returncode == 0, text
         assert 'FATAL' not in text and 'Traceback' not in text and 'Exception in' not in text, text
+
+
+def test_a_node_stuck_in_a_callback_yields_to_sigterm_after_sigint(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    script = tmp_path / 'stuck.py'
+    script.write_text(_BUSY_NODE.replace('0.05', '600.0'))      # one callback that never ends
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)))
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    try:
+        assert proc.stdout.readline().strip() == b'ready'
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)        # only a request: the callback goes on
+        time.sleep(1.0)
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)       # the orchestrator's escalation
+        proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0

@@ -14,6 +14,7 @@ Exits 0 after a clean shutdown; a node that fails gives its log tail and a non-z
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -61,14 +62,25 @@ def main(argv=None) -> int:
                   summary_path=Path(args.summary) if args.summary else None)
     if run.record is not None:
         run.record.parent.mkdir(parents=True, exist_ok=True)
+    terminated = []
+
+    def on_sigterm(signum, frame):
+        # `kill`, a job system or CI stopping the run: the same orderly stop as Ctrl-C, or the
+        # process-per-node children would be left running
+        terminated.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_sigterm)
     try:
         summary = run_team(run, progress=ProgressBar(args.steps, enabled=args.show_progress))
     except TeamError as exc:
         print(f'start_team: {exc}', file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print('start_team: interrupted; every node was stopped', file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        # in-process, the team's StopSignal turns the signal into KeyboardInterrupt(signum)
+        term = bool(terminated) or (bool(exc.args) and exc.args[0] == signal.SIGTERM)
+        print(f"start_team: {'terminated' if term else 'interrupted'}; every node was stopped", file=sys.stderr)
+        return 143 if term else 130
     write_summary(summary, args.summary)
     if not args.quiet:
         print(format_summary(summary))

@@ -253,9 +253,12 @@ def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_p
     assert summary['per_step'][-1]['cardinality'][0] > 0
 
 
-def test_ctrl_c_stops_an_in_process_team_cleanly(domain_id, tmp_path):
-    """SIGINT mid-run: exit 130 with a one-line message, no FATAL log or traceback from inside a
-    node's callback, and a finished MCAP."""
+@pytest.mark.parametrize('layout, sig', [('in-process', 'SIGINT'), ('in-process', 'SIGTERM'),
+                                         ('process-per-node', 'SIGTERM')])
+def test_a_signal_stops_a_running_team_cleanly(domain_id, tmp_path, layout, sig):
+    """Ctrl-C (SIGINT) or `kill` (SIGTERM) mid-run: exit 130 / 143 with a one-line message, no
+    FATAL log or traceback from inside a node's callback, no node left running, no shared
+    memory left behind, and a finished MCAP."""
     import signal
     import subprocess
     import sys
@@ -263,26 +266,44 @@ def test_ctrl_c_stops_an_in_process_team_cleanly(domain_id, tmp_path):
 
     from mcap.reader import make_reader
     root = Path(__file__).resolve().parents[1]
-    mcap_path = tmp_path / 'run.mcap'
+    out, mcap_path = tmp_path / 'team', tmp_path / 'run.mcap'
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    proc = subprocess.Popen([sys.executable, str(root / 'scripts' / 'start_team.py'), '--robots', '4', '--steps', '100000',
-                             '--no-faults', '--in-process', '--record', str(mcap_path), '--out', str(tmp_path / 'team')],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=str(root))
+    shm_before = set(os.listdir('/dev/shm'))
+    cmd = [sys.executable, str(root / 'scripts' / 'start_team.py'), '--robots', '4', '--steps', '100000',
+           '--no-faults', '--record', str(mcap_path), '--out', str(out)]
+    if layout == 'in-process':
+        cmd.append('--in-process')
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=str(root))
     try:
-        seen = b''
-        while b'ready barrier passed' not in seen:   # the team is stepping
-            line = proc.stdout.readline()
-            assert line, seen.decode(errors='replace')
-            seen += line
+        if layout == 'in-process':
+            seen = b''
+            while b'ready barrier passed' not in seen:   # the team is stepping
+                line = proc.stdout.readline()
+                assert line, seen.decode(errors='replace')
+                seen += line
+        else:
+            seen = b''
+            progress = out / 'progress'
+            deadline = time.monotonic() + 120
+            while not (progress.exists() and progress.read_text().strip() not in ('', '0')):
+                assert time.monotonic() < deadline and proc.poll() is None
+                time.sleep(0.2)
         time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=60)
+        proc.send_signal(getattr(signal, sig))
+        rest, _ = proc.communicate(timeout=90)
     finally:
         if proc.poll() is None:
             proc.kill()
-    text = (seen + out).decode(errors='replace')
-    assert proc.returncode == 130, text
-    assert 'interrupted; every node was stopped' in text
+    text = (seen + rest).decode(errors='replace')
+    assert proc.returncode == (130 if sig == 'SIGINT' else 143), text
+    assert ('interrupted' if sig == 'SIGINT' else 'terminated') + '; every node was stopped' in text
     assert 'FATAL' not in text and 'Traceback' not in text, text
+    assert _ros_processes(str(out)) == []
+    leaked = _leaked_shm(shm_before)
+    assert not leaked, leaked
+    if layout == 'process-per-node':
+        for log in (out / 'log').iterdir():
+            body = log.read_text(errors='replace')
+            assert 'FATAL' not in body and 'Traceback' not in body, f'{log.name}:\n{body[-2000:]}'
     with open(mcap_path, 'rb') as fh:
         assert make_reader(fh).get_summary() is not None

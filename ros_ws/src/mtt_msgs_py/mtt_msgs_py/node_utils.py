@@ -164,14 +164,17 @@ class StopSignal:
     def __init__(self) -> None:
         import threading
         self.requested = False
+        #: The signal that requested the stop (None before).
+        self.signum: Optional[int] = None
         self._previous: dict = {}
         if threading.current_thread() is threading.main_thread():
             self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.requested and signum == signal.SIGTERM:
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt(signum)
         self.requested = True
+        self.signum = signum
 
     def restore(self) -> None:
         """Reinstall the handlers that were in place before (idempotent)."""

@@ -225,7 +225,7 @@ class InProcessTeam:
         try:
             while not world.finished:
                 if stop.requested:
-                    raise KeyboardInterrupt
+                    raise KeyboardInterrupt(stop.signum)   # the signal number, for the caller's exit code
                 if deadline is not None and time.monotonic() > deadline:
                     raise TeamError(f'run did not finish within {timeout_s} s '
                                     f'(step {len(world.evaluations)} of {run.steps})')

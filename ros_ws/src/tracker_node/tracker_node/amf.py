@@ -25,7 +25,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from mtt_msgs_py.types import GaussianMixture
-from tracker_node.association import FusionRule, sequential_fusion
+from tracker_node.association import FusionRule, sequential_fusion, stack_sources
 from tracker_node.gmphd import symmetrise
 
 
@@ -89,11 +89,7 @@ class AMFRule(FusionRule):
     :func:`amf_reduce`."""
 
     def start(self, own: GaussianMixture, weight: float, sources: Sequence[GaussianMixture]) -> dict:
-        parts = [own, *sources]
-        offset = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
-        alpha = np.concatenate([p.weights for p in parts]).astype(float, copy=False)
-        mean = np.concatenate([p.means for p in parts]).astype(float, copy=False)
-        cov = np.concatenate([p.covs for p in parts]).astype(float, copy=False)
+        offset, alpha, mean, cov = stack_sources(own, sources)
         w = float(weight)
         return {'src_alpha': alpha, 'src_mean': mean, 'src_cov': cov, 'offset': offset, 'size': len(own),
                 'wa': w * alpha, 'wam': w * alpha[:, None] * mean, 'wm': w * mean, 'wp': w * cov,

@@ -75,6 +75,23 @@ def gated_assignment(means_a: np.ndarray, covs_a: np.ndarray, means_b: np.ndarra
     return rows[ra[keep]].astype(np.intp), cols[rb[keep]].astype(np.intp)
 
 
+def stack_sources(own: GaussianMixture, sources: Sequence[GaussianMixture]) -> tuple:
+    """All components a fusion may use, own first, for :meth:`FusionRule.start`.
+
+    Returns
+    -------
+    offset : ndarray of int, shape (len(sources) + 2,)
+        Component ``k`` of ``sources[s]`` is row ``offset[s + 1] + k`` (own rows start at 0).
+    weights, means, covs : ndarray
+        The stacked float arrays, (M,), (M, d), (M, d, d).
+    """
+    parts = [own, *sources]
+    offset = np.concatenate([[0], np.cumsum([len(p) for p in parts])]).astype(np.intp)
+    return (offset, np.concatenate([p.weights for p in parts]).astype(float, copy=False),
+            np.concatenate([p.means for p in parts]).astype(float, copy=False),
+            np.concatenate([p.covs for p in parts]).astype(float, copy=False))
+
+
 class FusionRule(ABC):
     """Interface of a pairwise fusion rule driven by :func:`sequential_fusion`.
 
@@ -161,4 +178,4 @@ def sequential_fusion(rule: FusionRule, own: GaussianMixture, own_weight: float,
     return rule.finalize(state), used
 
 
-__all__ = ['pairwise_mahalanobis2', 'gated_assignment', 'FusionRule', 'sequential_fusion']
+__all__ = ['pairwise_mahalanobis2', 'gated_assignment', 'stack_sources', 'FusionRule', 'sequential_fusion']

@@ -31,7 +31,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from mtt_msgs_py.types import GaussianMixture
-from tracker_node.association import FusionRule, sequential_fusion
+from tracker_node.association import FusionRule, sequential_fusion, stack_sources
 from tracker_node.gmphd import symmetrise
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -173,21 +173,16 @@ class GMFRule(FusionRule):
     """
 
     def start(self, own: GaussianMixture, weight: float, sources: Sequence[GaussianMixture]) -> dict:
-        parts = [own, *sources]
-        sizes = [len(p) for p in parts]
-        offset = np.concatenate([[0], np.cumsum(sizes)])
+        offset, alpha, mean, cov = stack_sources(own, sources)
         cap = int(offset[-1])
         d = own.means.shape[1]
-        alpha = np.concatenate([p.weights for p in parts]).astype(float, copy=False)
-        mean = np.concatenate([p.means for p in parts]).astype(float, copy=False)
-        cov = np.concatenate([p.covs for p in parts]).astype(float, copy=False)
         if cap:
             lam = symmetrise(np.linalg.inv(cov))
             # ln alpha - 1/2 ln |P| of every component: its share of c per unit weight
             base = _log(alpha) - 0.5 * np.linalg.slogdet(cov)[1]
         else:
             lam, base = np.zeros((0, d, d)), np.zeros(0)
-        m = sizes[0]
+        m = len(own)
         state = {'src_alpha': alpha, 'src_mean': mean, 'src_cov': cov, 'src_lam': lam, 'src_base': base,
                  'offset': offset, 'size': m,
                  'alpha': alpha.copy(), 'mean': mean.copy(), 'cov': cov.copy(), 'ref': mean.copy(),

@@ -24,7 +24,7 @@ from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, decode_or_drop,
-                                     ready_msg, run_node, steady_clock)
+                                     readers_matched, ready_msg, run_node, steady_clock)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 
 
@@ -43,6 +43,9 @@ class BaseStationNode(Node):
         initial = np.asarray(initial, dtype=float)
         if initial.size != 3 * self.n or not np.all(np.isfinite(initial)):
             raise ValueError(f'initial_positions: expected {3 * self.n} finite numbers, got {initial.size}')
+        expect_recorder = declare(self, 'expect_recorder', False,
+                                  'count a recorder among the readers the ready barrier waits for')
+        self.recorder = [topics.node_fqn(topics.RECORDER_NAME)] if expect_recorder else []
         reconfig = declare_dataclass(self, ReconfigParams, 'reconfig')
         formation = declare_dataclass(self, FormationParams, 'formation')
         self.core = BaseStation(self.n, reconfig, formation, strategy, fusion, int(seed),
@@ -121,7 +124,8 @@ class BaseStationNode(Node):
         # re-announced until the first step is seen: a latched sample can be missed by a late reader
         if self.last_step >= 0 or self.estimates or time.monotonic() < self.next_ready:
             return
-        if all(s.get_publisher_count() >= 1 for s in self.subs):
+        if (all(s.get_publisher_count() >= 1 for s in self.subs)
+                and readers_matched(self, self.pub_done, [topics.node_fqn(topics.WORLD_NAME)] + self.recorder)):
             self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
             self.next_ready = time.monotonic() + 0.5
 

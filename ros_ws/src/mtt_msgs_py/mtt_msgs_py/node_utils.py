@@ -68,6 +68,39 @@ def ready_msg(name: str) -> Header:
     return Header(frame_id=name)
 
 
+def readers_matched(node, publisher, readers) -> bool:
+    """Whether every node in ``readers`` subscribes to ``publisher``'s topic and is matched.
+
+    The ready barrier's test for a lockstep publisher (reliable and volatile: a sample
+    published before a reader matched is lost for that reader). Two facts together:
+    every expected reader (fully qualified node names, e.g. ``/robot_1/tracker``,
+    ``/recorder``) has a subscription on the topic in this participant's graph, and the
+    publisher itself has matched at least ``len(readers)`` subscriptions. A matched count
+    alone is not enough: another reader (the recorder, a ``ros2 topic echo``) may be matched
+    while an expected one is not yet. The names alone are not enough either: a reader appears
+    in the graph before the writer has matched it.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node that owns ``publisher`` (its graph is queried).
+    publisher : rclpy.publisher.Publisher
+        The publisher to check.
+    readers : iterable of str
+        Fully qualified names of the nodes that must receive every sample.
+    """
+    want = set(readers)
+    if publisher.get_subscription_count() < len(want):
+        return False
+    if not want:
+        return True
+    have = set()
+    for info in node.get_subscriptions_info_by_topic(publisher.topic_name):
+        ns = info.node_namespace.rstrip('/')
+        have.add(f'{ns}/{info.node_name}')
+    return want <= have
+
+
 def make_executor(context: Optional[object] = None):
     """The executor the team uses: rclpy's EventsExecutor (low overhead for many nodes).
 

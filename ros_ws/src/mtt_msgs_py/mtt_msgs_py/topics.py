@@ -30,6 +30,8 @@ PER_ROBOT = (MEASUREMENTS, POSE, TGC, ESTIMATE, DONE)
 
 BASE_STATION_NAME = 'base_station'
 WORLD_NAME = 'world'
+RECORDER_NAME = 'recorder'
+TRACKER_NAME = 'tracker'
 
 # Full ROS 2 type names, as the recorder and `ros2 topic` spell them.
 TYPE_FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
@@ -112,6 +114,11 @@ def done_topic(i: int) -> str:
     return robot_topic(i, DONE)
 
 
+def node_fqn(name: str, i: int | None = None) -> str:
+    """Fully qualified name of a team node: ``/world``, or ``/robot_<i>/tracker`` with ``i``."""
+    return f'/{name}' if i is None else f'/{robot_ns(i)}/{name}'
+
+
 def all_topics(n: int) -> list:
     """Every ``(topic, type)`` pair of a team of ``n`` robots: global topics, then robot by robot."""
     if int(n) != n or n < 1:
@@ -135,6 +142,6 @@ def topic_type(topic: str) -> str:
 
 __all__ = ['CLOCK', 'TRUTH', 'ROBOT_POSES', 'DIAGNOSTICS', 'CONFIGURATION', 'WAYPOINTS', 'DECISION',
            'BASE_STATION_DONE', 'VISUALIZATION', 'SUMMARY', 'RECORDER_READY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
-           'DONE', 'PER_ROBOT', 'BASE_STATION_NAME', 'WORLD_NAME', 'robot_ns', 'robot_index',
+           'DONE', 'PER_ROBOT', 'BASE_STATION_NAME', 'WORLD_NAME', 'RECORDER_NAME', 'TRACKER_NAME', 'node_fqn', 'robot_ns', 'robot_index',
            'robot_topic', 'measurements_topic', 'pose_topic', 'tgc_topic', 'estimate_topic',
            'done_topic', 'all_topics', 'topic_type']

@@ -163,3 +163,36 @@ def test_a_node_stuck_in_a_callback_yields_to_sigterm_after_sigint(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0
+
+
+def test_readers_matched_wants_every_named_reader_not_just_a_count(context):
+    # a recorder's subscription must not stand in for a missing neighbour's
+    import rclpy
+    from std_msgs.msg import Header
+
+    from mtt_msgs_py import qos
+    from mtt_msgs_py.node_utils import SliceSpinner, make_executor, readers_matched
+    writer = rclpy.create_node('writer', context=context)
+    recorder = rclpy.create_node('recorder', context=context)
+    executor = make_executor(context=context)
+    for n in (writer, recorder):
+        executor.add_node(n)
+    spinner = SliceSpinner(executor, writer, 0.05)
+    pub = writer.create_publisher(Header, '/robot_0/x', qos.LOCKSTEP)
+    assert readers_matched(writer, pub, [])
+    recorder.create_subscription(Header, '/robot_0/x', lambda m: None, qos.LOCKSTEP)
+    assert spinner.spin_until(lambda: pub.get_subscription_count() >= 1, timeout_s=10.0)
+    spinner.spin_until(lambda: False, timeout_s=0.5)
+    assert readers_matched(writer, pub, ['/recorder'])
+    assert not readers_matched(writer, pub, ['/robot_1/tracker'])          # the count alone is 1
+    assert not readers_matched(writer, pub, ['/robot_1/tracker', '/recorder'])
+    tracker = rclpy.create_node('tracker', namespace='/robot_1', context=context)
+    executor.add_node(tracker)
+    tracker.create_subscription(Header, '/robot_0/x', lambda m: None, qos.LOCKSTEP)
+    assert spinner.spin_until(lambda: readers_matched(writer, pub, ['/robot_1/tracker', '/recorder']),
+                              timeout_s=10.0)
+    assert not readers_matched(writer, pub, ['/robot_1/tracker', '/recorder', '/world'])
+    spinner.close()
+    executor.shutdown()
+    for n in (writer, recorder, tracker):
+        n.destroy_node()

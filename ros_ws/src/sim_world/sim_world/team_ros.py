@@ -125,9 +125,9 @@ def write_files(run: TeamRun) -> Path:
         'progress_path': str((run.out_dir / 'progress').resolve()),
     }
     tracker = {'n_robots': run.robots, 'fusion': run.fusion, 'use_sim_time': True,
-               'filter': dataclass_to_parameters(sc.filter)}
+               'expect_recorder': run.record is not None, 'filter': dataclass_to_parameters(sc.filter)}
     base = {'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
-            'use_sim_time': True,
+            'use_sim_time': True, 'expect_recorder': run.record is not None,
             'initial_positions': [float(v) for v in np.asarray(init, dtype=float).reshape(-1)],
             'reconfig': dataclass_to_parameters(sc.reconfig),
             'formation': dataclass_to_parameters(sc.formation)}

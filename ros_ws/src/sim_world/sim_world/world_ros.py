@@ -33,7 +33,7 @@ from visualization_msgs.msg import MarkerArray
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle,
-                                     decode_or_drop, run_node, steady_clock)
+                                     decode_or_drop, readers_matched, run_node, steady_clock)
 from mtt_msgs_py.params_ros import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from sim_world.config import load_scenario
@@ -76,6 +76,7 @@ class WorldNode(Node):
         self.throttle = Throttle()
 
         self.ready: set = set()
+        self._matched: set = set()  # ids of publishers whose readers the barrier found matched
         self.started = False
         self.finished = False
         self.current = None            # WorldStep being processed
@@ -129,9 +130,28 @@ class WorldNode(Node):
         self.ready.add(msg.frame_id)
 
     def barrier_passed(self) -> bool:
+        """Every expected node announced itself and every reader of the world's topics is matched.
+
+        Readers (:func:`~mtt_msgs_py.node_utils.readers_matched`): robot ``i``'s tracker for its
+        scans, the base station for the poses, and the recorder, if one is expected, for all of
+        them. A publisher once matched is not queried again.
+        """
         if not self.expected_ready() <= self.ready:
             return False
-        return all(p.get_subscription_count() >= 1 for p in self.pub_meas)
+        rec = [topics.node_fqn(topics.RECORDER_NAME)] if self.expect_recorder else []
+        for pub, readers in self._barrier_outputs(rec):
+            if id(pub) not in self._matched:
+                if not readers_matched(self, pub, readers):
+                    return False
+                self._matched.add(id(pub))
+        return True
+
+    def _barrier_outputs(self, rec: list) -> list:
+        out = [(p, [topics.node_fqn(topics.TRACKER_NAME, i)] + rec) for i, p in enumerate(self.pub_meas)]
+        out.append((self.pub_poses, [topics.node_fqn(topics.BASE_STATION_NAME)] + rec))
+        if rec:
+            out.extend((p, rec) for p in [self.pub_clock, self.pub_truth, self.pub_markers, *self.pub_pose])
+        return out
 
     # -- inputs -------------------------------------------------------------------------------
 

@@ -33,7 +33,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, decode_or_drop,
-                                     ready_msg, run_node, steady_clock)
+                                     readers_matched, ready_msg, run_node, steady_clock)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
@@ -55,6 +55,9 @@ class TrackerNode(Node):
         self.round_timeout_s = declare(self, 'round_timeout_s', 10.0,
                                        'wall-clock wait for a neighbour packet before fusing without it [s]',
                                        floating_point_range=(0.01, 3600.0))
+        expect_recorder = declare(self, 'expect_recorder', False,
+                                  'count a recorder among the readers the ready barrier waits for')
+        self.recorder = [topics.node_fqn(topics.RECORDER_NAME)] if expect_recorder else []
         params = declare_dataclass(self, FilterParams, 'filter')
         self.core = Tracker(self.robot, params, fusion)
         self.rounds = params.rounds(self.n)
@@ -208,14 +211,22 @@ class TrackerNode(Node):
     # -- readiness and timeouts -------------------------------------------------------------
 
     def is_connected(self) -> bool:
-        """Configuration known, scan publisher matched, neighbours' topics matched both ways."""
+        """Configuration known, scan publisher matched, every reader of every output matched.
+
+        The readers: the step-0 neighbours' trackers (T-GC packets), the world (estimate, done),
+        the base station (estimate, sensor quality) and, if one is expected, the recorder
+        (:func:`~mtt_msgs_py.node_utils.readers_matched`).
+        """
         config = self._config_for(0) if self.configs else None
         if config is None or self.sub_meas.get_publisher_count() < 1:
             return False
         neighbours = config.neighbours(self.robot)
         if any(self.neighbour_subs[j].get_publisher_count() < 1 for j in neighbours if j in self.neighbour_subs):
             return False
-        return self.pub_tgc.get_subscription_count() >= len(neighbours)
+        world, base = topics.node_fqn(topics.WORLD_NAME), topics.node_fqn(topics.BASE_STATION_NAME)
+        outputs = ((self.pub_tgc, [topics.node_fqn(topics.TRACKER_NAME, j) for j in neighbours]),
+                   (self.pub_est, [world, base]), (self.pub_diag, [base]), (self.pub_done, [world]))
+        return all(readers_matched(self, pub, readers + self.recorder) for pub, readers in outputs)
 
     def on_timer(self) -> None:
         # re-announced until the first scan: a latched sample can be missed by a late reader

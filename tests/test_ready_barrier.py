@@ -1,0 +1,113 @@
+"""The ready barrier: a tracker announces itself only once every reader of its outputs is matched.
+
+Lockstep topics are reliable and volatile, so a sample published before a reader matched is
+lost for that reader; with T-GC packets that is a round waiting for its timeout.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+from mtt_msgs_py import convert, qos, topics
+from mtt_msgs_py.types import Configuration
+
+
+@pytest.fixture
+def context(domain_id):
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+def test_a_tracker_waits_for_its_neighbour_even_when_the_recorder_is_matched(context):
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float64MultiArray, Header
+
+    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    from tracker_node.tracker_ros import TrackerNode
+
+    def sub(node, msg_type, topic, profile=qos.LOCKSTEP):
+        node.create_subscription(msg_type, topic, lambda m: None, profile)
+
+    tracker = TrackerNode(context=context, namespace='/robot_0',
+                          parameter_overrides=[Parameter('n_robots', value=2),
+                                               Parameter('expect_recorder', value=True)])
+    base = rclpy.create_node('base_station', context=context)
+    world = rclpy.create_node('world', context=context)
+    recorder = rclpy.create_node('recorder', context=context)
+    neighbour = rclpy.create_node('tracker', namespace='/robot_1', context=context)
+    nodes = [tracker, base, world, recorder, neighbour]
+    executor = make_executor(context=context)
+    for n in nodes:
+        executor.add_node(n)
+    spinner = SliceSpinner(executor, world, 0.05)
+    try:
+        adj = np.array([[False, True], [True, False]])
+        config_pub = base.create_publisher(Float64MultiArray, topics.CONFIGURATION, qos.LATCHED)
+        config_pub.publish(convert.configuration_to_msg(Configuration(0, 0, adj, np.full((2, 2), 0.5))))
+        sub(base, Float64MultiArray, topics.estimate_topic(0))
+        sub(base, DiagnosticArray, topics.DIAGNOSTICS)
+        world.create_publisher(Float64MultiArray, topics.measurements_topic(0), qos.LOCKSTEP)
+        sub(world, Float64MultiArray, topics.estimate_topic(0))
+        sub(world, Header, topics.done_topic(0))
+        for topic, msg_type in ((topics.tgc_topic(0), Float64MultiArray), (topics.estimate_topic(0), Float64MultiArray),
+                                (topics.done_topic(0), Header), (topics.DIAGNOSTICS, DiagnosticArray)):
+            sub(recorder, msg_type, topic)
+        neighbour.create_publisher(Float64MultiArray, topics.tgc_topic(1), qos.TGC)
+
+        # everything but the neighbour's subscription to robot 0's T-GCs: the recorder's
+        # subscription makes the matched count 1 = the number of neighbours
+        assert spinner.spin_until(lambda: tracker.pub_tgc.get_subscription_count() >= 1
+                                  and tracker.pub_done.get_subscription_count() >= 2
+                                  and 1 in tracker.neighbour_subs
+                                  and tracker.neighbour_subs[1].get_publisher_count() >= 1, timeout_s=20.0)
+        spinner.spin_until(lambda: False, timeout_s=1.0)
+        assert not tracker.is_connected()
+
+        sub(neighbour, Float64MultiArray, topics.tgc_topic(0), qos.TGC)
+        assert spinner.spin_until(tracker.is_connected, timeout_s=20.0)
+    finally:
+        spinner.close()
+        executor.shutdown()
+        for n in nodes:
+            n.destroy_node()
+
+
+def test_the_world_waits_for_each_trackers_scan_reader_even_when_another_reader_is_matched(context):
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from std_msgs.msg import Float64MultiArray
+
+    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    from sim_world.world_ros import WorldNode
+
+    world = WorldNode(context=context, parameter_overrides=[Parameter('n_robots', value=1)])
+    base = rclpy.create_node('base_station', context=context)
+    echo = rclpy.create_node('echo', context=context)           # e.g. a `ros2 topic echo`
+    tracker = rclpy.create_node('tracker', namespace='/robot_0', context=context)
+    nodes = [world, base, echo, tracker]
+    executor = make_executor(context=context)
+    for n in nodes:
+        executor.add_node(n)
+    spinner = SliceSpinner(executor, base, 0.05)
+    try:
+        world.ready.update(world.expected_ready())        # the announcements are not under test
+        base.create_subscription(PoseArray, topics.ROBOT_POSES, lambda m: None, qos.LOCKSTEP)
+        echo.create_subscription(Float64MultiArray, topics.measurements_topic(0), lambda m: None, qos.LOCKSTEP)
+        assert spinner.spin_until(lambda: world.pub_meas[0].get_subscription_count() >= 1
+                                  and world.pub_poses.get_subscription_count() >= 1, timeout_s=20.0)
+        spinner.spin_until(lambda: False, timeout_s=1.0)
+        assert not world.barrier_passed()
+        tracker.create_subscription(Float64MultiArray, topics.measurements_topic(0), lambda m: None, qos.LOCKSTEP)
+        assert spinner.spin_until(world.barrier_passed, timeout_s=20.0)
+    finally:
+        spinner.close()
+        executor.shutdown()
+        for n in nodes:
+            n.destroy_node()

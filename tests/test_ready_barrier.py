@@ -6,6 +6,8 @@ lost for that reader; with T-GC packets that is a round waiting for its timeout.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -24,12 +26,28 @@ def context(domain_id):
     rclpy.shutdown(context=ctx)
 
 
+@contextlib.contextmanager
+def spun(context, nodes):
+    """A SliceSpinner over ``nodes`` on one executor; every node is destroyed afterwards."""
+    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    executor = make_executor(context=context)
+    for n in nodes:
+        executor.add_node(n)
+    spinner = SliceSpinner(executor, nodes[-1], 0.05)
+    try:
+        yield spinner
+    finally:
+        spinner.close()
+        executor.shutdown()
+        for n in nodes:
+            n.destroy_node()
+
+
 def test_a_tracker_waits_for_its_neighbour_even_when_the_recorder_is_matched(context):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64MultiArray, Header
 
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
     from tracker_node.tracker_ros import TrackerNode
 
     def sub(node, msg_type, topic, profile=qos.LOCKSTEP):
@@ -42,12 +60,7 @@ def test_a_tracker_waits_for_its_neighbour_even_when_the_recorder_is_matched(con
     world = rclpy.create_node('world', context=context)
     recorder = rclpy.create_node('recorder', context=context)
     neighbour = rclpy.create_node('tracker', namespace='/robot_1', context=context)
-    nodes = [tracker, base, world, recorder, neighbour]
-    executor = make_executor(context=context)
-    for n in nodes:
-        executor.add_node(n)
-    spinner = SliceSpinner(executor, world, 0.05)
-    try:
+    with spun(context, [tracker, base, world, recorder, neighbour]) as spinner:
         adj = np.array([[False, True], [True, False]])
         config_pub = base.create_publisher(Float64MultiArray, topics.CONFIGURATION, qos.LATCHED)
         config_pub.publish(convert.configuration_to_msg(Configuration(0, 0, adj, np.full((2, 2), 0.5))))
@@ -72,11 +85,6 @@ def test_a_tracker_waits_for_its_neighbour_even_when_the_recorder_is_matched(con
 
         sub(neighbour, Float64MultiArray, topics.tgc_topic(0), qos.TGC)
         assert spinner.spin_until(tracker.is_connected, timeout_s=20.0)
-    finally:
-        spinner.close()
-        executor.shutdown()
-        for n in nodes:
-            n.destroy_node()
 
 
 def test_the_world_waits_for_each_trackers_scan_reader_even_when_another_reader_is_matched(context):
@@ -84,19 +92,13 @@ def test_the_world_waits_for_each_trackers_scan_reader_even_when_another_reader_
     from geometry_msgs.msg import PoseArray
     from std_msgs.msg import Float64MultiArray
 
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
     from sim_world.world_ros import WorldNode
 
     world = WorldNode(context=context, parameter_overrides=[Parameter('n_robots', value=1)])
     base = rclpy.create_node('base_station', context=context)
     echo = rclpy.create_node('echo', context=context)           # e.g. a `ros2 topic echo`
     tracker = rclpy.create_node('tracker', namespace='/robot_0', context=context)
-    nodes = [world, base, echo, tracker]
-    executor = make_executor(context=context)
-    for n in nodes:
-        executor.add_node(n)
-    spinner = SliceSpinner(executor, base, 0.05)
-    try:
+    with spun(context, [world, base, echo, tracker]) as spinner:
         world.ready.update(world.expected_ready())        # the announcements are not under test
         base.create_subscription(PoseArray, topics.ROBOT_POSES, lambda m: None, qos.LOCKSTEP)
         echo.create_subscription(Float64MultiArray, topics.measurements_topic(0), lambda m: None, qos.LOCKSTEP)
@@ -106,8 +108,3 @@ def test_the_world_waits_for_each_trackers_scan_reader_even_when_another_reader_
         assert not world.barrier_passed()
         tracker.create_subscription(Float64MultiArray, topics.measurements_topic(0), lambda m: None, qos.LOCKSTEP)
         assert spinner.spin_until(world.barrier_passed, timeout_s=20.0)
-    finally:
-        spinner.close()
-        executor.shutdown()
-        for n in nodes:
-            n.destroy_node()

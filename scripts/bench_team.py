@@ -23,9 +23,14 @@ Example::
 
 from __future__ import annotations
 
+from sim_world import blas_threads
+
+blas_threads.pin()  # before numpy loads: the same BLAS threading in every layout
+
+import os
+
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile

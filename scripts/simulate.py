@@ -12,6 +12,10 @@ steps, seed, fusion, strategy, mean_ospa, nmse, wall_s, per_step, reconfiguratio
 
 from __future__ import annotations
 
+from sim_world import blas_threads
+
+blas_threads.pin()  # before numpy loads: the same BLAS threading in every layout
+
 import argparse
 import sys
 

@@ -13,6 +13,10 @@ Exits 0 after a clean shutdown; a node that fails gives its log tail and a non-z
 
 from __future__ import annotations
 
+from sim_world import blas_threads
+
+blas_threads.pin()  # before numpy loads: the same BLAS threading in every layout
+
 import argparse
 import signal
 import sys

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
@@ -112,3 +113,22 @@ def test_greedy_without_candidate_keeps_the_configuration(make_scenario):
     assert rec['robot'] == 1 and rec['added'] == [] and rec['epoch'] == rec['previous_epoch'] == 0
     assert rec.get('unchanged') is True
     assert {c.epoch for c in configs} == {0}
+
+
+def test_simulate_gives_the_same_numbers_whatever_the_callers_blas_threading(script, tmp_path):
+    # OpenBLAS with 2 threads rounds the formation synthesis differently: the run used to drift
+    # by 1e-7 from the first reconfiguration on, away from the process-per-node team whose
+    # children always ran with one thread
+    args = ['--robots', '5', '--steps', '24', '--fault-every', '20', '--strategy', 'tc', '--quiet']
+    runs = []
+    for name, value in (('unset', None), ('one', '1')):
+        env = {k: v for k, v in os.environ.items() if k not in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS')}
+        if value is not None:
+            env['OPENBLAS_NUM_THREADS'] = value
+        out = tmp_path / f'{name}.json'
+        res = script('simulate.py', *args, '--summary', str(out), env=env)
+        assert res.returncode == 0, res.stderr
+        runs.append(json.loads(out.read_text()))
+    assert runs[0]['reconfigurations'], 'the scenario must reconfigure'
+    for a, b in zip(runs[0]['per_step'], runs[1]['per_step']):
+        assert a['ospa'] == b['ospa'] and a['cardinality'] == b['cardinality'], a['step']

@@ -32,6 +32,7 @@ import yaml
 
 from mtt_msgs_py import topics
 from mtt_msgs_py.params_ros import dataclass_to_parameters
+from sim_world import blas_threads
 from sim_world.config import Scenario
 from sim_world.robots import initial_positions
 
@@ -100,8 +101,7 @@ def run_environment(run: TeamRun, domain_id: int) -> dict:
     env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', profile_path())
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env['PYTHONUNBUFFERED'] = '1'
-    env.setdefault('OPENBLAS_NUM_THREADS', '1')  # many processes on few cores: no BLAS threads
-    env.setdefault('OMP_NUM_THREADS', '1')
+    blas_threads.pin(env)  # many processes on few cores; and the same as the orchestrator's
     env.update(run.extra_env)
     return env
 

@@ -18,10 +18,12 @@ from sim_world import blas_threads
 blas_threads.pin()  # before numpy loads: the same BLAS threading in every layout
 
 import argparse
+import os
 import signal
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 from sim_world.cli import ProgressBar, add_run_arguments, scenario_from_args, write_summary
 from sim_world.evaluation import format_summary
@@ -36,6 +38,28 @@ def _positive_float(text: str) -> float:
     if not value > 0 or value != value or value == float('inf'):
         raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}')
     return value
+
+
+def _unwritable(outputs) -> Optional[str]:
+    """Create the folders of the run's outputs now; the first that cannot be written, as a message.
+
+    ``outputs`` holds ``(flag, path, is_folder)``; a ``None`` path is skipped. Checked before
+    any node starts, so a bad path does not cost a whole run (the world writes the summary at
+    the very end).
+    """
+    for flag, path, is_folder in outputs:
+        if path is None:
+            continue
+        folder = Path(path) if is_folder else Path(path).parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            return f'{flag}: cannot create the folder {str(folder)!r} for {str(path)!r}: {exc.strerror or exc}'
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return f'{flag}: the folder {str(folder)!r} for {str(path)!r} is not writable'
+        if not is_folder and Path(path).is_dir():
+            return f'{flag}: {str(path)!r} is a folder, expected a file path'
+    return None
 
 
 def main(argv=None) -> int:
@@ -64,8 +88,11 @@ def main(argv=None) -> int:
                   out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
                   step_timeout_s=args.step_timeout, burn_in=args.burn_in,
                   summary_path=Path(args.summary) if args.summary else None)
-    if run.record is not None:
-        run.record.parent.mkdir(parents=True, exist_ok=True)
+    problem = _unwritable([('--out', out_dir, True), ('--record', run.record, False),
+                           ('--summary', run.summary_path, False)])
+    if problem:
+        print(f'start_team: {problem}', file=sys.stderr)
+        return 2
     terminated = []
 
     def on_sigterm(signum, frame):

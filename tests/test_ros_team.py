@@ -237,6 +237,25 @@ def test_start_team_rejects_bad_flags(script, args, needle):
     assert 'Traceback' not in res.stderr
 
 
+@pytest.mark.parametrize('flag, value', [('--record', '/proc/no/run.mcap'), ('--summary', '/proc/no/s.json'),
+                                         ('--out', '/proc/no/run'), ('--summary', '.')])
+def test_start_team_rejects_an_unwritable_output_before_starting(script, tmp_path, flag, value):
+    res = script('start_team.py', '--out', str(tmp_path / 'run'), flag, value, timeout=60)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and flag in lines[0] and repr(value) in lines[0], res.stderr
+    assert _ros_processes(str(tmp_path / 'run')) == []
+
+
+def test_start_team_creates_the_folders_of_its_outputs(domain_id, script, tmp_path):
+    summary, record = tmp_path / 'new' / 'deeper' / 's.json', tmp_path / 'rec' / 'run.mcap'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    res = script('start_team.py', '--in-process', '--robots', '1', '--steps', '2', '--quiet', '--out',
+                 str(tmp_path / 'run'), '--summary', str(summary), '--record', str(record), timeout=TIMEOUT_S, env=env)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(summary.read_text())['steps'] == 2 and record.stat().st_size > 0
+
+
 def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_path):
     """--rate: steps start on a real-time timer; the trackers stay on the world's step."""
     import time

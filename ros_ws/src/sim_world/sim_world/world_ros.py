@@ -267,8 +267,13 @@ class WorldNode(Node):
                                 runner=f'ros-{self.layout}', final_configuration=self.config_latest)
         text = json.dumps(summary, default=float)
         if self.summary_path:
-            with open(self.summary_path, 'w', encoding='utf-8') as fh:
-                fh.write(text)
+            try:
+                os.makedirs(os.path.dirname(os.path.abspath(self.summary_path)), exist_ok=True)
+                with open(self.summary_path, 'w', encoding='utf-8') as fh:
+                    fh.write(text)
+            except OSError as exc:
+                # the summary still goes out on /run/summary (and into the recording)
+                self.get_logger().error(f'summary_path: cannot write {self.summary_path!r}: {exc}')
         self.pub_summary.publish(String(data=text))
         self.summary = summary
         self.finished = True

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from visualization_msgs.msg import MarkerArray
 
 from mtt_msgs_py import topics
 from sim_world import team_ros
@@ -105,6 +106,14 @@ def test_in_process_team_reconfigures_once_and_switches_neighbours(domain_id, ma
             for name in (topics.tgc_topic(i), topics.estimate_topic(i)):
                 probe.create_subscription(Float64MultiArray, name,
                                           lambda m, t=name: counts.__setitem__(t, counts.get(t, 0) + 1), 100)
+        frames: dict = {}   # step -> {(ns, id): marker} of /visualization
+
+        def on_markers(msg) -> None:
+            live = [m for m in msg.markers if m.action != m.DELETEALL]
+            step = round((live[0].header.stamp.sec * 10 ** 9 + live[0].header.stamp.nanosec) / team.world.period_ns)
+            frames[step] = {(m.ns, m.id): m for m in live}
+
+        probe.create_subscription(MarkerArray, topics.VISUALIZATION, on_markers, 100)
         junk_meas = probe.create_publisher(Float64MultiArray, topics.measurements_topic(1), 10)
         junk_tgc = probe.create_publisher(Float64MultiArray, topics.tgc_topic(2), 10)
         sent = {'n': 0}
@@ -134,6 +143,13 @@ def test_in_process_team_reconfigures_once_and_switches_neighbours(domain_id, ma
         for step, _, epoch, senders in logs[robot]:
             assert (epoch, senders) == ((0, before) if step <= 8 else (1, after)), (robot, step)
     _assert_same_run(summary, _headless(sc, 3, 20, 4, 'gmf', 'greedy'))
+    # the view: robot 0 red from its degradation on (it stays degraded), birth areas always,
+    # the formation's waypoints once there is one
+    assert set(range(12, 20)) <= set(frames)
+    for step, frame in frames.items():
+        assert (frame[('robots', 0)].color.r > 0.5) == (step >= 8), step
+        assert frame[('robots', 1)].color.r < 0.5 and frame[('births', 3)].scale.x > 0
+        assert (('waypoints', 0) in frame) == (step >= 9), step
 
 
 @pytest.mark.parametrize('fusion, strategy', [('gmf', 'tc'), ('amf', 'rc')])

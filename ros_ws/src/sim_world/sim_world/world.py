@@ -83,6 +83,7 @@ class World:
         self._bodies = RobotBodies(initial_positions(self.n_robots, scenario), scenario.robots)
         r0 = scenario.sensor.R_matrix
         self._R = [r0.copy() for _ in range(self.n_robots)]
+        self._degraded: set = set()
         self._k = 0
         self.waypoint_epoch = -1
 
@@ -100,6 +101,11 @@ class World:
     def R(self) -> List[np.ndarray]:
         """Current measurement noise covariance of every robot, (2, 2) each (copies)."""
         return [r.copy() for r in self._R]
+
+    @property
+    def degraded(self) -> List[int]:
+        """Robots whose sensor has been degraded so far (ascending): a degradation is permanent."""
+        return sorted(self._degraded)
 
     @property
     def next_step(self) -> int:
@@ -132,6 +138,7 @@ class World:
         for robot, D in self._faults.events_at(k):
             self._R[robot] = self._R[robot] + D
             degraded.add(robot)
+        self._degraded.update(degraded)
         states = self._targets.states
         pos = self._bodies.positions
         cfg = self.scenario.sensor

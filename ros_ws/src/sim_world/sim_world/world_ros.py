@@ -233,10 +233,15 @@ class WorldNode(Node):
         self.evaluations.append(evaluate_step(ws.truth, ws.positions, estimates, self.scenario.sensor.fov_radius,
                                               m.ospa_c, m.ospa_p, m.region))
         if self.markers:
+            wp = self.waypoints.get(self.epoch)
+            # births: the corner areas, 2 sigma (86 % of births) around each corner
             self.pub_markers.publish(build_markers(ws.step, ws.positions, self.scenario.sensor.fov_radius,
                                                    truth=ws.truth, estimates=estimates,
-                                                   configuration=self.config_latest,
-                                                   degraded=ws.degraded, period_ns=self.period_ns))
+                                                   configuration=self.config_latest, degraded=self.core.degraded,
+                                                   birth_centres=self.scenario.world.corners,
+                                                   birth_radius=2.0 * self.scenario.targets.birth_spread,
+                                                   waypoints=None if wp is None else wp.positions,
+                                                   period_ns=self.period_ns))
         if self.base_done is not None and self.base_done != self.epoch and self.base_done in self.waypoints:
             self.core.set_waypoints(self.waypoints[self.base_done])
             self.epoch = self.base_done

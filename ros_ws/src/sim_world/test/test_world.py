@@ -83,6 +83,7 @@ def test_degradation_raises_trace_exactly_at_scheduled_steps():
         new = np.array([np.trace(r) for r in w.R])
         hit = sorted({r for (step, r) in events if step == k})
         assert ws.degraded == hit
+        assert w.degraded == sorted({r for (step, r) in events if step <= k})   # permanent
         rose = np.flatnonzero(new > trace + 1e-12).tolist()
         assert rose == hit
         np.testing.assert_array_equal(new[[i for i in range(3) if i not in hit]],

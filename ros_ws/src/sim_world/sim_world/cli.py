@@ -11,7 +11,7 @@ import dataclasses
 import json
 import os
 import sys
-from typing import Optional
+from typing import Callable, Optional
 
 from sim_world.config import ConfigError, Scenario, load_scenario
 from sim_world.team import FUSIONS, STRATEGIES
@@ -95,23 +95,46 @@ def write_summary(summary: dict, path: Optional[str]) -> None:
 
 
 class ProgressBar:
-    """A one-line progress bar on stderr: steps done and steps per second."""
+    """A one-line progress bar on stderr: steps done and steps per second.
 
-    def __init__(self, total: int, enabled: Optional[bool] = None) -> None:
+    The rate is taken from the first update on, so a team's start-up (processes, discovery,
+    the ready barrier) does not count: it is the stepping rate, as in the summary's wall time.
+    The last line (all steps done) is written once however often it is reported.
+
+    Parameters
+    ----------
+    total : int
+        Number of steps of the run.
+    enabled : bool, optional
+        Draw the bar; default: only when stderr is a terminal.
+    stream : file, optional
+        Where to draw (default ``sys.stderr``).
+    clock : callable, optional
+        Seconds as a float (default ``time.perf_counter``).
+    """
+
+    def __init__(self, total: int, enabled: Optional[bool] = None, stream=None,
+                 clock: Optional[Callable[[], float]] = None) -> None:
         import time
-        self._time = time.perf_counter
+        self.stream = sys.stderr if stream is None else stream
+        self._time = time.perf_counter if clock is None else clock
         self.total = total
-        self.start = self._time()
-        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.enabled = self.stream.isatty() if enabled is None else enabled
+        self._first: Optional[tuple] = None   # (time, steps done) of the first update
+        self._finished = False
 
     def __call__(self, done: int, total: int) -> None:
-        if not self.enabled:
+        if not self.enabled or self._finished:
             return
-        elapsed = max(self._time() - self.start, 1e-9)
+        now = self._time()
+        if self._first is None:
+            self._first = (now, done)
+        t0, d0 = self._first
+        rate = f'{(done - d0) / (now - t0):.1f} steps/s' if done > d0 and now > t0 else '-- steps/s'
         width = 30
         filled = int(width * done / max(total, 1))
-        sys.stderr.write(f'\r[{"#" * filled}{"." * (width - filled)}] {done}/{total} steps, '
-                         f'{done / elapsed:.1f} steps/s')
+        self.stream.write(f'\r[{"#" * filled}{"." * (width - filled)}] {done}/{total} steps, {rate}')
         if done >= total:
-            sys.stderr.write('\n')
-        sys.stderr.flush()
+            self.stream.write('\n')
+            self._finished = True
+        self.stream.flush()

@@ -272,6 +272,38 @@ def _degraded_at(run: Run, step: int) -> set:
     return bad
 
 
+def _degradation_steps(run: Run) -> List[int]:
+    """Steps at which some robot's sensor degraded: summary, decisions and WARN diagnostics."""
+    steps = set()
+    summary = run.summary if isinstance(run.summary, dict) else {}
+    events = [e for e in summary.get('degradations', []) if isinstance(e, dict)]
+    for e in events + [rec for _, rec in run.decisions]:
+        try:
+            steps.add(int(e['step']))
+        except (KeyError, TypeError, ValueError):
+            continue
+    seen: set = set()
+    for step in sorted(run.degraded):
+        if run.degraded[step] - seen:
+            steps.add(step)
+        seen |= run.degraded[step]
+    return sorted(steps)
+
+
+def _view_steps(run: Run, epoch: int, last: int) -> tuple:
+    """(before, after) steps of the views of the reconfiguration to ``epoch``.
+
+    Before: the decision step (the last of the old configuration). After: the last step before
+    anything changes again (the next degradation or configuration, or the end of the run), so
+    the robots have flown as far toward the new formation as they will and no later
+    degradation shows yet.
+    """
+    start = run.configurations[epoch].start_step
+    later = [run.configurations[x].start_step - 1 for x in run.configurations if x > epoch]
+    later += [d - 1 for d in _degradation_steps(run) if d >= start]
+    return max(start - 1, 0), max(min([last] + later), start)
+
+
 def _config_at(run: Run, step: int):
     best = None
     for c in run.configurations.values():
@@ -375,11 +407,8 @@ def write_plots(run: Run, out: Path) -> List[Path]:
     epochs = sorted(e for e in run.configurations if e > 0)
     for e in epochs:
         new = run.configurations[e]
-        later = [run.configurations[x].start_step for x in run.configurations if x > e]
-        before_step = max(new.start_step - 1, 0)
-        after_step = min([last] + [s - 1 for s in later])
+        before_step, after_step = _view_steps(run, e, last)
         old = _config_at(run, before_step)
-        bad = _degraded_at(run, after_step)
         fig, axes = plt.subplots(1, 2, figsize=(12, 5.5), sharex=True, sharey=True)
         _overhead(axes[0], run, before_step, f'step {before_step}: before (epoch {old.epoch if old else "?"})')
         _overhead(axes[1], run, after_step, f'step {after_step}: after (epoch {e})')
@@ -391,8 +420,8 @@ def write_plots(run: Run, out: Path) -> List[Path]:
         written.append(p)
         if old is not None:
             fig, axes = plt.subplots(1, 2, figsize=(10, 5))
-            _graph(axes[0], old, bad, f'before: epoch {old.epoch}, {len(old.edges())} edges')
-            _graph(axes[1], new, bad, f'after: epoch {e}, {len(new.edges())} edges')
+            _graph(axes[0], old, _degraded_at(run, before_step), f'before: epoch {old.epoch}, {len(old.edges())} edges')
+            _graph(axes[1], new, _degraded_at(run, after_step), f'after: epoch {e}, {len(new.edges())} edges')
             fig.suptitle('communication graph (edge labels: fusion weights; node: own weight)')
             fig.tight_layout()
             p = out / f'reconfig_{e}_graph.png'

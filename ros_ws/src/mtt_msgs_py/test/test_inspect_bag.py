@@ -113,3 +113,18 @@ def test_degraded_robots_and_abbreviated_records(tmp_path, write_run):
     short = mod.abbreviate(rec)
     assert short['covariances'] == '<array 4x2x4x4>' and short['nested']['big'] == '<array 20>'
     assert short['weights'] == rec['weights'] and short['ragged'] == rec['ragged'] and short['robot'] == 2
+
+
+def test_the_views_of_a_reconfiguration_stop_before_the_next_degradation(tmp_path, write_run):
+    path = tmp_path / 'r.mcap'
+    write_run(path, with_summary=False)
+    mod = _module()
+    run = mod.load(path)
+    # robot 2 degrades at step 6, epoch 1 holds from step 7, the run ends at step 11
+    assert mod._view_steps(run, 1, 11) == (6, 11)
+    run.decisions.append((0, {'step': 9, 'robot': 0}))       # robot 0 degrades at step 9
+    assert mod._degradation_steps(run) == [6, 9]
+    assert mod._view_steps(run, 1, 11) == (6, 8)
+    assert mod._degraded_at(run, 8) == {2}                   # the "after" views: robot 0 not yet red
+    run.decisions.append((0, {'step': 7, 'robot': 1}))       # right after the switch: still show step 7
+    assert mod._view_steps(run, 1, 11) == (6, 7)

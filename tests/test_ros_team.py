@@ -283,9 +283,24 @@ def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_p
         elapsed = time.monotonic() - t0
         last = [t.last_step for t in team.trackers]
     assert len(summary['per_step']) == 12
+    assert summary['late_steps'] == []     # 3 robots keep up with 5 steps/s
     assert elapsed >= 11 / 5.0  # the rate is honoured, not exceeded
     assert min(last) >= 10  # every tracker processed the final scans
     assert summary['per_step'][-1]['cardinality'][0] > 0
+
+
+def test_steps_advanced_at_their_deadline_are_in_the_summary(domain_id, make_scenario, tmp_path):
+    # a fixed rate far above what the team can do: the world moves on without the late nodes
+    from sim_world.evaluation import format_summary
+    run = TeamRun(scenario=make_scenario([]), robots=3, steps=20, seed=1, layout='in-process',
+                  out_dir=tmp_path / 'run', domain_id=domain_id, rate_hz=1000.0)
+    with InProcessTeam(run) as team:
+        summary = team.run(timeout_s=TIMEOUT_S)
+    late = summary['late_steps']
+    assert late and all(0 <= e['step'] < 20 and set(e['late']) <= {'robot_0', 'robot_1', 'robot_2', 'base_station'}
+                        for e in late)
+    assert [e['step'] for e in late] == sorted({e['step'] for e in late})
+    assert 'advanced at their deadline' in format_summary(summary)
 
 
 @pytest.mark.parametrize('layout, sig', [('in-process', 'SIGINT'), ('in-process', 'SIGTERM'),

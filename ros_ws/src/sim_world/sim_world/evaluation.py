@@ -127,6 +127,10 @@ def format_summary(summary: dict) -> str:
                      f"[{r.get('status', '?')}] added {added}; removed {removed}; objective {obj_s}, "
                      f"gap {r.get('gap')}, {r.get('nodes')} nodes, {r.get('solve_s', 0.0):.2f} s, "
                      f"formation violation {r.get('formation_violation')}")
+    late = summary.get('late_steps') or []
+    if late:
+        lines.append(f"  {len(late)} steps advanced at their deadline (first: step {late[0]['step']}, late: "
+                     f"{', '.join(late[0]['late']) or 'nobody'}); the run may differ from the headless engine")
     lines.append(f"  wall time {summary['wall_s']:.2f} s ({summary['steps'] / max(summary['wall_s'], 1e-9):.1f} steps/s)")
     return '\n'.join(lines)
 

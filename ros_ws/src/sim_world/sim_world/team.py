@@ -157,8 +157,14 @@ def edge_density(config: Configuration, tol: float = 1e-6) -> float:
 
 def build_summary(scenario: Scenario, n: int, steps: int, seed: int, fusion: str, strategy: str,
                   evaluations: list, degradations: list, reconfigurations: list, wall_s: float,
-                  burn_in: Optional[int], runner: str, final_configuration: Optional[Configuration] = None) -> dict:
-    """The run summary JSON shared by ``simulate.py`` and ``start_team.py``."""
+                  burn_in: Optional[int], runner: str, final_configuration: Optional[Configuration] = None,
+                  late_steps: Optional[list] = None) -> dict:
+    """The run summary JSON shared by ``simulate.py`` and ``start_team.py``.
+
+    ``late_steps`` lists the steps the ROS world advanced at their deadline, each
+    ``{'step': k, 'late': [node, ...]}`` (the headless engine has none): from such a step on a
+    run need not equal the headless engine.
+    """
     b = burn_in_steps(steps, burn_in)
     summary = {
         'runner': runner,
@@ -175,6 +181,7 @@ def build_summary(scenario: Scenario, n: int, steps: int, seed: int, fusion: str
     summary.update(summarise(evaluations, b))
     summary['degradations'] = degradations
     summary['reconfigurations'] = reconfigurations
+    summary['late_steps'] = list(late_steps or [])
     if final_configuration is not None:
         summary['final_epoch'] = int(final_configuration.epoch)
         summary['final_edges'] = [list(e) for e in final_configuration.edges()]

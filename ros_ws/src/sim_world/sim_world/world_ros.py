@@ -77,6 +77,7 @@ class WorldNode(Node):
 
         self.ready: set = set()
         self._matched: set = set()  # ids of publishers whose readers the barrier found matched
+        self.late_steps: list = []  # steps advanced at their deadline, for the summary
         self.started = False
         self.finished = False
         self.current = None            # WorldStep being processed
@@ -227,6 +228,7 @@ class WorldNode(Node):
             if self.base_done is None:
                 late.append('base_station')
             self.get_logger().warn(f'step {ws.step}: deadline passed; late: {", ".join(late) or "nobody"}')
+            self.late_steps.append({'step': int(ws.step), 'late': late})
         estimates = [self.estimates.get(i) or Estimate(i, ws.step, self.epoch, 0.0, GaussianMixture.empty())
                      for i in range(self.n)]
         m = self.scenario.metrics
@@ -269,7 +271,8 @@ class WorldNode(Node):
         wall = time.perf_counter() - self.t_start
         summary = build_summary(self.scenario, self.n, self.steps, self.seed, self.fusion, self.strategy,
                                 self.evaluations, self.degradations, self.decisions, wall, self.burn_in,
-                                runner=f'ros-{self.layout}', final_configuration=self.config_latest)
+                                runner=f'ros-{self.layout}', final_configuration=self.config_latest,
+                                late_steps=self.late_steps)
         text = json.dumps(summary, default=float)
         if self.summary_path:
             try:

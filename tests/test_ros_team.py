@@ -263,6 +263,19 @@ def test_start_team_rejects_an_unwritable_output_before_starting(script, tmp_pat
     assert _ros_processes(str(tmp_path / 'run')) == []
 
 
+@pytest.mark.parametrize('layout', [['--in-process'], []])
+def test_an_rmw_that_is_not_installed_is_named_before_anything_starts(script, tmp_path, layout):
+    # in-process, rcl used to end the run with exit code 102 and only its own message
+    env = dict(os.environ, RMW_IMPLEMENTATION='rmw_bogus_cpp')
+    res = script('start_team.py', *layout, '--robots', '1', '--steps', '2', '--out', str(tmp_path / 'run'),
+                 timeout=60, env=env)
+    assert res.returncode == 1, res.stderr
+    assert res.stderr.startswith("start_team: RMW_IMPLEMENTATION: 'rmw_bogus_cpp' is not installed")
+    assert 'rmw_fastrtps_cpp' in res.stderr and _ros_processes(str(tmp_path / 'run')) == []
+    team_ros.check_rmw({'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp'})
+    team_ros.check_rmw({})
+
+
 def test_start_team_creates_the_folders_of_its_outputs(domain_id, script, tmp_path):
     summary, record = tmp_path / 'new' / 'deeper' / 's.json', tmp_path / 'rec' / 'run.mcap'
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))

@@ -343,7 +343,9 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
             for c in children:
                 code = c.proc.poll()
                 if c is not world and code is not None:
-                    raise TeamError(f'node {c.name} exited with code {code} during the run; '
+                    done = _read_progress(progress_file)
+                    when = f'after {done} of {run.steps} steps' if done else 'before the first step'
+                    raise TeamError(f'node {c.name} exited with code {code} {when}; '
                                     f'its log ({c.log}) ends with:\n{_tail(c.log)}')
             if timeout_s is not None and time.monotonic() - start > timeout_s:
                 raise TeamError(f'run did not finish within {timeout_s} s')
@@ -364,9 +366,27 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         stop_children(children)
 
 
+def check_rmw(env: dict) -> None:
+    """Raise TeamError if ``env`` names an RMW implementation this install does not have.
+
+    rcl would otherwise end the process with exit code 102 from inside ``rclpy.init`` (in-process,
+    before any message of ours). Installed implementations are read from the ament index of
+    the venv (``share/ament_index/resource_index/rmw_typesupport``); without that index nothing
+    is checked.
+    """
+    name = env.get('RMW_IMPLEMENTATION')
+    index = Path(sys.prefix) / 'share' / 'ament_index' / 'resource_index' / 'rmw_typesupport'
+    if not name or not index.is_dir():
+        return
+    installed = sorted(p.name for p in index.iterdir() if p.name != 'rmw_implementation')
+    if name not in installed:
+        raise TeamError(f'RMW_IMPLEMENTATION: {name!r} is not installed here (installed: {", ".join(installed)})')
+
+
 def run_team(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
              timeout_s: Optional[float] = None) -> dict:
-    """Run the team in ``run.layout`` and return the summary."""
+    """Run the team in ``run.layout`` and return the summary (TeamError on failure)."""
+    check_rmw(dict(os.environ))
     if run.layout == 'in-process':
         return run_in_process(run, progress, timeout_s)
     return run_process_per_node(run, progress, timeout_s)

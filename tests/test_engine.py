@@ -132,3 +132,35 @@ def test_simulate_gives_the_same_numbers_whatever_the_callers_blas_threading(scr
     assert runs[0]['reconfigurations'], 'the scenario must reconfigure'
     for a, b in zip(runs[0]['per_step'], runs[1]['per_step']):
         assert a['ospa'] == b['ospa'] and a['cardinality'] == b['cardinality'], a['step']
+
+
+def test_a_rule_added_to_the_fusion_table_runs_in_the_engine_the_cli_and_the_base_station(monkeypatch,
+                                                                                          make_scenario):
+    import argparse
+
+    import numpy as np
+
+    from base_station.station import variant_for
+    from sim_world.cli import add_run_arguments
+    from tracker_node import fusion_rules
+
+    calls = []
+
+    def keep_own(own, own_weight, neighbours, gate, reserve=None):
+        calls.append(len(neighbours))
+        return own, np.zeros(0, dtype=bool)
+
+    monkeypatch.setitem(fusion_rules.RULES, 'own', fusion_rules.FusionRuleSpec(keep_own, 'arithmetic', 'no fusion'))
+    parser = argparse.ArgumentParser()
+    add_run_arguments(parser)
+    assert parser.parse_args(['--fusion', 'own']).fusion == 'own'
+    assert variant_for('tc', 'own') == 'tcamc' and variant_for('rc', 'gmf') == 'rcgmc'
+    # seed 3: targets from step 8 on, so there are T-GCs to fuse and to reconfigure with
+    summary = HeadlessTeam(make_scenario([(16, 1)], preset='paper'), 3, 3, fusion='own', strategy='tc').run(18).summary
+    rounds = summary['consensus_rounds']
+    # robot 1 has two neighbours on the line, robots 0 and 2 one; a round with nothing to fuse
+    # skips the rule
+    assert 0 < len(calls) <= 18 * rounds * 3 and set(calls) <= {1, 2}
+    assert [r['variant'] for r in summary['reconfigurations']] == ['tcamc']
+    with pytest.raises(ValueError, match="unknown rule 'nope'.*'own'"):
+        HeadlessTeam(make_scenario([]), 3, 0, fusion='nope')

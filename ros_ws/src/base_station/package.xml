@@ -15,6 +15,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-cvxpy</exec_depend>
   <exec_depend>mtt_msgs_py</exec_depend>
+  <exec_depend>tracker_node</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -29,6 +29,7 @@ from typing import Optional
 import numpy as np
 
 from mtt_msgs_py.types import Configuration, Estimate, SensorQuality, Waypoints
+from tracker_node import fusion_rules
 
 from .baselines import greedy_configuration, none_configuration, random_configuration
 from .branch_and_bound import ConfigResult, generate_configuration
@@ -36,17 +37,18 @@ from .graphs import edge_changes, edge_density, line_graph, metropolis_hastings
 from .params import FormationParams, ReconfigParams
 
 STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
-FUSIONS = ('gmf', 'amf')
 
 
 def variant_for(strategy: str, fusion: str) -> str:
-    """Variant name of a strategy: ``tc``/``rc`` with ``gmf``/``amf`` -> ``tcgmc`` .. ``rcamc``."""
+    """Variant name of a strategy: ``tc``/``rc`` with a geometric / arithmetic rule -> ``tcgmc`` .. ``rcamc``.
+
+    The fusion rule's ``model`` (:mod:`tracker_node.fusion_rules`) picks the MISDP family.
+    """
     if strategy not in STRATEGIES:
         raise ValueError(f'strategy: unknown {strategy!r}, expected one of {STRATEGIES}')
-    if fusion not in FUSIONS:
-        raise ValueError(f'fusion: unknown {fusion!r}, expected one of {FUSIONS}')
+    model = fusion_rules.rule(fusion).model
     if strategy in ('tc', 'rc'):
-        return f'{strategy}{fusion[0]}mc'
+        return f"{strategy}{'g' if model == 'geometric' else 'a'}mc"
     return strategy
 
 
@@ -207,4 +209,4 @@ class BaseStation:
         return Decision(new, waypoints, record)
 
 
-__all__ = ['BaseStation', 'Decision', 'STRATEGIES', 'FUSIONS', 'variant_for']
+__all__ = ['BaseStation', 'Decision', 'STRATEGIES', 'variant_for']

@@ -26,6 +26,7 @@ from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, decode_or_drop,
                                      readers_matched, ready_msg, run_node, steady_clock)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
+from tracker_node import fusion_rules
 
 
 class BaseStationNode(Node):
@@ -35,7 +36,7 @@ class BaseStationNode(Node):
         super().__init__('base_station', **kwargs)
         self.n = declare(self, 'n_robots', 5, 'team size n', integer_range=(1, 64))
         strategy = declare(self, 'strategy', 'none', "strategy: 'tc', 'rc', 'greedy', 'random' or 'none'")
-        fusion = declare(self, 'fusion', 'gmf', "fusion rule of the team: 'gmf' or 'amf'")
+        fusion = declare(self, 'fusion', 'gmf', 'fusion rule of the team: ' + ', '.join(fusion_rules.names()))
         seed = declare(self, 'seed', 0, 'seed of the random baseline and the formation annealing',
                        integer_range=(0, 2 ** 31 - 1))
         initial = declare(self, 'initial_positions', [0.0] * (3 * self.n),

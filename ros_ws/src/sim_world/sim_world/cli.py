@@ -14,7 +14,8 @@ import sys
 from typing import Callable, Optional
 
 from sim_world.config import ConfigError, Scenario, load_scenario
-from sim_world.team import FUSIONS, STRATEGIES
+from sim_world.team import STRATEGIES
+from tracker_node import fusion_rules
 
 #: Largest team: localhost discovery probes 32 participant ids; 30 robots + world, station.
 MAX_ROBOTS = 30
@@ -42,7 +43,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--robots', type=_positive_int, default=5, help=f'team size n (1..{MAX_ROBOTS}, default 5)')
     parser.add_argument('--steps', type=_positive_int, default=60, help='number of time steps K (default 60)')
     parser.add_argument('--seed', type=_non_negative_int, default=0, help='random seed (default 0)')
-    parser.add_argument('--fusion', choices=FUSIONS, default='gmf', help='fusion rule (default gmf)')
+    parser.add_argument('--fusion', choices=fusion_rules.names(), default='gmf',
+                        help='fusion rule (default gmf; the table is tracker_node.fusion_rules)')
     parser.add_argument('--strategy', choices=STRATEGIES, default='none',
                         help='reconfiguration strategy: tc/rc solve the MISDPs (with --fusion), '
                              'greedy/random are baselines, none keeps the graph (default none)')

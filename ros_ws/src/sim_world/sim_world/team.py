@@ -24,9 +24,9 @@ from mtt_msgs_py.types import Configuration
 from sim_world.config import Scenario
 from sim_world.evaluation import StepEvaluation, burn_in_steps, evaluate_step, summarise
 from sim_world.world import World, WorldStep
+from tracker_node import fusion_rules
 from tracker_node.tracker import Tracker
 
-FUSIONS = ('gmf', 'amf')
 STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
 
 
@@ -67,16 +67,16 @@ class HeadlessTeam:
         Team size ``n`` (>= 1).
     seed : int
         Seed of the world and the base station (same seed, same run).
-    fusion : {'gmf', 'amf'}
-        Fusion rule of every tracker.
+    fusion : str
+        Fusion rule of every tracker, a name of :data:`tracker_node.fusion_rules.RULES`
+        (``'gmf'``, ``'amf'``).
     strategy : {'tc', 'rc', 'greedy', 'random', 'none'}
         Reconfiguration strategy of the base station.
     """
 
     def __init__(self, scenario: Scenario, n_robots: int, seed: int, fusion: str = 'gmf',
                  strategy: str = 'none') -> None:
-        if fusion not in FUSIONS:
-            raise ValueError(f'fusion: expected one of {FUSIONS}, got {fusion!r}')
+        fusion_rules.rule(fusion)  # ValueError naming the known rules
         if strategy not in STRATEGIES:
             raise ValueError(f'strategy: expected one of {STRATEGIES}, got {strategy!r}')
         if n_robots < 1:

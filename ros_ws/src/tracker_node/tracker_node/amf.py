@@ -13,9 +13,10 @@
   ascending id) gated optimal one-to-one association (as for GMF, squared Mahalanobis distance
   with ``P_a + P_b``) decides which T-GCs describe the same target; each group is reduced with
   :func:`amf_reduce`; an unmatched T-GC of robot ``j`` keeps its place in the mean with mass
-  ``omega_j alpha`` (the other robots contribute 0 mass there, as in ``v_AMF``). A neighbour
-  T-GC that no own T-GC matches is first matched against the rest of the own PHD (see
-  :func:`~tracker_node.association.sequential_fusion`).
+  ``omega_j alpha`` (the other robots contribute 0 mass there, as in ``v_AMF``). With a
+  ``reserve`` (the rest of the own PHD), a neighbour T-GC that no own T-GC matches is first
+  matched against it (:func:`~tracker_node.association.sequential_fusion`); the tracker passes
+  none, so such a T-GC starts a new component (see :mod:`tracker_node.tracker` for why).
 """
 
 from __future__ import annotations

@@ -132,12 +132,13 @@ def sequential_fusion(rule: FusionRule, own: GaussianMixture, own_weight: float,
 
     For each neighbour ``(w_j, T-GCs_j)`` in the given order: its T-GCs are matched to the
     current groups (own T-GCs, possibly already fused, and earlier neighbours' unmatched T-GCs)
-    by :func:`gated_assignment` and combined with ``rule.combine``. Those still unmatched are
-    then matched against the unused components of ``reserve`` (the rest of the robot's own PHD):
-    a matched reserve component joins the fusion as an own component (weight ``own_weight``).
-    This stops a neighbour's T-GC from being added next to an own component for the same target
-    that merely missed the rank-rule cut, which would duplicate the target and inflate the
-    cardinality at every round. What is still unmatched starts a new group. A neighbour whose
+    by :func:`gated_assignment` and combined with ``rule.combine``. If a ``reserve`` (the rest
+    of the robot's own PHD) is given, those still unmatched are then matched against its unused
+    components: a matched reserve component joins the fusion as an own component (weight
+    ``own_weight``), so a neighbour's T-GC is not added next to an own component for the same
+    target that merely missed the rank-rule cut. (:class:`~tracker_node.tracker.Tracker` passes
+    no reserve: under GMF the match took most of a tracked target's mass away; its module
+    docstring has the numbers.) What is still unmatched starts a new group. A neighbour whose
     weight is not positive (0, or NaN) or that sent no T-GC is skipped.
 
     Returns

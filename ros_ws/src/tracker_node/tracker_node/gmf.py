@@ -18,9 +18,10 @@ Two forms:
   unchanged. Because an unnormalised product of powers is associative, the sequential result for
   a target is exactly the paper's GCI term over the robots that have a T-GC for it, with their
   omegas renormalised over those robots; a target only one robot sees keeps its component as is.
-  A neighbour T-GC that no own T-GC matches is next matched against the rest of the own PHD (an
-  own component for that target that missed the rank-rule cut), so targets are not duplicated
-  (see :func:`~tracker_node.association.sequential_fusion`).
+  With a ``reserve`` (the rest of the own PHD), a neighbour T-GC that no own T-GC matches is
+  next matched against it (an own component for that target that missed the rank-rule cut;
+  :func:`~tracker_node.association.sequential_fusion`). The tracker passes none, so such a T-GC
+  is added as it is (see :mod:`tracker_node.tracker` for why).
   Each step is vectorised over all matched pairs; the loop runs over neighbours only.
 """
 

@@ -43,15 +43,15 @@ from typing import Mapping, Optional
 import numpy as np
 
 from mtt_msgs_py.types import Estimate, GaussianMixture, Measurements, SensorQuality, TGCPacket
-from tracker_node.amf import amf_fuse_tgcs
+from tracker_node import fusion_rules
 from tracker_node.consensus import local_consensus, normalise_weights, rescale
-from tracker_node.gmf import gmf_fuse_tgcs
 from tracker_node.gmphd import (GMPHDFilter, predict_partitioned, reduce_partitioned, reduce_parts,
                                update_partitioned)
 from tracker_node.params import FilterParams
 from tracker_node.tgc import select_tgc_indices
 
-FUSION_RULES = ('gmf', 'amf')
+#: Names of the fusion rules (:data:`tracker_node.fusion_rules.RULES`).
+FUSION_RULES = fusion_rules.NAMES
 
 
 class Tracker:
@@ -63,8 +63,9 @@ class Tracker:
         This robot's index (``>= 0``).
     params : FilterParams
         Filter, reduction and fusion settings.
-    fusion : {'gmf', 'amf'}
-        Fusion rule for the T-GCs.
+    fusion : str
+        Fusion rule for the T-GCs, a name of :data:`tracker_node.fusion_rules.RULES`
+        (``'gmf'``, ``'amf'``).
 
     Raises
     ------
@@ -77,13 +78,12 @@ class Tracker:
             raise ValueError(f'robot: must be a non-negative integer, got {robot!r}')
         if not isinstance(params, FilterParams):
             raise ValueError(f'params: expected FilterParams, got {type(params).__name__}')
-        if fusion not in FUSION_RULES:
-            raise ValueError(f"fusion: must be one of {FUSION_RULES}, got {fusion!r}")
+        spec = fusion_rules.rule(fusion)
         self.robot = int(robot)
         self.params = params
         self.fusion = fusion
         self._filter = GMPHDFilter(params)
-        self._fuse_rule = gmf_fuse_tgcs if fusion == 'gmf' else amf_fuse_tgcs
+        self._fuse_rule = spec.fuse
         self._phd = GaussianMixture.empty()
         self._detected = np.zeros(0, dtype=bool)
         self._tgc_idx = np.zeros(0, dtype=np.intp)

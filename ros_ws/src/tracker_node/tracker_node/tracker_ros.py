@@ -37,6 +37,7 @@ from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, decode_or_
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
+from tracker_node import fusion_rules
 from tracker_node.tracker import Tracker
 
 
@@ -51,7 +52,7 @@ class TrackerNode(Node):
         self.robot = topics.robot_index(self.get_namespace()) if robot < 0 else int(robot)
         if self.robot >= self.n:
             raise ValueError(f'robot_id: {self.robot} is outside a team of {self.n}')
-        fusion = declare(self, 'fusion', 'gmf', "fusion rule: 'gmf' or 'amf'")
+        fusion = declare(self, 'fusion', 'gmf', 'fusion rule: ' + ', '.join(fusion_rules.names()))
         self.round_timeout_s = declare(self, 'round_timeout_s', 10.0,
                                        'wall-clock wait for a neighbour packet before fusing without it [s]',
                                        floating_point_range=(0.01, 3600.0))

@@ -77,7 +77,9 @@ def main(argv=None) -> int:
                         help='lockstep: longest wait for the team at one step [s] (default 60)')
     parser.add_argument('--progress', dest='show_progress', action='store_true', default=None,
                         help='show the progress bar even when stderr is not a terminal')
-    parser.add_argument('--quiet', action='store_true', help='do not print the summary')
+    parser.add_argument('--quiet', action='store_true',
+                        help="do not print the summary, and in-process only the nodes' warnings and errors "
+                             '(process-per-node logs go to files in full)')
     args = parser.parse_args(argv)
     if args.record is not None and not args.record.endswith('.mcap'):
         parser.error(f'--record: expected a path ending in .mcap, got {args.record!r}')
@@ -87,7 +89,8 @@ def main(argv=None) -> int:
                   strategy=args.strategy, layout='in-process' if args.in_process else 'process-per-node',
                   out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
                   step_timeout_s=args.step_timeout, burn_in=args.burn_in,
-                  summary_path=Path(args.summary) if args.summary else None)
+                  summary_path=Path(args.summary) if args.summary else None,
+                  log_level='warn' if args.quiet and args.in_process else 'info')
     problem = _unwritable([('--out', out_dir, True), ('--record', run.record, False),
                            ('--summary', run.summary_path, False)])
     if problem:

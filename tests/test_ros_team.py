@@ -283,6 +283,7 @@ def test_start_team_creates_the_folders_of_its_outputs(domain_id, script, tmp_pa
                  str(tmp_path / 'run'), '--summary', str(summary), '--record', str(record), timeout=TIMEOUT_S, env=env)
     assert res.returncode == 0, res.stderr
     assert json.loads(summary.read_text())['steps'] == 2 and record.stat().st_size > 0
+    assert res.stdout == '' and '[INFO]' not in res.stderr        # --quiet: the nodes' INFO lines too
 
 
 def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_path):

@@ -37,6 +37,7 @@ from sim_world.config import Scenario
 from sim_world.robots import initial_positions
 
 LAYOUTS = ('process-per-node', 'in-process')
+LOG_LEVELS = ('debug', 'info', 'warn', 'error', 'fatal')
 
 #: Python module (with a ``main``) of each node kind in the process-per-node layout.
 NODE_MODULES = {
@@ -71,10 +72,14 @@ class TeamRun:
     burn_in: Optional[int] = None
     summary_path: Optional[Path] = None
     extra_env: dict = field(default_factory=dict)
+    #: Severity threshold of the nodes' ROS logs ('debug', 'info', 'warn', 'error', 'fatal').
+    log_level: str = 'info'
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
             raise ValueError(f'layout: expected one of {LAYOUTS}, got {self.layout!r}')
+        if self.log_level not in LOG_LEVELS:
+            raise ValueError(f'log_level: expected one of {LOG_LEVELS}, got {self.log_level!r}')
         self.out_dir = Path(self.out_dir)
 
 
@@ -186,7 +191,7 @@ class InProcessTeam:
         os.environ.update(self.env)
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain,
-                   args=['--ros-args', '--params-file', str(self.params)])
+                   args=['--ros-args', '--params-file', str(self.params), '--log-level', run.log_level])
         try:
             self.recorder = None
             if run.record is not None:
@@ -280,10 +285,12 @@ class _Child:
     log: Path
 
 
-def _spawn(name: str, module: str, params: Path, env: dict, log_dir: Path, extra: tuple = ()) -> _Child:
+def _spawn(name: str, module: str, params: Path, env: dict, log_dir: Path, extra: tuple = (),
+           log_level: str = 'info') -> _Child:
     log = log_dir / f'{name.strip("/").replace("/", "_")}.log'
     fh = open(log, 'w', encoding='utf-8')
-    cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params), *extra]
+    cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params), '--log-level', log_level,
+           *extra]
     proc = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     fh.close()
     return _Child(name, proc, log)
@@ -328,14 +335,15 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         data['/world']['ros__parameters']['summary_path'] = str(Path(summary_file).resolve())
         params.write_text(yaml.safe_dump(data, sort_keys=False))
     children: list = []
+    level = run.log_level
     try:
         if run.record is not None:
-            children.append(_spawn('recorder', NODE_MODULES['recorder'], params, env, log_dir))
-        children.append(_spawn('base_station', NODE_MODULES['base_station'], params, env, log_dir))
+            children.append(_spawn('recorder', NODE_MODULES['recorder'], params, env, log_dir, log_level=level))
+        children.append(_spawn('base_station', NODE_MODULES['base_station'], params, env, log_dir, log_level=level))
         for i in range(run.robots):
             children.append(_spawn(f'robot_{i}/tracker', NODE_MODULES['tracker'], params, env, log_dir,
-                                   ('-r', f'__ns:=/{topics.robot_ns(i)}')))
-        world = _spawn('world', NODE_MODULES['world'], params, env, log_dir)
+                                   ('-r', f'__ns:=/{topics.robot_ns(i)}'), log_level=level))
+        world = _spawn('world', NODE_MODULES['world'], params, env, log_dir, log_level=level)
         children.append(world)
         start = time.monotonic()
         shown = -1

@@ -59,6 +59,8 @@ def _unwritable(outputs) -> Optional[str]:
             return f'{flag}: the folder {str(folder)!r} for {str(path)!r} is not writable'
         if not is_folder and Path(path).is_dir():
             return f'{flag}: {str(path)!r} is a folder, expected a file path'
+        if not is_folder and Path(path).exists() and not os.access(path, os.W_OK):
+            return f'{flag}: {str(path)!r} exists and is not writable'
     return None
 
 
@@ -89,10 +91,9 @@ def main(argv=None) -> int:
                   strategy=args.strategy, layout='in-process' if args.in_process else 'process-per-node',
                   out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
                   step_timeout_s=args.step_timeout, burn_in=args.burn_in,
-                  summary_path=Path(args.summary) if args.summary else None,
                   log_level='warn' if args.quiet and args.in_process else 'info')
     problem = _unwritable([('--out', out_dir, True), ('--record', run.record, False),
-                           ('--summary', run.summary_path, False)])
+                           ('--summary', args.summary, False)])
     if problem:
         print(f'start_team: {problem}', file=sys.stderr)
         return 2
@@ -115,7 +116,13 @@ def main(argv=None) -> int:
         term = bool(terminated) or (bool(exc.args) and exc.args[0] == signal.SIGTERM)
         print(f"start_team: {'terminated' if term else 'interrupted'}; every node was stopped", file=sys.stderr)
         return 143 if term else 130
-    write_summary(summary, args.summary)
+    try:
+        write_summary(summary, args.summary)
+    except OSError as exc:
+        print(format_summary(summary))
+        print(f'start_team: --summary: cannot write {args.summary!r}: {exc.strerror or exc} '
+              f'(a copy is in {out_dir / "summary.json"})', file=sys.stderr)
+        return 1
     if not args.quiet:
         print(format_summary(summary))
         if args.record:

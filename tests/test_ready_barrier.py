@@ -53,9 +53,10 @@ def test_a_tracker_waits_for_its_neighbour_even_when_the_recorder_is_matched(con
     def sub(node, msg_type, topic, profile=qos.LOCKSTEP):
         node.create_subscription(msg_type, topic, lambda m: None, profile)
 
+    # no recorder expected, but one is there: its subscription to robot 0's T-GCs makes the
+    # matched count equal to the number of neighbours
     tracker = TrackerNode(context=context, namespace='/robot_0',
-                          parameter_overrides=[Parameter('n_robots', value=2),
-                                               Parameter('expect_recorder', value=True)])
+                          parameter_overrides=[Parameter('n_robots', value=2)])
     base = rclpy.create_node('base_station', context=context)
     world = rclpy.create_node('world', context=context)
     recorder = rclpy.create_node('recorder', context=context)
@@ -74,14 +75,13 @@ def test_a_tracker_waits_for_its_neighbour_even_when_the_recorder_is_matched(con
             sub(recorder, msg_type, topic)
         neighbour.create_publisher(Float64MultiArray, topics.tgc_topic(1), qos.TGC)
 
-        # everything but the neighbour's subscription to robot 0's T-GCs: the recorder's
-        # subscription makes the matched count 1 = the number of neighbours
+        # everything but the neighbour's subscription to robot 0's T-GCs
         assert spinner.spin_until(lambda: tracker.pub_tgc.get_subscription_count() >= 1
                                   and tracker.pub_done.get_subscription_count() >= 2
                                   and 1 in tracker.neighbour_subs
                                   and tracker.neighbour_subs[1].get_publisher_count() >= 1, timeout_s=20.0)
         spinner.spin_until(lambda: False, timeout_s=1.0)
-        assert not tracker.is_connected()
+        assert tracker.waiting_for() == ['/robot_0/tgc: /robot_1/tracker']
 
         sub(neighbour, Float64MultiArray, topics.tgc_topic(0), qos.TGC)
         assert spinner.spin_until(tracker.is_connected, timeout_s=20.0)
@@ -108,3 +108,33 @@ def test_the_world_waits_for_each_trackers_scan_reader_even_when_another_reader_
         assert not world.barrier_passed()
         tracker.create_subscription(Float64MultiArray, topics.measurements_topic(0), lambda m: None, qos.LOCKSTEP)
         assert spinner.spin_until(world.barrier_passed, timeout_s=20.0)
+
+
+@pytest.mark.parametrize('world_node', ['/world', '/sim/world'])
+def test_the_reader_names_come_from_parameters(context, world_node):
+    # a world started under another name or namespace: the trackers are told its name
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float64MultiArray, Header
+
+    from tracker_node.tracker_ros import TrackerNode
+
+    tracker = TrackerNode(context=context, namespace='/robot_0',
+                          parameter_overrides=[Parameter('n_robots', value=1), Parameter('world_node', value=world_node)])
+    base = rclpy.create_node('base_station', context=context)
+    world = rclpy.create_node('world', namespace='/sim', context=context)
+    with spun(context, [tracker, base, world]) as spinner:
+        config_pub = base.create_publisher(Float64MultiArray, topics.CONFIGURATION, qos.LATCHED)
+        config_pub.publish(convert.configuration_to_msg(Configuration(0, 0, np.zeros((1, 1), bool), np.ones((1, 1)))))
+        for node, msg_type, topic in ((base, Float64MultiArray, topics.estimate_topic(0)),
+                                      (base, DiagnosticArray, topics.DIAGNOSTICS),
+                                      (world, Float64MultiArray, topics.estimate_topic(0)),
+                                      (world, Header, topics.done_topic(0))):
+            node.create_subscription(msg_type, topic, lambda m: None, qos.LOCKSTEP)
+        world.create_publisher(Float64MultiArray, topics.measurements_topic(0), qos.LOCKSTEP)
+        if world_node == '/sim/world':
+            assert spinner.spin_until(tracker.is_connected, timeout_s=20.0)
+        else:
+            assert spinner.spin_until(lambda: tracker.pub_done.get_subscription_count() >= 1, timeout_s=20.0)
+            spinner.spin_until(lambda: False, timeout_s=0.5)
+            assert tracker.waiting_for() == ['/robot_0/estimate: /world', '/robot_0/done: /world']

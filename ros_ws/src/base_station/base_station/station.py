@@ -37,6 +37,8 @@ from .graphs import edge_changes, edge_density, line_graph, metropolis_hastings
 from .params import FormationParams, ReconfigParams
 
 STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
+#: The built-in fusion rules' names (a rule added at run time: :func:`tracker_node.fusion_rules.names`).
+FUSIONS = fusion_rules.NAMES
 
 
 def variant_for(strategy: str, fusion: str) -> str:
@@ -209,4 +211,4 @@ class BaseStation:
         return Decision(new, waypoints, record)
 
 
-__all__ = ['BaseStation', 'Decision', 'STRATEGIES', 'variant_for']
+__all__ = ['BaseStation', 'Decision', 'STRATEGIES', 'FUSIONS', 'variant_for']

@@ -23,8 +23,8 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, decode_or_drop,
-                                     readers_matched, ready_msg, run_node, steady_clock)
+from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names, decode_or_drop,
+                                     log_waiting, ready_msg, run_node, steady_clock, waiting_outputs)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from tracker_node import fusion_rules
 
@@ -44,9 +44,8 @@ class BaseStationNode(Node):
         initial = np.asarray(initial, dtype=float)
         if initial.size != 3 * self.n or not np.all(np.isfinite(initial)):
             raise ValueError(f'initial_positions: expected {3 * self.n} finite numbers, got {initial.size}')
-        expect_recorder = declare(self, 'expect_recorder', False,
-                                  'count a recorder among the readers the ready barrier waits for')
-        self.recorder = [topics.node_fqn(topics.RECORDER_NAME)] if expect_recorder else []
+        self.reader_names = declare_reader_names(self)
+        self.created = time.monotonic()
         reconfig = declare_dataclass(self, ReconfigParams, 'reconfig')
         formation = declare_dataclass(self, FormationParams, 'formation')
         self.core = BaseStation(self.n, reconfig, formation, strategy, fusion, int(seed),
@@ -125,8 +124,11 @@ class BaseStationNode(Node):
         # re-announced until the first step is seen: a latched sample can be missed by a late reader
         if self.last_step >= 0 or self.estimates or time.monotonic() < self.next_ready:
             return
-        if (all(s.get_publisher_count() >= 1 for s in self.subs)
-                and readers_matched(self, self.pub_done, [topics.node_fqn(topics.WORLD_NAME)] + self.recorder)):
+        waiting = [f'{s.topic_name}: its publisher' for s in self.subs if s.get_publisher_count() < 1]
+        if not waiting:
+            waiting = waiting_outputs(self, [(self.pub_done, [self.reader_names['world']] + self.reader_names['recorder'])])
+        log_waiting(self, self.created, waiting)
+        if not waiting:
             self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
             self.next_ready = time.monotonic() + 0.5
 

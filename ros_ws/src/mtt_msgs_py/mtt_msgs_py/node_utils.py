@@ -68,17 +68,39 @@ def ready_msg(name: str) -> Header:
     return Header(frame_id=name)
 
 
-def readers_matched(node, publisher, readers) -> bool:
-    """Whether every node in ``readers`` subscribes to ``publisher``'s topic and is matched.
+def serves(offered, requested) -> bool:
+    """Whether a writer with QoS ``offered`` can match a reader asking for ``requested``.
 
-    The ready barrier's test for a lockstep publisher (reliable and volatile: a sample
-    published before a reader matched is lost for that reader). Two facts together:
-    every expected reader (fully qualified node names, e.g. ``/robot_1/tracker``,
-    ``/recorder``) has a subscription on the topic in this participant's graph, and the
-    publisher itself has matched at least ``len(readers)`` subscriptions. A matched count
-    alone is not enough: another reader (the recorder, a ``ros2 topic echo``) may be matched
-    while an expected one is not yet. The names alone are not enough either: a reader appears
-    in the graph before the writer has matched it.
+    The two request-offered rules that matter for the team's profiles: a best-effort writer
+    cannot serve a reliable reader, a volatile writer cannot serve a transient-local reader.
+    (Deadline and liveliness are never set here; ``rclpy.qos.qos_check_compatible`` reports
+    the graph's "infinite" against a profile's "default" as a mismatch, so it is not used.)
+    """
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    if requested.reliability == ReliabilityPolicy.RELIABLE and offered.reliability == ReliabilityPolicy.BEST_EFFORT:
+        return False
+    if (requested.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            and offered.durability == DurabilityPolicy.VOLATILE):
+        return False
+    return True
+
+
+def missing_readers(node, publisher, readers) -> list:
+    """What the ready barrier still waits for on ``publisher``: empty once every reader is matched.
+
+    ``publisher`` carries lockstep data (reliable, volatile: a sample published before a reader
+    matched is lost for that reader). It is ready when
+
+    * every expected reader (fully qualified node names, e.g. ``/robot_1/tracker``,
+      ``/recorder``) has a subscription on the topic in this participant's graph, with a QoS
+      the publisher can serve (:func:`serves`); an incompatible one is reported as such, it
+      would never receive anything;
+    * and the publisher has matched at least as many subscriptions as the graph shows
+      compatible ones (and at least one per expected reader).
+
+    Neither test alone is enough: another reader (a recorder, a ``ros2 topic echo``) may be
+    matched while an expected one is not yet, and a reader appears in the graph before the
+    writer has matched it.
 
     Parameters
     ----------
@@ -88,17 +110,82 @@ def readers_matched(node, publisher, readers) -> bool:
         The publisher to check.
     readers : iterable of str
         Fully qualified names of the nodes that must receive every sample.
+
+    Returns
+    -------
+    list of str
+        One entry per missing reader (``'<name>'`` or ``'<name> (incompatible QoS)'``), or
+        ``['<k> of <m> subscriptions matched']`` while the writer is still matching; empty when
+        ready.
     """
     want = set(readers)
-    if publisher.get_subscription_count() < len(want):
-        return False
     if not want:
-        return True
-    have = set()
+        return []
+    compatible, incompatible = set(), set()
+    count = 0
     for info in node.get_subscriptions_info_by_topic(publisher.topic_name):
-        ns = info.node_namespace.rstrip('/')
-        have.add(f'{ns}/{info.node_name}')
-    return want <= have
+        name = f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+        if serves(publisher.qos_profile, info.qos_profile):
+            compatible.add(name)
+            count += 1
+        else:
+            incompatible.add(name)
+    missing = [f'{r} (incompatible QoS)' if r in incompatible else r for r in sorted(want - compatible)]
+    if missing:
+        return missing
+    matched = publisher.get_subscription_count()
+    needed = max(count, len(want))
+    return [] if matched >= needed else [f'{matched} of {needed} subscriptions matched']
+
+
+def readers_matched(node, publisher, readers) -> bool:
+    """Whether :func:`missing_readers` is empty: every expected reader of ``publisher`` is matched."""
+    return not missing_readers(node, publisher, readers)
+
+
+#: Grace period before a node logs what its ready barrier waits for [s].
+BARRIER_LOG_AFTER_S = 5.0
+
+
+def declare_reader_names(node) -> dict:
+    """Declare the fully qualified names of the team nodes the ready barrier waits for.
+
+    Parameters ``world_node``, ``base_station_node`` and ``recorder_node`` (defaults: the
+    names the orchestrator gives them), and ``expect_recorder`` (default False). Returns a
+    dict with keys ``'world'``, ``'base_station'`` and ``'recorder'``; ``'recorder'`` is a list,
+    empty unless a recorder is expected. Trackers are always ``/robot_<i>/tracker`` (the
+    tracker takes its index from that namespace).
+    """
+    from mtt_msgs_py import topics
+    from mtt_msgs_py.params_ros import declare
+    out = {key: declare(node, f'{key}_node', topics.node_fqn(default),
+                        f'fully qualified name of the {key.replace("_", " ")} node (ready barrier)')
+           for key, default in (('world', topics.WORLD_NAME), ('base_station', topics.BASE_STATION_NAME))}
+    recorder = declare(node, 'recorder_node', topics.node_fqn(topics.RECORDER_NAME),
+                       'fully qualified name of the recorder node (ready barrier)')
+    expect = declare(node, 'expect_recorder', False, 'count a recorder among the readers the ready barrier waits for')
+    out['recorder'] = [recorder] if expect else []
+    return out
+
+
+def waiting_outputs(node, outputs) -> list:
+    """``'<topic>: <missing readers>'`` for every ``(publisher, readers)`` not ready yet (:func:`missing_readers`)."""
+    out = []
+    for pub, readers in outputs:
+        missing = missing_readers(node, pub, readers)
+        if missing:
+            out.append(f"{pub.topic_name}: {', '.join(missing)}")
+    return out
+
+
+def log_waiting(node, since: float, waiting: list) -> None:
+    """Log (throttled, after :data:`BARRIER_LOG_AFTER_S`) what ``node``'s ready barrier waits for.
+
+    ``since`` is the ``time.monotonic()`` the node started waiting; ``node`` needs a
+    :class:`Throttle` as ``throttle``.
+    """
+    if waiting and time.monotonic() - since > BARRIER_LOG_AFTER_S:
+        node.throttle(node.get_logger().info, 'ready-barrier', 'ready barrier: waiting for ' + '; '.join(waiting))
 
 
 def make_executor(context: Optional[object] = None):

@@ -196,3 +196,50 @@ def test_readers_matched_wants_every_named_reader_not_just_a_count(context):
     executor.shutdown()
     for n in (writer, recorder, tracker):
         n.destroy_node()
+
+
+def test_an_expected_reader_the_writer_cannot_serve_is_reported_not_counted(context):
+    # a matched echo must not stand in for an expected reader that asks for more than the
+    # writer offers (transient_local from a volatile writer: it would never get a sample)
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Header
+
+    from mtt_msgs_py import qos
+    from mtt_msgs_py.node_utils import SliceSpinner, make_executor, missing_readers
+    writer = rclpy.create_node('writer', context=context)
+    echo = rclpy.create_node('echo', context=context)
+    tracker = rclpy.create_node('tracker', namespace='/robot_1', context=context)
+    executor = make_executor(context=context)
+    for n in (writer, echo, tracker):
+        executor.add_node(n)
+    spinner = SliceSpinner(executor, writer, 0.05)
+    pub = writer.create_publisher(Header, '/robot_0/x', qos.LOCKSTEP)
+    echo.create_subscription(Header, '/robot_0/x', lambda m: None, qos.LOCKSTEP)
+    latched = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    tracker.create_subscription(Header, '/robot_0/x', lambda m: None, latched)
+    assert spinner.spin_until(lambda: len(writer.get_subscriptions_info_by_topic('/robot_0/x')) == 2
+                              and pub.get_subscription_count() >= 1, timeout_s=10.0)
+    spinner.spin_until(lambda: False, timeout_s=0.5)
+    assert pub.get_subscription_count() == 1                       # the echo only
+    assert missing_readers(writer, pub, ['/robot_1/tracker']) == ['/robot_1/tracker (incompatible QoS)']
+    assert missing_readers(writer, pub, ['/echo']) == []
+    spinner.close()
+    executor.shutdown()
+    for n in (writer, echo, tracker):
+        n.destroy_node()
+
+
+def test_serves_follows_the_request_offered_rules():
+    from rclpy.qos import DurabilityPolicy as D
+    from rclpy.qos import QoSProfile
+    from rclpy.qos import ReliabilityPolicy as R
+
+    from mtt_msgs_py.node_utils import serves
+
+    def p(r, d):
+        return QoSProfile(depth=1, reliability=r, durability=d)
+    assert serves(p(R.RELIABLE, D.TRANSIENT_LOCAL), p(R.BEST_EFFORT, D.VOLATILE))
+    assert serves(p(R.RELIABLE, D.VOLATILE), p(R.RELIABLE, D.VOLATILE))
+    assert not serves(p(R.BEST_EFFORT, D.VOLATILE), p(R.RELIABLE, D.VOLATILE))
+    assert not serves(p(R.RELIABLE, D.VOLATILE), p(R.RELIABLE, D.TRANSIENT_LOCAL))

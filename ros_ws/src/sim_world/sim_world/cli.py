@@ -99,8 +99,9 @@ def write_summary(summary: dict, path: Optional[str]) -> None:
 class ProgressBar:
     """A one-line progress bar on stderr: steps done and steps per second.
 
-    The rate is taken from the first update on, so a team's start-up (processes, discovery,
-    the ready barrier) does not count: it is the stepping rate, as in the summary's wall time.
+    The rate is taken from the first update with a step done on, so a team's start-up
+    (processes, discovery, the ready barrier, reported as 0 steps done) does not count: it is
+    the stepping rate, as in the summary's wall time.
     The last line (all steps done) is written once however often it is reported.
 
     Parameters
@@ -129,9 +130,9 @@ class ProgressBar:
         if not self.enabled or self._finished:
             return
         now = self._time()
-        if self._first is None:
+        if self._first is None and done > 0:
             self._first = (now, done)
-        t0, d0 = self._first
+        t0, d0 = self._first or (now, done)
         rate = f'{(done - d0) / (now - t0):.1f} steps/s' if done > d0 and now > t0 else '-- steps/s'
         width = 30
         filled = int(width * done / max(total, 1))

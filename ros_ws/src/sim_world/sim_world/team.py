@@ -27,6 +27,9 @@ from sim_world.world import World, WorldStep
 from tracker_node import fusion_rules
 from tracker_node.tracker import Tracker
 
+#: The built-in fusion rules' names (a rule added at run time: :func:`tracker_node.fusion_rules.names`).
+FUSIONS = fusion_rules.NAMES
+
 STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
 
 

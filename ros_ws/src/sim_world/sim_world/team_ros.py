@@ -70,7 +70,6 @@ class TeamRun:
     step_timeout_s: float = 60.0
     start_timeout_s: float = 60.0
     burn_in: Optional[int] = None
-    summary_path: Optional[Path] = None
     extra_env: dict = field(default_factory=dict)
     #: Severity threshold of the nodes' ROS logs ('debug', 'info', 'warn', 'error', 'fatal').
     log_level: str = 'info'
@@ -125,7 +124,8 @@ def write_files(run: TeamRun) -> Path:
         'fusion': run.fusion, 'strategy': run.strategy, 'layout': run.layout,
         'mode': 'rate' if run.rate_hz else 'lockstep', 'rate_hz': float(run.rate_hz or 2.0),
         'step_timeout_s': float(run.step_timeout_s), 'expect_recorder': run.record is not None,
-        'summary_path': str(run.summary_path.resolve()) if run.summary_path else '',
+        # the run folder's copy (the orchestrator reads it back; start_team.py writes --summary)
+        'summary_path': str((run.out_dir / 'summary.json').resolve()),
         'burn_in': -1 if run.burn_in is None else int(run.burn_in),
         'progress_path': str((run.out_dir / 'progress').resolve()),
     }
@@ -235,9 +235,8 @@ class InProcessTeam:
                     raise TeamError(f'run did not finish within {timeout_s} s '
                                     f'(step {len(world.evaluations)} of {run.steps})')
                 if not world.started and time.monotonic() - world.created > run.start_timeout_s:
-                    missing = sorted(world.expected_ready() - world.ready)
                     raise TeamError(f'ready barrier not passed within {run.start_timeout_s} s; '
-                                    f'waiting for {missing}')
+                                    f"waiting for {'; '.join(world.waiting_for()) or 'the settle pause'}")
                 spinner.spin_slice()
                 if progress is not None and len(world.evaluations) != shown:
                     shown = len(world.evaluations)
@@ -328,12 +327,8 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     log_dir = run.out_dir / 'log'
     progress_file = run.out_dir / 'progress'
     progress_file.write_text('0')
-    summary_file = run.summary_path or (run.out_dir / 'summary.json')
-    if run.summary_path is None:
-        # the world writes its summary where the params file says; make sure that is a file we read
-        data = yaml.safe_load(params.read_text())
-        data['/world']['ros__parameters']['summary_path'] = str(Path(summary_file).resolve())
-        params.write_text(yaml.safe_dump(data, sort_keys=False))
+    summary_file = run.out_dir / 'summary.json'
+    summary_file.unlink(missing_ok=True)   # an old run's summary must not pass for this one's
     children: list = []
     level = run.log_level
     try:
@@ -368,8 +363,12 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         if progress is not None:
             progress(run.steps, run.steps)
         stop_children(children)
-        with open(summary_file, encoding='utf-8') as fh:
-            return json.load(fh)
+        try:
+            with open(summary_file, encoding='utf-8') as fh:
+                return json.load(fh)
+        except (OSError, ValueError) as exc:
+            raise TeamError(f'the world finished but its summary {str(summary_file)!r} cannot be read ({exc}); '
+                            f'its log ({world.log}) ends with:\n{_tail(world.log)}') from None
     finally:
         stop_children(children)
 
@@ -378,15 +377,17 @@ def check_rmw(env: dict) -> None:
     """Raise TeamError if ``env`` names an RMW implementation this install does not have.
 
     rcl would otherwise end the process with exit code 102 from inside ``rclpy.init`` (in-process,
-    before any message of ours). Installed implementations are read from the ament index of
-    the venv (``share/ament_index/resource_index/rmw_typesupport``); without that index nothing
-    is checked.
+    before any message of ours). Installed implementations are read from the ament indexes
+    (``share/ament_index/resource_index/rmw_typesupport``) of the venv and of every prefix in
+    ``env['AMENT_PREFIX_PATH']``; without any index nothing is checked.
     """
     name = env.get('RMW_IMPLEMENTATION')
-    index = Path(sys.prefix) / 'share' / 'ament_index' / 'resource_index' / 'rmw_typesupport'
-    if not name or not index.is_dir():
+    prefixes = [sys.prefix] + [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    indexes = [Path(p) / 'share' / 'ament_index' / 'resource_index' / 'rmw_typesupport' for p in prefixes]
+    indexes = [i for i in indexes if i.is_dir()]
+    if not name or not indexes:
         return
-    installed = sorted(p.name for p in index.iterdir() if p.name != 'rmw_implementation')
+    installed = sorted({p.name for i in indexes for p in i.iterdir() if p.name != 'rmw_implementation'})
     if name not in installed:
         raise TeamError(f'RMW_IMPLEMENTATION: {name!r} is not installed here (installed: {", ".join(installed)})')
 
@@ -394,7 +395,7 @@ def check_rmw(env: dict) -> None:
 def run_team(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
              timeout_s: Optional[float] = None) -> dict:
     """Run the team in ``run.layout`` and return the summary (TeamError on failure)."""
-    check_rmw(dict(os.environ))
+    check_rmw(run_environment(run, 0))   # the environment every node gets (the domain does not matter)
     if run.layout == 'in-process':
         return run_in_process(run, progress, timeout_s)
     return run_process_per_node(run, progress, timeout_s)

@@ -32,8 +32,8 @@ from visualization_msgs.msg import MarkerArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
-from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle,
-                                     decode_or_drop, readers_matched, run_node, steady_clock)
+from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names,
+                                     decode_or_drop, log_waiting, run_node, steady_clock, waiting_outputs)
 from mtt_msgs_py.params_ros import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from sim_world.config import load_scenario
@@ -62,7 +62,8 @@ class WorldNode(Node):
         self.step_timeout_s = declare(self, 'step_timeout_s', 60.0,
                                       'lockstep: wait at most this long for the team at each step [s]',
                                       floating_point_range=(0.01, 86400.0))
-        self.expect_recorder = declare(self, 'expect_recorder', False, 'wait for a recorder at the ready barrier')
+        self.reader_names = declare_reader_names(self)
+        self.expect_recorder = bool(self.reader_names['recorder'])
         self.summary_path = declare(self, 'summary_path', '', "write the summary JSON here ('' = do not)")
         burn_in = declare(self, 'burn_in', -1, 'burn-in steps of the summary (-1 = automatic)')
         self.burn_in = None if burn_in < 0 else int(burn_in)
@@ -122,34 +123,41 @@ class WorldNode(Node):
 
     def expected_ready(self) -> set:
         """Fully qualified names of the nodes the ready barrier waits for."""
-        names = {f'/{topics.robot_ns(i)}/tracker' for i in range(self.n)} | {'/base_station'}
-        if self.expect_recorder:
-            names.add('/recorder')
-        return names
+        names = {topics.node_fqn(topics.TRACKER_NAME, i) for i in range(self.n)} | {self.reader_names['base_station']}
+        return names | set(self.reader_names['recorder'])
 
     def on_ready(self, msg: Header) -> None:
         self.ready.add(msg.frame_id)
 
     def barrier_passed(self) -> bool:
-        """Every expected node announced itself and every reader of the world's topics is matched.
+        """Whether :meth:`waiting_for` is empty."""
+        return not self.waiting_for()
 
-        Readers (:func:`~mtt_msgs_py.node_utils.readers_matched`): robot ``i``'s tracker for its
-        scans, the base station for the poses, and the recorder, if one is expected, for all of
-        them. A publisher once matched is not queried again.
+    def waiting_for(self) -> list:
+        """What the ready barrier still waits for (empty: passed).
+
+        Every expected node announced itself, and every reader of the world's topics is matched
+        (:func:`~mtt_msgs_py.node_utils.missing_readers`): robot ``i``'s tracker for its scans,
+        the base station for the poses, and the recorder, if one is expected, for all of them.
+        A publisher once ready is not queried again.
         """
-        if not self.expected_ready() <= self.ready:
-            return False
-        rec = [topics.node_fqn(topics.RECORDER_NAME)] if self.expect_recorder else []
-        for pub, readers in self._barrier_outputs(rec):
-            if id(pub) not in self._matched:
-                if not readers_matched(self, pub, readers):
-                    return False
+        missing = sorted(self.expected_ready() - self.ready)
+        if missing:
+            return [f"{READY_TOPIC}: {', '.join(missing)}"]
+        rec = self.reader_names['recorder']
+        pending = [(p, r) for p, r in self._barrier_outputs(rec) if id(p) not in self._matched]
+        waiting = []
+        for pub, readers in pending:
+            w = waiting_outputs(self, [(pub, readers)])
+            if w:
+                waiting.extend(w)
+            else:
                 self._matched.add(id(pub))
-        return True
+        return waiting
 
     def _barrier_outputs(self, rec: list) -> list:
         out = [(p, [topics.node_fqn(topics.TRACKER_NAME, i)] + rec) for i, p in enumerate(self.pub_meas)]
-        out.append((self.pub_poses, [topics.node_fqn(topics.BASE_STATION_NAME)] + rec))
+        out.append((self.pub_poses, [self.reader_names['base_station']] + rec))
         if rec:
             out.extend((p, rec) for p in [self.pub_clock, self.pub_truth, self.pub_markers, *self.pub_pose])
         return out
@@ -291,8 +299,11 @@ class WorldNode(Node):
         if self.finished:
             return
         if not self.started:
-            if self.barrier_at is None and self.barrier_passed():
-                self.barrier_at = time.monotonic()
+            if self.barrier_at is None:
+                waiting = self.waiting_for()
+                log_waiting(self, self.created, waiting)
+                if not waiting:
+                    self.barrier_at = time.monotonic()
             if self.barrier_at is not None and time.monotonic() - self.barrier_at >= self.settle_s:
                 self.started = True
                 self.t_start = time.perf_counter()

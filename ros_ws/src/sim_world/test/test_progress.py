@@ -6,9 +6,12 @@ from sim_world.cli import ProgressBar
 
 
 def test_the_rate_starts_at_the_first_update_and_the_last_line_is_written_once():
-    t = [100.0]                      # 100 s of start-up before the first step is reported
+    t = [0.0]
     out = io.StringIO()
     bar = ProgressBar(10, enabled=True, stream=out, clock=lambda: t[0])
+    bar(0, 10)                       # the orchestrators report 0 steps at start-up
+    assert out.getvalue().endswith('0/10 steps, -- steps/s')
+    t[0] = 100.0                     # 100 s of start-up before the first step is done
     bar(1, 10)
     assert out.getvalue().endswith('1/10 steps, -- steps/s')
     for done in range(2, 11):

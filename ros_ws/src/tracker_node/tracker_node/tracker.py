@@ -50,7 +50,7 @@ from tracker_node.gmphd import (GMPHDFilter, predict_partitioned, reduce_partiti
 from tracker_node.params import FilterParams
 from tracker_node.tgc import select_tgc_indices
 
-#: Names of the fusion rules (:data:`tracker_node.fusion_rules.RULES`).
+#: The built-in fusion rules' names (a rule added at run time: :func:`tracker_node.fusion_rules.names`).
 FUSION_RULES = fusion_rules.NAMES
 
 

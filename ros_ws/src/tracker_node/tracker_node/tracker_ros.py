@@ -32,8 +32,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, decode_or_drop,
-                                     readers_matched, ready_msg, run_node, steady_clock)
+from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names, decode_or_drop,
+                                     log_waiting, ready_msg, run_node, steady_clock, waiting_outputs)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
@@ -56,9 +56,8 @@ class TrackerNode(Node):
         self.round_timeout_s = declare(self, 'round_timeout_s', 10.0,
                                        'wall-clock wait for a neighbour packet before fusing without it [s]',
                                        floating_point_range=(0.01, 3600.0))
-        expect_recorder = declare(self, 'expect_recorder', False,
-                                  'count a recorder among the readers the ready barrier waits for')
-        self.recorder = [topics.node_fqn(topics.RECORDER_NAME)] if expect_recorder else []
+        self.reader_names = declare_reader_names(self)
+        self.created = time.monotonic()
         params = declare_dataclass(self, FilterParams, 'filter')
         self.core = Tracker(self.robot, params, fusion)
         self.rounds = params.rounds(self.n)
@@ -211,29 +210,41 @@ class TrackerNode(Node):
 
     # -- readiness and timeouts -------------------------------------------------------------
 
-    def is_connected(self) -> bool:
-        """Configuration known, scan publisher matched, every reader of every output matched.
+    def waiting_for(self) -> list:
+        """What the ready barrier still waits for (empty: connected).
 
-        The readers: the step-0 neighbours' trackers (T-GC packets), the world (estimate, done),
-        the base station (estimate, sensor quality) and, if one is expected, the recorder
-        (:func:`~mtt_msgs_py.node_utils.readers_matched`).
+        Configuration known, scan publisher matched, the neighbours' T-GC publishers matched,
+        and every reader of every output matched: the step-0 neighbours' trackers (T-GC
+        packets), the world (estimate, done), the base station (estimate, sensor quality) and,
+        if one is expected, the recorder (:func:`~mtt_msgs_py.node_utils.missing_readers`).
         """
         config = self._config_for(0) if self.configs else None
-        if config is None or self.sub_meas.get_publisher_count() < 1:
-            return False
+        if config is None:
+            return [f'{topics.CONFIGURATION}: the configuration']
+        if self.sub_meas.get_publisher_count() < 1:
+            return [f'{self.sub_meas.topic_name}: its publisher (the world)']
         neighbours = config.neighbours(self.robot)
-        if any(self.neighbour_subs[j].get_publisher_count() < 1 for j in neighbours if j in self.neighbour_subs):
-            return False
-        world, base = topics.node_fqn(topics.WORLD_NAME), topics.node_fqn(topics.BASE_STATION_NAME)
-        outputs = ((self.pub_tgc, [topics.node_fqn(topics.TRACKER_NAME, j) for j in neighbours]),
-                   (self.pub_est, [world, base]), (self.pub_diag, [base]), (self.pub_done, [world]))
-        return all(readers_matched(self, pub, readers + self.recorder) for pub, readers in outputs)
+        silent = [j for j in neighbours if j in self.neighbour_subs and self.neighbour_subs[j].get_publisher_count() < 1]
+        if silent:
+            return [f'{topics.tgc_topic(j)}: its publisher' for j in silent]
+        names, rec = self.reader_names, self.reader_names['recorder']
+        world, base = names['world'], names['base_station']
+        outputs = ((self.pub_tgc, [topics.node_fqn(topics.TRACKER_NAME, j) for j in neighbours] + rec),
+                   (self.pub_est, [world, base] + rec), (self.pub_diag, [base] + rec), (self.pub_done, [world] + rec))
+        return waiting_outputs(self, outputs)
+
+    def is_connected(self) -> bool:
+        """Whether :meth:`waiting_for` is empty."""
+        return not self.waiting_for()
 
     def on_timer(self) -> None:
         # re-announced until the first scan: a latched sample can be missed by a late reader
-        if self.last_step < 0 and self.step is None and time.monotonic() >= self.next_ready and self.is_connected():
-            self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
-            self.next_ready = time.monotonic() + 0.5
+        if self.last_step < 0 and self.step is None and time.monotonic() >= self.next_ready:
+            waiting = self.waiting_for()
+            log_waiting(self, self.created, waiting)
+            if not waiting:
+                self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
+                self.next_ready = time.monotonic() + 0.5
         if self.step is not None and time.monotonic() > self.deadline:
             self._try_fuse(timed_out=True)
 

@@ -7,7 +7,7 @@ on one executor) and process-per-node, each in a fresh Python process, and repor
 
 * ``steps_per_s``: steps / wall time from the first step to the last (start-up excluded);
 * ``pss_mib_per_robot``: proportional set size per robot [MiB] -- for process-per-node the
-  largest PSS of a tracker process seen during the run, otherwise the PSS of the whole
+  largest PSS of a tracker process seen while all n trackers run (every 0.5 s), otherwise the PSS of the whole
   process divided by n;
 * ``ratio_vs_headless``: steps_per_s / the headless engine's in the same run;
 * ``reconfiguration_s``: base-station time spent in configuration generation and formation
@@ -92,8 +92,12 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True) -> 
     def sample() -> None:
         while not stop.is_set():
             if layout == 'process-per-node':
-                for pid in tracker_pids(str(out)):
-                    peak['kib'] = max(peak['kib'], pss_kib(pid))
+                # only while the whole team runs: a tracker that outlives the others at shutdown
+                # carries more of the shared libraries in its PSS (seen: 72 MiB against 43)
+                pids = tracker_pids(str(out))
+                sizes = [pss_kib(pid) for pid in pids]
+                if len(pids) == n and all(sizes):
+                    peak['kib'] = max(peak['kib'], *sizes)
             else:
                 peak['kib'] = max(peak['kib'], pss_kib(os.getpid()))
             stop.wait(0.5)

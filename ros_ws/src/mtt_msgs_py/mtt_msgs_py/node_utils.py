@@ -138,11 +138,6 @@ def missing_readers(node, publisher, readers) -> list:
     return [] if matched >= needed else [f'{matched} of {needed} subscriptions matched']
 
 
-def readers_matched(node, publisher, readers) -> bool:
-    """Whether :func:`missing_readers` is empty: every expected reader of ``publisher`` is matched."""
-    return not missing_readers(node, publisher, readers)
-
-
 #: Grace period before a node logs what its ready barrier waits for [s].
 BARRIER_LOG_AFTER_S = 5.0
 

@@ -165,13 +165,13 @@ def test_a_node_stuck_in_a_callback_yields_to_sigterm_after_sigint(tmp_path):
     assert proc.returncode == 0
 
 
-def test_readers_matched_wants_every_named_reader_not_just_a_count(context):
+def test_missing_readers_wants_every_named_reader_not_just_a_count(context):
     # a recorder's subscription must not stand in for a missing neighbour's
     import rclpy
     from std_msgs.msg import Header
 
     from mtt_msgs_py import qos
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor, readers_matched
+    from mtt_msgs_py.node_utils import SliceSpinner, make_executor, missing_readers
     writer = rclpy.create_node('writer', context=context)
     recorder = rclpy.create_node('recorder', context=context)
     executor = make_executor(context=context)
@@ -179,19 +179,19 @@ def test_readers_matched_wants_every_named_reader_not_just_a_count(context):
         executor.add_node(n)
     spinner = SliceSpinner(executor, writer, 0.05)
     pub = writer.create_publisher(Header, '/robot_0/x', qos.LOCKSTEP)
-    assert readers_matched(writer, pub, [])
+    assert missing_readers(writer, pub, []) == []
     recorder.create_subscription(Header, '/robot_0/x', lambda m: None, qos.LOCKSTEP)
     assert spinner.spin_until(lambda: pub.get_subscription_count() >= 1, timeout_s=10.0)
     spinner.spin_until(lambda: False, timeout_s=0.5)
-    assert readers_matched(writer, pub, ['/recorder'])
-    assert not readers_matched(writer, pub, ['/robot_1/tracker'])          # the count alone is 1
-    assert not readers_matched(writer, pub, ['/robot_1/tracker', '/recorder'])
+    assert missing_readers(writer, pub, ['/recorder']) == []
+    assert missing_readers(writer, pub, ['/robot_1/tracker']) == ['/robot_1/tracker']   # the count alone is 1
+    assert missing_readers(writer, pub, ['/robot_1/tracker', '/recorder']) == ['/robot_1/tracker']
     tracker = rclpy.create_node('tracker', namespace='/robot_1', context=context)
     executor.add_node(tracker)
     tracker.create_subscription(Header, '/robot_0/x', lambda m: None, qos.LOCKSTEP)
-    assert spinner.spin_until(lambda: readers_matched(writer, pub, ['/robot_1/tracker', '/recorder']),
+    assert spinner.spin_until(lambda: not missing_readers(writer, pub, ['/robot_1/tracker', '/recorder']),
                               timeout_s=10.0)
-    assert not readers_matched(writer, pub, ['/robot_1/tracker', '/recorder', '/world'])
+    assert missing_readers(writer, pub, ['/robot_1/tracker', '/recorder', '/world']) == ['/world']
     spinner.close()
     executor.shutdown()
     for n in (writer, recorder, tracker):

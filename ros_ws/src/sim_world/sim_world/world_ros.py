@@ -63,7 +63,6 @@ class WorldNode(Node):
                                       'lockstep: wait at most this long for the team at each step [s]',
                                       floating_point_range=(0.01, 86400.0))
         self.reader_names = declare_reader_names(self)
-        self.expect_recorder = bool(self.reader_names['recorder'])
         self.summary_path = declare(self, 'summary_path', '', "write the summary JSON here ('' = do not)")
         burn_in = declare(self, 'burn_in', -1, 'burn-in steps of the summary (-1 = automatic)')
         self.burn_in = None if burn_in < 0 else int(burn_in)

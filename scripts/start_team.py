@@ -44,8 +44,8 @@ def _unwritable(outputs) -> Optional[str]:
     """Create the folders of the run's outputs now; the first that cannot be written, as a message.
 
     ``outputs`` holds ``(flag, path, is_folder)``; a ``None`` path is skipped. Checked before
-    any node starts, so a bad path does not cost a whole run (the world writes the summary at
-    the very end).
+    any node starts, so a bad path does not cost a whole run (the summary is written at the
+    very end).
     """
     for flag, path, is_folder in outputs:
         if path is None:

@@ -41,26 +41,41 @@ def _positive_float(text: str) -> float:
 
 
 def _unwritable(outputs) -> Optional[str]:
-    """Create the folders of the run's outputs now; the first that cannot be written, as a message.
+    """Check the run's outputs, then create their folders; the first problem, as a message.
 
-    ``outputs`` holds ``(flag, path, is_folder)``; a ``None`` path is skipped. Checked before
-    any node starts, so a bad path does not cost a whole run (the summary is written at the
-    very end).
+    ``outputs`` holds ``(flag, path, kind)`` with ``kind`` ``'folder'`` (the run folder),
+    ``'file'`` (opened for writing: must be writable if it exists) or ``'replaced'`` (written
+    to a temporary file and renamed over, so only its folder must be writable); a ``None``
+    path is skipped. Checked before any node starts, so a bad path does not cost a whole run
+    (the summary is written at the very end).
     """
-    for flag, path, is_folder in outputs:
-        if path is None:
-            continue
-        folder = Path(path) if is_folder else Path(path).parent
+    items = [(flag, Path(path), kind) for flag, path, kind in outputs if path is not None]
+    targets: dict = {}
+    for flag, path, kind in items:
+        if kind != 'folder' and path.is_dir():
+            return f'{flag}: {str(path)!r} is a folder, expected a file path'
+        if kind == 'file' and path.exists() and not os.access(path, os.W_OK):
+            return f'{flag}: {str(path)!r} exists and is not writable'
+        other = targets.setdefault(path.resolve(), flag)
+        if other != flag:
+            return f'{flag}: {str(path)!r} is also the path of {other}'
+        folder = path if kind == 'folder' else path.parent
+        base = folder.absolute()
+        while not base.exists():        # the nearest existing folder must take the new ones
+            base = base.parent
+        if not base.is_dir() or not os.access(base, os.W_OK | os.X_OK):
+            return f'{flag}: cannot create or write the folder {str(folder)!r} for {str(path)!r} ({str(base)!r} is not a writable folder)'
+    created: list = []
+    for flag, path, kind in items:
+        folder = (path if kind == 'folder' else path.parent).absolute()
+        new = [f for f in [folder, *folder.parents] if not f.exists()]
         try:
             folder.mkdir(parents=True, exist_ok=True)
+            created.extend(reversed(new))
         except OSError as exc:
+            for f in reversed(created + [n for n in reversed(new) if n.exists()]):
+                f.rmdir()           # leave nothing behind for a run that does not start
             return f'{flag}: cannot create the folder {str(folder)!r} for {str(path)!r}: {exc.strerror or exc}'
-        if not os.access(folder, os.W_OK | os.X_OK):
-            return f'{flag}: the folder {str(folder)!r} for {str(path)!r} is not writable'
-        if not is_folder and Path(path).is_dir():
-            return f'{flag}: {str(path)!r} is a folder, expected a file path'
-        if not is_folder and Path(path).exists() and not os.access(path, os.W_OK):
-            return f'{flag}: {str(path)!r} exists and is not writable'
     return None
 
 
@@ -92,8 +107,8 @@ def main(argv=None) -> int:
                   out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
                   step_timeout_s=args.step_timeout, burn_in=args.burn_in,
                   log_level='warn' if args.quiet and args.in_process else 'info')
-    problem = _unwritable([('--out', out_dir, True), ('--record', run.record, False),
-                           ('--summary', args.summary, False)])
+    problem = _unwritable([('--out', out_dir, 'folder'), ('--record', run.record, 'file'),
+                           ('--summary', args.summary, 'replaced')])
     if problem:
         print(f'start_team: {problem}', file=sys.stderr)
         return 2

@@ -254,13 +254,15 @@ def test_start_team_rejects_bad_flags(script, args, needle):
 
 
 @pytest.mark.parametrize('flag, value', [('--record', '/proc/no/run.mcap'), ('--summary', '/proc/no/s.json'),
-                                         ('--out', '/proc/no/run'), ('--summary', '.')])
+                                         ('--out', '/proc/no/run'), ('--summary', '.'), ('--summary', 'RUN')])
 def test_start_team_rejects_an_unwritable_output_before_starting(script, tmp_path, flag, value):
+    value = str(tmp_path / 'run') if value == 'RUN' else value       # the --out folder itself
     res = script('start_team.py', '--out', str(tmp_path / 'run'), flag, value, timeout=60)
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and flag in lines[0] and repr(value) in lines[0], res.stderr
     assert _ros_processes(str(tmp_path / 'run')) == []
+    assert not (tmp_path / 'run').exists()                          # checked before anything is created
 
 
 @pytest.mark.parametrize('layout', [['--in-process'], []])

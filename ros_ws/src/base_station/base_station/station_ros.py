@@ -24,7 +24,7 @@ from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names, decode_or_drop,
-                                     log_waiting, ready_msg, run_node, steady_clock, waiting_outputs)
+                                     BarrierLog, ready_msg, run_node, steady_clock, waiting_outputs)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from tracker_node import fusion_rules
 
@@ -45,12 +45,12 @@ class BaseStationNode(Node):
         if initial.size != 3 * self.n or not np.all(np.isfinite(initial)):
             raise ValueError(f'initial_positions: expected {3 * self.n} finite numbers, got {initial.size}')
         self.reader_names = declare_reader_names(self)
-        self.created = time.monotonic()
         reconfig = declare_dataclass(self, ReconfigParams, 'reconfig')
         formation = declare_dataclass(self, FormationParams, 'formation')
         self.core = BaseStation(self.n, reconfig, formation, strategy, fusion, int(seed),
                                 initial_positions=initial.reshape(self.n, 3))
         self.throttle = Throttle()
+        self.barrier_log = BarrierLog(self)
         self.estimates: dict = {}   # step -> {robot: Estimate}
         self.qualities: dict = {}   # step -> {robot: SensorQuality}
         self.poses: dict = {}       # step -> (n, 3)
@@ -127,7 +127,7 @@ class BaseStationNode(Node):
         waiting = [f'{s.topic_name}: its publisher' for s in self.subs if s.get_publisher_count() < 1]
         if not waiting:
             waiting = waiting_outputs(self, [(self.pub_done, [self.reader_names['world']] + self.reader_names['recorder'])])
-        log_waiting(self, self.created, waiting)
+        self.barrier_log(waiting)
         if not waiting:
             self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
             self.next_ready = time.monotonic() + 0.5

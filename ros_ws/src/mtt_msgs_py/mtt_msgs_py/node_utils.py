@@ -138,8 +138,9 @@ def missing_readers(node, publisher, readers) -> list:
     return [] if matched >= needed else [f'{matched} of {needed} subscriptions matched']
 
 
-#: Grace period before a node logs what its ready barrier waits for [s].
-BARRIER_LOG_AFTER_S = 5.0
+#: How long a ready-barrier item must stay missing before a node logs it [s]: longer than a
+#: normal start-up (a 30-robot team on 2 cores takes about 15 s).
+BARRIER_LOG_AFTER_S = 20.0
 
 
 def declare_reader_names(node) -> dict:
@@ -148,8 +149,9 @@ def declare_reader_names(node) -> dict:
     Parameters ``world_node``, ``base_station_node`` and ``recorder_node`` (defaults: the
     names the orchestrator gives them), and ``expect_recorder`` (default False). Returns a
     dict with keys ``'world'``, ``'base_station'`` and ``'recorder'``; ``'recorder'`` is a list,
-    empty unless a recorder is expected. Trackers are always ``/robot_<i>/tracker`` (the
-    tracker takes its index from that namespace).
+    empty unless a recorder is expected. The tracker of robot ``i`` must run as
+    ``/robot_<i>/tracker`` (its ``robot_id`` parameter changes the index it uses, not the name the
+    others wait for).
     """
     from mtt_msgs_py import topics
     from mtt_msgs_py.params_ros import declare
@@ -173,14 +175,33 @@ def waiting_outputs(node, outputs) -> list:
     return out
 
 
-def log_waiting(node, since: float, waiting: list) -> None:
-    """Log (throttled, after :data:`BARRIER_LOG_AFTER_S`) what ``node``'s ready barrier waits for.
+class BarrierLog:
+    """Log (throttled) the ready-barrier items that have been missing for over ``after_s``.
 
-    ``since`` is the ``time.monotonic()`` the node started waiting; ``node`` needs a
-    :class:`Throttle` as ``throttle``.
+    Call it with the node's current list of missing items (:func:`waiting_outputs` and the
+    like) at every check; an item's clock starts when it first appears in the list, so the
+    ordinary waits of a start-up (the world is started last) stay quiet.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node; it needs a :class:`Throttle` as ``throttle``.
+    after_s : float
+        Grace per item [s].
     """
-    if waiting and time.monotonic() - since > BARRIER_LOG_AFTER_S:
-        node.throttle(node.get_logger().info, 'ready-barrier', 'ready barrier: waiting for ' + '; '.join(waiting))
+
+    def __init__(self, node, after_s: float = BARRIER_LOG_AFTER_S) -> None:
+        self.node = node
+        self.after_s = float(after_s)
+        self._first_seen: dict = {}
+
+    def __call__(self, waiting: list) -> None:
+        now = time.monotonic()
+        self._first_seen = {w: self._first_seen.get(w, now) for w in waiting}
+        late = [w for w, t in self._first_seen.items() if now - t > self.after_s]
+        if late:
+            self.node.throttle(self.node.get_logger().info, 'ready-barrier',
+                               'ready barrier: waiting for ' + '; '.join(late))
 
 
 def make_executor(context: Optional[object] = None):

@@ -243,3 +243,32 @@ def test_serves_follows_the_request_offered_rules():
     assert serves(p(R.RELIABLE, D.VOLATILE), p(R.RELIABLE, D.VOLATILE))
     assert not serves(p(R.BEST_EFFORT, D.VOLATILE), p(R.RELIABLE, D.VOLATILE))
     assert not serves(p(R.RELIABLE, D.VOLATILE), p(R.RELIABLE, D.TRANSIENT_LOCAL))
+
+
+def test_the_barrier_log_names_only_items_missing_for_longer_than_the_grace(monkeypatch):
+    from mtt_msgs_py import node_utils
+
+    now = [0.0]
+    monkeypatch.setattr(node_utils.time, 'monotonic', lambda: now[0])
+    lines = []
+
+    class FakeNode:
+        throttle = node_utils.Throttle(period_s=0.0)
+
+        def get_logger(self):
+            class L:
+                info = staticmethod(lines.append)
+            return L()
+
+    log = node_utils.BarrierLog(FakeNode(), after_s=10.0)
+    log(['/robot_0/tgc: /robot_1/tracker', '/team/ready: /world'])
+    now[0] = 8.0
+    log(['/robot_0/tgc: /robot_1/tracker', '/robot_0/done: /world'])    # a new item at 8 s
+    assert lines == []
+    now[0] = 12.0
+    log(['/robot_0/tgc: /robot_1/tracker', '/robot_0/done: /world'])
+    assert lines == ['ready barrier: waiting for /robot_0/tgc: /robot_1/tracker']
+    now[0] = 30.0
+    log([])                                                              # all there: nothing more
+    log(['/robot_0/tgc: /robot_1/tracker'])                              # back again: its clock restarts
+    assert len(lines) == 1

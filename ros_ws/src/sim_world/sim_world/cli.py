@@ -133,10 +133,13 @@ class ProgressBar:
         if self._first is None and done > 0:
             self._first = (now, done)
         t0, d0 = self._first or (now, done)
-        rate = f'{(done - d0) / (now - t0):.1f} steps/s' if done > d0 and now > t0 else '-- steps/s'
+        if done > d0 and now > t0:
+            rate = f', {(done - d0) / (now - t0):.1f} steps/s'
+        else:   # not measurable yet; on the last line (a run within one report) it never was
+            rate = '' if done >= total else ', -- steps/s'
         width = 30
         filled = int(width * done / max(total, 1))
-        self.stream.write(f'\r[{"#" * filled}{"." * (width - filled)}] {done}/{total} steps, {rate}')
+        self.stream.write(f'\r[{"#" * filled}{"." * (width - filled)}] {done}/{total} steps{rate}')
         if done >= total:
             self.stream.write('\n')
             self._finished = True

@@ -33,7 +33,7 @@ from visualization_msgs.msg import MarkerArray
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names,
-                                     decode_or_drop, log_waiting, run_node, steady_clock, waiting_outputs)
+                                     BarrierLog, decode_or_drop, run_node, steady_clock, waiting_outputs)
 from mtt_msgs_py.params_ros import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from sim_world.config import load_scenario
@@ -74,6 +74,7 @@ class WorldNode(Node):
         self.core = World(self.scenario, self.n, self.seed)
         self.period_ns = int(round(self.scenario.world.dt * 1e9))
         self.throttle = Throttle()
+        self.barrier_log = BarrierLog(self)
 
         self.ready: set = set()
         self._matched: set = set()  # ids of publishers whose readers the barrier found matched
@@ -300,7 +301,7 @@ class WorldNode(Node):
         if not self.started:
             if self.barrier_at is None:
                 waiting = self.waiting_for()
-                log_waiting(self, self.created, waiting)
+                self.barrier_log(waiting)
                 if not waiting:
                     self.barrier_at = time.monotonic()
             if self.barrier_at is not None and time.monotonic() - self.barrier_at >= self.settle_s:

@@ -30,3 +30,11 @@ def test_a_disabled_bar_writes_nothing():
     bar(3, 3)
     assert out.getvalue() == ''
     assert ProgressBar(3, stream=out).enabled is False      # not a terminal
+
+
+def test_a_run_done_within_one_report_ends_without_a_made_up_rate():
+    out = io.StringIO()
+    bar = ProgressBar(5, enabled=True, stream=out, clock=lambda: 1.0)
+    bar(0, 5)
+    bar(5, 5)
+    assert out.getvalue().split('\r')[-1] == '[' + '#' * 30 + '] 5/5 steps\n'

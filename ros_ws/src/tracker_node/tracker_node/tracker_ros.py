@@ -33,7 +33,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names, decode_or_drop,
-                                     log_waiting, ready_msg, run_node, steady_clock, waiting_outputs)
+                                     BarrierLog, ready_msg, run_node, steady_clock, waiting_outputs)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
@@ -57,12 +57,12 @@ class TrackerNode(Node):
                                        'wall-clock wait for a neighbour packet before fusing without it [s]',
                                        floating_point_range=(0.01, 3600.0))
         self.reader_names = declare_reader_names(self)
-        self.created = time.monotonic()
         params = declare_dataclass(self, FilterParams, 'filter')
         self.core = Tracker(self.robot, params, fusion)
         self.rounds = params.rounds(self.n)
         self.name = topics.robot_ns(self.robot)
         self.throttle = Throttle()
+        self.barrier_log = BarrierLog(self)
 
         self.configs: list = []  # received configurations, ascending epoch
         self.config: Optional[Configuration] = None
@@ -241,7 +241,7 @@ class TrackerNode(Node):
         # re-announced until the first scan: a latched sample can be missed by a late reader
         if self.last_step < 0 and self.step is None and time.monotonic() >= self.next_ready:
             waiting = self.waiting_for()
-            log_waiting(self, self.created, waiting)
+            self.barrier_log(waiting)
             if not waiting:
                 self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
                 self.next_ready = time.monotonic() + 0.5

@@ -24,7 +24,8 @@ from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names, decode_or_drop,
-                                     BarrierLog, ready_msg, run_node, steady_clock, waiting_outputs)
+                                     BarrierLog, ready_msg, run_node, steady_clock, unheard,
+                                     waiting_outputs)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from tracker_node import fusion_rules
 
@@ -124,7 +125,7 @@ class BaseStationNode(Node):
         # re-announced until the first step is seen: a latched sample can be missed by a late reader
         if self.last_step >= 0 or self.estimates or time.monotonic() < self.next_ready:
             return
-        waiting = [f'{s.topic_name}: its publisher' for s in self.subs if s.get_publisher_count() < 1]
+        waiting = unheard(self.subs)
         if not waiting:
             waiting = waiting_outputs(self, [(self.pub_done, [self.reader_names['world']] + self.reader_names['recorder'])])
         self.barrier_log(waiting)

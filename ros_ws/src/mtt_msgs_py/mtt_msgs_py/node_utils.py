@@ -165,6 +165,11 @@ def declare_reader_names(node) -> dict:
     return out
 
 
+def unheard(subscriptions) -> list:
+    """``'<topic>: its publisher'`` for every subscription that has matched no publisher yet."""
+    return [f'{s.topic_name}: its publisher' for s in subscriptions if s.get_publisher_count() < 1]
+
+
 def waiting_outputs(node, outputs) -> list:
     """``'<topic>: <missing readers>'`` for every ``(publisher, readers)`` not ready yet (:func:`missing_readers`)."""
     out = []

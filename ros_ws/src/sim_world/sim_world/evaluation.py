@@ -117,10 +117,11 @@ def format_summary(summary: dict) -> str:
         f"{summary['mean_ospa_after_burn_in']:.3f}), cardinality NMSE {summary['nmse']:.4f}",
     ]
     recs = summary.get('reconfigurations', [])
-    changed = sum(1 for r in recs if (r.get('epoch') or 0) > (r.get('previous_epoch') or 0))
-    why = sorted({str(r.get('status')) for r in recs if (r.get('epoch') or 0) <= (r.get('previous_epoch') or 0)})
-    kept = f" ({len(recs) - changed} decisions kept the configuration: {', '.join(why)})" if why else ''
-    lines.append(f"  degradations {len(summary.get('degradations', []))}, reconfigurations {changed}{kept}")
+    unchanged = [r for r in recs if (r.get('epoch') or 0) <= (r.get('previous_epoch') or 0)]
+    why = ', '.join(sorted({str(r.get('status')) for r in unchanged}))
+    kept = f' ({len(unchanged)} decisions kept the configuration: {why})' if unchanged else ''
+    lines.append(f"  degradations {len(summary.get('degradations', []))}, "
+                 f"reconfigurations {len(recs) - len(unchanged)}{kept}")
     for r in recs:
         added = ', '.join(f'{a}-{b}' for a, b in r.get('added', [])) or 'none'
         removed = ', '.join(f'{a}-{b}' for a, b in r.get('removed', [])) or 'none'

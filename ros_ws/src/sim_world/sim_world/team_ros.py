@@ -119,20 +119,21 @@ def write_files(run: TeamRun) -> Path:
         yaml.safe_dump(run.scenario.to_dict(), fh, sort_keys=False)
     sc = run.scenario
     init = initial_positions(run.robots, sc)
-    world = {
+    barrier = {'expect_recorder': run.record is not None}   # every node's ready barrier
+    world = {**barrier,
         'scenario_file': str(scenario_file), 'n_robots': run.robots, 'seed': run.seed, 'steps': run.steps,
         'fusion': run.fusion, 'strategy': run.strategy, 'layout': run.layout,
         'mode': 'rate' if run.rate_hz else 'lockstep', 'rate_hz': float(run.rate_hz or 2.0),
-        'step_timeout_s': float(run.step_timeout_s), 'expect_recorder': run.record is not None,
+        'step_timeout_s': float(run.step_timeout_s),
         # the run folder's copy (the orchestrator reads it back; start_team.py writes --summary)
         'summary_path': str((run.out_dir / 'summary.json').resolve()),
         'burn_in': -1 if run.burn_in is None else int(run.burn_in),
         'progress_path': str((run.out_dir / 'progress').resolve()),
     }
-    tracker = {'n_robots': run.robots, 'fusion': run.fusion, 'use_sim_time': True,
-               'expect_recorder': run.record is not None, 'filter': dataclass_to_parameters(sc.filter)}
-    base = {'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
-            'use_sim_time': True, 'expect_recorder': run.record is not None,
+    tracker = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'use_sim_time': True,
+               'filter': dataclass_to_parameters(sc.filter)}
+    base = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
+            'use_sim_time': True,
             'initial_positions': [float(v) for v in np.asarray(init, dtype=float).reshape(-1)],
             'reconfig': dataclass_to_parameters(sc.reconfig),
             'formation': dataclass_to_parameters(sc.formation)}
@@ -330,15 +331,17 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     summary_file = run.out_dir / 'summary.json'
     summary_file.unlink(missing_ok=True)   # an old run's summary must not pass for this one's
     children: list = []
-    level = run.log_level
+
+    def spawn(name: str, kind: str, extra: tuple = ()) -> _Child:
+        return _spawn(name, NODE_MODULES[kind], params, env, log_dir, extra, log_level=run.log_level)
+
     try:
         if run.record is not None:
-            children.append(_spawn('recorder', NODE_MODULES['recorder'], params, env, log_dir, log_level=level))
-        children.append(_spawn('base_station', NODE_MODULES['base_station'], params, env, log_dir, log_level=level))
+            children.append(spawn('recorder', 'recorder'))
+        children.append(spawn('base_station', 'base_station'))
         for i in range(run.robots):
-            children.append(_spawn(f'robot_{i}/tracker', NODE_MODULES['tracker'], params, env, log_dir,
-                                   ('-r', f'__ns:=/{topics.robot_ns(i)}'), log_level=level))
-        world = _spawn('world', NODE_MODULES['world'], params, env, log_dir, log_level=level)
+            children.append(spawn(f'robot_{i}/tracker', 'tracker', ('-r', f'__ns:=/{topics.robot_ns(i)}')))
+        world = spawn('world', 'world')
         children.append(world)
         start = time.monotonic()
         shown = -1

@@ -77,7 +77,7 @@ class WorldNode(Node):
         self.barrier_log = BarrierLog(self)
 
         self.ready: set = set()
-        self._matched: set = set()  # ids of publishers whose readers the barrier found matched
+        self._matched: set = set()  # publishers whose readers the barrier found matched
         self.late_steps: list = []  # steps advanced at their deadline, for the summary
         self.started = False
         self.finished = False
@@ -144,18 +144,17 @@ class WorldNode(Node):
         missing = sorted(self.expected_ready() - self.ready)
         if missing:
             return [f"{READY_TOPIC}: {', '.join(missing)}"]
-        rec = self.reader_names['recorder']
-        pending = [(p, r) for p, r in self._barrier_outputs(rec) if id(p) not in self._matched]
         waiting = []
-        for pub, readers in pending:
-            w = waiting_outputs(self, [(pub, readers)])
-            if w:
-                waiting.extend(w)
-            else:
-                self._matched.add(id(pub))
+        for pub, readers in self._barrier_outputs():
+            if pub not in self._matched:
+                missing = waiting_outputs(self, [(pub, readers)])
+                waiting.extend(missing)
+                if not missing:
+                    self._matched.add(pub)
         return waiting
 
-    def _barrier_outputs(self, rec: list) -> list:
+    def _barrier_outputs(self) -> list:
+        rec = self.reader_names['recorder']
         out = [(p, [topics.node_fqn(topics.TRACKER_NAME, i)] + rec) for i, p in enumerate(self.pub_meas)]
         out.append((self.pub_poses, [self.reader_names['base_station']] + rec))
         if rec:

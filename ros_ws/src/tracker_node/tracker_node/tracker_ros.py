@@ -33,7 +33,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
 from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names, decode_or_drop,
-                                     BarrierLog, ready_msg, run_node, steady_clock, waiting_outputs)
+                                     BarrierLog, ready_msg, run_node, steady_clock, unheard,
+                                     waiting_outputs)
 from mtt_msgs_py.params_ros import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
@@ -221,12 +222,10 @@ class TrackerNode(Node):
         config = self._config_for(0) if self.configs else None
         if config is None:
             return [f'{topics.CONFIGURATION}: the configuration']
-        if self.sub_meas.get_publisher_count() < 1:
-            return [f'{self.sub_meas.topic_name}: its publisher (the world)']
         neighbours = config.neighbours(self.robot)
-        silent = [j for j in neighbours if j in self.neighbour_subs and self.neighbour_subs[j].get_publisher_count() < 1]
+        silent = unheard([self.sub_meas] + [self.neighbour_subs[j] for j in neighbours if j in self.neighbour_subs])
         if silent:
-            return [f'{topics.tgc_topic(j)}: its publisher' for j in silent]
+            return silent
         names, rec = self.reader_names, self.reader_names['recorder']
         world, base = names['world'], names['base_station']
         outputs = ((self.pub_tgc, [topics.node_fqn(topics.TRACKER_NAME, j) for j in neighbours] + rec),

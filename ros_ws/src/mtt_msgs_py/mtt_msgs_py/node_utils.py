@@ -223,32 +223,36 @@ class SliceSpinner:
     """Spin an EventsExecutor in slices of about ``slice_s`` seconds.
 
     Inside ``spin_until_future_complete`` the EventsExecutor runs its event loop in C++, which
-    costs less per event than a Python loop around ``spin_once`` (measured: a 30-robot team in
-    one process, 15 % less wall time per step). But rclpy 7.1.6 checks that call's timeout only
-    when no event is pending, so a busy executor would never return. Here a steady-clock timer
-    on ``node``, restarted at the start of every slice, completes the slice's future, so
-    :meth:`spin_slice` returns after about ``slice_s`` however busy the executor is (and after
-    ``2 slice_s`` at most when idle), and the caller can check its own conditions (run
-    finished, deadlines, progress) between slices. :meth:`close` removes the timer.
+    costs less per event than a Python loop around ``spin_once``. But rclpy 7.1.6 checks that
+    call's timeout only when no event is pending, so a busy executor would never return. Here a
+    helper thread completes the slice's future ``slice_s`` after the slice started, which stops
+    the event loop after the callback running at that moment: :meth:`spin_slice` returns after
+    about ``slice_s`` however long the executor's queue is (and after ``2 slice_s`` at most when
+    idle), and the caller can check its own conditions (run finished, deadlines, progress)
+    between slices.
+
+    The slice is not ended by a ROS timer: the EventsExecutor queues a timer's callback behind
+    every pending event, and a timer that is reset while that queue is longer than its period
+    is dispatched once more per reset, so a reset-per-slice timer floods the queue (the slice
+    count doubles on every pass) and starves the subscriptions.
 
     Parameters
     ----------
     executor : rclpy EventsExecutor
         The executor to spin.
     node : rclpy.node.Node
-        A node spun by ``executor`` (it carries the slice timer).
+        A node spun by ``executor`` (the executor this spinner drives must own it, so that a
+        caller cannot spin an executor that processes nothing of the node it waits on).
     slice_s : float
         Slice length [s], ``> 0``.
 
     Raises
     ------
     ValueError
-        If ``slice_s`` is not positive or ``node`` is not spun by ``executor`` (its timer would
-        never fire and a busy executor would never return).
+        If ``slice_s`` is not positive or ``node`` is not spun by ``executor``.
     """
 
     def __init__(self, executor, node, slice_s: float = 0.05) -> None:
-        from rclpy.task import Future
         if not slice_s > 0.0:
             raise ValueError(f'slice_s: must be > 0, got {slice_s!r}')
         if node not in executor.get_nodes():
@@ -256,19 +260,24 @@ class SliceSpinner:
         self.executor = executor
         self.slice_s = float(slice_s)
         self._node = node
-        self._future = Future()
-        self._timer = node.create_timer(self.slice_s, self._tick, clock=steady_clock())
-
-    def _tick(self) -> None:
-        if not self._future.done():
-            self._future.set_result(True)
+        self._closed = False
+        #: Number of slices spun so far (for diagnostics and tests).
+        self.slices = 0
 
     def spin_slice(self) -> None:
         """Process events for about one slice."""
+        import threading
+
         from rclpy.task import Future
-        self._future = Future()
-        self._timer.reset()
-        self.executor.spin_until_future_complete(self._future, timeout_sec=2.0 * self.slice_s)
+        future = Future()
+        ender = threading.Timer(self.slice_s, future.set_result, (True,))
+        ender.daemon = True
+        ender.start()
+        try:
+            self.executor.spin_until_future_complete(future, timeout_sec=2.0 * self.slice_s)
+        finally:
+            ender.cancel()
+        self.slices += 1
 
     def spin_until(self, done: Callable[[], bool], timeout_s: Optional[float] = None) -> bool:
         """Spin until ``done()`` is true (True) or ``timeout_s`` passes (False)."""
@@ -280,10 +289,8 @@ class SliceSpinner:
         return True
 
     def close(self) -> None:
-        """Remove the slice timer from the node (idempotent)."""
-        if self._timer is not None:
-            self._node.destroy_timer(self._timer)
-            self._timer = None
+        """Release the spinner (idempotent; it holds no ROS entity)."""
+        self._closed = True
 
 
 class StopSignal:

@@ -50,6 +50,42 @@ def test_slices_return_while_the_executor_is_flooded(context):
     node.destroy_node()
 
 
+def test_no_slice_is_shorter_than_its_length_while_the_queue_is_backlogged(context):
+    # A backlog longer than a slice (callbacks that publish more work) must neither multiply the
+    # slices (a reset-per-slice timer doubled them on every pass through the queue, growing the
+    # queue without bound) nor starve the subscription: every message is delivered.
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Header
+
+    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    node = rclpy.create_node('backlog', context=context)
+    executor = make_executor(context=context)
+    executor.add_node(node)
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+    pub = node.create_publisher(Header, '/backlog', qos)
+    got = [0]
+    total = 2000
+
+    def work(msg):
+        got[0] += 1
+        time.sleep(0.002)                        # 20 messages: 40 ms of work, most of a slice
+        if got[0] % 20 == 0 and got[0] + 100 <= total:
+            for _ in range(20):
+                pub.publish(Header())
+
+    node.create_subscription(Header, '/backlog', work, qos)
+    spinner = SliceSpinner(executor, node, 0.05)
+    for _ in range(100):
+        pub.publish(Header())
+    t0 = time.monotonic()
+    assert spinner.spin_until(lambda: got[0] >= total, timeout_s=60.0), f'{got[0]} of {total} delivered'
+    elapsed = time.monotonic() - t0
+    assert spinner.slices * spinner.slice_s <= elapsed + spinner.slice_s, (spinner.slices, elapsed)
+    executor.shutdown()
+    node.destroy_node()
+
+
 def test_spin_until_honours_done_and_timeout(context):
     import rclpy
 

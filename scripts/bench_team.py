@@ -16,6 +16,10 @@ on one executor) and process-per-node, each in a fresh Python process, and repor
   streaming rate of the filter, the L rounds and the recorder alone. In lockstep the team waits
   for the base station, so one reconfiguration (seconds at n = 30) weighs on a short run.
 
+A ROS run that breaks lockstep (a step advanced at its deadline, a packet fused without) or
+does not finish within ``--run-timeout`` gives no row: the benchmark stops with exit code 1
+and says which run failed and why, since its rate would not be the system's.
+
 Example::
 
     python scripts/bench_team.py --json out/bench_team.json [--sizes 5 10 30] [--steps 20]
@@ -68,7 +72,12 @@ def tracker_pids(marker: str) -> list:
     return out
 
 
-def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True) -> dict:
+#: Default limit of one ROS run, start-up and shutdown included [s].
+RUN_TIMEOUT_S = 300.0
+
+
+def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
+            timeout_s: float = RUN_TIMEOUT_S) -> dict:
     """One measurement in this process (called in a fresh child by :func:`main`)."""
     import dataclasses
 
@@ -85,7 +94,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True) -> 
         return _rates(summary, steps) | {'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n}
     out = Path(tempfile.mkdtemp(prefix=f'bench-{layout}-{n}-'))
     run = TeamRun(scenario=sc, robots=n, steps=steps, seed=seed, strategy='tc', layout=layout, out_dir=out,
-                  record=out / 'run.mcap', start_timeout_s=300.0, step_timeout_s=120.0)
+                  record=out / 'run.mcap', start_timeout_s=min(120.0, timeout_s), step_timeout_s=30.0)
     peak = {'kib': 0}
     stop = threading.Event()
 
@@ -105,10 +114,14 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True) -> 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
     try:
-        summary = run_team(run, timeout_s=1800)
+        summary = run_team(run, timeout_s=timeout_s)
     finally:
         stop.set()
         sampler.join()
+    if not summary['lockstep_kept']:
+        raise SystemExit(f"{layout} n={n} broke lockstep: {len(summary['late_steps'])} steps advanced at their "
+                         f"deadline (first {summary['late_steps'][:1]}), {summary['lost_packets']} packets lost "
+                         f"(first {summary['lost_packet_steps'][:1]}); run folder {out}")
     per_robot = peak['kib'] / 1024 if layout == 'process-per-node' else peak['kib'] / 1024 / n
     return _rates(summary, steps) | {'pss_mib_per_robot': per_robot}
 
@@ -132,12 +145,17 @@ def main(argv=None) -> int:
     parser.add_argument('--no-faults', action='store_true',
                         help='no degradation (streaming throughput only; the reconfiguration solve is '
                              'measured by bench_reconfig.py)')
+    parser.add_argument('--run-timeout', type=float, default=RUN_TIMEOUT_S,
+                        help=f'limit of one ROS run, start-up included [s] (default {RUN_TIMEOUT_S:g})')
     parser.add_argument('--one', nargs=2, metavar=('LAYOUT', 'N'), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.steps < 2 or any(n < 1 or n > 30 for n in args.sizes):
         parser.error('--steps must be >= 2 and --sizes within 1..30')
+    if not 10.0 <= args.run_timeout <= 3600.0:
+        parser.error(f'--run-timeout: expected 10..3600 s, got {args.run_timeout!r}')
     if args.one:
-        print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.seed, not args.no_faults)))
+        print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.seed, not args.no_faults,
+                                 args.run_timeout)))
         return 0
     results = []
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -145,10 +163,15 @@ def main(argv=None) -> int:
         base = None
         for layout in LAYOUTS:
             t0 = time.perf_counter()
-            proc = subprocess.run([sys.executable, __file__, '--json', '-', '--steps', str(args.steps),
-                                   '--seed', str(args.seed), '--one', layout, str(n)]
-                                  + (['--no-faults'] if args.no_faults else []),
-                                  capture_output=True, text=True, env=env)
+            cmd = [sys.executable, __file__, '--json', '-', '--steps', str(args.steps), '--seed', str(args.seed),
+                   '--run-timeout', str(args.run_timeout), '--one', layout, str(n)]
+            try:
+                # the child's own limit plus its start-up and the headless run's import time
+                proc = subprocess.run(cmd + (['--no-faults'] if args.no_faults else []), capture_output=True,
+                                      text=True, env=env, timeout=args.run_timeout + 60.0)
+            except subprocess.TimeoutExpired as exc:
+                print(f'{layout} n={n} failed: no result within {exc.timeout:.0f} s', file=sys.stderr)
+                return 1
             if proc.returncode != 0:
                 print(f'{layout} n={n} failed:\n{proc.stderr[-2000:]}', file=sys.stderr)
                 return 1

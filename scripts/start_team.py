@@ -8,7 +8,10 @@ Example::
 
 Same flags and summary JSON as scripts/simulate.py, plus --record, --in-process and --rate.
 Every run uses localhost-only discovery and its own ROS domain (unless ROS_DOMAIN_ID is set).
-Exits 0 after a clean shutdown; a node that fails gives its log tail and a non-zero exit.
+Exits 0 after a clean shutdown; a node that fails gives its log tail and exit code 1. A lockstep
+run that could not keep lockstep (a step advanced at its deadline, or a tracker fused without a
+neighbour's packet) still writes and prints its summary, then exits with code 3: it does not
+equal the headless engine. ``--rate`` runs promise no lockstep and exit 0.
 """
 
 from __future__ import annotations
@@ -38,6 +41,16 @@ def _positive_float(text: str) -> float:
     if not value > 0 or value != value or value == float('inf'):
         raise argparse.ArgumentTypeError(f'expected a positive number, got {text!r}')
     return value
+
+
+def _bounded_float(lo: float, hi: float):
+    """An argparse type: a float within ``lo .. hi`` (the nodes' parameter range)."""
+    def parse(text: str) -> float:
+        value = _positive_float(text)
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f'expected a number within {lo:g}..{hi:g}, got {text!r}')
+        return value
+    return parse
 
 
 def _unwritable(outputs) -> Optional[str]:
@@ -90,8 +103,11 @@ def main(argv=None) -> int:
                         help='fixed-rate real time at HZ steps/s instead of lockstep')
     parser.add_argument('--out', metavar='DIR', default=None,
                         help='run folder for logs and parameter files (default out/team-<time>)')
-    parser.add_argument('--step-timeout', type=_positive_float, default=60.0,
-                        help='lockstep: longest wait for the team at one step [s] (default 60)')
+    parser.add_argument('--step-timeout', type=_bounded_float(0.01, 86400.0), default=60.0,
+                        help='lockstep: longest wait for the team at one step [s], 0.01..86400 (default 60)')
+    parser.add_argument('--round-timeout', type=_bounded_float(0.01, 3600.0), default=10.0,
+                        help="a tracker's wait for a neighbour's packet before it fuses the round without it "
+                             '[s], 0.01..3600 (default 10)')
     parser.add_argument('--progress', dest='show_progress', action='store_true', default=None,
                         help='show the progress bar even when stderr is not a terminal')
     parser.add_argument('--quiet', action='store_true',
@@ -105,7 +121,7 @@ def main(argv=None) -> int:
     run = TeamRun(scenario=scenario, robots=args.robots, steps=args.steps, seed=args.seed, fusion=args.fusion,
                   strategy=args.strategy, layout='in-process' if args.in_process else 'process-per-node',
                   out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
-                  step_timeout_s=args.step_timeout, burn_in=args.burn_in,
+                  step_timeout_s=args.step_timeout, round_timeout_s=args.round_timeout, burn_in=args.burn_in,
                   log_level='warn' if args.quiet and args.in_process else 'info')
     problem = _unwritable([('--out', out_dir, 'folder'), ('--record', run.record, 'file'),
                            ('--summary', args.summary, 'replaced')])
@@ -145,6 +161,11 @@ def main(argv=None) -> int:
         if args.summary:
             print(f'  summary written to {args.summary}')
         print(f'  logs and parameters: {out_dir}')
+    if args.rate is None and not summary.get('lockstep_kept', True):
+        print(f"start_team: lockstep broken: {len(summary.get('late_steps', []))} steps advanced at their deadline, "
+              f"{summary.get('lost_packets', 0)} neighbour packets lost; this run does not equal the headless "
+              f"engine (late_steps and lost_packet_steps in the summary; logs in {out_dir / 'log'})", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -28,6 +28,9 @@ def _headless(scenario, n, steps, seed, fusion, strategy):
 
 
 def _assert_same_run(a: dict, b: dict, tol: float = 1e-9) -> None:
+    for summary in (a, b):          # a run that lost a packet or a step cannot be compared
+        assert summary['lockstep_kept'], (summary['late_steps'], summary['lost_packet_steps'])
+        assert summary['late_steps'] == [] and summary['lost_packets'] == 0
     assert len(a['per_step']) == len(b['per_step'])
     for x, y in zip(a['per_step'], b['per_step']):
         assert x['step'] == y['step'] and x['truth_count'] == y['truth_count']
@@ -164,6 +167,75 @@ def test_in_process_equals_headless(domain_id, make_scenario, tmp_path, fusion, 
     _assert_same_run(summary, ref)
 
 
+def test_in_process_team_of_30_keeps_lockstep_through_a_reconfiguration(domain_id, make_scenario, tmp_path):
+    """The paper's largest team, every node in one process, recorded, with a degradation at step 10:
+    no packet lost, no step late, and the run equals the headless engine. (The events executor's
+    queue used to flood from step 7 on here, starving the T-GC subscriptions.)"""
+    sc = make_scenario([(10, 19)])
+    run = TeamRun(scenario=sc, robots=30, steps=20, seed=0, fusion='gmf', strategy='tc', layout='in-process',
+                  out_dir=tmp_path / 'run', record=tmp_path / 'run.mcap', domain_id=domain_id,
+                  round_timeout_s=5.0, step_timeout_s=30.0, start_timeout_s=120.0)
+    with InProcessTeam(run) as team:
+        summary = team.run(timeout_s=TIMEOUT_S)
+        missed = [t.missed_total for t in team.trackers]
+    assert missed == [0] * 30
+    ref = _headless(sc, 30, 20, 0, 'gmf', 'tc')
+    assert [r['step'] for r in ref['reconfigurations']] == [10]
+    _assert_same_run(summary, ref)
+
+
+def test_packets_fused_without_are_counted_and_break_lockstep(domain_id, make_scenario, tmp_path):
+    """Robot 0 (an end of the line 0-1-2) does not send its round-0 packet of step 2: robot 1 fuses
+    that round without it after its round timeout, and the summary says the run broke lockstep.
+    Robots 0 and 2 wait long enough for robot 1's late next packet, so only that one is missed."""
+    from sim_world.evaluation import format_summary
+
+    class Dropping:
+        def __init__(self, pub, drop):
+            self.pub, self.drop = pub, drop
+
+        def publish(self, data):
+            if not self.drop():
+                self.pub.publish(data)
+
+        def __getattr__(self, name):    # the ready barrier inspects the real publisher
+            return getattr(self.pub, name)
+
+    run = TeamRun(scenario=make_scenario([]), robots=3, steps=5, seed=1, layout='in-process',
+                  out_dir=tmp_path / 'run', domain_id=domain_id, round_timeout_s=0.5)
+    with InProcessTeam(run) as team:
+        lossy = team.trackers[0]
+        for patient in (team.trackers[0], team.trackers[2]):
+            patient.round_timeout_s = 30.0
+        lossy.pub_tgc = Dropping(lossy.pub_tgc, lambda: lossy.step == 2 and lossy.round == 0)
+        summary = team.run(timeout_s=TIMEOUT_S)
+        missed = [t.missed_total for t in team.trackers]
+    assert summary['lost_packet_steps'] == [{'step': 2, 'robot': 1, 'missed': 1}]
+    assert missed == [0, 1, 0]
+    assert summary['lost_packets'] == 1 and summary['late_steps'] == []
+    assert summary['lockstep_kept'] is False
+    assert '1 neighbour packets lost in 1 steps' in format_summary(summary)
+
+
+def test_a_parameter_out_of_range_is_a_team_error_naming_it(domain_id, make_scenario, tmp_path):
+    run = TeamRun(scenario=make_scenario([]), robots=2, steps=2, layout='in-process', out_dir=tmp_path / 'run',
+                  domain_id=domain_id, step_timeout_s=0.001)
+    with pytest.raises(TeamError, match=r'step_timeout_s: .*0\.001'):
+        team_ros.run_in_process(run, timeout_s=TIMEOUT_S)
+
+
+def test_start_team_exits_3_when_a_lockstep_run_breaks_lockstep(domain_id, script, tmp_path):
+    # a step deadline no team can meet: steps advance without the trackers
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    summary = tmp_path / 's.json'
+    res = script('start_team.py', '--in-process', '--robots', '2', '--steps', '6', '--step-timeout', '0.01',
+                 '--quiet', '--out', str(tmp_path / 'run'), '--summary', str(summary), timeout=TIMEOUT_S, env=env)
+    assert res.returncode == 3, res.stderr
+    assert 'start_team: lockstep broken:' in res.stderr and 'Traceback' not in res.stderr
+    written = json.loads(summary.read_text())
+    assert written['lockstep_kept'] is False and written['late_steps']
+
+
 def test_start_team_process_per_node_end_to_end(domain_id, make_scenario, script, tmp_path):
     """As a user would: start_team.py records an MCAP, exits 0, leaves nothing running, and
     reproduces simulate.py's numbers; the MCAP decodes with three independent readers."""
@@ -246,6 +318,8 @@ def test_failing_node_stops_the_run_with_its_log(domain_id, make_scenario, tmp_p
     (['--record', 'out.txt'], '--record'),
     (['--rate', '0'], '--rate'),
     (['--robots', '-1'], '--robots'),
+    (['--step-timeout', '0.001'], '--step-timeout'),
+    (['--round-timeout', 'nan'], '--round-timeout'),
 ])
 def test_start_team_rejects_bad_flags(script, args, needle):
     res = script('start_team.py', *args, timeout=60)
@@ -300,6 +374,7 @@ def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_p
         last = [t.last_step for t in team.trackers]
     assert len(summary['per_step']) == 12
     assert summary['late_steps'] == []     # 3 robots keep up with 5 steps/s
+    assert summary['lockstep_kept'] is False   # rate mode promises no lockstep
     assert elapsed >= 11 / 5.0  # the rate is honoured, not exceeded
     assert min(last) >= 10  # every tracker processed the final scans
     assert summary['per_step'][-1]['cardinality'][0] > 0

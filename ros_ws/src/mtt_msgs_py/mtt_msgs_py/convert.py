@@ -64,7 +64,10 @@ CONFIGURATION_PREAMBLE = ('epoch', 'start_step', 'n')
 #: DiagnosticStatus naming of sensor-quality reports: ``robot_<i>/sensor_quality``.
 SENSOR_QUALITY_SUFFIX = '/sensor_quality'
 WAYPOINTS_FRAME_PREFIX = MAP_FRAME + ';epoch='
-DONE_EPOCH_SEPARATOR = ';epoch='
+#: Separates the optional ``key=value`` fields of a done marker's frame_id from the sender.
+DONE_FIELD_SEPARATOR = ';'
+#: The fields a done marker may carry (:func:`done_to_msg`).
+DONE_FIELDS = ('epoch', 'missed')
 
 _MAX_INT = 2 ** 53  # integers travel as float64 in the preambles
 _MAX_TIME_NS = 2 ** 31 * 1_000_000_000  # Time.sec is an int32
@@ -75,13 +78,16 @@ _T = TypeVar('_T')
 class DoneMarker:
     """``sender`` (``'robot_<i>'``, ``'base_station'`` or ``'world'``) finished step ``step``.
 
-    ``robot`` is the robot index for a tracker, ``None`` otherwise.
+    ``robot`` is the robot index for a tracker, ``None`` otherwise; ``epoch`` the configuration
+    epoch the base station announces for the next step; ``missed`` the neighbour packets a tracker
+    fused without in this step (``None``: not reported).
     """
 
     sender: str
     step: int
     robot: Optional[int]
     epoch: Optional[int] = None
+    missed: Optional[int] = None
 
 
 @dataclass(frozen=True)
@@ -760,39 +766,56 @@ def truth_from_msg(msg: F64Array) -> TruthSnapshot:
 # Done markers and the decision log
 
 
-def done_to_msg(sender: str, step: int, period_ns: int = STEP_PERIOD_NS, epoch: Optional[int] = None) -> Header:
+def done_to_msg(sender: str, step: int, period_ns: int = STEP_PERIOD_NS, epoch: Optional[int] = None,
+                missed: Optional[int] = None) -> Header:
     """``std_msgs/Header``: ``stamp`` = sim time of the finished step, ``frame_id`` = sender
-    (``'robot_<i>'``, ``'base_station'`` or ``'world'``), followed by ``;epoch=<e>`` when
-    ``epoch`` is given (the base station names the configuration epoch in force from the next
-    step, so the world knows whether to wait for new waypoints)."""
+    (``'robot_<i>'``, ``'base_station'`` or ``'world'``) followed by optional ``;key=value``
+    fields: ``;epoch=<e>`` (the base station names the configuration epoch in force from the
+    next step, so the world knows whether to wait for new waypoints) and ``;missed=<m>`` (a
+    tracker's count of neighbour packets it fused without in this step: lockstep was broken).
+    """
     if sender not in (topics.BASE_STATION_NAME, topics.WORLD_NAME):
         topics.robot_index(sender)
-    frame = sender if epoch is None else f'{sender}{DONE_EPOCH_SEPARATOR}{int(epoch)}'
+    frame = sender
+    for key, value in (('epoch', epoch), ('missed', missed)):
+        if value is not None:
+            if int(value) < 0:
+                raise ValueError(f'{key}: must be >= 0, got {value!r}')
+            frame += f'{DONE_FIELD_SEPARATOR}{key}={int(value)}'
     return Header(stamp=step_to_time(step, period_ns), frame_id=frame)
+
+
+def _done_field(key: str, text: str) -> int:
+    if not (text.isascii() and text.isdigit()) or (len(text) > 1 and text[0] == '0'):
+        raise DecodeError('frame_id', f'bad {key} {text!r}')
+    return int(text)
 
 
 @_decoder
 def done_from_msg(msg: Header, n: int, period_ns: int = STEP_PERIOD_NS) -> DoneMarker:
-    """Decode a done marker; a robot sender must be in ``0 .. n-1``."""
+    """Decode a done marker; a robot sender must be in ``0 .. n-1``; unknown fields are errors."""
     n = _team_size(n)
     if not isinstance(msg, Header):
         raise DecodeError('message', f'expected std_msgs/Header, got {type(msg).__name__}')
     step = time_to_step(msg.stamp, period_ns, 'stamp')
-    sender, sep, epoch_text = msg.frame_id.partition(DONE_EPOCH_SEPARATOR)
-    epoch = None
-    if sep:
-        if not (epoch_text.isascii() and epoch_text.isdigit()) or (len(epoch_text) > 1 and epoch_text[0] == '0'):
-            raise DecodeError('frame_id', f'bad epoch {epoch_text!r}')
-        epoch = int(epoch_text)
+    sender, *fields = msg.frame_id.split(DONE_FIELD_SEPARATOR)
+    values: dict = {}
+    for field in fields:
+        key, sep, text = field.partition('=')
+        if not sep or key not in DONE_FIELDS:
+            raise DecodeError('frame_id', f'unknown field {field!r} (known: {", ".join(DONE_FIELDS)})')
+        if key in values:
+            raise DecodeError('frame_id', f'duplicate field {key!r}')
+        values[key] = _done_field(key, text)
     if sender in (topics.BASE_STATION_NAME, topics.WORLD_NAME):
-        return DoneMarker(sender=sender, step=step, robot=None, epoch=epoch)
+        return DoneMarker(sender=sender, step=step, robot=None, **values)
     try:
         robot = topics.robot_index(sender)
     except ValueError:
         raise DecodeError('frame_id', f'unknown sender {sender!r}') from None
     if robot >= n:
         raise DecodeError('frame_id', f'unknown robot {robot} (team of {n})')
-    return DoneMarker(sender=sender, step=step, robot=robot, epoch=epoch)
+    return DoneMarker(sender=sender, step=step, robot=robot, **values)
 
 
 def _json_default(obj: object) -> object:

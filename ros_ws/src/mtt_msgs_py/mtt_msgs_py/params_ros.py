@@ -132,8 +132,15 @@ def declare(node, name: str, default: Any, description: str, **ranges: Any) -> A
 
     ``ranges`` may hold ``integer_range=(lo, hi)`` or ``floating_point_range=(lo, hi)``,
     which become ``IntegerRange`` / ``FloatingPointRange`` in the descriptor (checked by rclpy).
+
+    Raises
+    ------
+    ValueError
+        If the value given to the node (a parameters file, ``-p``) is out of range or of the
+        wrong type; the message names the parameter and the value.
     """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange
+    from rclpy.exceptions import ParameterException
     descriptor = ParameterDescriptor(description=description)
     if 'integer_range' in ranges:
         lo, hi = ranges['integer_range']
@@ -141,4 +148,7 @@ def declare(node, name: str, default: Any, description: str, **ranges: Any) -> A
     if 'floating_point_range' in ranges:
         lo, hi = ranges['floating_point_range']
         descriptor.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-    return node.declare_parameter(name, default, descriptor).value
+    try:
+        return node.declare_parameter(name, default, descriptor).value
+    except ParameterException as exc:    # rclpy's message quotes the value and the range
+        raise ValueError(f'{name}: {exc}') from None

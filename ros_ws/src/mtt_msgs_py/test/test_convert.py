@@ -633,7 +633,13 @@ def test_scan_and_done_marker_epochs():
     d = cv.done_from_msg(cdr(cv.done_to_msg('base_station', 4, epoch=3)), N)
     assert (d.sender, d.step, d.robot, d.epoch) == ('base_station', 4, None, 3)
     assert cv.done_from_msg(cv.done_to_msg('robot_2', 4), N).epoch is None
-    for bad in ('base_station;epoch=', 'base_station;epoch=x', 'base_station;epoch=01', 'base_station;epoch=\u0663'):
+    d = cv.done_from_msg(cdr(cv.done_to_msg('robot_2', 4, missed=3)), N)
+    assert (d.sender, d.robot, d.epoch, d.missed) == ('robot_2', 2, None, 3)
+    assert cv.done_from_msg(cv.done_to_msg('robot_2', 4, epoch=1, missed=0), N).missed == 0
+    with pytest.raises(ValueError, match='missed'):
+        cv.done_to_msg('robot_2', 4, missed=-1)
+    for bad in ('base_station;epoch=', 'base_station;epoch=x', 'base_station;epoch=01', 'base_station;epoch=\u0663',
+                'robot_1;missed=-1', 'robot_1;missed=1;missed=2', 'robot_1;lost=1', 'robot_1;missed'):
         with pytest.raises(DecodeError) as info:
             cv.done_from_msg(Header(frame_id=bad), N)
         assert info.value.field == 'frame_id'

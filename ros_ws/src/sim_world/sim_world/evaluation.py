@@ -135,6 +135,11 @@ def format_summary(summary: dict) -> str:
     if late:
         lines.append(f"  {len(late)} steps advanced at their deadline (first: step {late[0]['step']}, late: "
                      f"{', '.join(late[0]['late']) or 'nobody'}); the run may differ from the headless engine")
+    lost = summary.get('lost_packet_steps') or []
+    if lost:
+        lines.append(f"  {summary.get('lost_packets')} neighbour packets lost in {len({p['step'] for p in lost})} "
+                     f"steps (first: step {lost[0]['step']}, robot {lost[0]['robot']}); "
+                     f"the run may differ from the headless engine")
     lines.append(f"  wall time {summary['wall_s']:.2f} s ({summary['steps'] / max(summary['wall_s'], 1e-9):.1f} steps/s)")
     return '\n'.join(lines)
 

@@ -161,12 +161,17 @@ def edge_density(config: Configuration, tol: float = 1e-6) -> float:
 def build_summary(scenario: Scenario, n: int, steps: int, seed: int, fusion: str, strategy: str,
                   evaluations: list, degradations: list, reconfigurations: list, wall_s: float,
                   burn_in: Optional[int], runner: str, final_configuration: Optional[Configuration] = None,
-                  late_steps: Optional[list] = None) -> dict:
+                  late_steps: Optional[list] = None, lost_packets: Optional[list] = None,
+                  lockstep: bool = True) -> dict:
     """The run summary JSON shared by ``simulate.py`` and ``start_team.py``.
 
     ``late_steps`` lists the steps the ROS world advanced at their deadline, each
-    ``{'step': k, 'late': [node, ...]}`` (the headless engine has none): from such a step on a
-    run need not equal the headless engine.
+    ``{'step': k, 'late': [node, ...]}``, and ``lost_packets`` the trackers that fused a step
+    without some neighbour's packets, each ``{'step': k, 'robot': i, 'missed': m}`` (the headless
+    engine has neither). The summary gets ``late_steps``, ``lost_packet_steps`` (that list),
+    ``lost_packets`` (the sum of ``missed``) and ``lockstep_kept``: True when a lockstep run had
+    neither, so it equals the headless engine; False otherwise (always False in rate mode,
+    ``lockstep=False``, which does not promise lockstep).
     """
     b = burn_in_steps(steps, burn_in)
     summary = {
@@ -185,6 +190,9 @@ def build_summary(scenario: Scenario, n: int, steps: int, seed: int, fusion: str
     summary['degradations'] = degradations
     summary['reconfigurations'] = reconfigurations
     summary['late_steps'] = list(late_steps or [])
+    summary['lost_packet_steps'] = list(lost_packets or [])
+    summary['lost_packets'] = int(sum(int(p['missed']) for p in summary['lost_packet_steps']))
+    summary['lockstep_kept'] = bool(lockstep and not summary['late_steps'] and not summary['lost_packets'])
     if final_configuration is not None:
         summary['final_epoch'] = int(final_configuration.epoch)
         summary['final_edges'] = [list(e) for e in final_configuration.edges()]

@@ -68,6 +68,8 @@ class TeamRun:
     rate_hz: Optional[float] = None
     domain_id: Optional[int] = None
     step_timeout_s: float = 60.0
+    #: A tracker's wait for a neighbour's packet before it fuses a round without it [s].
+    round_timeout_s: float = 10.0
     start_timeout_s: float = 60.0
     burn_in: Optional[int] = None
     extra_env: dict = field(default_factory=dict)
@@ -131,6 +133,7 @@ def write_files(run: TeamRun) -> Path:
         'progress_path': str((run.out_dir / 'progress').resolve()),
     }
     tracker = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'use_sim_time': True,
+               'round_timeout_s': float(run.round_timeout_s),
                'filter': dataclass_to_parameters(sc.filter)}
     base = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
             'use_sim_time': True,
@@ -207,6 +210,9 @@ class InProcessTeam:
             self.executor = make_executor(context=self.context)
             for node in self.nodes:
                 self.executor.add_node(node)
+        except ValueError as exc:    # a bad parameter: named by the node's declare()
+            self.__exit__(None, None, None)
+            raise TeamError(f'a node rejected its parameters: {exc}') from None
         except BaseException:
             self.__exit__(None, None, None)
             raise

@@ -79,6 +79,7 @@ class WorldNode(Node):
         self.ready: set = set()
         self._matched: set = set()  # publishers whose readers the barrier found matched
         self.late_steps: list = []  # steps advanced at their deadline, for the summary
+        self.lost_packets: list = []  # {step, robot, missed}: trackers that fused without a neighbour
         self.started = False
         self.finished = False
         self.current = None            # WorldStep being processed
@@ -178,6 +179,9 @@ class WorldNode(Node):
         if self.current is None or marker.step != self.current.step:
             return
         if marker.robot is not None:
+            if marker.robot not in self.done and marker.missed:
+                self.lost_packets.append({'step': int(marker.step), 'robot': int(marker.robot),
+                                          'missed': int(marker.missed)})
             self.done.add(marker.robot)
         elif marker.sender == topics.BASE_STATION_NAME:
             self.base_done = marker.epoch if marker.epoch is not None else self.epoch
@@ -279,7 +283,8 @@ class WorldNode(Node):
         summary = build_summary(self.scenario, self.n, self.steps, self.seed, self.fusion, self.strategy,
                                 self.evaluations, self.degradations, self.decisions, wall, self.burn_in,
                                 runner=f'ros-{self.layout}', final_configuration=self.config_latest,
-                                late_steps=self.late_steps)
+                                late_steps=self.late_steps, lost_packets=self.lost_packets,
+                                lockstep=self.mode == 'lockstep')
         text = json.dumps(summary, default=float)
         if self.summary_path:
             try:

@@ -7,7 +7,9 @@ Started in the robot's namespace (``/robot_<i>``), node name ``tracker``. Per st
    packets of the neighbours under the configuration in force at ``k`` (subscribed to their
    ``/robot_<j>/tgc``), then ``fuse``; a neighbour that stays silent past ``round_timeout_s``
    is left out of that round (logged);
-3. publish ``estimate``, the sensor-quality report on ``/diagnostics`` and ``done``.
+3. publish ``estimate``, the sensor-quality report on ``/diagnostics`` and ``done``; the done
+   marker counts the neighbour packets the step was fused without (``missed``: a timed-out round,
+   or the rounds a real-time overrun cut short), so the world can tell a run that broke lockstep.
 
 Configurations arrive on ``/base_station/configuration`` (latched); the node subscribes to a
 new neighbour's topic as soon as a configuration naming it arrives, and switches at the
@@ -74,6 +76,9 @@ class TrackerNode(Node):
         self.needed: list = []  # the current step's neighbours
         self.row: dict = {}     # the current step's fusion weights, own and neighbours'
         self.waiting_scan = None  # a scan that names an epoch not received yet
+        self.missed = 0           # neighbour packets the current step was fused without
+        #: Neighbour packets fused without over the whole run.
+        self.missed_total = 0
         self.last_step = -1
         self.next_ready = 0.0
         #: (step, round, epoch, senders fused) of every round, for inspection and tests
@@ -150,6 +155,7 @@ class TrackerNode(Node):
             self.throttle(self.get_logger().warn, 'overrun',
                           f'step {self.step} overrun by the scan of step {scan.step} after '
                           f'{self.round} of {self.rounds} rounds')
+            self.missed += (self.rounds - self.round) * len(self.needed)
             self._finish_step()
         config = self._config_for(scan.step)
         if config is None or config.epoch < epoch:
@@ -189,6 +195,7 @@ class TrackerNode(Node):
                 self.get_logger().warn(f'step {self.step} round {self.round}: no packet from {missing} '
                                        f'within {self.round_timeout_s} s; fusing without them')
             good = {j: p for j, p in got.items() if j in needed and p.epoch == self.config.epoch}
+            self.missed += len(needed) - len(good)
             self.core.fuse(dict(self.row), good)
             self.fusion_log.append((self.step, self.round, self.config.epoch, tuple(sorted(good))))
             self.inbox.pop((self.step, self.round), None)
@@ -204,8 +211,9 @@ class TrackerNode(Node):
         k, epoch = self.step, self.config.epoch
         self.pub_est.publish(convert.estimate_to_cdr(self.core.estimate(k, epoch)))
         self.pub_diag.publish(convert.sensor_quality_to_msg([self.core.quality(k)]))
-        self.pub_done.publish(convert.done_to_msg(self.name, k))
-        self.last_step, self.step = k, None
+        self.pub_done.publish(convert.done_to_msg(self.name, k, missed=self.missed))
+        self.missed_total += self.missed
+        self.last_step, self.step, self.missed = k, None, 0
         for key in [key for key in self.inbox if key[0] <= k]:
             del self.inbox[key]
 

@@ -44,12 +44,23 @@ from typing import Optional
 
 import warnings
 
-import cvxpy as cp
 import numpy as np
 
 from mtt_msgs_py.types import STATE_DIM, check_covariances
 
 from .graphs import check_adjacency, non_edges
+
+
+class _LazyCvxpy:
+    """``cvxpy``, imported on first use: the base station's default search needs only numpy and
+    Clarabel, and cvxpy's import (about 1.6 s) would weigh on every node start-up."""
+
+    def __getattr__(self, name: str):
+        import cvxpy
+        return getattr(cvxpy, name)
+
+
+cp = _LazyCvxpy()
 
 VARIANTS = ('rcgmc', 'tcgmc', 'rcamc', 'tcamc', 'tcamc_paper')
 LINEAR_VARIANTS = ('rcgmc', 'rcamc', 'tcamc', 'tcamc_paper')

@@ -12,6 +12,8 @@
         <transport_id>udp_localhost</transport_id>
         <type>UDPv4</type>
         <maxInitialPeersRange>64</maxInitialPeersRange>
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
         <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList>
       </transport_descriptor>
       <transport_descriptor>

@@ -22,7 +22,7 @@ import numpy as np
 from base_station.station import BaseStation, Decision
 from mtt_msgs_py.types import Configuration
 from sim_world.config import Scenario
-from sim_world.evaluation import StepEvaluation, burn_in_steps, evaluate_step, summarise
+from sim_world.evaluation import StepEvaluation, build_summary, burn_in_steps, evaluate_step, summarise
 from sim_world.world import World, WorldStep
 from tracker_node import fusion_rules
 from tracker_node.tracker import Tracker
@@ -147,56 +147,3 @@ class HeadlessTeam:
                                 self.degradations, self.reconfigurations, wall, burn_in, runner='headless',
                                 final_configuration=self.configuration if self._pending is None else self._pending)
         return RunResult(summary, kept)
-
-
-def edge_density(config: Configuration, tol: float = 1e-6) -> float:
-    """Fraction of the ``n (n - 1) / 2`` possible edges that carry weight above ``tol``."""
-    n = config.n
-    if n < 2:
-        return 0.0
-    w = np.triu(config.weights, 1)
-    return float((w > tol).sum() / (n * (n - 1) / 2))
-
-
-def build_summary(scenario: Scenario, n: int, steps: int, seed: int, fusion: str, strategy: str,
-                  evaluations: list, degradations: list, reconfigurations: list, wall_s: float,
-                  burn_in: Optional[int], runner: str, final_configuration: Optional[Configuration] = None,
-                  late_steps: Optional[list] = None, lost_packets: Optional[list] = None,
-                  lockstep: bool = True) -> dict:
-    """The run summary JSON shared by ``simulate.py`` and ``start_team.py``.
-
-    ``late_steps`` lists the steps the ROS world advanced at their deadline, each
-    ``{'step': k, 'late': [node, ...]}``, and ``lost_packets`` the trackers that fused a step
-    without some neighbour's packets, each ``{'step': k, 'robot': i, 'missed': m}`` (the headless
-    engine has neither). The summary gets ``late_steps``, ``lost_packet_steps`` (that list),
-    ``lost_packets`` (the sum of ``missed``) and ``lockstep_kept``: True when a lockstep run had
-    neither, so it equals the headless engine; False otherwise (always False in rate mode,
-    ``lockstep=False``, which does not promise lockstep).
-    """
-    b = burn_in_steps(steps, burn_in)
-    summary = {
-        'runner': runner,
-        'robots': int(n),
-        'steps': int(steps),
-        'seed': int(seed),
-        'fusion': fusion,
-        'strategy': strategy,
-        'edge_budget': int(scenario.reconfig.edge_budget),
-        'consensus_rounds': int(scenario.filter.rounds(n)),
-        'metric_region': scenario.metrics.region,
-        'wall_s': float(wall_s),
-    }
-    summary.update(summarise(evaluations, b))
-    summary['degradations'] = degradations
-    summary['reconfigurations'] = reconfigurations
-    summary['late_steps'] = list(late_steps or [])
-    summary['lost_packet_steps'] = list(lost_packets or [])
-    summary['lost_packets'] = int(sum(int(p['missed']) for p in summary['lost_packet_steps']))
-    summary['lockstep_kept'] = bool(lockstep and not summary['late_steps'] and not summary['lost_packets'])
-    if final_configuration is not None:
-        summary['final_epoch'] = int(final_configuration.epoch)
-        summary['final_edges'] = [list(e) for e in final_configuration.edges()]
-        summary['final_edge_density'] = edge_density(final_configuration)
-    summary['per_step'] = [e.to_dict() for e in evaluations]
-    summary['scenario'] = scenario.to_dict()
-    return summary

@@ -39,6 +39,9 @@ from sim_world.robots import initial_positions
 LAYOUTS = ('process-per-node', 'in-process')
 LOG_LEVELS = ('debug', 'info', 'warn', 'error', 'fatal')
 
+#: Modules the fork server imports before it forks the trackers: what a tracker needs, no more.
+TRACKER_PRELOAD = ('numpy', 'rclpy', 'rclpy.experimental', 'tracker_node.tracker_ros')
+
 #: Python module (with a ``main``) of each node kind in the process-per-node layout.
 NODE_MODULES = {
     'recorder': 'sim_world.recorder_barrier',
@@ -310,11 +313,17 @@ def _tail(path: Path, lines: int = 15) -> str:
 
 
 def stop_children(children: list, grace_s: float = 30.0) -> None:
-    """SIGINT every live child, wait ``grace_s``, then SIGTERM, then SIGKILL the stragglers."""
+    """SIGINT every live child, wait ``grace_s``, then SIGTERM, then SIGKILL the stragglers.
+
+    A child that needs more than SIGINT is named on stderr (its log may say why it hung).
+    """
     for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
         live = [c for c in children if c.proc.poll() is None]
         if not live:
             return
+        if sig != signal.SIGINT:
+            print(f"team: {', '.join(c.name for c in live)} still running; sending {signal.Signals(sig).name}",
+                  file=sys.stderr)
         for c in live:
             try:
                 c.proc.send_signal(sig)
@@ -325,9 +334,36 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
             time.sleep(0.05)
 
 
+#: Longest wait for the non-tracker nodes to initialise rcl before the trackers are forked [s].
+STARTUP_WAIT_S = 15.0
+
+
+def _wait_rcl_init(children: list, log_dir: Path, timeout_s: float) -> None:
+    """Wait until every child has initialised rcl, or one has exited, or ``timeout_s`` passes.
+
+    rcl creates the process's log file ``<executable>_<pid>_<time>.log`` in ``ROS_LOG_DIR`` in
+    ``rclpy.init``: by then the node's modules are imported. Without those files (logging to
+    files disabled) this is only a delay of ``timeout_s``.
+    """
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        names = [p.name for p in log_dir.glob('*_*_*.log')]
+        if all(c.proc.poll() is not None or any(f'_{c.proc.pid}_' in name for name in names) for c in children):
+            return
+        time.sleep(0.05)
+
+
 def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
                          timeout_s: Optional[float] = None) -> dict:
-    """Run every node in its own process; return the summary dict (raises TeamError on failure)."""
+    """Run every node in its own process; return the summary dict (raises TeamError on failure).
+
+    The recorder, the base station and the world are started as ``python -m <module>``; the
+    trackers are forked by one :class:`~sim_world.fork_server.ForkServer` that has imported
+    the tracker's modules once (a start-up of n interpreters costs n imports of rclpy and
+    numpy on the run's cores). The run folder gets ``pids.json``: every node's process id.
+    """
+    from sim_world.fork_server import ForkServer
+
     domain = run.domain_id if run.domain_id is not None else pick_domain_id()
     params = write_files(run)
     env = run_environment(run, domain)
@@ -337,18 +373,32 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     summary_file = run.out_dir / 'summary.json'
     summary_file.unlink(missing_ok=True)   # an old run's summary must not pass for this one's
     children: list = []
+    server: Optional[ForkServer] = None
+    node_args = ['--ros-args', '--params-file', str(params), '--log-level', run.log_level]
 
     def spawn(name: str, kind: str, extra: tuple = ()) -> _Child:
         return _spawn(name, NODE_MODULES[kind], params, env, log_dir, extra, log_level=run.log_level)
+
+    def fork(name: str, kind: str, extra: tuple = ()) -> _Child:
+        log = log_dir / f'{name.strip("/").replace("/", "_")}.log'
+        return _Child(name, server.spawn(name, NODE_MODULES[kind], [*node_args, *extra], str(log)), log)
 
     try:
         if run.record is not None:
             children.append(spawn('recorder', 'recorder'))
         children.append(spawn('base_station', 'base_station'))
-        for i in range(run.robots):
-            children.append(spawn(f'robot_{i}/tracker', 'tracker', ('-r', f'__ns:=/{topics.robot_ns(i)}')))
         world = spawn('world', 'world')
         children.append(world)
+        try:
+            server = ForkServer(env, str(run.out_dir.resolve()), list(TRACKER_PRELOAD), timeout_s=run.start_timeout_s)
+            # n trackers discovering each other starve the other nodes' imports (the base station's
+            # configuration and the world gate the barrier): let those reach rclpy.init first
+            _wait_rcl_init(children, log_dir, STARTUP_WAIT_S)
+            for i in range(run.robots):
+                children.append(fork(f'robot_{i}/tracker', 'tracker', ('-r', f'__ns:=/{topics.robot_ns(i)}')))
+        except RuntimeError as exc:
+            raise TeamError(f'cannot start the trackers: {exc}') from None
+        (run.out_dir / 'pids.json').write_text(json.dumps({c.name: c.proc.pid for c in children}, indent=1))
         start = time.monotonic()
         shown = -1
         while world.proc.poll() is None:
@@ -380,6 +430,8 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
                             f'its log ({world.log}) ends with:\n{_tail(world.log)}') from None
     finally:
         stop_children(children)
+        if server is not None:
+            server.close()
 
 
 def check_rmw(env: dict) -> None:

@@ -37,8 +37,7 @@ from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_re
 from mtt_msgs_py.params_ros import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from sim_world.config import load_scenario
-from sim_world.evaluation import evaluate_step
-from sim_world.team import build_summary
+from sim_world.evaluation import build_summary, evaluate_step
 from sim_world.world import World
 
 

@@ -1,0 +1,99 @@
+"""The fork server: children are real processes with their own exit codes, logs and signals."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+
+import pytest
+
+from sim_world.fork_server import ForkServer
+from sim_world.team_ros import TRACKER_PRELOAD
+
+_NODE = '''
+import os, signal, sys, time
+
+def main(argv):
+    print('argv', argv[1:], flush=True)
+    mode = argv[1]
+    if mode == 'exit':
+        return int(argv[2])
+    if mode == 'modules':
+        heavy = sorted(m for m in ('scipy', 'cvxpy', 'clarabel', 'matplotlib') if m in sys.modules)
+        print('heavy', heavy, 'rcl', 'rclpy' in sys.modules, flush=True)
+        return 0
+    if mode == 'wait':                       # until SIGINT, like a node with StopSignal
+        stop = []
+        signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+        print('waiting', flush=True)
+        while not stop:
+            time.sleep(0.01)
+        print('stopped', flush=True)
+        return 0
+    raise RuntimeError('unknown mode ' + mode)
+'''
+
+
+@pytest.fixture
+def server(tmp_path):
+    (tmp_path / 'fake_node.py').write_text(_NODE)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]))
+    srv = ForkServer(env, str(tmp_path), list(TRACKER_PRELOAD), timeout_s=60.0)
+    yield srv
+    srv.close()
+
+
+def _wait(proc, timeout_s=20.0):
+    end = time.monotonic() + timeout_s
+    while proc.poll() is None and time.monotonic() < end:
+        time.sleep(0.02)
+    return proc.poll()
+
+
+def test_a_child_has_its_own_pid_log_and_exit_code(server, tmp_path):
+    logs = [tmp_path / f'c{i}.log' for i in range(3)]
+    procs = [server.spawn(f'c{i}', 'fake_node', ['exit', str(code)], str(log))
+             for i, (code, log) in enumerate(zip((0, 3, 7), logs))]
+    assert len({p.pid for p in procs}) == 3 and os.getpid() not in {p.pid for p in procs}
+    assert [_wait(p) for p in procs] == [0, 3, 7]
+    assert logs[1].read_text().strip() == "argv ['exit', '3']"
+
+
+def test_an_exception_in_the_child_is_logged_with_code_1(server, tmp_path):
+    log = tmp_path / 'bad.log'
+    proc = server.spawn('bad', 'fake_node', ['nonsense'], str(log))
+    assert _wait(proc) == 1
+    assert 'RuntimeError: unknown mode nonsense' in log.read_text()
+
+
+def test_trackers_get_what_they_need_and_nothing_heavy(server, tmp_path):
+    log = tmp_path / 'mods.log'
+    assert _wait(server.spawn('mods', 'fake_node', ['modules'], str(log))) == 0
+    assert "heavy [] rcl True" in log.read_text()
+
+
+def test_sigint_reaches_the_child_and_closing_stops_the_rest(server, tmp_path):
+    a = server.spawn('a', 'fake_node', ['wait'], str(tmp_path / 'a.log'))
+    b = server.spawn('b', 'fake_node', ['wait'], str(tmp_path / 'b.log'))
+    end = time.monotonic() + 20
+    while not all('waiting' in (tmp_path / f'{n}.log').read_text() for n in 'ab') and time.monotonic() < end:
+        time.sleep(0.02)
+    a.send_signal(signal.SIGINT)
+    assert _wait(a) == 0 and 'stopped' in (tmp_path / 'a.log').read_text()
+    assert b.poll() is None
+    server.close()                        # end of input: the server stops b in order, then exits
+    assert server.proc.returncode == 0
+    assert 'stopped' in (tmp_path / 'b.log').read_text()
+    with pytest.raises(ProcessLookupError):
+        os.kill(b.pid, 0)
+
+
+def test_a_child_outliving_a_killed_server_is_seen_as_gone(server, tmp_path):
+    proc = server.spawn('c', 'fake_node', ['exit', '0'], str(tmp_path / 'c.log'))
+    assert _wait(proc) == 0
+    server.proc.kill()
+    server.proc.wait()
+    time.sleep(0.2)
+    assert not server.alive and proc.poll() == 0

@@ -320,6 +320,11 @@ class StopSignal:
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.requested and signum == signal.SIGTERM:
+            import faulthandler
+            import sys
+            # the node did not stop after the first request: say where it was stuck
+            print('stop requested earlier and the node is still running; its threads:', file=sys.stderr)
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
             raise KeyboardInterrupt(signum)
         self.requested = True
         self.signum = signum

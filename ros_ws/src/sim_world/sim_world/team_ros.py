@@ -421,6 +421,9 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
                             f'ends with:\n{_tail(world.log)}')
         if progress is not None:
             progress(run.steps, run.steps)
+        # the recorder first: it finishes its MCAP while the other participants are still there
+        # (31 participants leaving at once flood its ~200 readers with unmatch events)
+        stop_children([c for c in children if c.name == 'recorder'])
         stop_children(children)
         try:
             with open(summary_file, encoding='utf-8') as fh:

@@ -56,20 +56,13 @@ def pss_kib(pid: int) -> int:
     return 0
 
 
-def tracker_pids(marker: str) -> list:
-    """PIDs of tracker processes whose command line mentions ``marker``."""
-    out = []
-    for pid in os.listdir('/proc'):
-        if not pid.isdigit():
-            continue
-        try:
-            cmd = Path(f'/proc/{pid}/cmdline').read_bytes().split(b'\0')
-        except OSError:
-            continue
-        text = b' '.join(cmd).decode(errors='replace')
-        if marker in text and 'tracker_node.tracker_ros' in text:
-            out.append(int(pid))
-    return out
+def tracker_pids(run_dir: Path) -> list:
+    """PIDs of the tracker processes of the run in ``run_dir`` (its ``pids.json``; empty before)."""
+    try:
+        pids = json.loads((run_dir / 'pids.json').read_text())
+    except (OSError, ValueError):
+        return []
+    return [int(pid) for name, pid in pids.items() if name.endswith('/tracker')]
 
 
 #: Default limit of one ROS run, start-up and shutdown included [s].
@@ -103,7 +96,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
             if layout == 'process-per-node':
                 # only while the whole team runs: a tracker that outlives the others at shutdown
                 # carries more of the shared libraries in its PSS (seen: 72 MiB against 43)
-                pids = tracker_pids(str(out))
+                pids = tracker_pids(out)
                 sizes = [pss_kib(pid) for pid in pids]
                 if len(pids) == n and all(sizes):
                     peak['kib'] = max(peak['kib'], *sizes)

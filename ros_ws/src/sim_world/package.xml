@@ -18,6 +18,7 @@
   <exec_depend>base_station</exec_depend>
   <exec_depend>mtt_msgs_py</exec_depend>
 
+  <exec_depend>python3-scipy</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

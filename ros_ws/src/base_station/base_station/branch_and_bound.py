@@ -43,6 +43,8 @@ from .misdp import (LINEAR_VARIANTS, LINK_BOUND, VARIANTS, NodeSolution, Relaxat
 from .params import ReconfigParams
 
 INTEGRAL_TOL = 1e-6
+#: Relative gap up to which a configuration counts as proven optimal (:attr:`ConfigResult.proven`).
+PROVEN_GAP = 1e-6
 #: TCGMC: outer-approximation (tangent-cut) iterations per graph or node before an exact solve.
 OA_ITERATIONS = 4
 #: Subset search: single additions with the best dual bounds settled before the search.
@@ -95,6 +97,12 @@ class ConfigResult:
         Time at which the final incumbent was found [s].
     inaccurate : int
         Solves Clarabel ended as 'optimal_inaccurate' (used with a weakened bound).
+    retried : int
+        Solves that succeeded only after a retry (other Clarabel settings or the cvxpy model, see
+        :meth:`~base_station.fixed_graph.FixedGraphSolver.solve`).
+    failed : int
+        Solves that failed after every retry (bounded by their iterate's multipliers and branched
+        on; the search may still prove optimality). Time limits are not counted.
     """
 
     adjacency: Optional[np.ndarray]
@@ -108,11 +116,18 @@ class ConfigResult:
     added: list = field(default_factory=list)
     heuristic_s: float = 0.0
     inaccurate: int = 0
+    retried: int = 0
+    failed: int = 0
 
     @property
     def ok(self) -> bool:
         """True when a valid configuration is returned."""
         return self.adjacency is not None
+
+    @property
+    def proven(self) -> bool:
+        """True when a configuration is returned with ``gap <= PROVEN_GAP`` (optimal to that tolerance)."""
+        return self.ok and bool(np.isfinite(self.gap)) and self.gap <= PROVEN_GAP
 
 
 def _gap(obj: float, bound: float) -> float:
@@ -374,6 +389,8 @@ class _SubsetSearch:
         self.cache: dict = {}
         self.errors: list = []
         self.inaccurate = 0
+        self.retried = 0  # solves that needed a retry (FixedGraphSolver.solve)
+        self.failed = 0  # solves that failed after every retry
         self.lb1 = np.full(self.m, -np.inf)  # pool bound on "current + c" (e = 1 pruning)
         self.hit_time_limit = False  # a solve stopped at the deadline (Clarabel's MaxTime)
         self.pool: list = []
@@ -422,10 +439,13 @@ class _SubsetSearch:
         self.nodes += 1
         if sol.ok:
             self.inaccurate += int(sol.inaccurate)
+            self.retried += int(getattr(sol, 'attempts', 1) > 1)
         elif sol.status != 'infeasible':
             self.errors.append(sol.status)
             if 'MaxTime' in sol.status:
                 self.hit_time_limit = True
+            else:
+                self.failed += 1
 
     def evaluate(self, chosen: tuple, limited: bool = True):
         """Exact SDP of "current + chosen" (candidate indices), cached; offered as incumbent.
@@ -439,8 +459,9 @@ class _SubsetSearch:
         sol = self.solver.solve(tuple(self.cands[c] for c in key), time_limit_s=self.remaining() if limited else None)
         self._record(sol)
         self.cache[key] = sol
+        # a failed solve's multipliers still bound every graph (FixedGraphSolver.solve)
+        self.add_to_pool(sol)
         if sol.ok:
-            self.add_to_pool(sol)
             self.offer(sol, key)
         return sol
 
@@ -487,25 +508,33 @@ class _SubsetSearch:
             ids.append(self.solver.add_cut(W))
         return ids
 
-    def resolve_graph(self, chosen: tuple, bound: float) -> bool:
-        """Settle one graph: prune it by bound or find its optimum. False if a solve failed.
+    def resolve_graph(self, chosen: tuple, bound: float) -> float:
+        """Settle one graph: prune it by bound or find its optimum.
 
-        TCGMC first runs the outer-approximation loop (cheap); only a graph it can neither prune
-        nor close gets the exact SDP-block solve.
+        Returns ``inf`` when the graph is settled, else the lower bound left on it (its solve failed
+        even after the retries of :meth:`~base_station.fixed_graph.FixedGraphSolver.solve`):
+        ``bound``, raised by the outer approximation's bound and by the failed solve's own dual
+        bound. TCGMC first runs the outer-approximation loop (cheap); only a graph it can neither
+        prune nor close gets the exact SDP-block solve.
         """
         key = tuple(sorted(int(c) for c in chosen))
         if key in self.cache:
             # a cached failure (solver error, time limit) has settled nothing
-            cached = self.cache[key]
-            return cached.ok or cached.status == 'infeasible'
+            return self._left(self.cache[key], bound)
         if self.oa:
             lower, sol = self._kelley(tuple(self.cands[c] for c in key), (), 0, bound)
             if sol is not None and sol.ok:
                 if lower >= self.inc_value - self.tol() or sol.value - lower <= self.rel_gap * abs(sol.value):
                     self.cache[key] = sol
-                    return True
-        sol = self.evaluate(key)
-        return sol.ok or sol.status == 'infeasible'
+                    return np.inf
+            bound = max(bound, lower)
+        return self._left(self.evaluate(key), bound)
+
+    def _left(self, sol, bound: float) -> float:
+        """``inf`` if ``sol`` settles its graph, else the graph's lower bound (``bound`` or the solve's own)."""
+        if sol.ok or sol.status == 'infeasible':
+            return np.inf
+        return max(bound, float(sol.lower))
 
     def offer(self, sol, chosen: tuple) -> None:
         """Incumbent update; ties (within ``rel_gap``) go to fewer edges that carry weight."""
@@ -553,8 +582,7 @@ class _SubsetSearch:
                 status = 'time_limit'
                 left.append(float(self.lb1[c]))
                 continue
-            if not self.resolve_graph((int(c),), float(self.lb1[c])):
-                unresolved = min(unresolved, float(self.lb1[c]))
+            unresolved = min(unresolved, self.resolve_graph((int(c),), float(self.lb1[c])))
         ia, ib = np.triu_indices(m, 1)
         sets = np.stack([self.ci[ia], self.ci[ib]], axis=1)  # (P, 2, 2)
         plb = np.full(ia.size, -np.inf)
@@ -586,8 +614,7 @@ class _SubsetSearch:
                             float(self.solver.probe_bounds(sol, self.ci[[other]], 0.2, fixed=self.ci[[own]])[0]))
             if b >= self.inc_value - self.tol():
                 continue
-            if not self.resolve_graph((a, c), b):
-                unresolved = min(unresolved, b)
+            unresolved = min(unresolved, self.resolve_graph((a, c), b))
         global_bound = min([self.inc_value, unresolved] + left)
         if status == 'optimal' and np.isfinite(unresolved) and unresolved < self.inc_value - self.tol():
             status = 'time_limit' if self.hit_time_limit else f'numerical: {self.errors[0] if self.errors else "node failure"}'
@@ -692,8 +719,7 @@ class _SubsetSearch:
                             status = 'time_limit'
                             unresolved = min(unresolved, bound)
                             break
-                        if not self.resolve_graph(F + (int(c),), bound):
-                            unresolved = min(unresolved, bound)
+                        unresolved = min(unresolved, self.resolve_graph(F + (int(c),), bound))
                     continue
             # e = 1: every candidate's best pool bound is kept in lb1 (stronger than one pool bound for S)
             bound = max(bound, float(self.lb1[S].min()) if rest == 1 and not F else self.pool_bound(F, S, rest))
@@ -710,16 +736,28 @@ class _SubsetSearch:
                                         time_limit_s=self.remaining())
                 self._record(rel)
             if not rel.ok:
-                if rel.status != 'infeasible':
+                if 'MaxTime' in rel.status:
                     unresolved = min(unresolved, bound)
+                elif rel.status != 'infeasible':
+                    # The relaxation failed even after its retries: branch without it (the children
+                    # keep this node's bound); the single graphs at the leaves are solved exactly.
+                    if rest == 1:
+                        for part in (S[:S.size // 2], S[S.size // 2:]):
+                            if part.size:
+                                heapq.heappush(heap, (bound, next(tick), F, part, 1))
+                    else:
+                        top = int(S[0])
+                        unresolved = min(unresolved, self.resolve_graph(F + (top,), bound))
+                        if S.size > 1:
+                            heapq.heappush(heap, (bound, next(tick), F + (top,), S[1:], rest - 1))
+                            heapq.heappush(heap, (bound, next(tick), F, S[1:], rest))
                 continue
             bound = max(bound, rel.value)
             if bound >= self.inc_value - self.tol():
                 continue
             order = np.argsort(-rel.x, kind='stable')
             top = int(S[order[0]])
-            if not self.resolve_graph(F + (top,), bound):
-                unresolved = min(unresolved, bound)
+            unresolved = min(unresolved, self.resolve_graph(F + (top,), bound))
             others = S[order[1:]]
             xo = rel.x[order[1:]]
             if rest == 1:
@@ -847,7 +885,7 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     bound = min(bound, obj)
     gap = _gap(obj, bound)
     return ConfigResult(new_adj, weights, obj, bound, gap, S.nodes, solve_s, status, sorted(added), S.inc_time,
-                        S.inaccurate)
+                        S.inaccurate, getattr(S, 'retried', 0), getattr(S, 'failed', 0))
 
 
-__all__ = ['ConfigResult', 'generate_configuration', 'LINEAR_VARIANTS', 'VARIANTS']
+__all__ = ['ConfigResult', 'generate_configuration', 'LINEAR_VARIANTS', 'PROVEN_GAP', 'VARIANTS']

@@ -80,13 +80,14 @@ class FixedGraphModel:
             raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
         self.problem = cp.Problem(cp.Minimize(obj), cons)
 
-    def solve(self, pi: np.ndarray) -> tuple:
-        """``(status, value, A)`` for the graph ``pi`` (bool, zero diagonal)."""
+    def solve(self, pi: np.ndarray, time_limit_s: Optional[float] = None) -> tuple:
+        """``(status, value, A)`` for the graph ``pi`` (bool, zero diagonal); Clarabel stops at ``time_limit_s``."""
         self.pi.value = np.asarray(pi, float)
+        opts = {} if time_limit_s is None else {'time_limit': max(float(time_limit_s), 1e-3)}
         try:
             with warnings.catch_warnings():  # the status says it; the core does not warn
                 warnings.simplefilter('ignore', UserWarning)
-                self.problem.solve(solver=cp.CLARABEL)
+                self.problem.solve(solver=cp.CLARABEL, **opts)
         except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
             return f'solver_error: {exc}', np.inf, None
         st = self.problem.status

@@ -7,9 +7,19 @@ The other constraints become (paper labels)
 
 * ``A in S^n_+``: ``I - L(w) >= 0``;
 * ``eqn:cons:connectivity``: ``(1/n) 1 1^T + (1 - nu) I - A >= 0`` is ``L(w) >= nu`` on
-  ``1^perp``, written as ``D^T L(w) D - nu D^T D >= 0`` with ``D`` the ``n x (n - 1)`` edge-incidence
-  matrix of a spanning tree of the current graph (its columns span ``1^perp``);
+  ``1^perp``, written as ``U^T L(w) U - nu I >= 0`` with ``U`` the ``n x (n - 1)`` orthonormal Haar
+  basis of ``1^perp`` along the current graph (:func:`haar_basis`);
 * ``eqn:cons:adj diag``: ``1 - sum_{e at i} w_e >= eps``.
+
+Why an orthonormal basis: any basis ``D`` of ``1^perp`` gives an equivalent LMI
+``D^T L D - nu D^T D >= 0``, but not an equally well-conditioned one. With the incidence matrix of
+a spanning tree (sparse too), ``D^T D`` is the tree's edge Laplacian; for a path its condition
+number is about ``(2 n / pi)^2`` (364 at n = 30). The LMI's multipliers along the slow (Fiedler)
+directions then grow by that factor, and at optima where the PSD and connectivity constraints are
+both active (a degraded robot pulling weight from its neighbours thins the edges around them down
+to ``lambda_2 = nu``) Clarabel's factorisation runs out of digits before its tolerance of 1e-8:
+at n = 30 a third of the RCGMC solves ended at the reduced tolerances and some failed outright.
+The Haar basis has ``U^T U = I`` and keeps the LMI sparse (about ``2 log2 n`` entries per edge).
 
 Both LMIs have the sparsity of the graph (a path plus a few chords here), which Clarabel's chordal
 decomposition splits into small cliques: at ``n = 30`` one solve takes about 7 ms for the linear
@@ -27,8 +37,8 @@ convex: an outer-approximation cut) and the LMI/diagonal multipliers ``Z1, Z2 >=
 then bounds the optimum of *any* graph ``H'`` (not only ``H``)::
 
     f*(H') >= const + sum_{e in H'} min(0, r_e) u_e,
-    r_e = q_e + M_ii + M_jj - 2 M_ij + y_i + y_j,   M = Z1 - D Z2 D^T,
-    const = q0 - Tr(Z1) + nu <Z2, D^T D> - (1 - eps) 1^T y,
+    r_e = q_e + M_ii + M_jj - 2 M_ij + y_i + y_j,   M = Z1 - U Z2 U^T,
+    const = q0 - Tr(Z1) + nu Tr(Z2) - (1 - eps) 1^T y,
 
 with ``u_e = 1/2`` the bound on any off-diagonal entry of a feasible ``A`` (see
 :data:`base_station.misdp.LINK_BOUND`). ``r`` is computed for every pair at once, so one solve
@@ -61,9 +71,16 @@ import scipy.sparse as sp
 from mtt_msgs_py.types import STATE_DIM
 
 from .graphs import check_adjacency, edges
-from .misdp import INACCURATE_MARGIN, LINK_BOUND, check_problem, covariance_scores, information_scores
+from .misdp import (INACCURATE_MARGIN, LINK_BOUND, check_problem, clean_weights, covariance_scores,
+                    information_scores, objective_value)
 
 SQRT2 = float(np.sqrt(2.0))
+#: Clarabel settings of a solve and of its retries after a numerical failure (not a time limit),
+#: each a different path of the interior-point iterates: the defaults, equilibration off (another
+#: scaling of the data), and no chordal decomposition (dense cones, a different KKT system).
+RETRY_SETTINGS = ({}, {'equilibrate_enable': False}, {'chordal_decomposition_enable': False})
+_SETTING_NAMES = tuple(a for a in dir(clarabel.DefaultSettings()) if not a.startswith('_')
+                       and not callable(getattr(clarabel.DefaultSettings(), a)))
 
 
 @functools.lru_cache(maxsize=16)
@@ -96,24 +113,65 @@ def psd_project(M: np.ndarray) -> np.ndarray:
     return (vecs * np.maximum(vals, 0.0)) @ vecs.T
 
 
-def spanning_tree_incidence(adjacency: np.ndarray) -> np.ndarray:
-    """``n x (n - 1)`` incidence matrix ``D`` of a BFS spanning tree (columns ``e_parent - e_child``)."""
+def dfs_order(adjacency: np.ndarray) -> np.ndarray:
+    """Depth-first preorder of the graph from robot 0 (neighbours in increasing index).
+
+    Raises
+    ------
+    ValueError
+        If the graph is not connected.
+    """
     adj = check_adjacency(adjacency)
     n = adj.shape[0]
-    D = np.zeros((n, max(n - 1, 0)))
     seen = np.zeros(n, bool)
-    seen[0] = True
-    queue, col = [0], 0
-    while queue:
-        u = queue.pop(0)
-        for v in np.flatnonzero(adj[u] & ~seen):
-            seen[v] = True
-            D[u, col], D[v, col] = 1.0, -1.0
-            col += 1
-            queue.append(int(v))
-    if col != n - 1:
+    order, stack = [], [0]
+    while stack:
+        u = stack.pop()
+        if seen[u]:
+            continue
+        seen[u] = True
+        order.append(u)
+        stack.extend(int(v) for v in np.flatnonzero(adj[u] & ~seen)[::-1])
+    if len(order) != n:
         raise ValueError('adjacency: current graph is not connected')
-    return D
+    return np.array(order, np.int64)
+
+
+def haar_basis(adjacency: np.ndarray) -> np.ndarray:
+    r"""``n x (n - 1)`` orthonormal basis ``U`` of ``1^perp`` (``U^T U = I``, ``U^T 1 = 0``), sparse along the graph.
+
+    The robots in :func:`dfs_order` are halved recursively (a block ``B`` into its first
+    ``floor(|B| / 2)`` robots ``L`` and the rest ``R``); each split gives the Haar vector
+
+    .. math:: h_B = (1_L / |L| - 1_R / |R|) / \sqrt{1 / |L| + 1 / |R|}.
+
+    Vectors of disjoint blocks have disjoint supports and a block's vector is constant on each
+    child block, whose own vectors sum to zero: the ``n - 1`` vectors are orthonormal. For an edge
+    ``(i, j)``, ``U^T b_e`` is nonzero only on the splits that separate ``i`` from ``j`` or contain one
+    of them alone, the two chains of blocks from ``i`` and ``j`` up to the smallest block holding both
+    (at most ``2 ceil(log2 n)`` entries), so ``U^T L(w) U`` stays sparse for graphs whose edges join
+    robots close in the order (a path and a few chords).
+
+    Raises
+    ------
+    ValueError
+        If the graph is not connected.
+    """
+    order = dfs_order(adjacency)
+    n = order.size
+    U = np.zeros((n, max(n - 1, 0)))
+    blocks, col = [order], 0
+    while blocks:
+        B = blocks.pop()
+        if B.size < 2:
+            continue
+        L, R = B[:B.size // 2], B[B.size // 2:]
+        norm = np.sqrt(1.0 / L.size + 1.0 / R.size)
+        U[L, col] = 1.0 / L.size / norm
+        U[R, col] = -1.0 / R.size / norm
+        col += 1
+        blocks += [L, R]
+    return U
 
 
 class _Builder:
@@ -180,6 +238,7 @@ class GraphSolution:
     lower: float = -np.inf
     exact: bool = False
     mult: Optional[tuple] = None
+    attempts: int = 1
 
 
 class FixedGraphSolver:
@@ -192,7 +251,8 @@ class FixedGraphSolver:
     covs : ndarray, shape (n, alpha, 4, 4)
         T-GC covariances, ``alpha >= 1``.
     adjacency : ndarray of bool (n, n)
-        Current graph (connected); its spanning tree gives ``D`` and its edges are in every graph.
+        Current graph (connected); it orders the basis ``U`` (:func:`haar_basis`) and its edges are
+        in every graph.
     degraded : int
         ``iota`` (robot-centric variants).
     nu, eps_diag : float
@@ -205,10 +265,11 @@ class FixedGraphSolver:
         n = adj.shape[0]
         self.variant, self.n, self.alpha, self.degraded = variant, n, covs.shape[1], int(degraded)
         self.nu, self.eps = float(nu), float(eps_diag)
+        self.covs = covs
         self.adjacency = adj
         self.base_edges = edges(adj)
-        self.D = spanning_tree_incidence(adj)
-        self.DtD = self.D.T @ self.D
+        self.U = haar_basis(adj)
+        self._oracle = None  # FixedGraphModel, built at the first solve that needs it
         self.idx1 = svec_index(n)
         self.idx2 = svec_index(n - 1)
         self.n1, self.n2 = n * (n + 1) // 2, (n - 1) * n // 2
@@ -248,7 +309,7 @@ class FixedGraphSolver:
 
     # -- assembly -------------------------------------------------------------------------------
     def _edge_columns(self, e: tuple) -> tuple:
-        """svec rows and values of edge ``e`` in ``I - L(w)`` and in ``D^T L(w) D`` (cached per pair)."""
+        """svec rows and values of edge ``e`` in ``I - L(w)`` and in ``U^T L(w) U`` (cached per pair)."""
         hit = self._col_cache.get(e)
         if hit is not None:
             return hit
@@ -256,9 +317,9 @@ class FixedGraphSolver:
         idx1, idx2 = self.idx1, self.idx2
         # s1 = svec(I) - sum_e w_e svec(b_e b_e^T): the column of w_e is +svec(b_e b_e^T)
         c1 = (np.array([idx1[i, i], idx1[j, j], idx1[i, j]], np.int64), np.array([1.0, 1.0, -SQRT2]))
-        # s2 = svec(D^T L D) - nu svec(D^T D): the column of w_e is -svec(c_e c_e^T), c_e = D^T b_e
-        ce = self.D[i] - self.D[j]
-        nz = np.flatnonzero(ce)
+        # s2 = svec(U^T L U) - nu svec(I): the column of w_e is -svec(c_e c_e^T), c_e = U^T b_e
+        ce = self.U[i] - self.U[j]
+        nz = np.flatnonzero(np.abs(ce) > 1e-14)
         a, b = np.meshgrid(nz, nz, indexing='ij')
         keep = a <= b
         ak, bk = a[keep], b[keep]
@@ -267,7 +328,7 @@ class FixedGraphSolver:
         return c1, c2
 
     def _lmi_columns(self, E: list) -> tuple:
-        """COO triplets of the ``I - L(w)`` and ``D^T L(w) D`` svec blocks for the edge columns ``E``."""
+        """COO triplets of the ``I - L(w)`` and ``U^T L(w) U`` svec blocks for the edge columns ``E``."""
         cols = [self._edge_columns(e) for e in E]
         r1 = np.concatenate([c[0][0] for c in cols])
         v1 = np.concatenate([c[0][1] for c in cols])
@@ -299,7 +360,67 @@ class FixedGraphSolver:
         ``theta_rk >= 2 Tr(G) - <G^2, Delta_rk(w)>`` over the tangents collected by :meth:`add_cut`
         (linear rows; as cheap as the linear variants), or those of ``cut_ids``. Then ``lower`` is a bound on the graph (or
         node) and, for a fixed graph, ``value`` is the true objective of the feasible ``weights``.
+
+        A solve that ends with a numerical status (not a time limit) is retried with the Clarabel
+        settings of :data:`RETRY_SETTINGS`, then, for an exact graph, through the dense cvxpy model of
+        :class:`~base_station.enumeration.FixedGraphModel` (another formulation of the same SDP).
+        ``attempts`` counts the tries. If every try fails, the solution keeps the failure's status and,
+        for an exact graph, ``lower``, ``const``/``red`` from the best failed iterate's multipliers
+        (valid by weak duality whatever the iterate, see the module docstring): the caller can still
+        bound the graph and branch.
         """
+        t0 = time.perf_counter()
+        deadline = None if time_limit_s is None else t0 + float(time_limit_s)
+        exact = not relax and not oa
+        failed: list = []
+        sol = None
+        for overrides in RETRY_SETTINGS:
+            left = None if deadline is None else deadline - time.perf_counter()
+            if failed and left is not None and left <= 0:
+                break
+            sol = self._solve_clarabel(added, relax, budget, left, oa, cut_ids, overrides)
+            # a retry that calls a graph infeasible after a numerical failure is not believed
+            if sol.ok or 'MaxTime' in sol.status or (sol.status == 'infeasible' and not failed):
+                break
+            failed.append(sol)
+        if failed and not sol.ok and 'MaxTime' not in sol.status and exact:
+            left = None if deadline is None else deadline - time.perf_counter()
+            if left is None or left > 0:
+                oracle = self._solve_oracle(added, left)
+                if oracle.ok:
+                    sol = oracle
+                else:
+                    failed.append(oracle)
+        if failed and not sol.ok:
+            # every try failed: keep the first status (or the time limit) and the best valid bound
+            best = max(failed, key=lambda f: f.lower)
+            best.status = sol.status if 'MaxTime' in sol.status else failed[0].status
+            sol = best
+        sol.attempts = len(failed) + int(sol.ok or not failed)
+        sol.solve_s = time.perf_counter() - t0
+        return sol
+
+    def _solve_oracle(self, added: tuple, time_limit_s: Optional[float]) -> GraphSolution:
+        """The exact graph "current + ``added``" through the dense cvxpy model (``A`` as the variable)."""
+        from .enumeration import FixedGraphModel  # lazy: cvxpy compiles the model only when needed
+        key = tuple(added)
+        if self._oracle is None:
+            self._oracle = FixedGraphModel(self.variant, self.covs, self.degraded, self.nu, self.eps)
+        pi = self.adjacency.copy()
+        for i, j in added:
+            pi[i, j] = pi[j, i] = True
+        status, value, A = self._oracle.solve(pi, time_limit_s=time_limit_s)
+        if status != 'optimal':
+            return GraphSolution(f'oracle {status}'[:300], key)
+        W = 0.5 * (A + A.T)
+        value_w = objective_value(self.variant, clean_weights(W, pi), self.covs, self.degraded)
+        sol = GraphSolution('optimal', key, value_w, W, lower=min(value, value_w))
+        sol.exact = True
+        return sol
+
+    def _solve_clarabel(self, added: tuple, relax: tuple, budget: int, time_limit_s: Optional[float], oa: bool,
+                        cut_ids: Optional[list], overrides: dict) -> GraphSolution:
+        """One Clarabel solve of :meth:`solve`'s problem with the settings ``overrides`` applied."""
         t0 = time.perf_counter()
         n = self.n
         fixed = list(self.base_edges) + [tuple(int(v) for v in p) for p in added]
@@ -345,8 +466,8 @@ class FixedGraphSolver:
         (r1, c1, v1), (r2, c2, v2) = self._lmi_columns(E)
         # A in S^n_+ : I - L(w) >= 0
         bld.add(r1, c1, v1, self._svec(np.eye(n), self.idx1), clarabel.PSDTriangleConeT(n))
-        # eqn:cons:connectivity: D^T L(w) D - nu D^T D >= 0
-        bld.add(r2, c2, v2, -self.nu * self._svec(self.DtD, self.idx2), clarabel.PSDTriangleConeT(n - 1))
+        # eqn:cons:connectivity: U^T L(w) U - nu I >= 0
+        bld.add(r2, c2, v2, -self.nu * self._svec(np.eye(n - 1), self.idx2), clarabel.PSDTriangleConeT(n - 1))
         if oa:
             # Tangent cuts, one row per (cut, robot, T-GC): theta_rk - c0 + sum_{e=(r,o)} w_e (T_o - T_r) >= 0
             ids = range(len(self.cut_c0)) if cut_ids is None else sorted(set(cut_ids))
@@ -384,6 +505,12 @@ class FixedGraphSolver:
             q[yoff:] = 1.0 / (n * self.alpha) if oa else self._add_tcgmc(bld, ei, ej, yoff)
         Amat, bvec = bld.matrix(nvar)
         settings = self.settings
+        if overrides:
+            settings = clarabel.DefaultSettings()
+            for name in _SETTING_NAMES:
+                setattr(settings, name, getattr(self.settings, name))
+            for name, value in overrides.items():
+                setattr(settings, name, value)
         settings.time_limit = float('inf') if time_limit_s is None else max(float(time_limit_s), 1e-3)
         key = tuple(added)
         try:
@@ -397,14 +524,18 @@ class FixedGraphSolver:
         st = str(res.status)
         if 'Infeasible' in st and 'Dual' not in st:
             return GraphSolution('infeasible', key, solve_s=time.perf_counter() - t0)
-        if st not in ('Solved', 'AlmostSolved'):
-            return GraphSolution(f'solver_error: status {st}', key, solve_s=time.perf_counter() - t0)
         x = np.array(res.x)
         w = x[:k]
         W = np.zeros((n, n))
         W[ei, ej] = w
         W[ej, ei] = w
         np.fill_diagonal(W, 1.0 - W.sum(axis=1))
+        if st not in ('Solved', 'AlmostSolved'):
+            sol = GraphSolution(f'solver_error: status {st}', key, solve_s=time.perf_counter() - t0)
+            z = np.array(res.z)
+            if not m and not oa and x.size == nvar and np.all(np.isfinite(x)) and np.all(np.isfinite(z)):
+                self._failed_bound(sol, W, z, k, psd_row, epi_row, ei, ej)
+            return sol
         inaccurate = st == 'AlmostSolved'
         lower = (min(float(res.obj_val), float(res.obj_val_dual)) + q0) * self.scale
         if inaccurate:
@@ -504,6 +635,22 @@ class FixedGraphSolver:
         return float(np.trace(np.linalg.inv(Delta), axis1=-2, axis2=-1).sum() / (self.n * self.alpha))
 
     # -- dual bound -------------------------------------------------------------------------------
+    def _failed_bound(self, sol: GraphSolution, W: np.ndarray, z: np.ndarray, k: int, off: int, epi_row: int,
+                      ei: np.ndarray, ej: np.ndarray) -> None:
+        """Dual bound of a solve that did not converge, from its last iterate (projected multipliers).
+
+        Weak duality needs only multipliers in their cones and a minorant of the objective, so the
+        bound holds for any iterate; it is as tight as the iterate is close to optimal. TCGMC's
+        tangent needs every ``Delta_rk(W)`` positive definite, otherwise no bound is kept.
+        """
+        if self.variant == 'tcgmc':
+            Delta = np.einsum('ij,jkab->ikab', W, self.info)
+            if np.any(np.linalg.eigvalsh(0.5 * (Delta + np.swapaxes(Delta, -1, -2)))[..., 0] <= 0):
+                return
+        self._dual_bound(sol, W, z, k, off, epi_row, ei, ej)
+        own = np.array(sol.edges, np.int64).reshape(1, -1, 2)
+        sol.lower = float(sol.bound(own)[0])
+
     def _dual_bound(self, sol: GraphSolution, W: np.ndarray, z: np.ndarray, k: int, off: int, epi_row: int,
                     ei: np.ndarray, ej: np.ndarray) -> None:
         n = self.n
@@ -538,10 +685,10 @@ class FixedGraphSolver:
             dT = np.diag(T)
             # d/dw_ij: -( <H_i, Q_j - Q_i> + <H_j, Q_i - Q_j> ) / (n alpha)
             Qp = -((T - dT[:, None]) + (T.T - dT[None, :])) / na
-        M = Z1 - self.D @ Z2 @ self.D.T
+        M = Z1 - self.U @ Z2 @ self.U.T
         dM = np.diag(M)
         red = Qp + dM[:, None] + dM[None, :] - 2 * M + y[:, None] + y[None, :]
-        const = Q0 - float(np.trace(Z1)) + self.nu * float(np.sum(Z2 * self.DtD)) - (1.0 - self.eps) * float(y.sum())
+        const = Q0 - float(np.trace(Z1)) + self.nu * float(np.trace(Z2)) - (1.0 - self.eps) * float(y.sum())
         red = 0.5 * (red + red.T)
         np.fill_diagonal(red, 0.0)
         # The current graph's edges are in every graph: their negative reduced costs always count.
@@ -647,4 +794,4 @@ class FixedGraphSolver:
         return out * self.scale
 
 
-__all__ = ['FixedGraphSolver', 'GraphSolution', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']
+__all__ = ['FixedGraphSolver', 'GraphSolution', 'dfs_order', 'haar_basis', 'svec_index', 'smat', 'psd_project']

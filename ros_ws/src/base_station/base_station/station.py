@@ -17,6 +17,11 @@ Behaviour (issue #3)
   solver failure or an infeasible MISDP) ``observe`` still returns a :class:`Decision` whose
   ``configuration`` *is* the previous one (same epoch and start step) and whose ``waypoints`` are
   the last ones issued, with ``record['status']`` saying why. Consumers can compare epochs.
+* ``record['proven']`` is True when an MISDP decision's gap is at most
+  :data:`~base_station.branch_and_bound.PROVEN_GAP` (1e-6), False when the search ended above it
+  (time limit, or solves that failed after their retries and whose bounds did not close the gap:
+  the configuration is then the best found, and the run's printed summary says "not proven"),
+  None for the baselines. ``retried_solves`` and ``failed_solves`` count such solves.
 * Deterministic for a seed: the random baseline and the formation search use generators spawned
   from ``numpy.random.SeedSequence(seed)``.
 """
@@ -32,7 +37,7 @@ from mtt_msgs_py.types import Configuration, Estimate, SensorQuality, Waypoints
 from tracker_node import fusion_rules
 
 from .baselines import greedy_configuration, none_configuration, random_configuration
-from .branch_and_bound import ConfigResult, generate_configuration
+from .branch_and_bound import VARIANTS as MISDP_VARIANTS, ConfigResult, generate_configuration
 from .graphs import edge_changes, edge_density, line_graph, metropolis_hastings
 from .params import FormationParams, ReconfigParams
 
@@ -172,7 +177,10 @@ class BaseStation:
                 result = ConfigResult(None, None, np.inf, -np.inf, np.inf, 0, 0.0, f'solver_error: {exc}'[:300])
         record.update({'objective': _num(result.objective), 'bound': _num(result.bound), 'gap': _num(result.gap),
                        'nodes': int(result.nodes), 'solve_s': float(result.solve_s), 'status': result.status,
-                       'incumbent_s': float(result.heuristic_s), 'inaccurate_solves': int(result.inaccurate)})
+                       'incumbent_s': float(result.heuristic_s), 'inaccurate_solves': int(result.inaccurate),
+                       # an MISDP decision is proven when its gap is at most PROVEN_GAP; baselines optimise nothing
+                       'proven': result.proven if self.variant in MISDP_VARIANTS else None,
+                       'retried_solves': int(result.retried), 'failed_solves': int(result.failed)})
         keep = result.adjacency is None or result.status in ('unchanged', 'no_tgcs')
         if (not keep and np.array_equal(np.asarray(result.adjacency, bool), prev.adjacency)
                 and np.allclose(result.weights, prev.weights, rtol=0.0, atol=1e-12)):

@@ -398,8 +398,116 @@ def test_a_failed_solve_of_the_optimum_is_never_reported_optimal(variant, monkey
         monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve', orig)
         checked += 1
         assert res.adjacency is not None                    # the current graph is still an answer
+        assert res.proven or res.status != 'optimal'
         if res.status == 'optimal':
             assert res.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-9)
         else:
             assert res.bound <= ref.objective + 1e-6 * max(1.0, abs(ref.objective))
     assert checked >= 2
+
+
+def test_haar_basis_is_orthonormal_sparse_and_gives_the_connectivity_lmi():
+    """U^T U = I and U^T 1 = 0 (closed form), at most 2 ceil(log2 n) - 1 entries per pair, and
+    lambda_min(U^T L U) equals the algebraic connectivity lambda_2(L) of the dense Laplacian."""
+    from base_station.fixed_graph import dfs_order, haar_basis
+
+    rng = np.random.default_rng(70)
+    for n in (2, 3, 7, 16, 30):
+        adj = line_graph(n)
+        for _ in range(min(3, len(non_edges(adj)))):
+            cands = non_edges(adj)
+            i, j = cands[int(rng.integers(len(cands)))]
+            adj[i, j] = adj[j, i] = True
+        U = haar_basis(adj)
+        assert U.shape == (n, n - 1)
+        np.testing.assert_allclose(U.T @ U, np.eye(n - 1), atol=1e-12)
+        np.testing.assert_allclose(U.sum(axis=0), 0.0, atol=1e-12)
+        assert sorted(dfs_order(adj)) == list(range(n))
+        most = max(int((np.abs(U[a] - U[b]) > 1e-14).sum()) for a in range(n) for b in range(a + 1, n))
+        assert most <= 2 * int(np.ceil(np.log2(n))) - 1
+        W = np.where(adj, rng.uniform(0.0, 0.3, (n, n)), 0.0)
+        W = np.triu(W, 1) + np.triu(W, 1).T
+        L = np.diag(W.sum(axis=1)) - W
+        if n > 1:
+            assert np.linalg.eigvalsh(U.T @ L @ U)[0] == pytest.approx(np.linalg.eigvalsh(L)[1], abs=1e-12)
+    disconnected = np.zeros((3, 3), bool)
+    disconnected[0, 1] = disconnected[1, 0] = True
+    with pytest.raises(ValueError, match='not connected'):
+        haar_basis(disconnected)
+
+
+def test_rcgmc_n30_alpha5_seed1_is_proven_and_matches_the_oracle_on_its_graph():
+    """The instance of scripts/bench_reconfig.py where a Clarabel failure (InsufficientProgress on
+    the optimal graph, current + (10, 22)) left a 14 % gap and the configuration current + (3, 10).
+    The cvxpy oracle (dense A-variable model) checks the optimum's value and the former answer's."""
+    n, alpha, degraded = 30, 5, 10
+    covs = random_covariances(np.random.default_rng(1), n, alpha, degraded)
+    adj = line_graph(n)
+    params = ReconfigParams(edge_budget=1, max_alpha=alpha)
+    res = generate_configuration('rcgmc', covs, adj, degraded, params)
+    assert res.status == 'optimal' and res.proven and res.gap <= 1e-6, (res.status, res.gap)
+    assert res.failed == 0
+    assert_valid(res, adj, 1)
+    stack = stack_covariances(covs, n)
+    oracle = FixedGraphModel('rcgmc', stack, degraded, connectivity_margin(n, params.nu), params.eps_diag)
+    st, value, _ = oracle.solve(res.adjacency)
+    assert st == 'optimal' and res.objective == pytest.approx(value, rel=1e-6)
+    st, former, _ = oracle.solve(with_edges(adj, [(3, 10)]))
+    assert st == 'optimal' and res.objective < former - 1e-3 * abs(former)
+
+
+@pytest.mark.parametrize('variant', MISDP_VARIANTS)
+def test_a_failed_solve_is_retried_then_bounded_by_its_multipliers(variant, monkeypatch):
+    """Clarabel capped at 6 iterations fails in every settings rung: the cvxpy model solves the graph.
+    With that rung failing too, the solve keeps the projected multipliers' bound, which the
+    independent cvxpy optima of the graph and of others must not exceed."""
+    from base_station.fixed_graph import RETRY_SETTINGS, FixedGraphSolver, GraphSolution
+
+    rng = np.random.default_rng(71)
+    n, degraded = 10, 3
+    stack = stack_covariances(random_covariances(rng, n, 2, degraded), n)
+    adj = line_graph(n)
+    nu = connectivity_margin(n, 1e-3)
+    ref = FixedGraphModel(variant, stack, degraded, nu, 1e-3)
+    graph = ((3, 8),)
+    others = [graph, ((3, 8), (0, 5)), ((1, 6),)]
+    exact = {g: ref.solve(with_edges(adj, list(g)))[1] for g in others}
+    solver = FixedGraphSolver(variant, stack, adj, degraded, nu, 1e-3)
+    solver.settings.max_iter = 6
+    sol = solver.solve(graph)
+    assert sol.ok and sol.attempts == len(RETRY_SETTINGS) + 1
+    assert sol.value == pytest.approx(exact[graph], rel=1e-6)
+    monkeypatch.setattr(solver, '_solve_oracle', lambda added, t: GraphSolution('oracle solver_error', tuple(added)))
+    sol = solver.solve(graph)
+    assert not sol.ok and sol.status == 'solver_error: status MaxIterations'
+    assert sol.attempts == len(RETRY_SETTINGS) + 1
+    tol = 1e-7 * abs(exact[graph])
+    assert -np.inf < sol.lower <= exact[graph] + tol
+    for g in others:
+        assert sol.bound(np.array(g, np.int64).reshape(1, -1, 2))[0] <= exact[g] + tol, g
+
+
+@pytest.mark.parametrize('variant', ['rcgmc', 'rcamc', 'tcamc'])
+def test_failed_relaxations_are_branched_on_and_the_search_still_proves_optimality(variant, monkeypatch):
+    """Every relaxation fails: the nodes are split without one down to single graphs, still proven.
+    (TCGMC with e <= 2 settles graphs and pairs without relaxations.)"""
+    from base_station import fixed_graph
+
+    orig = fixed_graph.FixedGraphSolver.solve
+
+    def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None):
+        if relax:
+            return fixed_graph.GraphSolution('solver_error: injected', tuple(added))
+        return orig(self, added, relax, budget, time_limit_s, oa, cut_ids)
+
+    n = 8
+    rng = np.random.default_rng(2)
+    degraded = int(rng.integers(n))
+    covs = random_covariances(rng, n, 2, degraded)
+    params = ReconfigParams(edge_budget=2)
+    ref = enumerate_configurations(variant, covs, line_graph(n), degraded, params, additions_only=True)
+    monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve', solve)
+    res = generate_configuration(variant, covs, line_graph(n), degraded, params)
+    assert res.status == 'optimal' and res.proven
+    assert res.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-9)
+    assert res.failed > 0

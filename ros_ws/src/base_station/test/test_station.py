@@ -55,6 +55,8 @@ def test_decision_is_valid_and_record_complete(strategy, fusion):
         assert key in rec, key
     assert rec['robot'] == 2 and rec['step'] == 2 and rec['variant'] == variant_for(strategy, fusion)
     assert rec['status'] == 'optimal'
+    assert rec['proven'] is (True if strategy in ('rc', 'tc') else None)
+    assert rec['failed_solves'] == 0
     assert np.array(rec['covariances']).shape == (N, 2, 4, 4)  # alpha = smallest T-GC count = 2
     np.testing.assert_allclose(np.array(rec['weights']), cfg.weights)
     assert rec['previous_adjacency'] == line_graph(N).astype(int).tolist()
@@ -90,6 +92,20 @@ def test_solver_failure_keeps_the_previous_configuration(monkeypatch):
     bs, d = run('tc')
     assert d.configuration.epoch == 0 and d.record['status'] == 'solver_error: boom'
     assert bs.configuration.epoch == 0
+    json.dumps(d.record, allow_nan=False)
+
+
+def test_an_unproven_decision_is_adopted_and_recorded_as_not_proven(monkeypatch):
+    # the search ended with a gap (here 10 %): its best configuration is used, and the record says so
+    adj = line_graph(N)
+    adj[0, 2] = adj[2, 0] = True
+    best = ConfigResult(adj, metropolis_hastings(adj), 1.0, 0.9, 0.1, 7, 0.1,
+                        'numerical: solver_error: status InsufficientProgress', [[0, 2]], failed=1)
+    monkeypatch.setattr(station_mod, 'generate_configuration', lambda *a, **k: best)
+    bs, d = run('rc')
+    assert d.configuration.epoch == 1 and bs.configuration.epoch == 1
+    assert d.record['proven'] is False and d.record['gap'] == pytest.approx(0.1)
+    assert d.record['failed_solves'] == 1
     json.dumps(d.record, allow_nan=False)
 
 

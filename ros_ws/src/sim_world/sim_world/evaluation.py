@@ -123,16 +123,23 @@ def format_summary(summary: dict) -> str:
     unchanged = [r for r in recs if (r.get('epoch') or 0) <= (r.get('previous_epoch') or 0)]
     why = ', '.join(sorted({str(r.get('status')) for r in unchanged}))
     kept = f' ({len(unchanged)} decisions kept the configuration: {why})' if unchanged else ''
+    # 'proven' is False for an MISDP decision whose gap stayed above the base station's PROVEN_GAP
+    unproven = [r for r in recs if r.get('proven') is False]
+    not_proven = f', {len(unproven)} not proven' if unproven else ''
     lines.append(f"  degradations {len(summary.get('degradations', []))}, "
-                 f"reconfigurations {len(recs) - len(unchanged)}{kept}")
+                 f"reconfigurations {len(recs) - len(unchanged)}{kept}{not_proven}")
     for r in recs:
         added = ', '.join(f'{a}-{b}' for a, b in r.get('added', [])) or 'none'
         removed = ', '.join(f'{a}-{b}' for a, b in r.get('removed', [])) or 'none'
         obj = r.get('objective')
         obj_s = f'{obj:.4g}' if isinstance(obj, (int, float)) and obj is not None else str(obj)
+        gap = r.get('gap')
+        gap_s = f'{gap:.3g}' if isinstance(gap, (int, float)) else str(gap)
+        if r.get('proven') is False:
+            gap_s += ' (not proven)'
         lines.append(f"    step {r['step']}: robot {r['robot']} degraded -> {r.get('variant')} "
                      f"[{r.get('status', '?')}] added {added}; removed {removed}; objective {obj_s}, "
-                     f"gap {r.get('gap')}, {r.get('nodes')} nodes, {r.get('solve_s', 0.0):.2f} s, "
+                     f"gap {gap_s}, {r.get('nodes')} nodes, {r.get('solve_s', 0.0):.2f} s, "
                      f"formation violation {r.get('formation_violation')}")
     late = summary.get('late_steps') or []
     if late:

@@ -1,0 +1,51 @@
+"""scripts/bench_reconfig.py: every row says whether it is proven, and the counts cannot hide one."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import json
+from pathlib import Path
+
+SCRIPTS = Path(__file__).resolve().parents[1] / 'scripts'
+
+
+def load_bench():
+    spec = importlib.util.spec_from_file_location('bench_reconfig', SCRIPTS / 'bench_reconfig.py')
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_unproven_rows_are_counted_listed_printed_and_fail_the_run(tmp_path, monkeypatch, capsys):
+    bench = load_bench()
+    real = bench.generate_configuration
+
+    def generate(variant, *args, **kwargs):
+        res = real(variant, *args, **kwargs)
+        if variant == 'rcamc':  # as if a node had failed: same configuration, bound 10 % below
+            return dataclasses.replace(res, bound=res.objective - 0.1 * abs(res.objective), gap=0.1,
+                                       status='numerical: solver_error: status InsufficientProgress')
+        return res
+
+    monkeypatch.setattr(bench, 'generate_configuration', generate)
+    out = tmp_path / 'br.json'
+    rc = bench.main(['--json', str(out), '--sizes', '5', '--alphas', '1', '--variants', 'rcgmc,rcamc',
+                     '--seeds', '0-1', '--no-e2', '--formation-sizes', ''])
+    data = json.loads(out.read_text())
+    assert rc == 1
+    assert (data['rows'], data['proven'], data['unproven']) == (4, 2, 2)
+    assert [(r['variant'], r['seed']) for r in data['unproven_rows']] == [('rcamc', 0), ('rcamc', 1)]
+    assert [r['proven'] for r in data['results']] == [True, True, False, False]
+    # the enumeration oracle runs at n = 5 and agrees with every row (the configurations are optimal)
+    assert data['enumeration_checked'] == 4 and data['enumeration_mismatches'] == 0
+    printed = capsys.readouterr().out
+    assert 'rows 4: proven 2, unproven 2' in printed
+    assert printed.count('not proven: rcamc n 5 alpha 1 e 1 seed') == 2
+    rc = bench.main(['--json', str(out), '--sizes', '5', '--alphas', '1', '--variants', 'rcgmc', '--seeds', '0',
+                     '--no-e2', '--formation-sizes', '', '--no-enumeration'])
+    assert rc == 0 and json.loads(out.read_text())['unproven'] == 0
+
+
+def test_seed_ranges():
+    assert load_bench().parse_ints('0-3,7') == [0, 1, 2, 3, 7]

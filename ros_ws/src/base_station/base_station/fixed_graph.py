@@ -14,17 +14,17 @@ The other constraints become (paper labels)
 Why an orthonormal basis: any basis ``D`` of ``1^perp`` gives an equivalent LMI
 ``D^T L D - nu D^T D >= 0``, but not an equally well-conditioned one. With the incidence matrix of
 a spanning tree (sparse too), ``D^T D`` is the tree's edge Laplacian; for a path its condition
-number is about ``(2 n / pi)^2`` (364 at n = 30). The LMI's multipliers along the slow (Fiedler)
-directions then grow by that factor, and at optima where the PSD and connectivity constraints are
-both active (a degraded robot pulling weight from its neighbours thins the edges around them down
-to ``lambda_2 = nu``) Clarabel's factorisation runs out of digits before its tolerance of 1e-8:
-at n = 30 a third of the RCGMC solves ended at the reduced tolerances and some failed outright.
-The Haar basis has ``U^T U = I`` and keeps the LMI sparse (about ``2 log2 n`` entries per edge).
+number is about ``(2 n / pi)^2``. The LMI's multipliers along the slow (Fiedler) directions grow
+by that factor, and at optima where the PSD and connectivity constraints are both active (a
+degraded robot pulling weight from its neighbours thins the edges around them down to
+``lambda_2 = nu``) Clarabel's factorisation runs out of digits before its tolerance of 1e-8. The
+Haar basis has ``U^T U = I`` and keeps the LMI sparse (at most ``2 ceil(log2 n) - 1`` entries per
+edge). Measurements: ``docs/DECISIONS.md``.
 
-Both LMIs have the sparsity of the graph (a path plus a few chords here), which Clarabel's chordal
-decomposition splits into small cliques: at ``n = 30`` one solve takes about 7 ms for the linear
-variants instead of 0.75 s for the dense ``A``-variable model through cvxpy, and there is no cvxpy
-compilation. The problem data are assembled directly with numpy/scipy (one column per edge).
+Both LMIs stay sparse (``I - L(w)`` has the graph's pattern, ``U^T L(w) U`` the Haar chains of the
+graph's edges), and Clarabel's chordal decomposition splits them into small cliques: a solve at
+``n = 30`` takes a small fraction of the time of the dense ``A``-variable model through cvxpy, with
+no cvxpy compilation. The problem data are assembled directly with numpy/scipy (one column per edge).
 
 Dual bounds
 -----------
@@ -55,6 +55,15 @@ Relaxations and outer approximations
 (TCGMC) replaces the ``n alpha`` Schur-complement LMIs by tangent cuts collected with
 :meth:`FixedGraphSolver.add_cut` (outer approximation: a lower bound, and for a fixed graph a
 feasible ``A`` whose true objective is an upper bound), about 15 ms instead of 150 ms at n = 30.
+
+Numerical failures
+------------------
+:meth:`FixedGraphSolver.solve` retries a solve that ends with a numerical status (not a time limit)
+with the settings of :data:`RETRY_SETTINGS`, then, for an exact graph, through the dense cvxpy
+model of :class:`~base_station.enumeration.FixedGraphModel`. A solve that fails every try still
+has multipliers: projected onto their cones they give the dual bound above, as valid as those of a
+converged solve (only less tight), so the branch and bound bounds the graph with them, and it
+branches on a relaxation that failed instead of dropping its node.
 """
 
 from __future__ import annotations
@@ -149,7 +158,7 @@ def haar_basis(adjacency: np.ndarray) -> np.ndarray:
     child block, whose own vectors sum to zero: the ``n - 1`` vectors are orthonormal. For an edge
     ``(i, j)``, ``U^T b_e`` is nonzero only on the splits that separate ``i`` from ``j`` or contain one
     of them alone, the two chains of blocks from ``i`` and ``j`` up to the smallest block holding both
-    (at most ``2 ceil(log2 n)`` entries), so ``U^T L(w) U`` stays sparse for graphs whose edges join
+    (at most ``2 ceil(log2 n) - 1`` entries), so ``U^T L(w) U`` stays sparse for graphs whose edges join
     robots close in the order (a path and a few chords).
 
     Raises

@@ -10,7 +10,8 @@ its log file on stdout and stderr, stopped by SIGINT like any other node.
 The server never starts a thread or a DDS participant, so forking it is safe. Protocol, one
 JSON object per line:
 
-* orchestrator -> server (stdin): ``{"name": ..., "module": ..., "args": [...], "log": path}``;
+* orchestrator -> server (stdin): ``{"name": ..., "module": ..., "args": [...], "log": path,
+  "env": {...}}`` (``env`` is added to the child's environment);
 * server -> orchestrator (stdout): ``{"name": ..., "pid": p}`` once forked, and
   ``{"pid": p, "code": c}`` when a child has exited (``c`` as ``Popen.returncode``: negative
   for a signal).
@@ -70,6 +71,7 @@ def _child(request: dict, fds: list) -> None:
         sys.stderr = open(2, 'w', buffering=1, closefd=False)
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD):
             signal.signal(sig, signal.SIG_DFL)
+        os.environ.update(request.get('env') or {})
         _set_process_name(request['name'].replace('/tracker', ''))
         module = importlib.import_module(request['module'])
         sys.argv = [request['module'], *request['args']]
@@ -251,9 +253,11 @@ class ForkServer:
             self._lost = True
             self._cond.notify_all()
 
-    def spawn(self, name: str, module: str, args: list, log: str) -> ForkedProcess:
-        """Fork ``python -m module args`` as ``name``, output to ``log``."""
-        request = {'name': name, 'module': module, 'args': [str(a) for a in args], 'log': str(log)}
+    def spawn(self, name: str, module: str, args: list, log: str, env: Optional[dict] = None) -> ForkedProcess:
+        """Fork ``python -m module args`` as ``name``, output to ``log``, with ``env`` added to
+        the server's environment."""
+        request = {'name': name, 'module': module, 'args': [str(a) for a in args], 'log': str(log),
+                   'env': {str(k): str(v) for k, v in (env or {}).items()}}
         self.proc.stdin.write((json.dumps(request) + '\n').encode())
         self.proc.stdin.flush()
         with self._cond:

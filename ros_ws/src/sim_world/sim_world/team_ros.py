@@ -115,6 +115,31 @@ def run_environment(run: TeamRun, domain_id: int) -> dict:
     return env
 
 
+def participant_profiles(env: dict, names: list, folder: Path) -> dict:
+    """One Fast DDS profile per node, each with its own ``participantID``: ``{name: env update}``.
+
+    Without an explicit id, Fast DDS picks a participant id (and its ports) by probing, and
+    participants created at the same moment can pick the same one: the loser fails with
+    ``open_and_lock_file failed`` on its shared-memory port and can stay unmatched (seen with
+    30 trackers started together). The profiles copy the run's profile (our loopback profile)
+    and add the id; a profile the user set is kept as it is (empty result).
+    """
+    base = Path(env.get('FASTRTPS_DEFAULT_PROFILES_FILE', ''))
+    if base != Path(profile_path()) or not base.is_file():
+        return {}
+    text = base.read_text(encoding='utf-8')
+    if text.count('<rtps>') != 1:
+        return {}
+    folder.mkdir(parents=True, exist_ok=True)
+    out = {}
+    for pid, name in enumerate(names):
+        path = folder / f"{name.strip('/').replace('/', '_')}.xml"
+        path.write_text(text.replace('<rtps>', f'<rtps>\n        <participantID>{pid}</participantID>'),
+                        encoding='utf-8')
+        out[name] = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(path.resolve())}
+    return out
+
+
 def write_files(run: TeamRun) -> Path:
     """Write the run's scenario YAML and the parameters file keyed by node name; return the latter."""
     run.out_dir.mkdir(parents=True, exist_ok=True)
@@ -334,23 +359,45 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
             time.sleep(0.05)
 
 
-#: Longest wait for the non-tracker nodes to initialise rcl before the trackers are forked [s].
+#: Longest wait for the non-tracker nodes to initialise rcl before the trackers start [s].
 STARTUP_WAIT_S = 15.0
 
 
-def _wait_rcl_init(children: list, log_dir: Path, timeout_s: float) -> None:
-    """Wait until every child has initialised rcl, or one has exited, or ``timeout_s`` passes.
+def clean_stale_shared_memory() -> Optional[str]:
+    """Remove the Fast DDS shared-memory files that no live process holds (``fastdds shm clean``).
+
+    A process killed with SIGKILL leaves its ports and segments in /dev/shm; a new participant
+    that picks the same port then fails with ``open_and_lock_file failed`` and can stay
+    unmatched (seen at n = 30). Fast DDS's own tool only removes files whose lock no process
+    holds, so other runs on the machine are untouched. Returns the tool's output, or None if
+    the tool is not installed or failed (then nothing is cleaned).
+    """
+    tool = Path(sys.prefix) / 'tools' / 'fastdds' / 'fastdds.py'
+    if not tool.is_file():
+        return None
+    try:
+        res = subprocess.run([sys.executable, str(tool), 'shm', 'clean'], capture_output=True, text=True,
+                             timeout=30, stdin=subprocess.DEVNULL)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return res.stdout if res.returncode == 0 else None
+
+
+def _wait_rcl_init(children: list, log_dir: Path, timeout_s: float) -> bool:
+    """Wait until every child has initialised rcl or exited (True), or ``timeout_s`` passes (False).
 
     rcl creates the process's log file ``<executable>_<pid>_<time>.log`` in ``ROS_LOG_DIR`` in
-    ``rclpy.init``: by then the node's modules are imported. Without those files (logging to
-    files disabled) this is only a delay of ``timeout_s``.
+    ``rclpy.init``, after the middleware has created the process's DDS participant. Without
+    those files (logging to files disabled) this returns False after ``timeout_s``.
     """
     end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
+    while True:
         names = [p.name for p in log_dir.glob('*_*_*.log')]
         if all(c.proc.poll() is not None or any(f'_{c.proc.pid}_' in name for name in names) for c in children):
-            return
-        time.sleep(0.05)
+            return True
+        if time.monotonic() >= end:
+            return False
+        time.sleep(0.01)
 
 
 def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], None]] = None,
@@ -376,24 +423,35 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     server: Optional[ForkServer] = None
     node_args = ['--ros-args', '--params-file', str(params), '--log-level', run.log_level]
 
+    names = (['recorder'] if run.record is not None else []) + ['base_station', 'world'] + \
+        [f'robot_{i}/tracker' for i in range(run.robots)]
+    profiles = participant_profiles(env, names, run.out_dir / 'fastdds')
+
     def spawn(name: str, kind: str, extra: tuple = ()) -> _Child:
-        return _spawn(name, NODE_MODULES[kind], params, env, log_dir, extra, log_level=run.log_level)
+        return _spawn(name, NODE_MODULES[kind], params, {**env, **profiles.get(name, {})}, log_dir, extra,
+                      log_level=run.log_level)
 
     def fork(name: str, kind: str, extra: tuple = ()) -> _Child:
         log = log_dir / f'{name.strip("/").replace("/", "_")}.log'
-        return _Child(name, server.spawn(name, NODE_MODULES[kind], [*node_args, *extra], str(log)), log)
+        return _Child(name, server.spawn(name, NODE_MODULES[kind], [*node_args, *extra], str(log),
+                                         env=profiles.get(name)), log)
 
     try:
+        clean_stale_shared_memory()
         if run.record is not None:
             children.append(spawn('recorder', 'recorder'))
         children.append(spawn('base_station', 'base_station'))
         world = spawn('world', 'world')
         children.append(world)
-        try:
+        try:      # the server imports while those nodes start
             server = ForkServer(env, str(run.out_dir.resolve()), list(TRACKER_PRELOAD), timeout_s=run.start_timeout_s)
-            # n trackers discovering each other starve the other nodes' imports (the base station's
-            # configuration and the world gate the barrier): let those reach rclpy.init first
-            _wait_rcl_init(children, log_dir, STARTUP_WAIT_S)
+        except RuntimeError as exc:
+            raise TeamError(f'cannot start the trackers: {exc}') from None
+        # n discovering trackers starve the imports of the nodes that gate the barrier (the base
+        # station's configuration, the world): those reach rclpy.init first. The trackers then
+        # start together: discovery converges faster in one burst than participant by participant.
+        _wait_rcl_init(children, log_dir, STARTUP_WAIT_S)
+        try:
             for i in range(run.robots):
                 children.append(fork(f'robot_{i}/tracker', 'tracker', ('-r', f'__ns:=/{topics.robot_ns(i)}')))
         except RuntimeError as exc:

@@ -97,3 +97,57 @@ def test_a_child_outliving_a_killed_server_is_seen_as_gone(server, tmp_path):
     server.proc.wait()
     time.sleep(0.2)
     assert not server.alive and proc.poll() == 0
+
+
+_PARTICIPANT = '''
+import os, sys, time
+import rclpy
+from std_msgs.msg import Header
+rclpy.init()
+node = rclpy.create_node('doomed')
+pub = node.create_publisher(Header, '/doomed', 10)
+pub.publish(Header())
+print('up', flush=True)
+time.sleep(60)
+'''
+
+
+def test_the_shared_memory_of_a_killed_participant_is_cleaned(tmp_path):
+    import random
+    import subprocess
+
+    from sim_world.team_ros import clean_stale_shared_memory
+    script = tmp_path / 'doomed.py'
+    script.write_text(_PARTICIPANT)
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)))
+    before = set(os.listdir('/dev/shm'))
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, env=env)
+    try:
+        assert proc.stdout.readline().strip() == b'up'
+        created = {f for f in set(os.listdir('/dev/shm')) - before if 'fastrtps' in f}
+        assert created                                     # its ports and segment
+    finally:
+        proc.kill()                                        # SIGKILL: nothing is released
+        proc.wait()
+    assert created <= set(os.listdir('/dev/shm'))
+    assert clean_stale_shared_memory() is not None
+    assert not created & set(os.listdir('/dev/shm'))
+
+
+def test_every_node_gets_its_own_participant_id(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from sim_world.team_ros import participant_profiles, profile_path
+    names = ['recorder', 'base_station', 'world'] + [f'robot_{i}/tracker' for i in range(30)]
+    env = {'FASTRTPS_DEFAULT_PROFILES_FILE': profile_path()}
+    profiles = participant_profiles(env, names, tmp_path)
+    ids = []
+    for name in names:
+        root = ET.parse(profiles[name]['FASTRTPS_DEFAULT_PROFILES_FILE']).getroot()
+        found = [e.text for e in root.iter() if e.tag.endswith('participantID')]
+        assert len(found) == 1
+        ids.append(int(found[0]))
+    assert sorted(ids) == list(range(len(names)))          # distinct, and all probed by peers (< 64)
+    assert participant_profiles({'FASTRTPS_DEFAULT_PROFILES_FILE': str(tmp_path / 'mine.xml')}, names,
+                                tmp_path / 'x') == {}       # a profile of the user's is left alone

@@ -87,7 +87,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
         return _rates(summary, steps) | {'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n}
     out = Path(tempfile.mkdtemp(prefix=f'bench-{layout}-{n}-'))
     run = TeamRun(scenario=sc, robots=n, steps=steps, seed=seed, strategy='tc', layout=layout, out_dir=out,
-                  record=out / 'run.mcap', start_timeout_s=min(120.0, timeout_s), step_timeout_s=30.0)
+                  record=out / 'run.mcap', start_timeout_s=min(120.0, timeout_s), step_timeout_s=120.0)
     peak = {'kib': 0}
     stop = threading.Event()
 

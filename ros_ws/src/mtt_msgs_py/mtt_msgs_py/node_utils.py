@@ -344,6 +344,10 @@ def init_without_signal_handlers(args=None) -> StopSignal:
     return StopSignal()
 
 
+#: Seconds a node's teardown may take before it dumps its threads' stacks into its log.
+TEARDOWN_REPORT_S = 5.0
+
+
 def run_node(factory: Callable[[], object], name: str, args=None,
              finished: Optional[Callable[[object], bool]] = None, linger_s: float = 0.0) -> int:
     """The ``main()`` of every team node: init, build, spin, always shut down.
@@ -379,11 +383,17 @@ def run_node(factory: Callable[[], object], name: str, args=None,
         print(f'{name}: bad parameter: {exc}', file=sys.stderr)
         code = 2
     finally:
-        if node is not None:
-            close = getattr(node, 'close', None)
-            if callable(close):
-                close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        stop.restore()
+        import faulthandler
+        # a teardown that hangs (inside the middleware) says where, before it is killed
+        faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False, file=sys.stderr)
+        try:
+            if node is not None:
+                close = getattr(node, 'close', None)
+                if callable(close):
+                    close()
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+            stop.restore()
     return code

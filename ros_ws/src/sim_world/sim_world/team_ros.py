@@ -359,6 +359,10 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
             time.sleep(0.05)
 
 
+#: Grace after SIGINT for the nodes other than the recorder once the world has finished [s]: a
+#: node stops within 1-6 s at n = 30, and one stuck in its DDS teardown has nothing left to do.
+END_GRACE_S = 8.0
+
 #: Longest wait for the non-tracker nodes to initialise rcl before the trackers start [s].
 STARTUP_WAIT_S = 15.0
 
@@ -479,10 +483,11 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
                             f'ends with:\n{_tail(world.log)}')
         if progress is not None:
             progress(run.steps, run.steps)
-        # the recorder first: it finishes its MCAP while the other participants are still there
-        # (31 participants leaving at once flood its ~200 readers with unmatch events)
+        # the recorder first, with time to finish its MCAP while the other participants are still
+        # there (31 participants leaving at once flood its ~200 readers with unmatch events); the
+        # others have done their work: one stuck in its middleware teardown is not waited for long
         stop_children([c for c in children if c.name == 'recorder'])
-        stop_children(children)
+        stop_children(children, grace_s=END_GRACE_S)
         try:
             with open(summary_file, encoding='utf-8') as fh:
                 return json.load(fh)
@@ -493,6 +498,7 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         stop_children(children)
         if server is not None:
             server.close()
+        clean_stale_shared_memory()     # a node that had to be killed leaves its segments
 
 
 def check_rmw(env: dict) -> None:

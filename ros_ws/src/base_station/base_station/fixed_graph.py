@@ -7,24 +7,27 @@ The other constraints become (paper labels)
 
 * ``A in S^n_+``: ``I - L(w) >= 0``;
 * ``eqn:cons:connectivity``: ``(1/n) 1 1^T + (1 - nu) I - A >= 0`` is ``L(w) >= nu`` on
-  ``1^perp``, written as ``U^T L(w) U - nu I >= 0`` with ``U`` the ``n x (n - 1)`` orthonormal Haar
-  basis of ``1^perp`` along the current graph (:func:`haar_basis`);
+  ``1^perp``, written as ``U^T L(w) U - nu U^T U >= 0`` for an ``n x (n - 1)`` basis ``U`` of
+  ``1^perp`` (below);
 * ``eqn:cons:adj diag``: ``1 - sum_{e at i} w_e >= eps``.
 
-Why an orthonormal basis: any basis ``D`` of ``1^perp`` gives an equivalent LMI
-``D^T L D - nu D^T D >= 0``, but not an equally well-conditioned one. With the incidence matrix of
-a spanning tree (sparse too), ``D^T D`` is the tree's edge Laplacian; for a path its condition
-number is about ``(2 n / pi)^2``. The LMI's multipliers along the slow (Fiedler) directions grow
-by that factor, and at optima where the PSD and connectivity constraints are both active (a
-degraded robot pulling weight from its neighbours thins the edges around them down to
-``lambda_2 = nu``) Clarabel's factorisation runs out of digits before its tolerance of 1e-8. The
-Haar basis has ``U^T U = I`` and keeps the LMI sparse (at most ``2 ceil(log2 n) - 1`` entries per
-edge). Measurements: ``docs/DECISIONS.md``.
+Every basis of ``1^perp`` gives an equivalent LMI, but not an equally well-conditioned one. The
+incidence matrix ``D`` of a spanning tree of the current graph (:func:`spanning_tree_incidence`)
+is the sparsest (``D^T b_e`` has the tree edges at ``i`` and ``j``), but ``D^T D`` is the tree's
+edge Laplacian, whose condition number for a path is about ``(2 n / pi)^2``. The LMI's
+multipliers along the slow (Fiedler) directions grow by that factor, and at optima where the PSD
+and connectivity constraints are both active (a degraded robot pulling weight from its neighbours
+thins the edges around them down to ``lambda_2 = nu``) Clarabel's factorisation can run out of
+digits before its tolerance of 1e-8. The orthonormal Haar basis (:func:`haar_basis`,
+``U^T U = I``) has no such factor and stays sparse (at most ``2 ceil(log2 n) - 1`` entries per
+edge), but its cliques are larger and a solve slower. So a solve uses the tree basis when Clarabel
+reaches its full tolerances in it, and is repeated in the Haar basis otherwise
+(:data:`ATTEMPTS`). Measurements: ``docs/DECISIONS.md``.
 
-Both LMIs stay sparse (``I - L(w)`` has the graph's pattern, ``U^T L(w) U`` the Haar chains of the
-graph's edges), and Clarabel's chordal decomposition splits them into small cliques: a solve at
-``n = 30`` takes a small fraction of the time of the dense ``A``-variable model through cvxpy, with
-no cvxpy compilation. The problem data are assembled directly with numpy/scipy (one column per edge).
+Both LMIs stay sparse, and Clarabel's chordal decomposition splits them into small cliques: a
+solve at ``n = 30`` takes a small fraction of the time of the dense ``A``-variable model through
+cvxpy, with no cvxpy compilation. The problem data are assembled directly with numpy/scipy (one
+column per edge).
 
 Dual bounds
 -----------
@@ -38,7 +41,7 @@ then bounds the optimum of *any* graph ``H'`` (not only ``H``)::
 
     f*(H') >= const + sum_{e in H'} min(0, r_e) u_e,
     r_e = q_e + M_ii + M_jj - 2 M_ij + y_i + y_j,   M = Z1 - U Z2 U^T,
-    const = q0 - Tr(Z1) + nu Tr(Z2) - (1 - eps) 1^T y,
+    const = q0 - Tr(Z1) + nu <Z2, U^T U> - (1 - eps) 1^T y,
 
 with ``u_e = 1/2`` the bound on any off-diagonal entry of a feasible ``A`` (see
 :data:`base_station.misdp.LINK_BOUND`). ``r`` is computed for every pair at once, so one solve
@@ -59,8 +62,8 @@ feasible ``A`` whose true objective is an upper bound), about 15 ms instead of 1
 Numerical failures
 ------------------
 :meth:`FixedGraphSolver.solve` retries a solve that ends with a numerical status (not a time limit)
-with the settings of :data:`RETRY_SETTINGS`, then, for an exact graph, through the dense cvxpy
-model of :class:`~base_station.enumeration.FixedGraphModel`. A solve that fails every try still
+in the Haar basis and with the other settings of :data:`ATTEMPTS`, then, for an exact graph,
+through the dense cvxpy model of :class:`~base_station.enumeration.FixedGraphModel`. A solve that fails every try still
 has multipliers: projected onto their cones they give the dual bound above, as valid as those of a
 converged solve (only less tight), so the branch and bound bounds the graph with them, and it
 branches on a relaxation that failed instead of dropping its node.
@@ -84,10 +87,13 @@ from .misdp import (INACCURATE_MARGIN, LINK_BOUND, check_problem, clean_weights,
                     information_scores, objective_value)
 
 SQRT2 = float(np.sqrt(2.0))
-#: Clarabel settings of a solve and of its retries after a numerical failure (not a time limit),
-#: each a different path of the interior-point iterates: the defaults, equilibration off (another
-#: scaling of the data), and no chordal decomposition (dense cones, a different KKT system).
-RETRY_SETTINGS = ({}, {'equilibrate_enable': False}, {'chordal_decomposition_enable': False})
+#: The attempts of a solve, in order, as (basis of the connectivity LMI, Clarabel settings): the
+#: spanning tree's incidence (the sparsest, accepted only at Clarabel's full tolerances), then the
+#: orthonormal Haar basis (reduced tolerances accepted, with INACCURATE_MARGIN on the bound), with
+#: equilibration off (another scaling of the data) and without chordal decomposition (dense cones,
+#: another KKT system). A time limit or a solve that needs no retry ends the ladder.
+ATTEMPTS = (('tree', {}), ('haar', {}), ('haar', {'equilibrate_enable': False}),
+            ('haar', {'chordal_decomposition_enable': False}))
 _SETTING_NAMES = tuple(a for a in dir(clarabel.DefaultSettings()) if not a.startswith('_')
                        and not callable(getattr(clarabel.DefaultSettings(), a)))
 
@@ -120,6 +126,32 @@ def psd_project(M: np.ndarray) -> np.ndarray:
     """Nearest PSD matrix (clip negative eigenvalues) of the symmetric part of ``M``."""
     vals, vecs = np.linalg.eigh(0.5 * (M + M.T))
     return (vecs * np.maximum(vals, 0.0)) @ vecs.T
+
+
+def spanning_tree_incidence(adjacency: np.ndarray) -> np.ndarray:
+    """``n x (n - 1)`` incidence matrix ``D`` of a BFS spanning tree from robot 0 (columns ``e_parent - e_child``).
+
+    Raises
+    ------
+    ValueError
+        If the graph is not connected.
+    """
+    adj = check_adjacency(adjacency)
+    n = adj.shape[0]
+    D = np.zeros((n, max(n - 1, 0)))
+    seen = np.zeros(n, bool)
+    seen[0] = True
+    queue, col = [0], 0
+    while queue:
+        u = queue.pop(0)
+        for v in np.flatnonzero(adj[u] & ~seen):
+            seen[v] = True
+            D[u, col], D[v, col] = 1.0, -1.0
+            col += 1
+            queue.append(int(v))
+    if col != n - 1:
+        raise ValueError('adjacency: current graph is not connected')
+    return D
 
 
 def dfs_order(adjacency: np.ndarray) -> np.ndarray:
@@ -260,8 +292,8 @@ class FixedGraphSolver:
     covs : ndarray, shape (n, alpha, 4, 4)
         T-GC covariances, ``alpha >= 1``.
     adjacency : ndarray of bool (n, n)
-        Current graph (connected); it orders the basis ``U`` (:func:`haar_basis`) and its edges are
-        in every graph.
+        Current graph (connected); it gives the bases of the connectivity LMI
+        (:func:`spanning_tree_incidence`, :func:`haar_basis`) and its edges are in every graph.
     degraded : int
         ``iota`` (robot-centric variants).
     nu, eps_diag : float
@@ -277,7 +309,9 @@ class FixedGraphSolver:
         self.covs = covs
         self.adjacency = adj
         self.base_edges = edges(adj)
-        self.U = haar_basis(adj)
+        # per basis of 1^perp: U, U^T U, and the edges' svec columns (cached per pair)
+        self.bases = {name: (U, U.T @ U, {}) for name, U in (('tree', spanning_tree_incidence(adj)),
+                                                             ('haar', haar_basis(adj)))}
         self._oracle = None  # FixedGraphModel, built at the first solve that needs it
         self.idx1 = svec_index(n)
         self.idx2 = svec_index(n - 1)
@@ -296,7 +330,6 @@ class FixedGraphSolver:
         self.settings.verbose = False
         self.cut_c0: list = []
         self.cut_T: list = []
-        self._col_cache: dict = {}
 
     def add_cut(self, weights: np.ndarray) -> int:
         """TCGMC: store the tangent of ``Tr(Delta_rk^-1)`` at ``A = weights`` for every block (valid for any graph).
@@ -317,28 +350,29 @@ class FixedGraphSolver:
         return len(self.cut_c0) - 1
 
     # -- assembly -------------------------------------------------------------------------------
-    def _edge_columns(self, e: tuple) -> tuple:
+    def _edge_columns(self, e: tuple, basis: str) -> tuple:
         """svec rows and values of edge ``e`` in ``I - L(w)`` and in ``U^T L(w) U`` (cached per pair)."""
-        hit = self._col_cache.get(e)
+        U, _, cache = self.bases[basis]
+        hit = cache.get(e)
         if hit is not None:
             return hit
         i, j = e
         idx1, idx2 = self.idx1, self.idx2
         # s1 = svec(I) - sum_e w_e svec(b_e b_e^T): the column of w_e is +svec(b_e b_e^T)
         c1 = (np.array([idx1[i, i], idx1[j, j], idx1[i, j]], np.int64), np.array([1.0, 1.0, -SQRT2]))
-        # s2 = svec(U^T L U) - nu svec(I): the column of w_e is -svec(c_e c_e^T), c_e = U^T b_e
-        ce = self.U[i] - self.U[j]
+        # s2 = svec(U^T L U) - nu svec(U^T U): the column of w_e is -svec(c_e c_e^T), c_e = U^T b_e
+        ce = U[i] - U[j]
         nz = np.flatnonzero(np.abs(ce) > 1e-14)
         a, b = np.meshgrid(nz, nz, indexing='ij')
         keep = a <= b
         ak, bk = a[keep], b[keep]
         c2 = (idx2[ak, bk], -np.where(ak == bk, 1.0, SQRT2) * ce[ak] * ce[bk])
-        self._col_cache[e] = (c1, c2)
+        cache[e] = (c1, c2)
         return c1, c2
 
-    def _lmi_columns(self, E: list) -> tuple:
+    def _lmi_columns(self, E: list, basis: str) -> tuple:
         """COO triplets of the ``I - L(w)`` and ``U^T L(w) U`` svec blocks for the edge columns ``E``."""
-        cols = [self._edge_columns(e) for e in E]
+        cols = [self._edge_columns(e, basis) for e in E]
         r1 = np.concatenate([c[0][0] for c in cols])
         v1 = np.concatenate([c[0][1] for c in cols])
         k1 = np.repeat(np.arange(len(E)), [c[0][0].size for c in cols])
@@ -370,42 +404,52 @@ class FixedGraphSolver:
         (linear rows; as cheap as the linear variants), or those of ``cut_ids``. Then ``lower`` is a bound on the graph (or
         node) and, for a fixed graph, ``value`` is the true objective of the feasible ``weights``.
 
-        A solve that ends with a numerical status (not a time limit) is retried with the Clarabel
-        settings of :data:`RETRY_SETTINGS`, then, for an exact graph, through the dense cvxpy model of
-        :class:`~base_station.enumeration.FixedGraphModel` (another formulation of the same SDP).
-        ``attempts`` counts the tries. If every try fails, the solution keeps the failure's status and,
-        for an exact graph, ``lower``, ``const``/``red`` from the best failed iterate's multipliers
-        (valid by weak duality whatever the iterate, see the module docstring): the caller can still
-        bound the graph and branch.
+        The tries follow :data:`ATTEMPTS`: the connectivity LMI in the spanning tree's basis first;
+        a solve that ends short of Clarabel's full tolerances or with a numerical status (not a time
+        limit) is repeated in the orthonormal Haar basis and with other settings, then, for an exact
+        graph, through the dense cvxpy model of :class:`~base_station.enumeration.FixedGraphModel`
+        (another formulation of the same SDP); ``attempts`` counts the solves. If every try fails,
+        the solution keeps the first failure's status and, for an exact graph, ``lower`` and
+        ``const``/``red`` from the best failed iterate's multipliers (valid by weak duality whatever
+        the iterate, see the module docstring): the caller can still bound the graph and branch.
         """
         t0 = time.perf_counter()
         deadline = None if time_limit_s is None else t0 + float(time_limit_s)
         exact = not relax and not oa
         failed: list = []
+        inexact = None  # the tree basis' solve at reduced tolerances, kept if every retry fails
         sol = None
-        for overrides in RETRY_SETTINGS:
+        runs = 0
+        for basis, overrides in ATTEMPTS:
             left = None if deadline is None else deadline - time.perf_counter()
-            if failed and left is not None and left <= 0:
+            if runs and left is not None and left <= 0:
                 break
-            sol = self._solve_clarabel(added, relax, budget, left, oa, cut_ids, overrides)
+            sol = self._solve_clarabel(added, relax, budget, left, oa, cut_ids, overrides, basis)
+            runs += 1
+            if sol.ok and sol.inaccurate and basis == 'tree':
+                inexact = sol
+                continue
             # a retry that calls a graph infeasible after a numerical failure is not believed
-            if sol.ok or 'MaxTime' in sol.status or (sol.status == 'infeasible' and not failed):
+            if sol.ok or 'MaxTime' in sol.status or (sol.status == 'infeasible' and runs == 1):
                 break
             failed.append(sol)
-        if failed and not sol.ok and 'MaxTime' not in sol.status and exact:
+        if not sol.ok and inexact is None and failed and 'MaxTime' not in sol.status and exact:
             left = None if deadline is None else deadline - time.perf_counter()
             if left is None or left > 0:
                 oracle = self._solve_oracle(added, left)
+                runs += 1
                 if oracle.ok:
                     sol = oracle
                 else:
                     failed.append(oracle)
-        if failed and not sol.ok:
+        if not sol.ok and inexact is not None:
+            sol = inexact
+        elif not sol.ok and failed:
             # every try failed: keep the first status (or the time limit) and the best valid bound
             best = max(failed, key=lambda f: f.lower)
             best.status = sol.status if 'MaxTime' in sol.status else failed[0].status
             sol = best
-        sol.attempts = len(failed) + int(sol.ok or not failed)
+        sol.attempts = runs
         sol.solve_s = time.perf_counter() - t0
         return sol
 
@@ -428,8 +472,9 @@ class FixedGraphSolver:
         return sol
 
     def _solve_clarabel(self, added: tuple, relax: tuple, budget: int, time_limit_s: Optional[float], oa: bool,
-                        cut_ids: Optional[list], overrides: dict) -> GraphSolution:
-        """One Clarabel solve of :meth:`solve`'s problem with the settings ``overrides`` applied."""
+                        cut_ids: Optional[list], overrides: dict, basis: str) -> GraphSolution:
+        """One Clarabel solve of :meth:`solve`'s problem, the connectivity LMI in ``basis`` ('tree' or
+        'haar', see :data:`ATTEMPTS`), with the settings ``overrides`` applied."""
         t0 = time.perf_counter()
         n = self.n
         fixed = list(self.base_edges) + [tuple(int(v) for v in p) for p in added]
@@ -472,11 +517,11 @@ class FixedGraphSolver:
         bld.add(np.concatenate(r), np.concatenate(c), np.concatenate(v), np.concatenate(b),
                 clarabel.NonnegativeConeT(row))
         psd_row = bld.rows
-        (r1, c1, v1), (r2, c2, v2) = self._lmi_columns(E)
+        (r1, c1, v1), (r2, c2, v2) = self._lmi_columns(E, basis)
         # A in S^n_+ : I - L(w) >= 0
         bld.add(r1, c1, v1, self._svec(np.eye(n), self.idx1), clarabel.PSDTriangleConeT(n))
         # eqn:cons:connectivity: U^T L(w) U - nu I >= 0
-        bld.add(r2, c2, v2, -self.nu * self._svec(np.eye(n - 1), self.idx2), clarabel.PSDTriangleConeT(n - 1))
+        bld.add(r2, c2, v2, -self.nu * self._svec(self.bases[basis][1], self.idx2), clarabel.PSDTriangleConeT(n - 1))
         if oa:
             # Tangent cuts, one row per (cut, robot, T-GC): theta_rk - c0 + sum_{e=(r,o)} w_e (T_o - T_r) >= 0
             ids = range(len(self.cut_c0)) if cut_ids is None else sorted(set(cut_ids))
@@ -543,7 +588,7 @@ class FixedGraphSolver:
             sol = GraphSolution(f'solver_error: status {st}', key, solve_s=time.perf_counter() - t0)
             z = np.array(res.z)
             if not m and not oa and x.size == nvar and np.all(np.isfinite(x)) and np.all(np.isfinite(z)):
-                self._failed_bound(sol, W, z, k, psd_row, epi_row, ei, ej)
+                self._failed_bound(sol, W, z, k, psd_row, epi_row, ei, ej, basis)
             return sol
         inaccurate = st == 'AlmostSolved'
         lower = (min(float(res.obj_val), float(res.obj_val_dual)) + q0) * self.scale
@@ -565,7 +610,7 @@ class FixedGraphSolver:
                                 lower=lower if oa else value * self.scale)
             sol.exact = not oa
             z = np.array(res.z)
-            self._dual_bound(sol, W, z, k, psd_row, epi_row, ei, ej)
+            self._dual_bound(sol, W, z, k, psd_row, epi_row, ei, ej, basis)
         sol.solve_s = time.perf_counter() - t0
         return sol
 
@@ -645,7 +690,7 @@ class FixedGraphSolver:
 
     # -- dual bound -------------------------------------------------------------------------------
     def _failed_bound(self, sol: GraphSolution, W: np.ndarray, z: np.ndarray, k: int, off: int, epi_row: int,
-                      ei: np.ndarray, ej: np.ndarray) -> None:
+                      ei: np.ndarray, ej: np.ndarray, basis: str) -> None:
         """Dual bound of a solve that did not converge, from its last iterate (projected multipliers).
 
         Weak duality needs only multipliers in their cones and a minorant of the objective, so the
@@ -656,12 +701,12 @@ class FixedGraphSolver:
             Delta = np.einsum('ij,jkab->ikab', W, self.info)
             if np.any(np.linalg.eigvalsh(0.5 * (Delta + np.swapaxes(Delta, -1, -2)))[..., 0] <= 0):
                 return
-        self._dual_bound(sol, W, z, k, off, epi_row, ei, ej)
+        self._dual_bound(sol, W, z, k, off, epi_row, ei, ej, basis)
         own = np.array(sol.edges, np.int64).reshape(1, -1, 2)
         sol.lower = float(sol.bound(own)[0])
 
     def _dual_bound(self, sol: GraphSolution, W: np.ndarray, z: np.ndarray, k: int, off: int, epi_row: int,
-                    ei: np.ndarray, ej: np.ndarray) -> None:
+                    ei: np.ndarray, ej: np.ndarray, basis: str) -> None:
         n = self.n
         y = np.maximum(z[k:k + n], 0.0)
         Z1 = psd_project(smat(z[off:off + self.n1], n))
@@ -694,10 +739,11 @@ class FixedGraphSolver:
             dT = np.diag(T)
             # d/dw_ij: -( <H_i, Q_j - Q_i> + <H_j, Q_i - Q_j> ) / (n alpha)
             Qp = -((T - dT[:, None]) + (T.T - dT[None, :])) / na
-        M = Z1 - self.U @ Z2 @ self.U.T
+        U, UtU, _ = self.bases[basis]
+        M = Z1 - U @ Z2 @ U.T
         dM = np.diag(M)
         red = Qp + dM[:, None] + dM[None, :] - 2 * M + y[:, None] + y[None, :]
-        const = Q0 - float(np.trace(Z1)) + self.nu * float(np.trace(Z2)) - (1.0 - self.eps) * float(y.sum())
+        const = Q0 - float(np.trace(Z1)) + self.nu * float(np.sum(Z2 * UtU)) - (1.0 - self.eps) * float(y.sum())
         red = 0.5 * (red + red.T)
         np.fill_diagonal(red, 0.0)
         # The current graph's edges are in every graph: their negative reduced costs always count.
@@ -803,4 +849,4 @@ class FixedGraphSolver:
         return out * self.scale
 
 
-__all__ = ['FixedGraphSolver', 'GraphSolution', 'dfs_order', 'haar_basis', 'svec_index', 'smat', 'psd_project']
+__all__ = ['ATTEMPTS', 'FixedGraphSolver', 'GraphSolution', 'dfs_order', 'haar_basis', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']

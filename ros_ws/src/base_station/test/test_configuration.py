@@ -458,10 +458,10 @@ def test_rcgmc_n30_alpha5_seed1_is_proven_and_matches_the_oracle_on_its_graph():
 
 @pytest.mark.parametrize('variant', MISDP_VARIANTS)
 def test_a_failed_solve_is_retried_then_bounded_by_its_multipliers(variant, monkeypatch):
-    """Clarabel capped at 6 iterations fails in every settings rung: the cvxpy model solves the graph.
+    """Clarabel capped at 6 iterations fails in every rung (both bases): the cvxpy model solves the graph.
     With that rung failing too, the solve keeps the projected multipliers' bound, which the
     independent cvxpy optima of the graph and of others must not exceed."""
-    from base_station.fixed_graph import RETRY_SETTINGS, FixedGraphSolver, GraphSolution
+    from base_station.fixed_graph import ATTEMPTS, FixedGraphSolver, GraphSolution
 
     rng = np.random.default_rng(71)
     n, degraded = 10, 3
@@ -475,12 +475,12 @@ def test_a_failed_solve_is_retried_then_bounded_by_its_multipliers(variant, monk
     solver = FixedGraphSolver(variant, stack, adj, degraded, nu, 1e-3)
     solver.settings.max_iter = 6
     sol = solver.solve(graph)
-    assert sol.ok and sol.attempts == len(RETRY_SETTINGS) + 1
+    assert sol.ok and sol.attempts == len(ATTEMPTS) + 1
     assert sol.value == pytest.approx(exact[graph], rel=1e-6)
     monkeypatch.setattr(solver, '_solve_oracle', lambda added, t: GraphSolution('oracle solver_error', tuple(added)))
     sol = solver.solve(graph)
     assert not sol.ok and sol.status == 'solver_error: status MaxIterations'
-    assert sol.attempts == len(RETRY_SETTINGS) + 1
+    assert sol.attempts == len(ATTEMPTS) + 1
     tol = 1e-7 * abs(exact[graph])
     assert -np.inf < sol.lower <= exact[graph] + tol
     for g in others:

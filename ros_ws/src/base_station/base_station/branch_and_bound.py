@@ -17,8 +17,11 @@ on linear-objective SDPs, started from "probe" tangents where the new edge carri
 graph they can neither prune nor close gets the exact Schur-complement SDP. Its ``e = 1`` search
 settles the candidates one by one (no relaxations): the probe bounds of the current graph's
 multipliers (:meth:`~base_station.fixed_graph.FixedGraphSolver.probe_bounds`) leave few. With
-``e >= 2`` a greedy incumbent (``e`` successive exact ``e = 1`` searches) comes first. Measured at n = 30, alpha = 3, e = 1 (2 cores, see
-``scripts/bench_reconfig.py``): RCGMC 0.06-0.13 s, RCAMC/TCAMC 0.25-0.6 s, TCGMC 1.2-2.9 s to proof.
+``e >= 2`` a greedy incumbent (``e`` successive exact ``e = 1`` searches) comes first. A solve
+that fails even after the retries of :meth:`~base_station.fixed_graph.FixedGraphSolver.solve`
+leaves its graph with the bound of its multipliers, and a failed relaxation is branched on; the
+result is then proven only if those bounds close the gap (:attr:`ConfigResult.proven`). Times:
+``scripts/bench_reconfig.py`` (README).
 
 ``method='dense'`` keeps the former search on the cvxpy :class:`~base_station.misdp.RelaxationModel`
 (one dense SDP per node, Lagrangian bounds from every solve's duals, reduced-cost fixing, the

@@ -511,3 +511,40 @@ def test_failed_relaxations_are_branched_on_and_the_search_still_proves_optimali
     assert res.status == 'optimal' and res.proven
     assert res.objective == pytest.approx(ref.objective, rel=1e-6, abs=1e-9)
     assert res.failed > 0
+
+
+def test_a_tree_basis_solve_short_of_full_accuracy_is_repeated_in_the_haar_basis(monkeypatch):
+    """A tree-basis result at Clarabel's reduced tolerances is solved again in the Haar basis (same
+    optimum as the cvxpy model); if every Haar try fails, the reduced-tolerance result is kept."""
+    from base_station.fixed_graph import FixedGraphSolver, GraphSolution
+
+    rng = np.random.default_rng(72)
+    n, degraded = 10, 3
+    stack = stack_covariances(random_covariances(rng, n, 2, degraded), n)
+    adj = line_graph(n)
+    nu = connectivity_margin(n, 1e-3)
+    exact = FixedGraphModel('rcgmc', stack, degraded, nu, 1e-3).solve(with_edges(adj, [(3, 8)]))[1]
+    solver = FixedGraphSolver('rcgmc', stack, adj, degraded, nu, 1e-3)
+    orig = FixedGraphSolver._solve_clarabel
+    used = []
+
+    def reduced_in_tree(self, *args):
+        used.append(args[-1])
+        sol = orig(self, *args)
+        if args[-1] == 'tree':
+            sol.inaccurate = True  # as if Clarabel had stopped at its reduced tolerances
+        return sol
+
+    monkeypatch.setattr(FixedGraphSolver, '_solve_clarabel', reduced_in_tree)
+    sol = solver.solve(((3, 8),))
+    assert used == ['tree', 'haar'] and sol.ok and not sol.inaccurate and sol.attempts == 2
+    assert sol.value == pytest.approx(exact, rel=1e-6)
+
+    def haar_fails(self, *args):
+        if args[-1] == 'haar':
+            return GraphSolution('solver_error: status NumericalError', args[0])
+        return reduced_in_tree(self, *args)
+
+    monkeypatch.setattr(FixedGraphSolver, '_solve_clarabel', haar_fails)
+    sol = solver.solve(((3, 8),))
+    assert sol.ok and sol.inaccurate and sol.value == pytest.approx(exact, rel=1e-6)

@@ -101,8 +101,8 @@ class ConfigResult:
     inaccurate : int
         Solves Clarabel ended as 'optimal_inaccurate' (used with a weakened bound).
     retried : int
-        Solves that succeeded only after a retry (other Clarabel settings or the cvxpy model, see
-        :meth:`~base_station.fixed_graph.FixedGraphSolver.solve`).
+        Solves that needed more than one try (the Haar basis, other Clarabel settings or the cvxpy
+        model, see :meth:`~base_station.fixed_graph.FixedGraphSolver.solve`).
     failed : int
         Solves that failed after every retry (bounded by their iterate's multipliers and branched
         on; the search may still prove optimality). Time limits are not counted.

@@ -63,10 +63,10 @@ Numerical failures
 ------------------
 :meth:`FixedGraphSolver.solve` retries a solve that ends with a numerical status (not a time limit)
 in the Haar basis and with the other settings of :data:`ATTEMPTS`, then, for an exact graph,
-through the dense cvxpy model of :class:`~base_station.enumeration.FixedGraphModel`. A solve that fails every try still
-has multipliers: projected onto their cones they give the dual bound above, as valid as those of a
-converged solve (only less tight), so the branch and bound bounds the graph with them, and it
-branches on a relaxation that failed instead of dropping its node.
+through the dense cvxpy model of :class:`~base_station.enumeration.FixedGraphModel`. A solve that
+fails every try still has multipliers: projected onto their cones they give the dual bound above,
+as valid as those of a converged solve (only less tight), so the branch and bound bounds the graph
+with them, and it branches on a relaxation that failed instead of dropping its node.
 """
 
 from __future__ import annotations
@@ -520,7 +520,7 @@ class FixedGraphSolver:
         (r1, c1, v1), (r2, c2, v2) = self._lmi_columns(E, basis)
         # A in S^n_+ : I - L(w) >= 0
         bld.add(r1, c1, v1, self._svec(np.eye(n), self.idx1), clarabel.PSDTriangleConeT(n))
-        # eqn:cons:connectivity: U^T L(w) U - nu I >= 0
+        # eqn:cons:connectivity: U^T L(w) U - nu U^T U >= 0
         bld.add(r2, c2, v2, -self.nu * self._svec(self.bases[basis][1], self.idx2), clarabel.PSDTriangleConeT(n - 1))
         if oa:
             # Tangent cuts, one row per (cut, robot, T-GC): theta_rk - c0 + sum_{e=(r,o)} w_e (T_o - T_r) >= 0

@@ -225,10 +225,11 @@ def test_a_parameter_out_of_range_is_a_team_error_naming_it(domain_id, make_scen
 
 
 def test_start_team_exits_3_when_a_lockstep_run_breaks_lockstep(domain_id, script, tmp_path):
-    # a step deadline no team can meet: steps advance without the trackers
+    # a step deadline this team cannot meet (20 robots in one process, 10 rounds: over 100 ms a
+    # step, 10x the deadline): steps advance without the trackers
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
     summary = tmp_path / 's.json'
-    res = script('start_team.py', '--in-process', '--robots', '2', '--steps', '6', '--step-timeout', '0.01',
+    res = script('start_team.py', '--in-process', '--robots', '20', '--steps', '3', '--step-timeout', '0.01',
                  '--quiet', '--out', str(tmp_path / 'run'), '--summary', str(summary), timeout=TIMEOUT_S, env=env)
     assert res.returncode == 3, res.stderr
     assert 'start_team: lockstep broken:' in res.stderr and 'Traceback' not in res.stderr

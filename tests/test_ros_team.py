@@ -169,8 +169,8 @@ def test_in_process_equals_headless(domain_id, make_scenario, tmp_path, fusion, 
 
 def test_in_process_team_of_30_keeps_lockstep_through_a_reconfiguration(domain_id, make_scenario, tmp_path):
     """The paper's largest team, every node in one process, recorded, with a degradation at step 10:
-    no packet lost, no step late, and the run equals the headless engine. (The events executor's
-    queue used to flood from step 7 on here, starving the T-GC subscriptions.)"""
+    no packet lost, no step late, and the run equals the headless engine (a flooded executor
+    queue starves the T-GC subscriptions at this size; see docs/DECISIONS.md)."""
     sc = make_scenario([(10, 19)])
     run = TeamRun(scenario=sc, robots=30, steps=20, seed=0, fusion='gmf', strategy='tc', layout='in-process',
                   out_dir=tmp_path / 'run', record=tmp_path / 'run.mcap', domain_id=domain_id,

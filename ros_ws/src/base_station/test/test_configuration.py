@@ -437,9 +437,9 @@ def test_haar_basis_is_orthonormal_sparse_and_gives_the_connectivity_lmi():
 
 
 def test_rcgmc_n30_alpha5_seed1_is_proven_and_matches_the_oracle_on_its_graph():
-    """The instance of scripts/bench_reconfig.py where a Clarabel failure (InsufficientProgress on
-    the optimal graph, current + (10, 22)) left a 14 % gap and the configuration current + (3, 10).
-    The cvxpy oracle (dense A-variable model) checks the optimum's value and the former answer's."""
+    """A badly conditioned instance of scripts/bench_reconfig.py: Clarabel can stop short on the
+    optimal graph, current + (10, 22), whose best rival is current + (3, 10) (docs/DECISIONS.md).
+    The cvxpy oracle (dense A-variable model) checks the optimum's value and the rival's."""
     n, alpha, degraded = 30, 5, 10
     covs = random_covariances(np.random.default_rng(1), n, alpha, degraded)
     adj = line_graph(n)

@@ -260,7 +260,6 @@ class SliceSpinner:
         self.executor = executor
         self.slice_s = float(slice_s)
         self._node = node
-        self._closed = False
         #: Number of slices spun so far (for diagnostics and tests).
         self.slices = 0
 
@@ -289,8 +288,7 @@ class SliceSpinner:
         return True
 
     def close(self) -> None:
-        """Release the spinner (idempotent; it holds no ROS entity)."""
-        self._closed = True
+        """Release the spinner: a no-op kept for callers, as it holds no ROS entity."""
 
 
 class StopSignal:

@@ -428,7 +428,12 @@ def test_a_signal_stops_a_running_team_cleanly(domain_id, tmp_path, layout, sig)
             progress = out / 'progress'
             deadline = time.monotonic() + 120
             while not (progress.exists() and progress.read_text().strip() not in ('', '0')):
-                assert time.monotonic() < deadline and proc.poll() is None
+                if time.monotonic() > deadline or proc.poll() is not None:
+                    if proc.poll() is None:
+                        proc.kill()
+                    output = proc.communicate(timeout=30)[0].decode(errors='replace')
+                    logs = {p.name: p.read_text(errors='replace')[-2000:] for p in out.glob('**/*.log')}
+                    pytest.fail(f'no step within 120 s (exit {proc.returncode}):\n{output}\n{logs}')
                 time.sleep(0.2)
         time.sleep(1.0)
         proc.send_signal(getattr(signal, sig))

@@ -45,6 +45,11 @@ def server(tmp_path):
     srv.close()
 
 
+def _text(path) -> str:
+    """The log so far; the child creates it, so it may not exist yet."""
+    return path.read_text() if path.exists() else ''
+
+
 def _wait(proc, timeout_s=20.0):
     end = time.monotonic() + timeout_s
     while proc.poll() is None and time.monotonic() < end:
@@ -78,7 +83,7 @@ def test_sigint_reaches_the_child_and_closing_stops_the_rest(server, tmp_path):
     a = server.spawn('a', 'fake_node', ['wait'], str(tmp_path / 'a.log'))
     b = server.spawn('b', 'fake_node', ['wait'], str(tmp_path / 'b.log'))
     end = time.monotonic() + 20
-    while not all('waiting' in (tmp_path / f'{n}.log').read_text() for n in 'ab') and time.monotonic() < end:
+    while not all('waiting' in _text(tmp_path / f'{n}.log') for n in 'ab') and time.monotonic() < end:
         time.sleep(0.02)
     a.send_signal(signal.SIGINT)
     assert _wait(a) == 0 and 'stopped' in (tmp_path / 'a.log').read_text()

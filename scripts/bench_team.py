@@ -27,7 +27,7 @@ Example::
 
 from __future__ import annotations
 
-from sim_world import blas_threads
+from mtt_bringup import blas_threads
 
 blas_threads.pin()  # before numpy loads: the same BLAS threading in every layout
 
@@ -74,9 +74,9 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
     """One measurement in this process (called in a fresh child by :func:`main`)."""
     import dataclasses
 
-    from sim_world.config import load_scenario
-    from sim_world.team import HeadlessTeam
-    from sim_world.team_ros import TeamRun, run_team
+    from mtt_bringup.scenario import load_scenario
+    from mtt_bringup.engine import HeadlessTeam
+    from mtt_bringup.orchestration import TeamRun, run_team
 
     sc = load_scenario(None, preset='default')
     events = ((steps // 2, n // 2),) if faults else ()

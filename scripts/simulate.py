@@ -1,45 +1,9 @@
 #!/usr/bin/env python3
-"""Run a whole team headless (no ROS): world, n GM-PHD trackers, base station, in one loop.
+"""Run the whole team headless, without ROS (:mod:`mtt_bringup.commands.simulate`; installed also as ``simulate``)."""
 
-Example::
-
-    python scripts/simulate.py --robots 5 --steps 60 --seed 1 --fusion gmf --strategy tc \
-        --fault-every 20 --summary out/summary.json
-
-Prints a readable summary and, with ``--summary``, writes the summary JSON (keys: robots,
-steps, seed, fusion, strategy, mean_ospa, nmse, wall_s, per_step, reconfigurations, ...).
-"""
-
-from __future__ import annotations
-
-from sim_world import blas_threads
-
-blas_threads.pin()  # before numpy loads: the same BLAS threading in every layout
-
-import argparse
 import sys
 
-from sim_world.cli import ProgressBar, add_run_arguments, scenario_from_args, write_summary
-from sim_world.evaluation import format_summary
-from sim_world.team import HeadlessTeam
-
-
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_run_arguments(parser)
-    parser.add_argument('--quiet', action='store_true', help='do not print the summary')
-    args = parser.parse_args(argv)
-    scenario = scenario_from_args(parser, args)
-    team = HeadlessTeam(scenario, args.robots, args.seed, fusion=args.fusion, strategy=args.strategy)
-    result = team.run(args.steps, burn_in=args.burn_in, progress=ProgressBar(args.steps))
-    write_summary(result.summary, args.summary)
-    if not args.quiet:
-        print(format_summary(result.summary))
-        if args.summary:
-            print(f'  summary written to {args.summary}')
-    return 0
-
+from mtt_bringup.commands.simulate import main
 
 if __name__ == '__main__':
     sys.exit(main())

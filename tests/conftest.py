@@ -33,7 +33,7 @@ domain_id.used = set()  # type: ignore[attr-defined]
 
 def scenario_with_events(events, preset: str = 'default', **sections):
     """The preset scenario with an explicit degradation list ``[(step, robot), ...]``."""
-    from sim_world.config import load_scenario
+    from mtt_bringup.scenario import load_scenario
     sc = load_scenario(None, preset=preset)
     deg = dataclasses.replace(sc.degradation, mode='list' if events else 'none',
                               events=tuple(tuple(e) for e in events))

@@ -7,8 +7,8 @@ import os
 
 import pytest
 
-from sim_world.config import load_scenario
-from sim_world.team import HeadlessTeam
+from mtt_bringup.scenario import load_scenario
+from mtt_bringup.engine import HeadlessTeam
 
 SUMMARY_KEYS = {'robots', 'steps', 'seed', 'fusion', 'strategy', 'mean_ospa', 'nmse', 'wall_s', 'per_step',
                 'reconfigurations'}
@@ -141,7 +141,7 @@ def test_a_rule_added_to_the_fusion_table_runs_in_the_engine_the_cli_and_the_bas
     import numpy as np
 
     from base_station.station import variant_for
-    from sim_world.cli import add_run_arguments
+    from mtt_bringup.cli import add_run_arguments
     from tracker_node import fusion_rules
 
     calls = []

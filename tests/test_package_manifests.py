@@ -20,6 +20,7 @@ ROSDEP_KEYS = {
     'cvxpy': 'python3-cvxpy',
     'clarabel': 'python3-clarabel-pip',
     'mcap': 'python3-mcap-pip',
+    'matplotlib': 'python3-matplotlib',
 }
 
 

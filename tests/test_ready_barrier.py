@@ -29,7 +29,7 @@ def context(domain_id):
 @contextlib.contextmanager
 def spun(context, nodes):
     """A SliceSpinner over ``nodes`` on one executor; every node is destroyed afterwards."""
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
     executor = make_executor(context=context)
     for n in nodes:
         executor.add_node(n)

@@ -16,9 +16,9 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import MarkerArray
 
 from mtt_msgs_py import topics
-from sim_world import team_ros
-from sim_world.team import HeadlessTeam
-from sim_world.team_ros import InProcessTeam, TeamError, TeamRun
+from mtt_bringup import orchestration
+from mtt_bringup.engine import HeadlessTeam
+from mtt_bringup.orchestration import InProcessTeam, TeamError, TeamRun
 
 TIMEOUT_S = 240
 
@@ -188,7 +188,7 @@ def test_packets_fused_without_are_counted_and_break_lockstep(domain_id, make_sc
     """Robot 0 (an end of the line 0-1-2) does not send its round-0 packet of step 2: robot 1 fuses
     that round without it after its round timeout, and the summary says the run broke lockstep.
     Robots 0 and 2 wait long enough for robot 1's late next packet, so only that one is missed."""
-    from sim_world.evaluation import format_summary
+    from sim_world.run_summary import format_summary
 
     class Dropping:
         def __init__(self, pub, drop):
@@ -221,7 +221,7 @@ def test_a_parameter_out_of_range_is_a_team_error_naming_it(domain_id, make_scen
     run = TeamRun(scenario=make_scenario([]), robots=2, steps=2, layout='in-process', out_dir=tmp_path / 'run',
                   domain_id=domain_id, step_timeout_s=0.001)
     with pytest.raises(TeamError, match=r'step_timeout_s: .*0\.001'):
-        team_ros.run_in_process(run, timeout_s=TIMEOUT_S)
+        orchestration.run_in_process(run, timeout_s=TIMEOUT_S)
 
 
 def test_start_team_exits_3_when_a_lockstep_run_breaks_lockstep(domain_id, script, tmp_path):
@@ -307,10 +307,10 @@ def _check_recording(path: Path, n: int, steps: int, rounds: int, summary: dict)
 
 
 def test_failing_node_stops_the_run_with_its_log(domain_id, make_scenario, tmp_path, monkeypatch):
-    monkeypatch.setitem(team_ros.NODE_MODULES, 'base_station', 'base_station.no_such_module')
+    monkeypatch.setitem(orchestration.NODE_MODULES, 'base_station', 'base_station.no_such_module')
     run = TeamRun(scenario=make_scenario([]), robots=2, steps=5, out_dir=tmp_path / 'run', domain_id=domain_id)
     with pytest.raises(TeamError, match='base_station') as info:
-        team_ros.run_process_per_node(run, timeout_s=TIMEOUT_S)
+        orchestration.run_process_per_node(run, timeout_s=TIMEOUT_S)
     assert 'no_such_module' in str(info.value)
     assert _ros_processes(str(tmp_path / 'run')) == []
 
@@ -349,8 +349,8 @@ def test_an_rmw_that_is_not_installed_is_named_before_anything_starts(script, tm
     assert res.returncode == 1, res.stderr
     assert res.stderr.startswith("start_team: RMW_IMPLEMENTATION: 'rmw_bogus_cpp' is not installed")
     assert 'rmw_fastrtps_cpp' in res.stderr and _ros_processes(str(tmp_path / 'run')) == []
-    team_ros.check_rmw({'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp'})
-    team_ros.check_rmw({})
+    orchestration.check_rmw({'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp'})
+    orchestration.check_rmw({})
 
 
 def test_start_team_creates_the_folders_of_its_outputs(domain_id, script, tmp_path):
@@ -383,7 +383,7 @@ def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_p
 
 def test_steps_advanced_at_their_deadline_are_in_the_summary(domain_id, make_scenario, tmp_path):
     # a fixed rate far above what the team can do: the world moves on without the late nodes
-    from sim_world.evaluation import format_summary
+    from sim_world.run_summary import format_summary
     run = TeamRun(scenario=make_scenario([]), robots=3, steps=20, seed=1, layout='in-process',
                   out_dir=tmp_path / 'run', domain_id=domain_id, rate_hz=1000.0)
     with InProcessTeam(run) as team:

@@ -3,7 +3,7 @@
 <package format="3">
   <name>sim_world</name>
   <version>0.1.0</version>
-  <description>Simulated world: scenario config, targets, robots, sensors, degradation, metrics, world node and the headless team engine.</description>
+  <description>Simulated world: its configuration, targets, robots, sensors, degradation, metrics, evaluation and the world node.</description>
   <maintainer email="dev@example.com">MRMTT developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -14,8 +14,6 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>tracker_node</exec_depend>
-  <exec_depend>base_station</exec_depend>
   <exec_depend>mtt_msgs_py</exec_depend>
 
   <exec_depend>python3-scipy</exec_depend>

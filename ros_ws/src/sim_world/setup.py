@@ -6,8 +6,6 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={'sim_world': ['presets/*.yaml']},
-    include_package_data=True,
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -16,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer='MRMTT developers',
     maintainer_email='dev@example.com',
-    description="Simulated world: scenario config, targets, robots, sensors, degradation, metrics, world node and the headless team engine.",
+    description="Simulated world: its configuration, targets, robots, sensors, degradation, metrics, evaluation and the world node.",
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -93,14 +93,6 @@ def support(weights: np.ndarray, tol: float = SUPPORT_TOL) -> np.ndarray:
     return adj
 
 
-def edge_density(weights: np.ndarray, tol: float = SUPPORT_TOL) -> float:
-    """Fraction of the ``n (n - 1) / 2`` pairs whose weight exceeds ``tol``."""
-    n = np.asarray(weights).shape[0]
-    if n < 2:
-        return 0.0
-    return float(np.triu(support(weights, tol), 1).sum() / (n * (n - 1) / 2))
-
-
 def is_doubly_stochastic(weights: np.ndarray, tol: float = 1e-8) -> bool:
     """True when ``weights`` is symmetric, non-negative, with unit row sums and positive diagonal."""
     w = np.asarray(weights, float)
@@ -127,5 +119,5 @@ def connectivity_margin(n: int, nu_max: float, fraction: float = 0.25) -> float:
 
 
 __all__ = ['SUPPORT_TOL', 'is_connected', 'check_adjacency', 'line_graph', 'metropolis_hastings', 'edges',
-           'non_edges', 'with_edges', 'edge_changes', 'support', 'edge_density', 'is_doubly_stochastic',
+           'non_edges', 'with_edges', 'edge_changes', 'support', 'is_doubly_stochastic',
            'path_spectral_gap', 'connectivity_margin']

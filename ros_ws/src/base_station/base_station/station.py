@@ -33,12 +33,12 @@ from typing import Optional
 
 import numpy as np
 
-from mtt_msgs_py.types import Configuration, Estimate, SensorQuality, Waypoints
+from mtt_msgs_py.types import Configuration, Estimate, Waypoints
 from tracker_node import fusion_rules
 
 from .baselines import greedy_configuration, none_configuration, random_configuration
 from .branch_and_bound import VARIANTS as MISDP_VARIANTS, ConfigResult, generate_configuration
-from .graphs import edge_changes, edge_density, line_graph, metropolis_hastings
+from .graphs import edge_changes, line_graph, metropolis_hastings
 from .params import FormationParams, ReconfigParams
 
 STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
@@ -196,13 +196,13 @@ class BaseStation:
         if keep:
             record.update({'added': [], 'removed': [], 'weights': prev.weights.tolist(),
                            'formation_violation': None, 'epoch': int(prev.epoch),
-                           'edge_density': edge_density(prev.weights)})
+                           'edge_density': prev.edge_density})
             return Decision(prev, self._waypoints, record)
         added, removed = edge_changes(prev.adjacency, new.adjacency)
         centroid = (by_robot[degraded].tgcs.means[:, :2].mean(axis=0) if len(by_robot[degraded].tgcs)
                     else pos[:, :2].mean(axis=0))
         record.update({'added': added, 'removed': removed, 'weights': new.weights.tolist(),
-                       'epoch': int(new.epoch), 'edge_density': edge_density(new.weights),
+                       'epoch': int(new.epoch), 'edge_density': new.edge_density,
                        'target_centroid': centroid.tolist()})
         try:
             from .formation import synthesize_formation  # lazy: formation synthesis is a separate module

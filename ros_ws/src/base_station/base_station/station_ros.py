@@ -23,10 +23,11 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names, decode_or_drop,
-                                     BarrierLog, ready_msg, run_node, steady_clock, unheard,
-                                     waiting_outputs)
-from mtt_msgs_py.params_ros import declare, declare_dataclass
+from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
+from mtt_msgs_py.ready_barrier import declare_reader_names, BarrierLog, ready_msg, unheard, waiting_outputs
+from mtt_msgs_py.node_main import run_node
+from mtt_msgs_py.spinning import steady_clock
+from mtt_msgs_py.node_params import declare, declare_dataclass
 from tracker_node import fusion_rules
 
 
@@ -62,7 +63,7 @@ class BaseStationNode(Node):
         self.pub_waypoints = self.create_publisher(PoseArray, topics.WAYPOINTS, qos.LATCHED)
         self.pub_decision = self.create_publisher(String, topics.DECISION, qos.LATCHED)
         self.pub_done = self.create_publisher(Header, topics.BASE_STATION_DONE, qos.LOCKSTEP)
-        self.pub_ready = self.create_publisher(Header, READY_TOPIC, READY_QOS)
+        self.pub_ready = self.create_publisher(Header, topics.TEAM_READY, qos.TEAM_READY)
         self.subs = [self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate,
                                               qos.LOCKSTEP) for i in range(self.n)]
         self.subs.append(self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics,

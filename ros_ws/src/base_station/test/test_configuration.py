@@ -8,11 +8,12 @@ import pytest
 from base_station.baselines import greedy_configuration, none_configuration, random_configuration
 from base_station.branch_and_bound import generate_configuration
 from base_station.enumeration import FixedGraphModel, admissible_graphs, enumerate_configurations
-from base_station.graphs import (connectivity_margin, edge_changes, edge_density, is_connected, line_graph,
+from base_station.graphs import (connectivity_margin, edge_changes, is_connected, line_graph,
                                  metropolis_hastings, non_edges, with_edges)
 from base_station.instances import random_covariances
 from base_station.misdp import fused_amf_covariances, fused_gmf_covariances, objective_value, stack_covariances
 from base_station.params import ReconfigParams
+from mtt_msgs_py.types import Configuration
 
 MISDP_VARIANTS = ('rcgmc', 'tcgmc', 'rcamc', 'tcamc')
 
@@ -220,7 +221,9 @@ def test_metropolis_hastings_and_density():
         np.testing.assert_allclose(W.sum(axis=0), 1.0)
         np.testing.assert_allclose(W, W.T)
         assert np.diag(W).min() > 0 and np.all(W[~adj & ~np.eye(n, dtype=bool)] == 0)
-        assert edge_density(W) == pytest.approx(np.triu(adj, 1).sum() / (n * (n - 1) / 2))
+        pairs = list(itertools.combinations(range(n), 2))
+        density = Configuration(epoch=0, start_step=0, adjacency=adj, weights=W).edge_density
+        assert density == pytest.approx(sum(bool(adj[i, j]) for i, j in pairs) / len(pairs))
 
 
 @pytest.mark.parametrize('variant', MISDP_VARIANTS)

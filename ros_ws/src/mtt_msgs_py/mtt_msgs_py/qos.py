@@ -30,6 +30,10 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
 VISUALIZATION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
+#: The ready barrier: each node's latest announcement only, kept for late joiners.
+TEAM_READY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 _LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY, topics.RECORDER_READY)
 
 
@@ -51,6 +55,8 @@ def qos_for_topic(topic: str) -> QoSProfile:
         return CLOCK
     if topic == topics.VISUALIZATION:
         return VISUALIZATION
+    if topic == topics.TEAM_READY:
+        return TEAM_READY
     return LOCKSTEP
 
 
@@ -74,5 +80,5 @@ def to_rosbag2_dict(profile: QoSProfile) -> dict:
     }
 
 
-__all__ = ['LOCKSTEP_DEPTH', 'LATCHED_DEPTH', 'TGC_DEPTH', 'TGC', 'LOCKSTEP', 'LATCHED', 'CLOCK', 'VISUALIZATION',
+__all__ = ['LOCKSTEP_DEPTH', 'LATCHED_DEPTH', 'TGC_DEPTH', 'TGC', 'LOCKSTEP', 'LATCHED', 'CLOCK', 'VISUALIZATION', 'TEAM_READY',
            'qos_for_topic', 'to_rosbag2_dict']

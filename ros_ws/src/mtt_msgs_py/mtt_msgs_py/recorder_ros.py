@@ -35,7 +35,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from . import qos, topics
-from .node_utils import SliceSpinner, init_without_signal_handlers, make_executor, steady_clock
+from .node_main import init_without_signal_handlers
+from .spinning import SliceSpinner, make_executor, steady_clock
 from .convert import STEP_PERIOD_NS
 from .mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader, normalize_type
 

@@ -19,6 +19,8 @@ BASE_STATION_DONE = '/base_station/done'
 VISUALIZATION = '/visualization'
 SUMMARY = '/run/summary'
 RECORDER_READY = '/recorder/ready'
+#: Latched topic on which every node announces that it is connected (the ready barrier).
+TEAM_READY = '/team/ready'
 
 # Per-robot topics, relative to the robot's namespace.
 MEASUREMENTS = 'measurements'
@@ -141,7 +143,7 @@ def topic_type(topic: str) -> str:
 
 
 __all__ = ['CLOCK', 'TRUTH', 'ROBOT_POSES', 'DIAGNOSTICS', 'CONFIGURATION', 'WAYPOINTS', 'DECISION',
-           'BASE_STATION_DONE', 'VISUALIZATION', 'SUMMARY', 'RECORDER_READY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
+           'BASE_STATION_DONE', 'VISUALIZATION', 'SUMMARY', 'RECORDER_READY', 'TEAM_READY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
            'DONE', 'PER_ROBOT', 'BASE_STATION_NAME', 'WORLD_NAME', 'RECORDER_NAME', 'TRACKER_NAME', 'node_fqn', 'robot_ns', 'robot_index',
            'robot_topic', 'measurements_topic', 'pose_topic', 'tgc_topic', 'estimate_topic',
            'done_topic', 'all_topics', 'topic_type']

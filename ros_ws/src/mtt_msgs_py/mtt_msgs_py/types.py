@@ -320,6 +320,12 @@ class Configuration:
         i, j = np.nonzero(np.triu(self.adjacency, 1))
         return [(int(a), int(b)) for a, b in zip(i, j)]
 
+    @property
+    def edge_density(self) -> float:
+        """Fraction of the ``n (n - 1) / 2`` robot pairs that are edges (0 for one robot)."""
+        n = self.n
+        return 0.0 if n < 2 else float(np.triu(self.adjacency, 1).sum() / (n * (n - 1) / 2))
+
 
 @dataclass(frozen=True)
 class TruthSnapshot:

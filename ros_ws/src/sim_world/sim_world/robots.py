@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from sim_world.config import RobotsConfig, Scenario
+from sim_world.config import RobotsConfig, WorldScenario
 
 #: Waypoints may leave the robot box by this much [m] (solver round-off); they are clipped.
 BOX_TOL = 1e-6
@@ -31,7 +31,7 @@ def _snake_index(t: int, m: int, r: int) -> tuple:
     return i, j, layer
 
 
-def initial_positions(n: int, cfg: Scenario) -> np.ndarray:
+def initial_positions(n: int, cfg: WorldScenario) -> np.ndarray:
     """Initial positions for a LINE communication graph (robot ``i`` linked to ``i + 1``).
 
     The robots sit on a cubic lattice of spacing ``s = robots.initial_spacing`` (which the
@@ -46,7 +46,7 @@ def initial_positions(n: int, cfg: Scenario) -> np.ndarray:
     ----------
     n : int
         Team size (>= 1).
-    cfg : Scenario
+    cfg : WorldScenario
         Uses ``robots`` (box, spacing, altitude) and ``world`` (ground box centre).
 
     Returns

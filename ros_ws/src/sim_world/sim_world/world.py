@@ -22,7 +22,7 @@ from typing import List
 import numpy as np
 
 from mtt_msgs_py.types import Measurements, TruthSnapshot, Waypoints
-from sim_world.config import Scenario
+from sim_world.config import WorldScenario
 from sim_world.degradation import DegradationSchedule
 from sim_world.robots import RobotBodies, initial_positions
 from sim_world.sensors import measure
@@ -59,7 +59,7 @@ class World:
 
     Parameters
     ----------
-    scenario : Scenario
+    scenario : WorldScenario
         World, targets, sensor, robots and degradation sections are used.
     n_robots : int
         Team size ``n`` (>= 1); robots start at :func:`sim_world.robots.initial_positions`.
@@ -67,7 +67,7 @@ class World:
         Root seed (>= 0).
     """
 
-    def __init__(self, scenario: Scenario, n_robots: int, seed: int) -> None:
+    def __init__(self, scenario: WorldScenario, n_robots: int, seed: int) -> None:
         if isinstance(n_robots, bool) or int(n_robots) != n_robots or n_robots < 1:
             raise ValueError(f'n_robots: must be an integer >= 1, got {n_robots!r}')
         if isinstance(seed, bool) or int(seed) != seed or seed < 0:

@@ -23,7 +23,6 @@ import sys
 import time
 from typing import Optional
 
-import numpy as np
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -32,12 +31,15 @@ from visualization_msgs.msg import MarkerArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
-from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names,
-                                     BarrierLog, decode_or_drop, run_node, steady_clock, waiting_outputs)
-from mtt_msgs_py.params_ros import declare
+from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
+from mtt_msgs_py.ready_barrier import declare_reader_names, BarrierLog, waiting_outputs
+from mtt_msgs_py.node_main import run_node
+from mtt_msgs_py.spinning import steady_clock
+from mtt_msgs_py.node_params import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
-from sim_world.config import load_scenario
-from sim_world.evaluation import build_summary, evaluate_step
+from sim_world.config import WorldScenario, load_world_file
+from sim_world.evaluation import RunLog
+from sim_world.run_summary import build_summary
 from sim_world.world import World
 
 
@@ -46,13 +48,17 @@ class WorldNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('world', **kwargs)
-        scenario_file = declare(self, 'scenario_file', '', "scenario YAML; '' = the preset")
-        preset = declare(self, 'preset', 'default', "preset when scenario_file is '': 'default' or 'paper'")
+        scenario_file = declare(self, 'scenario_file', '',
+                                "resolved scenario YAML (its world sections are used); '' = the world's defaults")
         self.n = declare(self, 'n_robots', 5, 'team size n', integer_range=(1, 64))
         self.seed = declare(self, 'seed', 0, 'world seed', integer_range=(0, 2 ** 31 - 1))
         self.steps = declare(self, 'steps', 60, 'number of steps K', integer_range=(1, 10 ** 9))
         self.fusion = declare(self, 'fusion', 'gmf', 'fusion rule of the team (for the summary)')
         self.strategy = declare(self, 'strategy', 'none', 'base-station strategy (for the summary)')
+        self.edge_budget = declare(self, 'edge_budget', 0, 'edge budget of the reconfiguration (for the summary)',
+                                   integer_range=(0, 10 ** 6))
+        self.consensus_rounds = declare(self, 'consensus_rounds', 0, 'consensus rounds L (for the summary)',
+                                        integer_range=(0, 10 ** 6))
         self.layout = declare(self, 'layout', 'process-per-node', 'process layout (for the summary)')
         self.mode = declare(self, 'mode', 'lockstep', "'lockstep' or 'rate'")
         if self.mode not in ('lockstep', 'rate'):
@@ -69,7 +75,12 @@ class WorldNode(Node):
         self.progress_path = declare(self, 'progress_path', '', "write the number of finished steps here ('' = do not)")
         self.settle_s = declare(self, 'settle_s', 0.3, 'pause after the ready barrier before step 0 [s]',
                                 floating_point_range=(0.0, 60.0))
-        self.scenario = load_scenario(scenario_file or None, preset=preset)
+        if scenario_file:
+            self.scenario, self.scenario_dict = load_world_file(scenario_file)
+        else:
+            self.scenario = WorldScenario()
+            self.scenario_dict = self.scenario.to_dict()
+        self.log = RunLog(self.scenario)
         self.core = World(self.scenario, self.n, self.seed)
         self.period_ns = int(round(self.scenario.world.dt * 1e9))
         self.throttle = Throttle()
@@ -89,8 +100,6 @@ class WorldNode(Node):
         self.epoch = 0                 # configuration epoch in force at the current step
         self.config = None
         self.deadline = 0.0
-        self.evaluations: list = []
-        self.degradations: list = []
         self.decisions: list = []
         self.t_start = 0.0
         self.created = time.monotonic()
@@ -107,7 +116,7 @@ class WorldNode(Node):
                          for i in range(self.n)]
         self.pub_markers = self.create_publisher(MarkerArray, topics.VISUALIZATION, qos.VISUALIZATION)
         self.pub_summary = self.create_publisher(String, topics.SUMMARY, qos.LATCHED)
-        self.create_subscription(Header, READY_TOPIC, self.on_ready, READY_QOS)
+        self.create_subscription(Header, topics.TEAM_READY, self.on_ready, qos.TEAM_READY)
         for i in range(self.n):
             self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate, qos.LOCKSTEP,
                                      raw=True)
@@ -137,13 +146,13 @@ class WorldNode(Node):
         """What the ready barrier still waits for (empty: passed).
 
         Every expected node announced itself, and every reader of the world's topics is matched
-        (:func:`~mtt_msgs_py.node_utils.missing_readers`): robot ``i``'s tracker for its scans,
+        (:func:`~mtt_msgs_py.ready_barrier.missing_readers`): robot ``i``'s tracker for its scans,
         the base station for the poses, and the recorder, if one is expected, for all of them.
         A publisher once ready is not queried again.
         """
         missing = sorted(self.expected_ready() - self.ready)
         if missing:
-            return [f"{READY_TOPIC}: {', '.join(missing)}"]
+            return [f"{topics.TEAM_READY}: {', '.join(missing)}"]
         waiting = []
         for pub, readers in self._barrier_outputs():
             if pub not in self._matched:
@@ -216,10 +225,10 @@ class WorldNode(Node):
             self.pub_pose[i].publish(convert.pose_to_msg(k, ws.positions[i], self.period_ns))
         for i, scan in enumerate(ws.measurements):
             self.pub_meas[i].publish(convert.measurements_to_cdr(scan, epoch=self.epoch))
-        R = self.core.R
-        for robot in ws.degraded:
-            self.degradations.append({'step': k, 'robot': int(robot), 'trace_r': float(np.trace(R[robot]))})
-            self.get_logger().info(f'step {k}: sensor of robot {robot} degraded, trace(R) = {np.trace(R[robot]):.3f}')
+        self.log.degraded(k, ws.degraded, self.core.R)
+        for entry in self.log.degradations[len(self.log.degradations) - len(ws.degraded):]:
+            self.get_logger().info(f"step {k}: sensor of robot {entry['robot']} degraded, "
+                                   f"trace(R) = {entry['trace_r']:.3f}")
         self.deadline = time.monotonic() + self.step_timeout_s
 
     def _complete(self) -> bool:
@@ -241,9 +250,7 @@ class WorldNode(Node):
             self.late_steps.append({'step': int(ws.step), 'late': late})
         estimates = [self.estimates.get(i) or Estimate(i, ws.step, self.epoch, 0.0, GaussianMixture.empty())
                      for i in range(self.n)]
-        m = self.scenario.metrics
-        self.evaluations.append(evaluate_step(ws.truth, ws.positions, estimates, self.scenario.sensor.fov_radius,
-                                              m.ospa_c, m.ospa_p, m.region))
+        self.log.evaluate(ws.truth, ws.positions, estimates)
         if self.markers:
             wp = self.waypoints.get(self.epoch)
             # births: the corner areas, 2 sigma (86 % of births) around each corner
@@ -259,8 +266,8 @@ class WorldNode(Node):
             self.epoch = self.base_done
         self.current = None
         if self.progress_path:
-            self._write_progress(len(self.evaluations))
-        if len(self.evaluations) >= self.steps:
+            self._write_progress(len(self.log.evaluations))
+        if len(self.log.evaluations) >= self.steps:
             self._finish()
         elif self.mode == 'lockstep':
             self._publish_step()
@@ -279,8 +286,9 @@ class WorldNode(Node):
 
     def _finish(self) -> None:
         wall = time.perf_counter() - self.t_start
-        summary = build_summary(self.scenario, self.n, self.steps, self.seed, self.fusion, self.strategy,
-                                self.evaluations, self.degradations, self.decisions, wall, self.burn_in,
+        summary = build_summary(self.scenario, self.scenario_dict, self.n, self.steps, self.seed, self.fusion,
+                                self.strategy, self.edge_budget, self.consensus_rounds,
+                                self.log.evaluations, self.log.degradations, self.decisions, wall, self.burn_in,
                                 runner=f'ros-{self.layout}', final_configuration=self.config_latest,
                                 late_steps=self.late_steps, lost_packets=self.lost_packets,
                                 lockstep=self.mode == 'lockstep')

@@ -1,34 +1,16 @@
 """Robot bodies (bounded-speed flight to waypoints) and the initial line-graph formation."""
 
-import dataclasses
 
 import numpy as np
 import pytest
 
-from sim_world.config import PRESETS, Scenario, load_scenario
 from sim_world.robots import RobotBodies, initial_positions
 
 
-@pytest.mark.parametrize('preset', PRESETS)
-def test_initial_positions_support_a_line_graph(preset):
-    s = load_scenario(preset=preset)
-    lo, hi = np.array(s.robots.box_min), np.array(s.robots.box_max)
-    f = s.formation
-    for n in range(1, 31):
-        X = initial_positions(n, s)
-        assert X.shape == (n, 3)
-        assert np.all(X >= lo - 1e-9) and np.all(X <= hi + 1e-9), n
-        if n > 1:
-            consecutive = np.linalg.norm(np.diff(X, axis=0), axis=1)
-            assert np.all(consecutive >= f.d_safe - 1e-9) and np.all(consecutive <= f.d_comm + 1e-9), n
-            d = np.linalg.norm(X[:, None] - X[None], axis=2)[np.triu_indices(n, 1)]
-            assert d.min() >= f.d_safe - 1e-9, n
-
-
-def test_initial_positions_in_a_tight_box_use_layers():
+def test_initial_positions_in_a_tight_box_use_layers(world_scenario):
     # a box of 2 x 2 lattice cells per layer forces the snake up into further layers
-    s = Scenario.from_dict({'robots': {'box_min': [0.0, 0.0, 0.0], 'box_max': [10.0, 10.0, 40.0],
-                                       'initial_spacing': 10.0, 'altitude': 0.0}})
+    s = world_scenario(overrides={'robots': {'box_min': [0.0, 0.0, 0.0], 'box_max': [10.0, 10.0, 40.0],
+                                             'initial_spacing': 10.0, 'altitude': 0.0}})
     X = initial_positions(12, s)
     assert len(np.unique(X[:, 2])) == 3
     np.testing.assert_allclose(np.linalg.norm(np.diff(X, axis=0), axis=1), 10.0)
@@ -39,8 +21,8 @@ def test_initial_positions_in_a_tight_box_use_layers():
         initial_positions(0, s)
 
 
-def test_robots_never_exceed_max_speed_and_reach_waypoint():
-    s = load_scenario()
+def test_robots_never_exceed_max_speed_and_reach_waypoint(world_scenario):
+    s = world_scenario()
     rng = np.random.default_rng(31)
     lo, hi = np.array(s.robots.box_min), np.array(s.robots.box_max)
     bodies = RobotBodies(rng.uniform(lo, hi, size=(6, 3)), s.robots)
@@ -59,8 +41,8 @@ def test_robots_never_exceed_max_speed_and_reach_waypoint():
         assert steps == expected
 
 
-def test_robot_moves_along_the_straight_segment():
-    s = load_scenario()
+def test_robot_moves_along_the_straight_segment(world_scenario):
+    s = world_scenario()
     bodies = RobotBodies(np.array([[0.0, 0.0, 10.0]]), s.robots)
     bodies.set_waypoints(np.array([[30.0, 40.0, 10.0]]))   # 50 m away
     bodies.move()
@@ -70,8 +52,8 @@ def test_robot_moves_along_the_straight_segment():
     np.testing.assert_array_equal(bodies.positions, [[30.0, 40.0, 10.0]])
 
 
-def test_waypoints_validated():
-    s = load_scenario()
+def test_waypoints_validated(world_scenario):
+    s = world_scenario()
     bodies = RobotBodies(np.zeros((2, 3)), s.robots)
     with pytest.raises(ValueError, match='shape'):
         bodies.set_waypoints(np.zeros((3, 3)))
@@ -79,9 +61,3 @@ def test_waypoints_validated():
         bodies.set_waypoints(np.array([[0.0, 0.0, 10.0], [0.0, 0.0, 500.0]]))
     bodies.set_waypoints(np.array([[0.0, 0.0, -1e-9], [0.0, 0.0, 1.0]]))   # round-off is clipped
     assert bodies.waypoints[0, 2] == 0.0
-
-
-def test_initial_spacing_outside_safe_and_comm_range_is_rejected():
-    s = load_scenario()
-    with pytest.raises(ValueError, match='initial_spacing'):
-        dataclasses.replace(s, robots=dataclasses.replace(s.robots, initial_spacing=5.0))

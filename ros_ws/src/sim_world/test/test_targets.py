@@ -5,12 +5,17 @@ import math
 import numpy as np
 import pytest
 
-from sim_world.config import TargetsConfig, WorldConfig, load_scenario
+from sim_world.config import TargetsConfig, WorldConfig
 from sim_world.targets import TargetPopulation, cv_model
 
 
-def population(seed=0, **targets):
-    s = load_scenario(preset='paper')
+@pytest.fixture
+def population(world_scenario):
+    """``population(seed, **targets)``: the paper world's target population with ``targets`` changed."""
+    return lambda seed=0, **targets: _population(world_scenario('paper'), seed, **targets)
+
+
+def _population(s, seed=0, **targets):
     cfg = TargetsConfig(**{**s.targets.__dict__, **targets})
     a, b = np.random.SeedSequence(seed).spawn(2)
     return s.world, cfg, TargetPopulation(s.world, cfg, np.random.default_rng(a), np.random.default_rng(b))
@@ -23,7 +28,7 @@ def test_cv_model_matches_closed_form():
                                atol=1e-15)
 
 
-def test_birth_count_is_poisson_with_the_rate():
+def test_birth_count_is_poisson_with_the_rate(population):
     _, cfg, pop = population(seed=1, birth_rate=1.0)
     counts = []
     for _ in range(3000):
@@ -38,7 +43,7 @@ def test_birth_count_is_poisson_with_the_rate():
     assert np.all(np.diff(pop.ids) > 0)
 
 
-def test_births_near_corners_heading_to_opposite_corner():
+def test_births_near_corners_heading_to_opposite_corner(population):
     world, cfg, pop = population(seed=2)
     states, corner = pop.draw_births(4000)
     corners = world.corners
@@ -60,7 +65,7 @@ def test_births_near_corners_heading_to_opposite_corner():
     np.testing.assert_allclose(cos, 1.0, atol=1e-12)
 
 
-def test_targets_travel_to_the_opposite_corner_and_leave():
+def test_targets_travel_to_the_opposite_corner_and_leave(population):
     world, cfg, pop = population(seed=3, birth_rate=0.5, p_survival=1.0)
     corners = world.corners
     first = {}
@@ -83,7 +88,7 @@ def test_targets_travel_to_the_opposite_corner_and_leave():
     assert crossed > 0.5 * sum(1 for t in last if last[t][0] < 149)
 
 
-def test_survival_thins_the_population():
+def test_survival_thins_the_population(population):
     _, cfg, pop = population(seed=4, birth_rate=0.0, p_survival=0.9)
     pop.states, _ = pop.draw_births(5000)
     pop.states[:, 2:] = 0.0  # park them so nobody leaves the box by moving
@@ -95,7 +100,7 @@ def test_survival_thins_the_population():
     assert abs(pop.states.shape[0] / 5000 - p) < 4 * math.sqrt(p * (1 - p) / 5000)
 
 
-def test_process_noise_covariance():
+def test_process_noise_covariance(population):
     world, cfg, pop = population(seed=6, birth_rate=0.0, p_survival=1.0, process_noise=0.2)
     m = 20000
     start = np.zeros((m, 4))

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from mtt_msgs_py.types import Waypoints
-from sim_world.config import DegradationConfig, Scenario, load_scenario
+from sim_world.config import DegradationConfig, WorldScenario
 from sim_world.degradation import DegradationSchedule, random_pd_matrix
 from sim_world.robots import initial_positions
 from sim_world.world import World
 
 
-def with_faults(scenario: Scenario, **kw) -> Scenario:
+def with_faults(scenario: WorldScenario, **kw) -> WorldScenario:
     return dataclasses.replace(scenario, degradation=dataclasses.replace(scenario.degradation, **kw))
 
 
@@ -26,8 +26,8 @@ def assert_steps_equal(a, b):
         np.testing.assert_array_equal(ma.R, mb.R)
 
 
-def test_same_seed_same_run_and_different_seed_differs():
-    s = load_scenario(preset='paper')
+def test_same_seed_same_run_and_different_seed_differs(world_scenario):
+    s = world_scenario('paper')
     w1, w2, w3 = World(s, 5, 7), World(s, 5, 7), World(s, 5, 8)
     differs = False
     for k in range(40):
@@ -38,8 +38,8 @@ def test_same_seed_same_run_and_different_seed_differs():
     assert differs
 
 
-def test_targets_and_faults_do_not_depend_on_where_robots_fly():
-    s = with_faults(load_scenario(preset='paper'), mode='every', every=3)
+def test_targets_and_faults_do_not_depend_on_where_robots_fly(world_scenario):
+    s = with_faults(world_scenario('paper'), mode='every', every=3)
     still, moving = World(s, 4, 3), World(s, 4, 3)
     moving.set_waypoints(Waypoints(epoch=1, positions=moving.positions + np.array([20.0, 30.0, 10.0])))
     seen_diff = False
@@ -57,8 +57,8 @@ def test_targets_and_faults_do_not_depend_on_where_robots_fly():
         np.testing.assert_array_equal(small.step().truth.states, big.step().truth.states)
 
 
-def test_step_order_measurements_use_this_steps_position_and_R():
-    s = with_faults(load_scenario(), mode='list', events=((0, 1), (2, 0)))
+def test_step_order_measurements_use_this_steps_position_and_R(world_scenario):
+    s = with_faults(world_scenario(), mode='list', events=((0, 1), (2, 0)))
     w = World(s, 3, 1)
     start = w.positions
     w.set_waypoints(Waypoints(epoch=1, positions=start + np.array([0.0, 40.0, 0.0])))
@@ -73,9 +73,9 @@ def test_step_order_measurements_use_this_steps_position_and_R():
     np.testing.assert_array_equal(ws.measurements[0].R, r0[0])
 
 
-def test_degradation_raises_trace_exactly_at_scheduled_steps():
+def test_degradation_raises_trace_exactly_at_scheduled_steps(world_scenario):
     events = ((4, 2), (9, 0), (9, 2), (15, 1))
-    s = with_faults(load_scenario(), mode='list', events=events)
+    s = with_faults(world_scenario(), mode='list', events=events)
     w = World(s, 3, 11)
     trace = np.array([np.trace(r) for r in w.R])
     for k in range(20):
@@ -93,8 +93,8 @@ def test_degradation_raises_trace_exactly_at_scheduled_steps():
         trace = new
 
 
-def test_every_f_steps_degrades_a_random_robot():
-    s = with_faults(load_scenario(), mode='every', every=5)
+def test_every_f_steps_degrades_a_random_robot(world_scenario):
+    s = with_faults(world_scenario(), mode='every', every=5)
     w = World(s, 6, 2)
     chosen = []
     for k in range(61):
@@ -116,8 +116,8 @@ def test_schedule_does_not_depend_on_query_order():
     assert [len(e) for e in seq] == [int(k > 0 and k % 4 == 0) for k in range(41)]
 
 
-def test_list_events_validated_against_team_size():
-    s = with_faults(load_scenario(), mode='list', events=((3, 4),))
+def test_list_events_validated_against_team_size(world_scenario):
+    s = with_faults(world_scenario(), mode='list', events=((3, 4),))
     with pytest.raises(ValueError, match=r'degradation.events\[0\]'):
         World(s, 3, 0)
     World(s, 5, 0)
@@ -134,8 +134,8 @@ def test_random_pd_matrix_eigenvalues():
         assert ev.min() >= 1.0 - 1e-12 and ev.max() <= 3.0 + 1e-12
 
 
-def test_world_initial_state_and_bad_arguments():
-    s = load_scenario()
+def test_world_initial_state_and_bad_arguments(world_scenario):
+    s = world_scenario()
     w = World(s, 4, 0)
     np.testing.assert_array_equal(w.positions, initial_positions(4, s))
     assert len(w.R) == 4 and all(np.array_equal(r, s.sensor.R_matrix) for r in w.R)
@@ -147,8 +147,8 @@ def test_world_initial_state_and_bad_arguments():
         w.set_waypoints(Waypoints(epoch=1, positions=np.zeros((3, 3))))
 
 
-def test_truth_ids_are_unique_over_a_run():
-    w = World(load_scenario(preset='paper'), 3, 5)
+def test_truth_ids_are_unique_over_a_run(world_scenario):
+    w = World(world_scenario('paper'), 3, 5)
     seen = {}
     for _ in range(80):
         ws = w.step()

@@ -34,10 +34,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.node_utils import (READY_QOS, READY_TOPIC, Throttle, declare_reader_names, decode_or_drop,
-                                     BarrierLog, ready_msg, run_node, steady_clock, unheard,
-                                     waiting_outputs)
-from mtt_msgs_py.params_ros import declare, declare_dataclass
+from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
+from mtt_msgs_py.ready_barrier import declare_reader_names, BarrierLog, ready_msg, unheard, waiting_outputs
+from mtt_msgs_py.node_main import run_node
+from mtt_msgs_py.spinning import steady_clock
+from mtt_msgs_py.node_params import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
 from tracker_node import fusion_rules
@@ -88,7 +89,7 @@ class TrackerNode(Node):
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.LOCKSTEP)
         self.pub_done = self.create_publisher(Header, topics.done_topic(self.robot), qos.LOCKSTEP)
-        self.pub_ready = self.create_publisher(Header, READY_TOPIC, READY_QOS)
+        self.pub_ready = self.create_publisher(Header, topics.TEAM_READY, qos.TEAM_READY)
         self.sub_meas = self.create_subscription(Float64MultiArray, topics.measurements_topic(self.robot),
                                                  self.on_measurements, qos.LOCKSTEP, raw=True)
         self.sub_config = self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration,
@@ -225,7 +226,7 @@ class TrackerNode(Node):
         Configuration known, scan publisher matched, the neighbours' T-GC publishers matched,
         and every reader of every output matched: the step-0 neighbours' trackers (T-GC
         packets), the world (estimate, done), the base station (estimate, sensor quality) and,
-        if one is expected, the recorder (:func:`~mtt_msgs_py.node_utils.missing_readers`).
+        if one is expected, the recorder (:func:`~mtt_msgs_py.ready_barrier.missing_readers`).
         """
         config = self._config_for(0) if self.configs else None
         if config is None:

@@ -1,6 +1,5 @@
-"""scripts/inspect_bag.py on synthetic recordings, run as a user would and as a module."""
+"""scripts/inspect_bag.py on synthetic recordings, run as a user would, and mtt_bringup.bag as a module."""
 
-import importlib.util
 import itertools
 import subprocess
 import sys
@@ -9,18 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mtt_bringup import bag
+from mtt_bringup.bag_plots import write_plots
 from mtt_msgs_py import topics
 
 SCRIPT = Path(__file__).resolve().parents[4] / 'scripts' / 'inspect_bag.py'
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
-
-
-def _module():
-    spec = importlib.util.spec_from_file_location('inspect_bag', SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules['inspect_bag'] = mod  # dataclasses resolve their module
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _run(*args):
@@ -66,10 +59,9 @@ def _brute_ospa(X, Y, c=5.0):
 def test_metrics_recomputed_without_summary(tmp_path, write_run):
     path = tmp_path / 'nosummary.mcap'
     write_run(path, seed=3, with_summary=False)
-    mod = _module()
-    run = mod.load(path)
+    run = bag.load(path)
     assert run.summary is None and run.n == 4 and run.dropped == 0
-    steps, ospa, card, true, source = mod._metrics(run)
+    steps, ospa, card, true, source = bag.metric_series(run)
     assert source.startswith('recomputed')
     assert list(steps) == list(range(12))
     for k, s in enumerate(steps):
@@ -78,7 +70,7 @@ def test_metrics_recomputed_without_summary(tmp_path, write_run):
     assert list(true) == [2, 2, 2] + [3] * 9
     assert card[5, 2] == pytest.approx(3.2)
     assert sorted(run.configurations) == [0, 1] and run.degraded[6] == {2}
-    out = mod.write_plots(run, tmp_path / 'p')
+    out = write_plots(run, tmp_path / 'p')
     assert {p.name for p in out} == {'metrics.png', 'reconfig_1_graph.png', 'reconfig_1_overhead.png'}
 
 
@@ -102,15 +94,14 @@ def test_bad_input_exit_code_2_without_traceback(tmp_path, kind, synthetic_run):
 def test_degraded_robots_and_abbreviated_records(tmp_path, write_run):
     path = tmp_path / 'r.mcap'
     write_run(path, with_summary=False)
-    mod = _module()
-    run = mod.load(path)
+    run = bag.load(path)
     # diagnostics carry no WARN here before step 6; the decision names robot 2 from step 6 on
     run.degraded.clear()
-    assert mod._degraded_at(run, 5) == set()
-    assert mod._degraded_at(run, 6) == {2} and mod._degraded_at(run, 11) == {2}
+    assert bag.degraded_at(run, 5) == set()
+    assert bag.degraded_at(run, 6) == {2} and bag.degraded_at(run, 11) == {2}
     rec = {'covariances': np.ones((4, 2, 4, 4)).tolist(), 'weights': np.eye(4).tolist(), 'ragged': [[1], [1, 2]],
            'nested': {'big': list(range(20))}, 'robot': 2}
-    short = mod.abbreviate(rec)
+    short = bag.abbreviate(rec)
     assert short['covariances'] == '<array 4x2x4x4>' and short['nested']['big'] == '<array 20>'
     assert short['weights'] == rec['weights'] and short['ragged'] == rec['ragged'] and short['robot'] == 2
 
@@ -118,13 +109,12 @@ def test_degraded_robots_and_abbreviated_records(tmp_path, write_run):
 def test_the_views_of_a_reconfiguration_stop_before_the_next_degradation(tmp_path, write_run):
     path = tmp_path / 'r.mcap'
     write_run(path, with_summary=False)
-    mod = _module()
-    run = mod.load(path)
+    run = bag.load(path)
     # robot 2 degrades at step 6, epoch 1 holds from step 7, the run ends at step 11
-    assert mod._view_steps(run, 1, 11) == (6, 11)
+    assert bag.view_steps(run, 1, 11) == (6, 11)
     run.decisions.append((0, {'step': 9, 'robot': 0}))       # robot 0 degrades at step 9
-    assert mod._degradation_steps(run) == [6, 9]
-    assert mod._view_steps(run, 1, 11) == (6, 8)
-    assert mod._degraded_at(run, 8) == {2}                   # the "after" views: robot 0 not yet red
+    assert bag.degradation_steps(run) == [6, 9]
+    assert bag.view_steps(run, 1, 11) == (6, 8)
+    assert bag.degraded_at(run, 8) == {2}                   # the "after" views: robot 0 not yet red
     run.decisions.append((0, {'step': 7, 'robot': 1}))       # right after the switch: still show step 7
-    assert mod._view_steps(run, 1, 11) == (6, 7)
+    assert bag.view_steps(run, 1, 11) == (6, 7)

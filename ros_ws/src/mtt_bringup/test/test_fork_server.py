@@ -9,8 +9,8 @@ import time
 
 import pytest
 
-from sim_world.fork_server import ForkServer
-from sim_world.team_ros import TRACKER_PRELOAD
+from mtt_bringup.fork_server import ForkServer
+from mtt_bringup.orchestration import TRACKER_PRELOAD
 
 _NODE = '''
 import os, signal, sys, time
@@ -121,7 +121,7 @@ def test_the_shared_memory_of_a_killed_participant_is_cleaned(tmp_path):
     import random
     import subprocess
 
-    from sim_world.team_ros import clean_stale_shared_memory
+    from mtt_bringup.orchestration import clean_stale_shared_memory
     script = tmp_path / 'doomed.py'
     script.write_text(_PARTICIPANT)
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
@@ -143,7 +143,7 @@ def test_the_shared_memory_of_a_killed_participant_is_cleaned(tmp_path):
 def test_every_node_gets_its_own_participant_id(tmp_path):
     import xml.etree.ElementTree as ET
 
-    from sim_world.team_ros import participant_profiles, profile_path
+    from mtt_bringup.orchestration import participant_profiles, profile_path
     names = ['recorder', 'base_station', 'world'] + [f'robot_{i}/tracker' for i in range(30)]
     env = {'FASTRTPS_DEFAULT_PROFILES_FILE': profile_path()}
     profiles = participant_profiles(env, names, tmp_path)

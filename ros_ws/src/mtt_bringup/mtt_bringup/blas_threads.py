@@ -2,7 +2,7 @@
 
 OpenBLAS splits a product differently with more threads, which changes the last bits of the
 formation synthesis; a process-per-node run (whose children get one thread, see
-:func:`sim_world.team_ros.run_environment`) would then differ from the headless engine and the
+:func:`mtt_bringup.orchestration.run_environment`) would then differ from the headless engine and the
 in-process layout from the first reconfiguration on (measured: 1.4e-7 in OSPA). The scripts
 call :func:`pin` before anything imports numpy. A value the caller set is kept, and the
 children inherit it, so every process still agrees.

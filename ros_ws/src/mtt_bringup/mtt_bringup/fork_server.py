@@ -21,7 +21,7 @@ children still running, waits for them, SIGKILLs what is left after ``STOP_GRACE
 exits. SIGINT and SIGTERM to the server itself are ignored: a Ctrl-C in a terminal reaches the
 whole process group, and the orchestrator stops the nodes in order.
 
-Run as ``python -m sim_world.fork_server --run-dir DIR --preload MODULE ...``; ``--run-dir``
+Run as ``python -m mtt_bringup.fork_server --run-dir DIR --preload MODULE ...``; ``--run-dir``
 only labels the command line (every child shares it, so ``ps`` shows which run a node belongs
 to).
 """
@@ -227,7 +227,7 @@ class ForkServer:
         self._cond = threading.Condition()
         self._ready: Optional[int] = None
         self._lost = False
-        self.proc = subprocess.Popen([sys.executable, '-m', 'sim_world.fork_server', '--run-dir', str(run_dir),
+        self.proc = subprocess.Popen([sys.executable, '-m', 'mtt_bringup.fork_server', '--run-dir', str(run_dir),
                                       '--preload', *preload], env=env, stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=None, start_new_session=False)
         self._reader = threading.Thread(target=self._read, daemon=True)

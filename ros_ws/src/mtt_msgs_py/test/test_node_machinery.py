@@ -21,7 +21,7 @@ def test_slices_return_while_the_executor_is_flooded(context):
     import rclpy
     from std_msgs.msg import Header
 
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
     node = rclpy.create_node('flood', context=context)
     executor = make_executor(context=context)
     executor.add_node(node)
@@ -58,7 +58,7 @@ def test_no_slice_is_shorter_than_its_length_while_the_queue_is_backlogged(conte
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Header
 
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
     node = rclpy.create_node('backlog', context=context)
     executor = make_executor(context=context)
     executor.add_node(node)
@@ -89,7 +89,7 @@ def test_no_slice_is_shorter_than_its_length_while_the_queue_is_backlogged(conte
 def test_spin_until_honours_done_and_timeout(context):
     import rclpy
 
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
     node = rclpy.create_node('idle', context=context)
     executor = make_executor(context=context)
     executor.add_node(node)
@@ -108,7 +108,7 @@ def test_spin_until_honours_done_and_timeout(context):
 def test_a_slice_lasts_about_its_length_and_the_node_must_be_spun(context):
     import rclpy
 
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
     node = rclpy.create_node('paced', context=context)
     other = rclpy.create_node('not_spun', context=context)
     executor = make_executor(context=context)
@@ -131,7 +131,7 @@ def test_a_slice_lasts_about_its_length_and_the_node_must_be_spun(context):
 _BUSY_NODE = '''
 import sys, time
 import rclpy.node
-from mtt_msgs_py.node_utils import run_node
+from mtt_msgs_py.node_main import run_node
 
 class Busy(rclpy.node.Node):
     def __init__(self):
@@ -207,7 +207,8 @@ def test_missing_readers_wants_every_named_reader_not_just_a_count(context):
     from std_msgs.msg import Header
 
     from mtt_msgs_py import qos
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor, missing_readers
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_msgs_py.ready_barrier import missing_readers
     writer = rclpy.create_node('writer', context=context)
     recorder = rclpy.create_node('recorder', context=context)
     executor = make_executor(context=context)
@@ -242,7 +243,8 @@ def test_an_expected_reader_the_writer_cannot_serve_is_reported_not_counted(cont
     from std_msgs.msg import Header
 
     from mtt_msgs_py import qos
-    from mtt_msgs_py.node_utils import SliceSpinner, make_executor, missing_readers
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_msgs_py.ready_barrier import missing_readers
     writer = rclpy.create_node('writer', context=context)
     echo = rclpy.create_node('echo', context=context)
     tracker = rclpy.create_node('tracker', namespace='/robot_1', context=context)
@@ -271,7 +273,7 @@ def test_serves_follows_the_request_offered_rules():
     from rclpy.qos import QoSProfile
     from rclpy.qos import ReliabilityPolicy as R
 
-    from mtt_msgs_py.node_utils import serves
+    from mtt_msgs_py.ready_barrier import serves
 
     def p(r, d):
         return QoSProfile(depth=1, reliability=r, durability=d)
@@ -282,21 +284,22 @@ def test_serves_follows_the_request_offered_rules():
 
 
 def test_the_barrier_log_names_only_items_missing_for_longer_than_the_grace(monkeypatch):
-    from mtt_msgs_py import node_utils
+    from mtt_msgs_py import log_throttle, ready_barrier
 
     now = [0.0]
-    monkeypatch.setattr(node_utils.time, 'monotonic', lambda: now[0])
+    monkeypatch.setattr(ready_barrier.time, 'monotonic', lambda: now[0])
+    monkeypatch.setattr(log_throttle.time, 'monotonic', lambda: now[0])
     lines = []
 
     class FakeNode:
-        throttle = node_utils.Throttle(period_s=0.0)
+        throttle = log_throttle.Throttle(period_s=0.0)
 
         def get_logger(self):
             class L:
                 info = staticmethod(lines.append)
             return L()
 
-    log = node_utils.BarrierLog(FakeNode(), after_s=10.0)
+    log = ready_barrier.BarrierLog(FakeNode(), after_s=10.0)
     log(['/robot_0/tgc: /robot_1/tracker', '/team/ready: /world'])
     now[0] = 8.0
     log(['/robot_0/tgc: /robot_1/tracker', '/robot_0/done: /world'])    # a new item at 8 s

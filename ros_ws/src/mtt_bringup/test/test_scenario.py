@@ -9,8 +9,9 @@ import pytest
 import yaml
 
 from base_station.params import FormationParams, ReconfigParams
-from sim_world.config import (PRESETS, ConfigError, DegradationConfig, Scenario, corner_birth_model,
-                              load_scenario)
+from mtt_bringup.scenario import PRESETS, Scenario, load_scenario
+from sim_world.config import ConfigError, DegradationConfig, corner_birth_model
+from sim_world.robots import initial_positions
 from tracker_node.params import FilterParams
 
 
@@ -163,3 +164,25 @@ def test_replace_revalidates():
     assert dataclasses.replace(s, degradation=d).degradation.mode == 'none'
     assert DegradationConfig(mode='list', events=((0, 0),)).events == ((0, 0),)
     assert math.isfinite(s.world.dt)
+
+
+@pytest.mark.parametrize('preset', PRESETS)
+def test_initial_positions_support_a_line_graph(preset):
+    s = load_scenario(preset=preset)
+    lo, hi = np.array(s.robots.box_min), np.array(s.robots.box_max)
+    f = s.formation
+    for n in range(1, 31):
+        X = initial_positions(n, s)
+        assert X.shape == (n, 3)
+        assert np.all(X >= lo - 1e-9) and np.all(X <= hi + 1e-9), n
+        if n > 1:
+            consecutive = np.linalg.norm(np.diff(X, axis=0), axis=1)
+            assert np.all(consecutive >= f.d_safe - 1e-9) and np.all(consecutive <= f.d_comm + 1e-9), n
+            d = np.linalg.norm(X[:, None] - X[None], axis=2)[np.triu_indices(n, 1)]
+            assert d.min() >= f.d_safe - 1e-9, n
+
+
+def test_initial_spacing_outside_safe_and_comm_range_is_rejected():
+    s = load_scenario()
+    with pytest.raises(ValueError, match='initial_spacing'):
+        dataclasses.replace(s, robots=dataclasses.replace(s.robots, initial_spacing=5.0))

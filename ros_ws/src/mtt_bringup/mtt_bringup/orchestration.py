@@ -6,7 +6,7 @@ Two layouts, same nodes, same parameters file:
   environment, are stopped with SIGINT so Fast DDS releases its shared memory, and a failing
   child stops the whole run with its log tail);
 * ``in-process``: every node in this process, on one EventsExecutor (spun in slices,
-  :class:`~mtt_msgs_py.node_utils.SliceSpinner`).
+  :class:`~mtt_msgs_py.spinning.SliceSpinner`).
 
 Every run gets localhost-only discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` plus the
 loopback-only Fast DDS profile shipped in mtt_msgs_py), its own ``ROS_DOMAIN_ID`` unless the
@@ -31,9 +31,9 @@ import numpy as np
 import yaml
 
 from mtt_msgs_py import topics
-from mtt_msgs_py.params_ros import dataclass_to_parameters
-from sim_world import blas_threads
-from sim_world.config import Scenario
+from mtt_msgs_py.node_params import dataclass_to_parameters
+from mtt_bringup import blas_threads
+from mtt_bringup.scenario import Scenario
 from sim_world.robots import initial_positions
 
 LAYOUTS = ('process-per-node', 'in-process')
@@ -44,7 +44,7 @@ TRACKER_PRELOAD = ('numpy', 'rclpy', 'rclpy.experimental', 'tracker_node.tracker
 
 #: Python module (with a ``main``) of each node kind in the process-per-node layout.
 NODE_MODULES = {
-    'recorder': 'sim_world.recorder_barrier',
+    'recorder': 'mtt_bringup.team_recorder_ros',
     'base_station': 'base_station.station_ros',
     'tracker': 'tracker_node.tracker_ros',
     'world': 'sim_world.world_ros',
@@ -153,6 +153,7 @@ def write_files(run: TeamRun) -> Path:
     world = {**barrier,
         'scenario_file': str(scenario_file), 'n_robots': run.robots, 'seed': run.seed, 'steps': run.steps,
         'fusion': run.fusion, 'strategy': run.strategy, 'layout': run.layout,
+        'edge_budget': int(sc.reconfig.edge_budget), 'consensus_rounds': int(sc.filter.rounds(run.robots)),
         'mode': 'rate' if run.rate_hz else 'lockstep', 'rate_hz': float(run.rate_hz or 2.0),
         'step_timeout_s': float(run.step_timeout_s),
         # the run folder's copy (the orchestrator reads it back; start_team.py writes --summary)
@@ -214,7 +215,7 @@ class InProcessTeam:
         from rclpy.context import Context
 
         from base_station.station_ros import BaseStationNode
-        from mtt_msgs_py.node_utils import make_executor
+        from mtt_msgs_py.spinning import make_executor
         from sim_world.world_ros import WorldNode
         from tracker_node.tracker_ros import TrackerNode
 
@@ -227,7 +228,7 @@ class InProcessTeam:
         try:
             self.recorder = None
             if run.record is not None:
-                from sim_world.recorder_barrier import TeamRecorderNode
+                from mtt_bringup.team_recorder_ros import TeamRecorderNode
                 self.recorder = TeamRecorderNode(context=self.context)
                 self.nodes.append(self.recorder)
             self.base_station = BaseStationNode(context=self.context)
@@ -254,7 +255,8 @@ class InProcessTeam:
     def run(self, progress: Optional[Callable[[int, int], None]] = None,
             timeout_s: Optional[float] = None) -> dict:
         """Spin until the world has run every step; return its summary."""
-        from mtt_msgs_py.node_utils import SliceSpinner, StopSignal
+        from mtt_msgs_py.spinning import SliceSpinner
+        from mtt_msgs_py.node_main import StopSignal
 
         world, run = self.world, self.run_cfg
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -268,13 +270,13 @@ class InProcessTeam:
                     raise KeyboardInterrupt(stop.signum)   # the signal number, for the caller's exit code
                 if deadline is not None and time.monotonic() > deadline:
                     raise TeamError(f'run did not finish within {timeout_s} s '
-                                    f'(step {len(world.evaluations)} of {run.steps})')
+                                    f'(step {len(world.log.evaluations)} of {run.steps})')
                 if not world.started and time.monotonic() - world.created > run.start_timeout_s:
                     raise TeamError(f'ready barrier not passed within {run.start_timeout_s} s; '
                                     f"waiting for {'; '.join(world.waiting_for()) or 'the settle pause'}")
                 spinner.spin_slice()
-                if progress is not None and len(world.evaluations) != shown:
-                    shown = len(world.evaluations)
+                if progress is not None and len(world.log.evaluations) != shown:
+                    shown = len(world.log.evaluations)
                     progress(shown, run.steps)
             linger = time.monotonic() + 0.5  # the recorder receives the summary
             spinner.spin_until(lambda: stop.requested or time.monotonic() >= linger)
@@ -409,11 +411,11 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     """Run every node in its own process; return the summary dict (raises TeamError on failure).
 
     The recorder, the base station and the world are started as ``python -m <module>``; the
-    trackers are forked by one :class:`~sim_world.fork_server.ForkServer` that has imported
+    trackers are forked by one :class:`~mtt_bringup.fork_server.ForkServer` that has imported
     the tracker's modules once (a start-up of n interpreters costs n imports of rclpy and
     numpy on the run's cores). The run folder gets ``pids.json``: every node's process id.
     """
-    from sim_world.fork_server import ForkServer
+    from mtt_bringup.fork_server import ForkServer
 
     domain = run.domain_id if run.domain_id is not None else pick_domain_id()
     params = write_files(run)

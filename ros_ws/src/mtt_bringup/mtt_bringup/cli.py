@@ -13,8 +13,9 @@ import os
 import sys
 from typing import Callable, Optional
 
-from sim_world.config import ConfigError, Scenario, load_scenario
-from sim_world.team import STRATEGIES
+from sim_world.config import ConfigError
+from mtt_bringup.scenario import Scenario, load_scenario
+from mtt_bringup.engine import STRATEGIES
 from tracker_node import fusion_rules
 
 #: Largest team: localhost discovery probes 32 participant ids; 30 robots + world, station.

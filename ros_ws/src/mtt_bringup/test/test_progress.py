@@ -2,7 +2,7 @@
 
 import io
 
-from sim_world.cli import ProgressBar
+from mtt_bringup.cli import ProgressBar
 
 
 def test_the_rate_starts_at_the_first_update_and_the_last_line_is_written_once():

@@ -21,8 +21,9 @@ import numpy as np
 
 from base_station.station import BaseStation, Decision
 from mtt_msgs_py.types import Configuration
-from sim_world.config import Scenario
-from sim_world.evaluation import StepEvaluation, build_summary, burn_in_steps, evaluate_step, summarise
+from mtt_bringup.scenario import Scenario
+from sim_world.evaluation import RunLog, StepEvaluation
+from sim_world.run_summary import build_summary
 from sim_world.world import World, WorldStep
 from tracker_node import fusion_rules
 from tracker_node.tracker import Tracker
@@ -96,7 +97,8 @@ class HeadlessTeam:
         self.configuration = self.station.configuration
         self._pending: Optional[Configuration] = None
         self.rounds = scenario.filter.rounds(self.n)
-        self.degradations: list = []
+        self.log = RunLog(scenario)
+        self.degradations = self.log.degradations
         self.reconfigurations: list = []
 
     def step(self) -> StepRecord:
@@ -115,17 +117,14 @@ class HeadlessTeam:
                 tracker.fuse(rows[i], {j: packets[j] for j in config.neighbours(i)})
         estimates = [t.estimate(k, config.epoch) for t in self.trackers]
         qualities = [t.quality(k) for t in self.trackers]
-        for robot in ws.degraded:
-            self.degradations.append({'step': k, 'robot': int(robot), 'trace_r': qualities[robot].trace_r})
+        self.log.degraded(k, ws.degraded, self.world.R)
         decision = self.station.observe(k, qualities, estimates, ws.positions)
         if decision is not None:
             self.reconfigurations.append(decision.record)
             if decision.configuration.epoch != config.epoch:
                 self._pending = decision.configuration
                 self.world.set_waypoints(decision.waypoints)
-        m = self.scenario.metrics
-        evaluation = evaluate_step(ws.truth, ws.positions, estimates, self.scenario.sensor.fov_radius,
-                                   m.ospa_c, m.ospa_p, m.region)
+        evaluation = self.log.evaluate(ws.truth, ws.positions, estimates)
         return StepRecord(ws, config, estimates, qualities, evaluation, decision)
 
     def run(self, steps: int, keep_steps: bool = False, burn_in: Optional[int] = None,
@@ -143,7 +142,9 @@ class HeadlessTeam:
             if progress is not None:
                 progress(k + 1, steps)
         wall = time.perf_counter() - t0
-        summary = build_summary(self.scenario, self.n, steps, self.seed, self.fusion, self.strategy, evaluations,
-                                self.degradations, self.reconfigurations, wall, burn_in, runner='headless',
+        sc = self.scenario
+        summary = build_summary(sc, sc.to_dict(), self.n, steps, self.seed, self.fusion, self.strategy,
+                                sc.reconfig.edge_budget, self.rounds, evaluations, self.degradations,
+                                self.reconfigurations, wall, burn_in, runner='headless',
                                 final_configuration=self.configuration if self._pending is None else self._pending)
         return RunResult(summary, kept)

@@ -11,8 +11,10 @@ import time
 
 from std_msgs.msg import Header
 
-from mtt_msgs_py import topics
-from mtt_msgs_py.node_utils import READY_QOS, READY_TOPIC, ready_msg, run_node, steady_clock
+from mtt_msgs_py import qos, topics
+from mtt_msgs_py.ready_barrier import ready_msg
+from mtt_msgs_py.node_main import run_node
+from mtt_msgs_py.spinning import steady_clock
 from mtt_msgs_py.recorder_ros import RecorderNode
 
 #: Topics that may legitimately have no publisher when the run starts.
@@ -24,7 +26,7 @@ class TeamRecorderNode(RecorderNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('recorder', **kwargs)
-        self._team_ready = self.create_publisher(Header, READY_TOPIC, READY_QOS)
+        self._team_ready = self.create_publisher(Header, topics.TEAM_READY, qos.TEAM_READY)
         self._next_ready = 0.0
         self._barrier_timer = self.create_timer(0.05, self._check_ready, clock=steady_clock())
 

@@ -1,0 +1,317 @@
+"""Reading an MCAP recording of a run: topics, summary, decisions, configurations, metrics.
+
+:func:`load` decodes a recording made by a ROS run or by the headless engine into a
+:class:`Run`; the functions below it answer questions about it (which robots were degraded at a
+step, which steps the views of a reconfiguration show, the OSPA and cardinality series).
+:mod:`mtt_bringup.bag_plots` draws them; ``scripts/inspect_bag.py`` prints and plots them.
+A missing file or one that is not a readable MCAP raises :class:`BagError`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+class BagError(Exception):
+    """The file cannot be inspected (reported without a traceback, exit code 2)."""
+
+
+@dataclass
+class TopicStats:
+    type_name: str
+    count: int = 0
+    first_ns: Optional[int] = None
+    last_ns: Optional[int] = None
+
+    def add(self, t: int) -> None:
+        self.count += 1
+        self.first_ns = t if self.first_ns is None else min(self.first_ns, t)
+        self.last_ns = t if self.last_ns is None else max(self.last_ns, t)
+
+    @property
+    def rate_hz(self) -> Optional[float]:
+        """Messages per second of sim time (``(count - 1) / span``), None for a zero span."""
+        if self.count < 2 or self.last_ns == self.first_ns:
+            return None
+        return (self.count - 1) / ((self.last_ns - self.first_ns) * 1e-9)
+
+
+@dataclass
+class Run:
+    """What a recording holds, decoded with :mod:`mtt_msgs_py.convert`."""
+
+    stats: Dict[str, TopicStats] = field(default_factory=dict)
+    summary: Optional[dict] = None
+    decisions: List[tuple] = field(default_factory=list)     # (log time ns, record)
+    truth: Dict[int, object] = field(default_factory=dict)   # step -> TruthSnapshot
+    poses: Dict[int, np.ndarray] = field(default_factory=dict)
+    robot_pose: Dict[int, Dict[int, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
+    estimates: Dict[int, Dict[int, object]] = field(default_factory=lambda: defaultdict(dict))
+    configurations: Dict[int, object] = field(default_factory=dict)   # epoch -> Configuration
+    waypoints: Dict[int, np.ndarray] = field(default_factory=dict)    # epoch -> (n, 3)
+    degraded: Dict[int, set] = field(default_factory=lambda: defaultdict(set))
+    fov_radius: Dict[int, float] = field(default_factory=dict)
+    dropped: int = 0
+    n: int = 0
+
+
+def _check_file(path: Path) -> None:
+    if not path.exists():
+        raise BagError(f'{path}: no such file')
+    if not path.is_file():
+        raise BagError(f'{path}: not a file')
+    with open(path, 'rb') as f:
+        head = f.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:
+        raise BagError(f'{path}: not an MCAP file (bad magic bytes)')
+
+
+def _team_size(channels) -> int:
+    from mtt_msgs_py import topics
+    robots = set()
+    for ch in channels:
+        parts = ch.topic.split('/')
+        if len(parts) == 3:
+            try:
+                robots.add(topics.robot_index(parts[1]))
+            except ValueError:
+                pass
+    return max(robots) + 1 if robots else 0
+
+
+def load(path: Path, decode: bool = True) -> Run:
+    """Read the recording (stats always; decoded domain objects when ``decode``)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from rclpy.serialization import deserialize_message
+
+    from mtt_msgs_py import convert as cv
+    from mtt_msgs_py import topics
+    from mtt_msgs_py.errors import DecodeError
+    from mtt_msgs_py.mcap_recorder import read_summary
+    from mtt_msgs_py.recorder_ros import message_class
+
+    _check_file(path)
+    run = Run()
+    try:
+        with open(path, 'rb') as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            channels = list(summary.channels.values()) if summary is not None else []
+            n = run.n = _team_size(channels)
+            classes: Dict[str, type] = {}
+            for schema, channel, message in reader.iter_messages(log_time_order=True):
+                name = schema.name if schema is not None else '?'
+                st = run.stats.setdefault(channel.topic, TopicStats(name))
+                st.add(message.log_time)
+                if not decode:
+                    continue
+                topic = channel.topic
+                wanted = (topic in (topics.TRUTH, topics.ROBOT_POSES, topics.CONFIGURATION, topics.DECISION,
+                                    topics.DIAGNOSTICS, topics.WAYPOINTS)
+                          or topic.endswith('/' + topics.ESTIMATE) or topic.endswith('/' + topics.MEASUREMENTS)
+                          or topic.endswith('/' + topics.POSE))
+                if not wanted or n == 0:
+                    continue
+                try:
+                    cls = classes.get(name) or classes.setdefault(name, message_class(name))
+                    msg = deserialize_message(message.data, cls)
+                    if topic == topics.TRUTH:
+                        t = cv.truth_from_msg(msg)
+                        run.truth[t.step] = t
+                    elif topic == topics.ROBOT_POSES:
+                        rp = cv.robot_poses_from_msg(msg, n)
+                        run.poses[rp.step] = rp.positions
+                    elif topic == topics.CONFIGURATION:
+                        c = cv.configuration_from_msg(msg, n)
+                        run.configurations[c.epoch] = c
+                    elif topic == topics.WAYPOINTS:
+                        w = cv.waypoints_from_msg(msg, n)
+                        run.waypoints[w.epoch] = w.positions
+                    elif topic == topics.DECISION:
+                        run.decisions.append((message.log_time, cv.decision_from_msg(msg)))
+                    elif topic == topics.DIAGNOSTICS:
+                        for status in msg.status:
+                            if status.level != b'\x00' and status.name.endswith(cv.SENSOR_QUALITY_SUFFIX):
+                                run.degraded[cv.time_to_step(msg.header.stamp)].add(
+                                    topics.robot_index(status.name.split('/')[0]))
+                    elif topic.endswith('/' + topics.ESTIMATE):
+                        e = cv.estimate_from_msg(msg, n)
+                        run.estimates[e.step][e.robot] = e
+                    elif topic.endswith('/' + topics.MEASUREMENTS):
+                        m = cv.measurements_from_msg(msg, n)
+                        run.fov_radius[m.robot] = m.fov_radius
+                    elif topic.endswith('/' + topics.POSE):
+                        step, pos = cv.pose_from_msg(msg)
+                        run.robot_pose[step][topics.robot_index(topic.split('/')[1])] = pos
+                except (DecodeError, ValueError, TypeError):
+                    run.dropped += 1
+        run.summary = read_summary(path)
+    except BagError:
+        raise
+    except (McapError, OSError, EOFError, json.JSONDecodeError, KeyError, ValueError, AssertionError) as exc:
+        raise BagError(f'{path}: cannot read the MCAP file ({type(exc).__name__}: {exc})') from None
+    # Robot positions from per-robot poses where the team array is missing.
+    for step, by_robot in run.robot_pose.items():
+        if step not in run.poses and n and len(by_robot) == n:
+            run.poses[step] = np.array([by_robot[i] for i in range(n)])
+    return run
+
+
+# ------------------------------------------------------------------------------------------ text
+
+
+def format_topics(run: Run) -> str:
+    rows = [('topic', 'type', 'count', 'rate [Hz sim]')]
+    for topic in sorted(run.stats):
+        st = run.stats[topic]
+        rate = st.rate_hz
+        rows.append((topic, st.type_name, str(st.count), f'{rate:.3f}' if rate is not None else '-'))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    lines = ['  '.join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
+             for r in rows]
+    total = sum(s.count for s in run.stats.values())
+    lines.append(f'{len(run.stats)} topics, {total} messages')
+    return '\n'.join(lines)
+
+
+def format_summary(summary: Optional[dict]) -> str:
+    if summary is None:
+        return 'summary: none recorded'
+    try:
+        from sim_world.run_summary import format_summary as fmt
+        return 'summary:\n' + fmt(summary)
+    except Exception:  # noqa: BLE001 - a summary of another shape: print its scalars
+        pass
+    lines = ['summary:']
+    for k, v in summary.items():
+        if isinstance(v, (list, dict)):
+            lines.append(f'  {k}: {type(v).__name__} of {len(v)}')
+        else:
+            lines.append(f'  {k}: {v}')
+    return '\n'.join(lines)
+
+
+def _shape(value) -> Optional[tuple]:
+    """Shape of a rectangular nested list of numbers, else None."""
+    if not isinstance(value, list):
+        return () if isinstance(value, (int, float)) and not isinstance(value, bool) else None
+    if not value:
+        return (0,)
+    inner = [_shape(v) for v in value]
+    if inner[0] is None or any(x != inner[0] for x in inner):
+        return None
+    return (len(value),) + inner[0]
+
+
+def abbreviate(record: dict, max_numbers: int = 16) -> dict:
+    """``record`` with numeric arrays of more than ``max_numbers`` entries shown as their shape."""
+    out = {}
+    for k, v in record.items():
+        shape = _shape(v)
+        if shape and int(np.prod(shape)) > max_numbers:
+            out[k] = f'<array {"x".join(map(str, shape))}>'
+        elif isinstance(v, dict):
+            out[k] = abbreviate(v, max_numbers)
+        else:
+            out[k] = v
+    return out
+
+
+def format_decisions(run: Run, full: bool = False) -> str:
+    if not run.decisions:
+        return 'decision log: empty'
+    lines = [f'decision log ({len(run.decisions)} entries):']
+    for t, rec in run.decisions:
+        lines.append(f'  t={t * 1e-9:.3f} s  ' + json.dumps(rec if full else abbreviate(rec), sort_keys=True))
+    return '\n'.join(lines)
+
+
+def degraded_at(run: Run, step: int) -> set:
+    """Robots whose sensor is degraded at ``step``: WARN diagnostics of that step, and every robot
+    named degraded (summary ``degradations``, decision records) at or before it."""
+    bad = set(run.degraded.get(step, set()))
+    events = []
+    if isinstance(run.summary, dict):
+        events += [e for e in run.summary.get('degradations', []) if isinstance(e, dict)]
+    events += [rec for _, rec in run.decisions]
+    for e in events:
+        try:
+            if int(e['step']) <= step:
+                bad.add(int(e['robot']))
+                bad.update(int(r) for r in e.get('also_degraded', []) or [])
+        except (KeyError, TypeError, ValueError):
+            continue
+    return bad
+
+
+def degradation_steps(run: Run) -> List[int]:
+    """Steps at which some robot's sensor degraded: summary, decisions and WARN diagnostics."""
+    steps = set()
+    summary = run.summary if isinstance(run.summary, dict) else {}
+    events = [e for e in summary.get('degradations', []) if isinstance(e, dict)]
+    for e in events + [rec for _, rec in run.decisions]:
+        try:
+            steps.add(int(e['step']))
+        except (KeyError, TypeError, ValueError):
+            continue
+    seen: set = set()
+    for step in sorted(run.degraded):
+        if run.degraded[step] - seen:
+            steps.add(step)
+        seen |= run.degraded[step]
+    return sorted(steps)
+
+
+def view_steps(run: Run, epoch: int, last: int) -> tuple:
+    """(before, after) steps of the views of the reconfiguration to ``epoch``.
+
+    Before: the decision step (the last of the old configuration). After: the last step before
+    anything changes again (the next degradation or configuration, or the end of the run), so
+    the robots have flown as far toward the new formation as they will and no later
+    degradation shows yet.
+    """
+    start = run.configurations[epoch].start_step
+    later = [run.configurations[x].start_step - 1 for x in run.configurations if x > epoch]
+    later += [d - 1 for d in degradation_steps(run) if d >= start]
+    return max(start - 1, 0), max(min([last] + later), start)
+
+
+def config_at(run: Run, step: int):
+    """The configuration in force at ``step`` (None before the first one)."""
+    best = None
+    for c in run.configurations.values():
+        if c.start_step <= step and (best is None or c.epoch > best.epoch):
+            best = c
+    return best
+
+
+def metric_series(run: Run):
+    """(steps, ospa (s, n), cardinality (s, n), true count (s,)) from the summary or recomputed."""
+    per_step = (run.summary or {}).get('per_step') if isinstance(run.summary, dict) else None
+    if per_step:
+        try:
+            steps = np.array([int(e['step']) for e in per_step])
+            ospa = np.array([e['ospa'] for e in per_step], dtype=float).reshape(len(per_step), -1)
+            card = np.array([e['cardinality'] for e in per_step], dtype=float).reshape(len(per_step), -1)
+            true = np.array([e.get('truth_count', e.get('truth_total', np.nan)) for e in per_step], dtype=float)
+            return steps, ospa, card, true, 'summary'
+        except (KeyError, TypeError, ValueError):
+            pass
+    steps = sorted(s for s in run.truth if len(run.estimates.get(s, {})) == run.n and run.n)
+    if not steps:
+        return None
+    from sim_world.metrics import ospa as ospa_fn
+    o = np.array([[ospa_fn(run.truth[s].positions, run.estimates[s][i].positions) for i in range(run.n)]
+                  for s in steps])
+    c = np.array([[run.estimates[s][i].cardinality for i in range(run.n)] for s in steps])
+    t = np.array([run.truth[s].states.shape[0] for s in steps], dtype=float)
+    return np.array(steps), o, c, t, 'recomputed (whole box, c = 5, p = 1)'

@@ -1,0 +1,52 @@
+"""Inspect an MCAP recording of a run: topics, run summary, decision log, and plots.
+
+Usage::
+
+    inspect_bag.py PATH.mcap [--plots DIR] [--full]
+
+Prints every topic with its type, message count and rate in Hz of sim time (log time), the
+run's summary (the file's ``summary`` metadata, see :mod:`mtt_msgs_py.mcap_recorder`) and the
+base station's decision log (arrays of more than 16 numbers shown by their shape unless
+``--full``). With ``--plots DIR`` it writes the PNGs of :mod:`mtt_bringup.bag_plots`.
+
+A missing file or one that is not a readable MCAP ends with a message and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+from mtt_bringup.bag import BagError, format_decisions, format_summary, format_topics, load
+from mtt_bringup.bag_plots import write_plots
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('path', type=Path, help='MCAP file')
+    parser.add_argument('--plots', type=Path, metavar='DIR', help='write PNG plots into DIR')
+    parser.add_argument('--full', action='store_true', help='print decision records in full (no array abbreviation)')
+    args = parser.parse_args(argv)
+    try:
+        run = load(args.path)
+        print(format_topics(run))
+        print()
+        print(format_summary(run.summary))
+        print()
+        print(format_decisions(run, full=args.full))
+        if run.dropped:
+            print(f'\n{run.dropped} messages failed validation and were skipped')
+        if args.plots is not None:
+            paths = write_plots(run, args.plots)
+            print('\nplots:')
+            for p in paths:
+                print(f'  {p}')
+    except BagError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # output piped into head & co.
+        sys.stdout = open(os.devnull, 'w')
+    return 0

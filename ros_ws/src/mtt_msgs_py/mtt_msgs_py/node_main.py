@@ -1,0 +1,115 @@
+"""The ``main()`` of a team node: signals turned into a stop request, init, spin, ordered shutdown."""
+
+from __future__ import annotations
+
+import signal
+import time
+from typing import Callable, Optional
+
+from mtt_msgs_py.spinning import SliceSpinner, make_executor
+
+
+class StopSignal:
+    """Turn SIGINT and SIGTERM into a stop request; a SIGTERM after that raises KeyboardInterrupt.
+
+    rclpy's own handler shuts the context down and then raises ``KeyboardInterrupt`` wherever
+    the main thread happens to be; inside a callback that the EventsExecutor runs from C++ this
+    is logged as a FATAL "Exception in 'timers' callback" although the node only stops as told
+    (seen at the end of process-per-node runs). Nodes therefore init rclpy without its signal
+    handlers and install this one: the spin loop checks :attr:`requested` between slices and the
+    node shuts down in order. Repeated SIGINTs only repeat the request: a Ctrl-C in a terminal
+    reaches every node of a process-per-node run and the orchestrator then sends its own SIGINT,
+    which must not interrupt the recorder while it finishes the MCAP. A node stuck in a long
+    callback (a solve) yields to the SIGTERM the orchestrator sends after its grace period.
+    :meth:`restore` puts the previous handlers back. Outside the main thread (where Python
+    allows no signal handlers) it installs nothing and never requests a stop.
+    """
+
+    def __init__(self) -> None:
+        import threading
+        self.requested = False
+        #: The signal that requested the stop (None before).
+        self.signum: Optional[int] = None
+        self._previous: dict = {}
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.requested and signum == signal.SIGTERM:
+            import faulthandler
+            import sys
+            # the node did not stop after the first request: say where it was stuck
+            print('stop requested earlier and the node is still running; its threads:', file=sys.stderr)
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+            raise KeyboardInterrupt(signum)
+        self.requested = True
+        self.signum = signum
+
+    def restore(self) -> None:
+        """Reinstall the handlers that were in place before (idempotent)."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+
+def init_without_signal_handlers(args=None) -> StopSignal:
+    """``rclpy.init`` for a node process, with :class:`StopSignal` instead of rclpy's handlers."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    return StopSignal()
+
+
+#: Seconds a node's teardown may take before it dumps its threads' stacks into its log.
+TEARDOWN_REPORT_S = 5.0
+
+
+def run_node(factory: Callable[[], object], name: str, args=None,
+             finished: Optional[Callable[[object], bool]] = None, linger_s: float = 0.0) -> int:
+    """The ``main()`` of every team node: init, build, spin, always shut down.
+
+    Spins the node built by ``factory`` on :func:`make_executor` until SIGINT / SIGTERM /
+    shutdown or, if given, until ``finished(node)`` holds (then for ``linger_s`` more so the last
+    messages go out). Signals are handled by :class:`StopSignal`. A ``ValueError`` while building
+    (a bad parameter) is printed naming the node and ends with exit code 2, no traceback. Returns
+    the process exit code: 0, or 130 when a node that has a ``finished`` condition is stopped by a
+    signal before it holds.
+    """
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    stop = init_without_signal_handlers(args)
+    node, code = None, 0
+    try:
+        node = factory()
+        executor = make_executor()
+        executor.add_node(node)
+        spinner = SliceSpinner(executor, node, 0.1)
+        spinner.spin_until(lambda: stop.requested or not rclpy.ok() or (finished is not None and finished(node)))
+        if stop.requested:
+            code = 130 if finished is not None and not finished(node) else 0
+        else:
+            end = time.monotonic() + linger_s
+            spinner.spin_until(lambda: stop.requested or not rclpy.ok() or time.monotonic() >= end)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 130 if finished is not None else 0
+    except ValueError as exc:
+        print(f'{name}: bad parameter: {exc}', file=sys.stderr)
+        code = 2
+    finally:
+        import faulthandler
+        # a teardown that hangs (inside the middleware) says where, before it is killed
+        faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False, file=sys.stderr)
+        try:
+            if node is not None:
+                close = getattr(node, 'close', None)
+                if callable(close):
+                    close()
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+            stop.restore()
+    return code

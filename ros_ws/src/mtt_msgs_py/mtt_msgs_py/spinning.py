@@ -1,0 +1,99 @@
+"""How the team's nodes are spun: the executor, slices of it, and the housekeeping clock."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Optional
+
+
+def steady_clock():
+    """A steady (wall) clock for the nodes' housekeeping timers.
+
+    The nodes run on sim time (``use_sim_time``, driven by the world's ``/clock``), but the ready
+    barrier, deadlines and re-announcements must tick before the clock starts and while a
+    lockstep step waits, so their timers use this clock instead of the node's.
+    """
+    from rclpy.clock import Clock, ClockType
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def make_executor(context: Optional[object] = None):
+    """The executor the team uses: rclpy's EventsExecutor (low overhead for many nodes).
+
+    Drive it with :class:`SliceSpinner` (or a ``spin_once`` loop): in rclpy 7.1.6 its ``spin()``
+    busy-waits and ``spin_until_future_complete`` ignores its timeout while events keep coming.
+    """
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
+class SliceSpinner:
+    """Spin an EventsExecutor in slices of about ``slice_s`` seconds.
+
+    Inside ``spin_until_future_complete`` the EventsExecutor runs its event loop in C++, which
+    costs less per event than a Python loop around ``spin_once``. But rclpy 7.1.6 checks that
+    call's timeout only when no event is pending, so a busy executor would never return. Here a
+    helper thread completes the slice's future ``slice_s`` after the slice started, which stops
+    the event loop after the callback running at that moment: :meth:`spin_slice` returns after
+    about ``slice_s`` however long the executor's queue is (and after ``2 slice_s`` at most when
+    idle), and the caller can check its own conditions (run finished, deadlines, progress)
+    between slices.
+
+    The slice is not ended by a ROS timer: the EventsExecutor queues a timer's callback behind
+    every pending event, and a timer that is reset while that queue is longer than its period
+    is dispatched once more per reset, so a reset-per-slice timer floods the queue (the slice
+    count doubles on every pass) and starves the subscriptions.
+
+    Parameters
+    ----------
+    executor : rclpy EventsExecutor
+        The executor to spin.
+    node : rclpy.node.Node
+        A node spun by ``executor`` (the executor this spinner drives must own it, so that a
+        caller cannot spin an executor that processes nothing of the node it waits on).
+    slice_s : float
+        Slice length [s], ``> 0``.
+
+    Raises
+    ------
+    ValueError
+        If ``slice_s`` is not positive or ``node`` is not spun by ``executor``.
+    """
+
+    def __init__(self, executor, node, slice_s: float = 0.05) -> None:
+        if not slice_s > 0.0:
+            raise ValueError(f'slice_s: must be > 0, got {slice_s!r}')
+        if node not in executor.get_nodes():
+            raise ValueError(f'node: {node.get_name()!r} is not spun by this executor')
+        self.executor = executor
+        self.slice_s = float(slice_s)
+        self._node = node
+        #: Number of slices spun so far (for diagnostics and tests).
+        self.slices = 0
+
+    def spin_slice(self) -> None:
+        """Process events for about one slice."""
+        import threading
+
+        from rclpy.task import Future
+        future = Future()
+        ender = threading.Timer(self.slice_s, future.set_result, (True,))
+        ender.daemon = True
+        ender.start()
+        try:
+            self.executor.spin_until_future_complete(future, timeout_sec=2.0 * self.slice_s)
+        finally:
+            ender.cancel()
+        self.slices += 1
+
+    def spin_until(self, done: Callable[[], bool], timeout_s: Optional[float] = None) -> bool:
+        """Spin until ``done()`` is true (True) or ``timeout_s`` passes (False)."""
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while not done():
+            if deadline is not None and time.monotonic() >= deadline:
+                return False
+            self.spin_slice()
+        return True
+
+    def close(self) -> None:
+        """Release the spinner: a no-op kept for callers, as it holds no ROS entity."""

@@ -1,0 +1,105 @@
+"""The run summary JSON shared by every runner (the headless engine, the world node) and its printout.
+
+The world node builds it from what it saw of a ROS run; the headless engine from its own loop.
+Both pass the same arguments, so a ROS run and a headless one are comparable key by key.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from mtt_msgs_py.types import Configuration
+from sim_world.config import WorldScenario
+from sim_world.evaluation import burn_in_steps, summarise
+
+
+def build_summary(scenario: WorldScenario, scenario_dict: dict, n: int, steps: int, seed: int, fusion: str,
+                  strategy: str, edge_budget: int, consensus_rounds: int,
+                  evaluations: list, degradations: list, reconfigurations: list, wall_s: float,
+                  burn_in: Optional[int], runner: str, final_configuration: Optional[Configuration] = None,
+                  late_steps: Optional[list] = None, lost_packets: Optional[list] = None,
+                  lockstep: bool = True) -> dict:
+    """The run summary JSON.
+
+    ``scenario`` gives the metric settings, ``scenario_dict`` the whole scenario as run (copied
+    into the summary's ``scenario`` key), ``edge_budget`` and ``consensus_rounds`` the team's
+    reconfiguration budget and consensus rounds ``L``.
+
+    ``late_steps`` lists the steps the ROS world advanced at their deadline, each
+    ``{'step': k, 'late': [node, ...]}``, and ``lost_packets`` the trackers that fused a step
+    without some neighbour's packets, each ``{'step': k, 'robot': i, 'missed': m}`` (the headless
+    engine has neither). The summary gets ``late_steps``, ``lost_packet_steps`` (that list),
+    ``lost_packets`` (the sum of ``missed``) and ``lockstep_kept``: True when a lockstep run had
+    neither, so it equals the headless engine; False otherwise (always False in rate mode,
+    ``lockstep=False``, which does not promise lockstep).
+    """
+    b = burn_in_steps(steps, burn_in)
+    summary = {
+        'runner': runner,
+        'robots': int(n),
+        'steps': int(steps),
+        'seed': int(seed),
+        'fusion': fusion,
+        'strategy': strategy,
+        'edge_budget': int(edge_budget),
+        'consensus_rounds': int(consensus_rounds),
+        'metric_region': scenario.metrics.region,
+        'wall_s': float(wall_s),
+    }
+    summary.update(summarise(evaluations, b))
+    summary['degradations'] = degradations
+    summary['reconfigurations'] = reconfigurations
+    summary['late_steps'] = list(late_steps or [])
+    summary['lost_packet_steps'] = list(lost_packets or [])
+    summary['lost_packets'] = int(sum(int(p['missed']) for p in summary['lost_packet_steps']))
+    summary['lockstep_kept'] = bool(lockstep and not summary['late_steps'] and not summary['lost_packets'])
+    if final_configuration is not None:
+        summary['final_epoch'] = int(final_configuration.epoch)
+        summary['final_edges'] = [list(e) for e in final_configuration.edges()]
+        summary['final_edge_density'] = final_configuration.edge_density
+    summary['per_step'] = [e.to_dict() for e in evaluations]
+    summary['scenario'] = scenario_dict
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    """A few readable lines describing a run summary (printed by the runners)."""
+    lines = [
+        f"team of {summary['robots']} robots, {summary['steps']} steps, seed {summary['seed']}, "
+        f"fusion {summary['fusion']}, strategy {summary['strategy']} ({summary.get('runner', '?')})",
+        f"  mean OSPA {summary['mean_ospa']:.3f} (after burn-in of {summary['burn_in']} steps: "
+        f"{summary['mean_ospa_after_burn_in']:.3f}), cardinality NMSE {summary['nmse']:.4f}",
+    ]
+    recs = summary.get('reconfigurations', [])
+    unchanged = [r for r in recs if (r.get('epoch') or 0) <= (r.get('previous_epoch') or 0)]
+    why = ', '.join(sorted({str(r.get('status')) for r in unchanged}))
+    kept = f' ({len(unchanged)} decisions kept the configuration: {why})' if unchanged else ''
+    # 'proven' is False for an MISDP decision whose gap stayed above the base station's PROVEN_GAP
+    unproven = [r for r in recs if r.get('proven') is False]
+    not_proven = f', {len(unproven)} not proven' if unproven else ''
+    lines.append(f"  degradations {len(summary.get('degradations', []))}, "
+                 f"reconfigurations {len(recs) - len(unchanged)}{kept}{not_proven}")
+    for r in recs:
+        added = ', '.join(f'{a}-{b}' for a, b in r.get('added', [])) or 'none'
+        removed = ', '.join(f'{a}-{b}' for a, b in r.get('removed', [])) or 'none'
+        obj = r.get('objective')
+        obj_s = f'{obj:.4g}' if isinstance(obj, (int, float)) and obj is not None else str(obj)
+        gap = r.get('gap')
+        gap_s = f'{gap:.3g}' if isinstance(gap, (int, float)) else str(gap)
+        if r.get('proven') is False:
+            gap_s += ' (not proven)'
+        lines.append(f"    step {r['step']}: robot {r['robot']} degraded -> {r.get('variant')} "
+                     f"[{r.get('status', '?')}] added {added}; removed {removed}; objective {obj_s}, "
+                     f"gap {gap_s}, {r.get('nodes')} nodes, {r.get('solve_s', 0.0):.2f} s, "
+                     f"formation violation {r.get('formation_violation')}")
+    late = summary.get('late_steps') or []
+    if late:
+        lines.append(f"  {len(late)} steps advanced at their deadline (first: step {late[0]['step']}, late: "
+                     f"{', '.join(late[0]['late']) or 'nobody'}); the run may differ from the headless engine")
+    lost = summary.get('lost_packet_steps') or []
+    if lost:
+        lines.append(f"  {summary.get('lost_packets')} neighbour packets lost in {len({p['step'] for p in lost})} "
+                     f"steps (first: step {lost[0]['step']}, robot {lost[0]['robot']}); "
+                     f"the run may differ from the headless engine")
+    lines.append(f"  wall time {summary['wall_s']:.2f} s ({summary['steps'] / max(summary['wall_s'], 1e-9):.1f} steps/s)")
+    return '\n'.join(lines)

@@ -1,0 +1,32 @@
+"""The printed run summary: what it counts and what it flags."""
+
+from sim_world.run_summary import format_summary
+
+
+def test_the_printed_summary_counts_only_decisions_that_changed_the_configuration():
+    recs = [{'step': 3, 'robot': 1, 'status': 'no_tgcs', 'epoch': 0, 'previous_epoch': 0},
+            {'step': 9, 'robot': 2, 'status': 'optimal', 'epoch': 1, 'previous_epoch': 0, 'added': [[0, 2]]},
+            {'step': 12, 'robot': 0, 'status': 'unchanged', 'epoch': 1, 'previous_epoch': 1}]
+    summary = {'robots': 3, 'steps': 20, 'seed': 0, 'fusion': 'gmf', 'strategy': 'tc', 'mean_ospa': 1.0,
+               'burn_in': 4, 'mean_ospa_after_burn_in': 1.0, 'nmse': 0.1, 'degradations': [{}, {}, {}],
+               'reconfigurations': recs, 'wall_s': 2.0}
+    text = format_summary(summary)
+    assert 'degradations 3, reconfigurations 1 (2 decisions kept the configuration: no_tgcs, unchanged)' in text
+    assert 'reconfigurations 1 (' not in format_summary(dict(summary, reconfigurations=recs[1:2]))
+
+
+def test_the_printed_summary_says_not_proven_for_a_decision_with_a_gap():
+    recs = [{'step': 9, 'robot': 2, 'status': 'optimal', 'epoch': 1, 'previous_epoch': 0, 'added': [[0, 2]],
+             'gap': 0.0, 'proven': True},
+            {'step': 19, 'robot': 1, 'status': 'numerical: solver_error: status InsufficientProgress', 'epoch': 2,
+             'previous_epoch': 1, 'added': [[1, 3]], 'gap': 0.1365, 'proven': False},
+            {'step': 29, 'robot': 0, 'status': 'optimal', 'epoch': 3, 'previous_epoch': 2, 'added': [[0, 3]],
+             'gap': None, 'proven': None}]
+    summary = {'robots': 4, 'steps': 30, 'seed': 0, 'fusion': 'gmf', 'strategy': 'rc', 'mean_ospa': 1.0,
+               'burn_in': 4, 'mean_ospa_after_burn_in': 1.0, 'nmse': 0.1, 'degradations': [{}, {}, {}],
+               'reconfigurations': recs, 'wall_s': 2.0}
+    lines = format_summary(summary).splitlines()
+    assert any('reconfigurations 3, 1 not proven' in line for line in lines)
+    flagged = [line for line in lines if 'not proven' in line and 'step' in line]
+    assert len(flagged) == 1 and 'step 19' in flagged[0] and 'gap 0.137 (not proven)' in flagged[0]
+    assert 'not proven' not in format_summary(dict(summary, reconfigurations=[recs[0], recs[2]]))

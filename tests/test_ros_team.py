@@ -342,7 +342,7 @@ def test_start_team_rejects_an_unwritable_output_before_starting(script, tmp_pat
 
 @pytest.mark.parametrize('layout', [['--in-process'], []])
 def test_an_rmw_that_is_not_installed_is_named_before_anything_starts(script, tmp_path, layout):
-    # in-process, rcl used to end the run with exit code 102 and only its own message
+    # in-process, rcl itself would end the run with exit code 102 and only its own message
     env = dict(os.environ, RMW_IMPLEMENTATION='rmw_bogus_cpp')
     res = script('start_team.py', *layout, '--robots', '1', '--steps', '2', '--out', str(tmp_path / 'run'),
                  timeout=60, env=env)

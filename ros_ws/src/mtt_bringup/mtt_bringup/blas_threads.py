@@ -2,9 +2,9 @@
 
 OpenBLAS splits a product differently with more threads, which changes the last bits of the
 formation synthesis; a process-per-node run (whose children get one thread, see
-:func:`mtt_bringup.orchestration.run_environment`) would then differ from the headless engine and the
-in-process layout from the first reconfiguration on (measured: 1.4e-7 in OSPA). The scripts
-call :func:`pin` before anything imports numpy. A value the caller set is kept, and the
+:func:`mtt_bringup.orchestration.run_environment`) would then differ from the headless engine and
+the in-process layout from the first reconfiguration on. The commands call :func:`pin` before
+anything imports numpy. A value the caller set is kept, and the
 children inherit it, so every process still agrees.
 
 This module imports nothing but ``os``: importing it does not load numpy.

@@ -21,6 +21,9 @@ ROSDEP_KEYS = {
     'clarabel': 'python3-clarabel-pip',
     'mcap': 'python3-mcap-pip',
     'matplotlib': 'python3-matplotlib',
+    'pandas': 'python3-pandas',
+    'distributed': 'python3-distributed-pip',
+    'tqdm': 'python3-tqdm',
 }
 
 

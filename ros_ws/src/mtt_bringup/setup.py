@@ -29,6 +29,7 @@ setup(
             'start_team = mtt_bringup.commands.start_team:main',
             'simulate = mtt_bringup.commands.simulate:main',
             'inspect_bag = mtt_bringup.commands.inspect_bag:main',
+            'sweep = mtt_bringup.commands.sweep:main',
             'team_recorder = mtt_bringup.team_recorder_ros:main',
         ],
     },

@@ -1,0 +1,100 @@
+"""One cell of the sweep: a headless run and the rows it adds to the tables.
+
+:func:`run_cell` is what a Dask worker executes. It never raises: a run that fails gives a row
+with ``status = 'error'``, the error and its traceback, so the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import traceback
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+
+from mtt_bringup.scenario import Scenario, load_scenario
+from mtt_bringup.sweep.grid import Cell, Grid, run_seed
+
+#: Columns of the runs table, in order (what one cell gives).
+RUN_COLUMNS = ('key', 'n', 'sequence', 'seed', 'strategy', 'fusion', 'variant', 'steps', 'mean_ospa',
+               'mean_ospa_after_burn_in', 'nmse', 'final_edge_density', 'max_edge_density', 'reconfigurations',
+               'decisions', 'kept', 'kept_reasons', 'degradations', 'median_solve_s', 'wall_s', 'status', 'error',
+               'traceback')
+#: Columns of the per-step table.
+STEP_COLUMNS = ('key', 'n', 'sequence', 'strategy', 'fusion', 'step', 'team_ospa', 'cardinality_error',
+                'truth_count', 'truth_total')
+
+
+def cell_scenario(grid: Grid, n: int) -> Scenario:
+    """The scenario of every run of ``grid`` (``n`` is not used by the scenario: the team size is the engine's)."""
+    scenario = load_scenario(grid.scenario_file or None, preset=grid.preset)
+    return dataclasses.replace(
+        scenario,
+        degradation=dataclasses.replace(scenario.degradation, mode='every', every=grid.fault_every),
+        reconfig=dataclasses.replace(scenario.reconfig, edge_budget=grid.edge_budget))
+
+
+def _kept_reason(record: dict) -> Optional[str]:
+    """Why a decision kept the configuration (None if it changed it)."""
+    if record.get('epoch') != record.get('previous_epoch'):
+        return None
+    if record.get('unchanged'):
+        return 'unchanged'
+    status = str(record.get('status', ''))
+    return status.split(':')[0] or 'kept'
+
+
+def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False) -> Dict[str, Any]:
+    """Run one cell headless and return ``{'run': row, 'steps': [rows]}``.
+
+    Parameters
+    ----------
+    grid_dict : dict
+        :meth:`Grid.to_dict` (a plain dict travels to a worker unchanged).
+    cell : Cell
+        The run.
+    fail : bool
+        Raise inside the run (the sweep's test hook for a failing cell).
+    """
+    from mtt_bringup.engine import HeadlessTeam
+    from mtt_bringup.sweep.grid import grid_from_dict
+    grid = grid_from_dict({'grid': 'smoke', **grid_dict})
+    seed = run_seed(grid.base_seed, cell.n, cell.sequence)
+    row: Dict[str, Any] = {c: None for c in RUN_COLUMNS}
+    row.update(key=cell.key, n=cell.n, sequence=cell.sequence, seed=seed, strategy=cell.strategy,
+               fusion=cell.fusion, steps=grid.steps, status='ok', error='', traceback='')
+    t0 = time.perf_counter()
+    steps: List[dict] = []
+    try:
+        if fail:
+            raise RuntimeError(f'injected failure in cell {cell.key}')
+        team = HeadlessTeam(cell_scenario(grid, cell.n), cell.n, seed, fusion=cell.fusion, strategy=cell.strategy)
+        initial = team.configuration.edge_density
+        summary = team.run(grid.steps, burn_in=grid.burn_in).summary
+        records = summary['reconfigurations']
+        reasons = [r for r in (_kept_reason(rec) for rec in records) if r is not None]
+        densities = [float(rec['edge_density']) for rec in records if rec.get('edge_density') is not None]
+        solve = [float(rec['solve_s']) for rec in records if rec.get('solve_s') is not None]
+        row.update(variant=team.station.variant, mean_ospa=summary['mean_ospa'],
+                   mean_ospa_after_burn_in=summary['mean_ospa_after_burn_in'], nmse=summary['nmse'],
+                   final_edge_density=summary.get('final_edge_density', initial),
+                   max_edge_density=max([initial] + densities), reconfigurations=len(records) - len(reasons),
+                   decisions=len(records), kept=len(reasons),
+                   kept_reasons=','.join(f'{r}:{reasons.count(r)}' for r in sorted(set(reasons))),
+                   degradations=','.join(f"{d['step']}:{d['robot']}" for d in summary['degradations']),
+                   median_solve_s=float(np.median(solve)) if solve else None)
+        for e in summary['per_step']:
+            card = np.asarray(e['cardinality'], float)
+            steps.append({'key': cell.key, 'n': cell.n, 'sequence': cell.sequence, 'strategy': cell.strategy,
+                          'fusion': cell.fusion, 'step': int(e['step']), 'team_ospa': float(np.mean(e['ospa'])),
+                          'cardinality_error': float(np.mean(np.abs(card - e['truth_count']))),
+                          'truth_count': int(e['truth_count']), 'truth_total': int(e['truth_total'])})
+    except Exception as exc:   # the sweep records it and goes on
+        row.update(status='error', error=f'{type(exc).__name__}: {exc}'[:500], traceback=traceback.format_exc())
+        steps = []
+    row['wall_s'] = time.perf_counter() - t0
+    return {'run': row, 'steps': steps}
+
+
+__all__ = ['RUN_COLUMNS', 'STEP_COLUMNS', 'cell_scenario', 'run_cell']

@@ -1,0 +1,158 @@
+"""scripts/sweep.py on the smoke grid, through real Dask clusters: same table however it is run."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / 'scripts' / 'sweep.py'
+#: Columns that measure time, not results.
+TIMING = ['wall_s', 'median_solve_s', 'traceback']
+
+
+def sweep(out: Path, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPT), '--grid', 'smoke', '--out', str(out), '--no-progress', *args],
+                          capture_output=True, text=True, timeout=timeout, cwd=str(ROOT))
+
+
+def results(out: Path) -> tuple:
+    runs = pd.read_parquet(out / 'runs.parquet').drop(columns=TIMING)
+    steps = pd.read_parquet(out / 'steps.parquet')
+    return runs, steps
+
+
+@pytest.fixture(scope='module')
+def reference(tmp_path_factory):
+    """The smoke grid on one local worker."""
+    out = tmp_path_factory.mktemp('sweep') / 'one'
+    res = sweep(out, '--workers', '1')
+    assert res.returncode == 0, res.stdout + res.stderr
+    return results(out)
+
+
+def test_the_smoke_grid_gives_every_cell_once(reference):
+    runs, steps = reference
+    from mtt_bringup.sweep.grid import load_grid
+    grid = load_grid('smoke')
+    assert list(runs['key']) == [c.key for c in grid.cells()]
+    assert (runs['status'] == 'ok').all() and (runs['steps'] == grid.steps).all()
+    assert len(steps) == len(runs) * grid.steps
+    assert runs['mean_ospa'].between(0, 5).all()                  # OSPA with c = 5 lies in [0, c]
+    assert (runs['reconfigurations'] + runs['kept'] == runs['decisions']).all()
+
+
+def test_every_strategy_is_paired_with_the_baseline_on_the_same_world(reference):
+    runs, steps = reference
+    for (n, seq), group in runs.groupby(['n', 'sequence']):
+        assert group['seed'].nunique() == 1                        # one world per (n, sequence)
+        assert group['degradations'].nunique() == 1 and group['degradations'].iloc[0]
+    for (n, seq), group in steps.groupby(['n', 'sequence']):
+        per_strategy = group.pivot(index='step', columns='strategy', values='truth_total')
+        assert (per_strategy.nunique(axis=1) == 1).all()          # the same targets, whatever the robots do
+    seeds = runs.groupby(['n', 'sequence'])['seed'].first()
+    assert seeds.nunique() == len(seeds)                           # and a different world per pair
+
+
+def test_two_workers_give_the_same_table(reference, tmp_path):
+    res = sweep(tmp_path / 'two', '--workers', '2')
+    assert res.returncode == 0, res.stdout + res.stderr
+    runs, steps = results(tmp_path / 'two')
+    pd.testing.assert_frame_equal(runs, reference[0])
+    pd.testing.assert_frame_equal(steps, reference[1])
+
+
+def test_an_interrupted_sweep_resumes_without_redoing_a_finished_cell(reference, tmp_path):
+    out = tmp_path / 'resumed'
+    first = sweep(out, '--workers', '2', '--stop-after', '4')
+    assert first.returncode == 130, first.stdout + first.stderr
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / 'cells').glob('*.json')}
+    assert 4 <= len(kept) < len(reference[0])                      # 4, plus any finished while stopping
+    time.sleep(0.05)
+    second = sweep(out, '--workers', '2')
+    assert second.returncode == 0, second.stdout + second.stderr
+    assert f'{len(reference[0]) - len(kept)} run now, {len(kept)} found' in second.stdout
+    assert {p.name: p.stat().st_mtime_ns for p in (out / 'cells').glob('*.json') if p.name in kept} == kept
+    runs, steps = results(out)
+    pd.testing.assert_frame_equal(runs, reference[0])
+    pd.testing.assert_frame_equal(steps, reference[1])
+
+
+def test_a_failing_cell_is_recorded_and_the_sweep_goes_on(reference, tmp_path):
+    bad = 'n03-s001-greedy-gmf'
+    res = sweep(tmp_path / 'bad', '--workers', '2', '--fail-cell', bad)
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert f'failed: {bad}: RuntimeError: injected failure' in res.stdout
+    runs = pd.read_parquet(tmp_path / 'bad' / 'runs.parquet')
+    row = runs.set_index('key').loc[bad]
+    assert row['status'] == 'error' and 'Traceback' in row['traceback'] and 'injected failure' in row['traceback']
+    others = runs[runs['key'] != bad].drop(columns=TIMING).reset_index(drop=True)
+    expected = reference[0][reference[0]['key'] != bad].reset_index(drop=True)
+    pd.testing.assert_frame_equal(others, expected)
+    again = sweep(tmp_path / 'bad', '--workers', '1', '--retry-failed')   # only the failed cell runs
+    assert again.returncode == 0 and '1 run now, 11 found' in again.stdout, again.stdout + again.stderr
+    pd.testing.assert_frame_equal(results(tmp_path / 'bad')[0], reference[0])
+
+
+def test_an_external_scheduler_with_two_workers_gives_the_same_table(reference, tmp_path):
+    dask = Path(sys.executable).with_name('dask')
+    file = tmp_path / 'scheduler.json'
+    env = dict(os.environ, OPENBLAS_NUM_THREADS='1', OMP_NUM_THREADS='1')
+    procs = [subprocess.Popen([str(dask), 'scheduler', '--host', '127.0.0.1', '--port', '0', '--no-dashboard',
+                               '--scheduler-file', str(file)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env=env)]
+    try:
+        deadline = time.monotonic() + 60
+        while not file.exists():
+            assert time.monotonic() < deadline and procs[0].poll() is None
+            time.sleep(0.1)
+        for _ in range(2):
+            procs.append(subprocess.Popen([str(dask), 'worker', '--scheduler-file', str(file), '--nthreads', '1',
+                                           '--host', '127.0.0.1', '--no-dashboard'],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
+        import json
+        address = json.loads(file.read_text())['address']
+        assert address.startswith('tcp://127.0.0.1:')
+        res = sweep(tmp_path / 'ext', '--scheduler', address)
+        assert res.returncode == 0, res.stdout + res.stderr
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    runs, steps = results(tmp_path / 'ext')
+    pd.testing.assert_frame_equal(runs, reference[0])
+    pd.testing.assert_frame_equal(steps, reference[1])
+
+
+def test_bad_grids_and_flags_are_named(tmp_path):
+    from mtt_bringup.sweep.grid import grid_from_dict
+    from sim_world.config import ConfigError
+    for bad, key in (({'sizes': [0]}, 'sizes'), ({'strategies': ['tc', 'bogus']}, 'strategies'),
+                     ({'steps': 0}, 'steps'), ({'grid': 'huge'}, 'grid'), ({'colour': 1}, 'colour')):
+        with pytest.raises(ConfigError, match=key):
+            grid_from_dict(bad)
+    res = sweep(tmp_path / 'x', '--strategies', 'tc', 'bogus')
+    assert res.returncode == 2 and "strategies" in res.stderr and 'bogus' in res.stderr and 'Traceback' not in res.stderr
+    (tmp_path / 'y').mkdir()
+    ok = sweep(tmp_path / 'y', '--sizes', '2', '--sequences', '1', '--strategies', 'none', '--workers', '1')
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    other = sweep(tmp_path / 'y', '--sizes', '2', '--sequences', '1', '--strategies', 'none', '--steps', '9')
+    assert other.returncode == 2 and 'holds results of another grid' in other.stderr
+
+
+def test_run_seeds_are_reproducible_and_distinct():
+    from mtt_bringup.sweep.grid import run_seed
+    seeds = {(n, s): run_seed(0, n, s) for n in (5, 6, 30) for s in range(30)}
+    assert len(set(seeds.values())) == len(seeds)
+    assert all(0 <= v < 2 ** 31 for v in seeds.values())
+    assert run_seed(0, 5, 3) == run_seed(0, 5, 3) != run_seed(1, 5, 3)

@@ -81,10 +81,10 @@ def test_a_tracker_waits_for_its_neighbour_even_when_the_recorder_is_matched(con
                                   and 1 in tracker.neighbour_subs
                                   and tracker.neighbour_subs[1].get_publisher_count() >= 1, timeout_s=20.0)
         spinner.spin_until(lambda: False, timeout_s=1.0)
-        assert tracker.waiting_for() == ['/robot_0/tgc: /robot_1/tracker']
+        assert tracker.barrier.waiting() == ['/robot_0/tgc: /robot_1/tracker']
 
         sub(neighbour, Float64MultiArray, topics.tgc_topic(0), qos.TGC)
-        assert spinner.spin_until(tracker.is_connected, timeout_s=20.0)
+        assert spinner.spin_until(lambda: tracker.barrier.passed, timeout_s=20.0)
 
 
 def test_the_world_waits_for_each_trackers_scan_reader_even_when_another_reader_is_matched(context):
@@ -99,15 +99,15 @@ def test_the_world_waits_for_each_trackers_scan_reader_even_when_another_reader_
     echo = rclpy.create_node('echo', context=context)           # e.g. a `ros2 topic echo`
     tracker = rclpy.create_node('tracker', namespace='/robot_0', context=context)
     with spun(context, [world, base, echo, tracker]) as spinner:
-        world.ready.update(world.expected_ready())        # the announcements are not under test
+        world.barrier.announced.update(world.barrier.wait_for_nodes)   # the announcements are not under test
         base.create_subscription(PoseArray, topics.ROBOT_POSES, lambda m: None, qos.LOCKSTEP)
         echo.create_subscription(Float64MultiArray, topics.measurements_topic(0), lambda m: None, qos.LOCKSTEP)
         assert spinner.spin_until(lambda: world.pub_meas[0].get_subscription_count() >= 1
                                   and world.pub_poses.get_subscription_count() >= 1, timeout_s=20.0)
         spinner.spin_until(lambda: False, timeout_s=1.0)
-        assert not world.barrier_passed()
+        assert world.barrier.waiting() and not world.barrier.passed
         tracker.create_subscription(Float64MultiArray, topics.measurements_topic(0), lambda m: None, qos.LOCKSTEP)
-        assert spinner.spin_until(world.barrier_passed, timeout_s=20.0)
+        assert spinner.spin_until(lambda: world.barrier.passed, timeout_s=20.0)
 
 
 @pytest.mark.parametrize('world_node', ['/world', '/sim/world'])
@@ -133,8 +133,8 @@ def test_the_reader_names_come_from_parameters(context, world_node):
             node.create_subscription(msg_type, topic, lambda m: None, qos.LOCKSTEP)
         world.create_publisher(Float64MultiArray, topics.measurements_topic(0), qos.LOCKSTEP)
         if world_node == '/sim/world':
-            assert spinner.spin_until(tracker.is_connected, timeout_s=20.0)
+            assert spinner.spin_until(lambda: tracker.barrier.passed, timeout_s=20.0)
         else:
             assert spinner.spin_until(lambda: tracker.pub_done.get_subscription_count() >= 1, timeout_s=20.0)
             spinner.spin_until(lambda: False, timeout_s=0.5)
-            assert tracker.waiting_for() == ['/robot_0/estimate: /world', '/robot_0/done: /world']
+            assert tracker.barrier.waiting() == ['/robot_0/estimate: /world', '/robot_0/done: /world']

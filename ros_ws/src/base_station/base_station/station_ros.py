@@ -12,7 +12,6 @@ publishes its done marker for ``k``, which carries the configuration epoch in fo
 from __future__ import annotations
 
 import sys
-import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -24,9 +23,8 @@ from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
-from mtt_msgs_py.ready_barrier import declare_reader_names, BarrierLog, ready_msg, unheard, waiting_outputs
+from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names
 from mtt_msgs_py.node_main import run_node
-from mtt_msgs_py.spinning import steady_clock
 from mtt_msgs_py.node_params import declare, declare_dataclass
 from tracker_node import fusion_rules
 
@@ -52,25 +50,25 @@ class BaseStationNode(Node):
         self.core = BaseStation(self.n, reconfig, formation, strategy, fusion, int(seed),
                                 initial_positions=initial.reshape(self.n, 3))
         self.throttle = Throttle()
-        self.barrier_log = BarrierLog(self)
         self.estimates: dict = {}   # step -> {robot: Estimate}
         self.qualities: dict = {}   # step -> {robot: SensorQuality}
         self.poses: dict = {}       # step -> (n, 3)
         self.last_step = -1
-        self.next_ready = 0.0
 
         self.pub_config = self.create_publisher(Float64MultiArray, topics.CONFIGURATION, qos.LATCHED)
         self.pub_waypoints = self.create_publisher(PoseArray, topics.WAYPOINTS, qos.LATCHED)
         self.pub_decision = self.create_publisher(String, topics.DECISION, qos.LATCHED)
         self.pub_done = self.create_publisher(Header, topics.BASE_STATION_DONE, qos.LOCKSTEP)
-        self.pub_ready = self.create_publisher(Header, topics.TEAM_READY, qos.TEAM_READY)
         self.subs = [self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate,
                                               qos.LOCKSTEP) for i in range(self.n)]
         self.subs.append(self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics,
                                                   qos.LOCKSTEP))
         self.subs.append(self.create_subscription(PoseArray, topics.ROBOT_POSES, self.on_poses, qos.LOCKSTEP))
         self.pub_config.publish(convert.configuration_to_msg(self.core.configuration))
-        self.timer = self.create_timer(0.05, self.on_timer, clock=steady_clock())
+        # announced until the first estimate
+        self.barrier = ReadyBarrier(
+            self, inputs=self.subs, outputs=[(self.pub_done, [self.reader_names['world']] + self.reader_names['recorder'])],
+            started=lambda: self.last_step >= 0 or bool(self.estimates))
 
     def on_estimate(self, msg: Float64MultiArray) -> None:
         est = decode_or_drop(self, 'est', 'estimate', convert.estimate_from_msg, msg, self.n)
@@ -121,18 +119,6 @@ class BaseStationNode(Node):
         for table in (self.estimates, self.qualities, self.poses):
             for key in [key for key in table if key <= k]:
                 del table[key]
-
-    def on_timer(self) -> None:
-        # re-announced until the first step is seen: a latched sample can be missed by a late reader
-        if self.last_step >= 0 or self.estimates or time.monotonic() < self.next_ready:
-            return
-        waiting = unheard(self.subs)
-        if not waiting:
-            waiting = waiting_outputs(self, [(self.pub_done, [self.reader_names['world']] + self.reader_names['recorder'])])
-        self.barrier_log(waiting)
-        if not waiting:
-            self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
-            self.next_ready = time.monotonic() + 0.5
 
 
 def main(args=None) -> int:

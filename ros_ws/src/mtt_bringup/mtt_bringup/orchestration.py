@@ -273,7 +273,7 @@ class InProcessTeam:
                                     f'(step {len(world.log.evaluations)} of {run.steps})')
                 if not world.started and time.monotonic() - world.created > run.start_timeout_s:
                     raise TeamError(f'ready barrier not passed within {run.start_timeout_s} s; '
-                                    f"waiting for {'; '.join(world.waiting_for()) or 'the settle pause'}")
+                                    f"waiting for {'; '.join(world.barrier.waiting()) or 'the settle pause'}")
                 spinner.spin_slice()
                 if progress is not None and len(world.log.evaluations) != shown:
                     shown = len(world.log.evaluations)

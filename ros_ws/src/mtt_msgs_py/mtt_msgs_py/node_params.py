@@ -3,6 +3,8 @@
 Every field of a parameter dataclass (``FilterParams``, ``ReconfigParams``, ...) becomes one
 ROS parameter ``<prefix>.<field>``, declared with a ``ParameterDescriptor`` whose description
 comes from the class's numpydoc ``Attributes`` section; the default is the dataclass default.
+Every parameter is declared ``read_only``: the nodes read their parameters once, at start-up, so
+a later ``ros2 param set`` is refused (with rclpy's reason) instead of silently doing nothing.
 Nested tuples (e.g. ``birth_means``) travel flattened as a double array and are reshaped by
 the default's shape. The node builds the dataclass from the values it reads, so the
 dataclass's own validation names the bad field.
@@ -14,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -77,7 +79,8 @@ def declare_dataclass(node, cls: type, prefix: str, defaults: Optional[Any] = No
         Defaults to use instead of the class defaults.
 
     Fields whose default is ``None`` are declared as integers with ``-1`` meaning ``None``.
-    Raises ``ValueError`` (from the dataclass) naming the field when a value is invalid.
+    Every parameter is read-only (the instance is built once). Raises ``ValueError`` (from the
+    dataclass) naming the field when a value is invalid.
     """
     docs = _field_docs(cls)
     base = defaults if defaults is not None else cls()
@@ -89,7 +92,7 @@ def declare_dataclass(node, cls: type, prefix: str, defaults: Optional[Any] = No
         desc = docs.get(f.name, f.name)
         if none_as_minus_one:
             desc += ' (-1 = automatic)'
-        descriptor = ParameterDescriptor(description=desc, type=ptype)
+        descriptor = ParameterDescriptor(description=desc, type=ptype, read_only=True)
         read = node.declare_parameter(f'{prefix}.{f.name}', value, descriptor).value
         if none_as_minus_one:
             kwargs[f.name] = None if read is None or int(read) < 0 else int(read)
@@ -127,21 +130,39 @@ def dataclass_to_parameters(obj: Any) -> dict:
     return out
 
 
-def declare(node, name: str, default: Any, description: str, **ranges: Any) -> Any:
-    """Declare a scalar parameter with a descriptor and return its value.
+def declare(node, name: str, default: Any, description: str, choices: Optional[Sequence[Any]] = None,
+            read_only: bool = True, **ranges: Any) -> Any:
+    """Declare a parameter with a descriptor and return its value.
 
-    ``ranges`` may hold ``integer_range=(lo, hi)`` or ``floating_point_range=(lo, hi)``,
-    which become ``IntegerRange`` / ``FloatingPointRange`` in the descriptor (checked by rclpy).
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node declaring the parameter.
+    name : str
+        Parameter name.
+    default : bool, int, float, str or list
+        Default value (its type is the parameter's type).
+    description : str
+        The descriptor's description.
+    choices : sequence, optional
+        The allowed values (an enum): any other value is refused with a ``ValueError``.
+    read_only : bool
+        Declare it read-only (default): for a parameter the node reads once, at start-up, so a
+        later set is refused by rclpy instead of being ignored. False only for a parameter the
+        node reads again while it runs.
+    **ranges
+        ``integer_range=(lo, hi)`` or ``floating_point_range=(lo, hi)``, which become
+        ``IntegerRange`` / ``FloatingPointRange`` in the descriptor (checked by rclpy).
 
     Raises
     ------
     ValueError
-        If the value given to the node (a parameters file, ``-p``) is out of range or of the
-        wrong type; the message names the parameter and the value.
+        If the value given to the node (a parameters file, ``-p``) is out of range, not one of
+        ``choices`` or of the wrong type; the message names the parameter and the value.
     """
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange
     from rclpy.exceptions import ParameterException
-    descriptor = ParameterDescriptor(description=description)
+    descriptor = ParameterDescriptor(description=description, read_only=bool(read_only))
     if 'integer_range' in ranges:
         lo, hi = ranges['integer_range']
         descriptor.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
@@ -149,6 +170,9 @@ def declare(node, name: str, default: Any, description: str, **ranges: Any) -> A
         lo, hi = ranges['floating_point_range']
         descriptor.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
     try:
-        return node.declare_parameter(name, default, descriptor).value
+        value = node.declare_parameter(name, default, descriptor).value
     except ParameterException as exc:    # rclpy's message quotes the value and the range
         raise ValueError(f'{name}: {exc}') from None
+    if choices is not None and value not in tuple(choices):
+        raise ValueError(f"{name}: expected one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+    return value

@@ -1,13 +1,20 @@
 """The ready barrier: a node announces itself once every reader of its lockstep data is matched.
 
+Every team node declares one :class:`ReadyBarrier`: the trackers, the base station and the
+recorder announce themselves on ``/team/ready`` once connected, and the world waits until it has
+heard them all and its own readers are matched. The helpers below are its parts.
+
 ROS-side only (nodes and the orchestrator); the cores never import this module.
 """
 
 from __future__ import annotations
 
 import time
+from typing import Callable, Iterable, Optional, Sequence, Union
 
 from std_msgs.msg import Header
+
+from mtt_msgs_py import qos, topics
 
 
 def ready_msg(name: str) -> Header:
@@ -100,7 +107,6 @@ def declare_reader_names(node) -> dict:
     ``/robot_<i>/tracker`` (its ``robot_id`` parameter changes the index it uses, not the name the
     others wait for).
     """
-    from mtt_msgs_py import topics
     from mtt_msgs_py.node_params import declare
     out = {key: declare(node, f'{key}_node', topics.node_fqn(default),
                         f'fully qualified name of the {key.replace("_", " ")} node (ready barrier)')
@@ -143,14 +149,161 @@ class BarrierLog:
     """
 
     def __init__(self, node, after_s: float = BARRIER_LOG_AFTER_S) -> None:
+        from mtt_msgs_py.log_throttle import Throttle
         self.node = node
         self.after_s = float(after_s)
         self._first_seen: dict = {}
+        self._own_throttle = Throttle()   # for a node without a ``throttle``
 
     def __call__(self, waiting: list) -> None:
         now = time.monotonic()
         self._first_seen = {w: self._first_seen.get(w, now) for w in waiting}
         late = [w for w, t in self._first_seen.items() if now - t > self.after_s]
         if late:
-            self.node.throttle(self.node.get_logger().info, 'ready-barrier',
-                               'ready barrier: waiting for ' + '; '.join(late))
+            throttle = getattr(self.node, 'throttle', None) or self._own_throttle
+            throttle(self.node.get_logger().info, 'ready-barrier', 'ready barrier: waiting for ' + '; '.join(late))
+
+
+#: Interval between a ready node's announcements until its run starts [s]: ``/team/ready`` is
+#: latched, but a late reader can still miss a sample, so a ready node repeats it.
+REANNOUNCE_S = 0.5
+
+Outputs = Union[Sequence[tuple], Callable[[], Sequence[tuple]]]
+Inputs = Union[Sequence[object], Callable[[], Sequence[object]]]
+
+
+class ReadyBarrier:
+    """A node's ready barrier, declared once: what the node waits for before the run starts.
+
+    :meth:`waiting` lists what is still missing, in stages (the first stage with a missing item
+    is the answer, so the list names what to look at first):
+
+    1. ``needs()``: the node's own prerequisites (a tracker's first configuration);
+    2. ``wait_for_nodes``: every one of these nodes has announced itself on ``/team/ready``;
+    3. ``inputs``: every subscription has matched a publisher (:func:`unheard`);
+    4. ``outputs``: every ``(publisher, readers)`` has matched each named reader
+       (:func:`missing_readers`). A publisher once found ready for its readers is not queried
+       again: the graph queries are the barrier's cost, and a node counted as announced stays
+       counted anyway.
+
+    The barrier runs its own timer on the steady clock (it must tick before the sim clock
+    starts). At each tick, until ``started()`` holds, it computes :meth:`waiting` and logs the
+    items missing for over ``log_after_s`` (:class:`BarrierLog`); once nothing is missing it is
+    :attr:`passed` and, if ``announce``, it publishes the node's name on ``topics.TEAM_READY``
+    (``qos.TEAM_READY``), checking and announcing again every :data:`REANNOUNCE_S` until
+    ``started()``. A barrier that does not announce stops at :attr:`passed`; one that does
+    stops when ``started()`` holds (its timer is cancelled).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node; the barrier creates its timer, the ``/team/ready`` publisher (``announce``)
+        and subscription (``wait_for_nodes``) on it.
+    outputs : sequence of (publisher, readers), or a callable returning one
+        Lockstep publishers and the fully qualified names of the nodes that must match each
+        (a callable when they depend on what the node has received, e.g. its neighbours).
+    inputs : sequence of subscriptions, or a callable returning one
+        Subscriptions that must have matched a publisher.
+    announce : bool
+        Announce the node on ``/team/ready`` once nothing is missing.
+    wait_for_nodes : iterable of str
+        Fully qualified names of the nodes whose announcements the barrier waits for.
+    needs : callable returning a list of str, optional
+        Prerequisites checked first; each string names a missing one.
+    started : callable returning bool, optional
+        Whether the node's run has started (its first step arrived): the barrier stops.
+        Default: never.
+    period_s : float
+        Tick period [s], ``> 0``.
+    log_after_s : float
+        Grace before a missing item is logged [s] (:class:`BarrierLog`).
+
+    Attributes
+    ----------
+    passed : bool
+        Whether a tick has found nothing missing (it stays True).
+    passed_at : float or None
+        ``time.monotonic()`` of that tick.
+    announced : set of str
+        The names heard on ``/team/ready`` (only with ``wait_for_nodes``).
+    announcements : int
+        Number of announcements this node has published.
+
+    Raises
+    ------
+    ValueError
+        If ``period_s`` is not positive.
+    """
+
+    def __init__(self, node, outputs: Outputs = (), inputs: Inputs = (), announce: bool = True,
+                 wait_for_nodes: Iterable[str] = (), needs: Optional[Callable[[], list]] = None,
+                 started: Optional[Callable[[], bool]] = None, period_s: float = 0.05,
+                 log_after_s: float = BARRIER_LOG_AFTER_S) -> None:
+        from mtt_msgs_py.spinning import steady_clock
+        if not period_s > 0.0:
+            raise ValueError(f'period_s: must be > 0, got {period_s!r}')
+        self.node = node
+        self.wait_for_nodes = frozenset(wait_for_nodes)
+        self.announced: set = set()
+        self.passed = False
+        self.passed_at: Optional[float] = None
+        self.announcements = 0
+        self._outputs = outputs
+        self._inputs = inputs
+        self._needs = needs
+        self._started = started
+        self._matched: set = set()     # (publisher, readers) found ready
+        self._next_announce = 0.0
+        self._log = BarrierLog(node, log_after_s)
+        self._pub = node.create_publisher(Header, topics.TEAM_READY, qos.TEAM_READY) if announce else None
+        self._sub = (node.create_subscription(Header, topics.TEAM_READY, self._on_ready, qos.TEAM_READY)
+                     if self.wait_for_nodes else None)
+        self._timer = node.create_timer(float(period_s), self._tick, clock=steady_clock())
+
+    def _on_ready(self, msg: Header) -> None:
+        self.announced.add(msg.frame_id)
+
+    def waiting(self) -> list:
+        """What the barrier still waits for (empty: nothing); see the class docstring for the stages."""
+        if self._needs is not None:
+            missing = list(self._needs())
+            if missing:
+                return missing
+        missing = sorted(self.wait_for_nodes - self.announced)
+        if missing:
+            return [f"{topics.TEAM_READY}: {', '.join(missing)}"]
+        inputs = self._inputs() if callable(self._inputs) else self._inputs
+        silent = unheard(inputs)
+        if silent:
+            return silent
+        outputs = self._outputs() if callable(self._outputs) else self._outputs
+        waiting = []
+        for pub, readers in outputs:
+            key = (pub, tuple(readers))
+            if key in self._matched:
+                continue
+            missing = waiting_outputs(self.node, [(pub, readers)])
+            waiting.extend(missing)
+            if not missing:
+                self._matched.add(key)
+        return waiting
+
+    def _tick(self) -> None:
+        if self._started is not None and self._started():
+            self._timer.cancel()
+            return
+        now = time.monotonic()
+        if now < self._next_announce:
+            return
+        waiting = self.waiting()
+        self._log(waiting)
+        if waiting:
+            return
+        if not self.passed:
+            self.passed, self.passed_at = True, now
+        if self._pub is None:
+            self._timer.cancel()
+            return
+        self._pub.publish(ready_msg(self.node.get_fully_qualified_name()))
+        self.announcements += 1
+        self._next_announce = now + REANNOUNCE_S

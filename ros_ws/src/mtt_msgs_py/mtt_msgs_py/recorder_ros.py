@@ -15,7 +15,7 @@ compression : str
 step_period_ns : int
     Sim-time length of a step [ns], to time messages that carry a step number.
 
-``/clock`` is always recorded. Log and publish time are sim time: a message's own stamp or step
+Every parameter is read once, at start-up, and declared read-only. ``/clock`` is always recorded. Log and publish time are sim time: a message's own stamp or step
 (:class:`mtt_msgs_py.mcap_recorder.SimTimeReader`), else the latest ``/clock``. The latest
 ``/run/summary`` (std_msgs/String JSON) is also stored as the file's ``summary`` metadata.
 Once its subscriptions exist the node publishes a latched ``/recorder/ready`` Header. The file
@@ -63,21 +63,21 @@ class RecorderNode(Node):
     def __init__(self, node_name: str = 'recorder', **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         p = self.declare_parameter('output', 'out/recording.mcap',
-                                   ParameterDescriptor(description='MCAP file to write'))
+                                   ParameterDescriptor(description='MCAP file to write', read_only=True))
         self._output = p.value
         spec = self.declare_parameter(
-            'topics', [''], ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY,
+            'topics', [''], ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
                                                 description="topics to record: 'name' or 'name:pkg/msg/Type'"))
         n = self.declare_parameter('team_size', 0, ParameterDescriptor(
-            description='record every topic of a team of this size (0: none)')).value
+            description='record every topic of a team of this size (0: none)', read_only=True)).value
         self._discover = self.declare_parameter('discover', False, ParameterDescriptor(
-            description='also record every topic that appears in the graph')).value
+            description='also record every topic that appears in the graph', read_only=True)).value
         period = self.declare_parameter('discovery_period', 0.5, ParameterDescriptor(
-            description='graph polling period for discover [s]')).value
+            description='graph polling period for discover [s]', read_only=True)).value
         compression = self.declare_parameter('compression', 'zstd', ParameterDescriptor(
-            description='chunk compression: zstd, lz4 or none')).value
+            description='chunk compression: zstd, lz4 or none', read_only=True)).value
         period_ns = self.declare_parameter('step_period_ns', STEP_PERIOD_NS, ParameterDescriptor(
-            description='sim-time length of one step [ns] (to time messages that carry a step)')).value
+            description='sim-time length of one step [ns] (to time messages that carry a step)', read_only=True)).value
 
         self._defs = DefinitionSource()
         self._mcap = McapRecorder(self._output, self._defs, compression=compression)

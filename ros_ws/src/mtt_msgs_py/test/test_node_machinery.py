@@ -311,3 +311,125 @@ def test_the_barrier_log_names_only_items_missing_for_longer_than_the_grace(monk
     log([])                                                              # all there: nothing more
     log(['/robot_0/tgc: /robot_1/tracker'])                              # back again: its clock restarts
     assert len(lines) == 1
+
+
+def _spin(context, nodes, slice_s=0.05):
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    executor = make_executor(context=context)
+    for n in nodes:
+        executor.add_node(n)
+    return executor, SliceSpinner(executor, nodes[0], slice_s)
+
+
+def test_a_ready_barrier_announces_once_ready_repeats_until_the_run_starts_and_is_heard(context):
+    import rclpy
+    from std_msgs.msg import Header
+
+    from mtt_msgs_py import qos, topics
+    from mtt_msgs_py.ready_barrier import REANNOUNCE_S, ReadyBarrier
+    node = rclpy.create_node('tracker', namespace='/robot_0', context=context)
+    world = rclpy.create_node('world', context=context)
+    listener = rclpy.create_node('listener', context=context)
+    heard = []
+    listener.create_subscription(Header, topics.TEAM_READY, lambda m: heard.append((time.monotonic(), m.frame_id)),
+                                 qos.TEAM_READY)
+    pub = node.create_publisher(Header, '/robot_0/done', qos.LOCKSTEP)
+    started = [False]
+    barrier = ReadyBarrier(node, outputs=[(pub, ['/world'])], started=lambda: started[0])
+    hears = ReadyBarrier(world, announce=False, wait_for_nodes={'/robot_0/tracker'})
+    executor, spinner = _spin(context, [node, world, listener])
+    try:
+        spinner.spin_until(lambda: False, timeout_s=1.0)
+        assert barrier.waiting() == ['/robot_0/done: /world'] and not barrier.passed
+        assert barrier.announcements == 0 and heard == []
+        assert hears.waiting() == ['/team/ready: /robot_0/tracker'] and not hears.passed
+        world.create_subscription(Header, '/robot_0/done', lambda m: None, qos.LOCKSTEP)
+        assert spinner.spin_until(lambda: barrier.passed and hears.passed, timeout_s=20.0)
+        assert hears.announced == {'/robot_0/tracker'} and hears.waiting() == []
+        assert spinner.spin_until(lambda: len(heard) >= 3, timeout_s=10.0)   # repeated while not started
+        assert {name for _, name in heard} == {'/robot_0/tracker'}
+        gaps = [b[0] - a[0] for a, b in zip(heard, heard[1:])]
+        assert min(gaps) > REANNOUNCE_S - 0.1, gaps
+        started[0] = True
+        spinner.spin_until(lambda: False, timeout_s=0.3)
+        count = barrier.announcements
+        spinner.spin_until(lambda: False, timeout_s=1.5)
+        assert barrier.announcements == count        # the run started: no more announcements
+    finally:
+        executor.shutdown()
+        for n in (node, world, listener):
+            n.destroy_node()
+
+
+def test_a_ready_barrier_reports_its_stages_in_order(context):
+    import rclpy
+    from std_msgs.msg import Header
+
+    from mtt_msgs_py import qos
+    from mtt_msgs_py.ready_barrier import ReadyBarrier
+    node = rclpy.create_node('world', context=context)
+    other = rclpy.create_node('other', context=context)
+    pub = node.create_publisher(Header, '/x', qos.LOCKSTEP)
+    sub = node.create_subscription(Header, '/y', lambda m: None, qos.LOCKSTEP)
+    needs = [['the configuration']]
+    barrier = ReadyBarrier(node, outputs=lambda: [(pub, ['/other'])], inputs=[sub], announce=False,
+                           wait_for_nodes={'/a', '/b'}, needs=lambda: needs[0])
+    executor, spinner = _spin(context, [node, other])
+    try:
+        assert barrier.waiting() == ['the configuration']
+        needs[0] = []
+        assert barrier.waiting() == ['/team/ready: /a, /b']
+        barrier.announced.update({'/a', '/b'})
+        assert barrier.waiting() == ['/y: its publisher']
+        other.create_publisher(Header, '/y', qos.LOCKSTEP)
+        assert spinner.spin_until(lambda: sub.get_publisher_count() >= 1, timeout_s=20.0)
+        assert barrier.waiting() == ['/x: /other']
+        assert not barrier.passed
+        other.create_subscription(Header, '/x', lambda m: None, qos.LOCKSTEP)
+        assert spinner.spin_until(lambda: barrier.passed, timeout_s=20.0)
+        assert barrier.announcements == 0                      # announce=False
+    finally:
+        executor.shutdown()
+        for n in (node, other):
+            n.destroy_node()
+    with pytest.raises(ValueError, match='period_s'):
+        ReadyBarrier(object(), period_s=0.0)
+
+
+def test_declared_parameters_are_read_only_and_an_enum_names_its_values(context):
+    import dataclasses
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from mtt_msgs_py.node_params import declare, declare_dataclass
+
+    @dataclasses.dataclass(frozen=True)
+    class Params:
+        """Test parameters.
+
+        Attributes
+        ----------
+        gain : float
+            A gain.
+        """
+        gain: float = 2.0
+
+    node = rclpy.create_node('params', context=context,
+                             parameter_overrides=[Parameter('mode', value='rate'), Parameter('bad', value='x')])
+    try:
+        assert declare(node, 'mode', 'lockstep', 'stepping', choices=('lockstep', 'rate')) == 'rate'
+        with pytest.raises(ValueError, match=r"^bad: expected one of 'lockstep', 'rate', got 'x'$"):
+            declare(node, 'bad', 'lockstep', 'stepping', choices=('lockstep', 'rate'))
+        assert declare(node, 'n', 5, 'count', integer_range=(1, 9)) == 5
+        assert declare(node, 'live', 1.0, 'read while running', read_only=False) == 1.0
+        assert declare_dataclass(node, Params, 'p') == Params()
+        for name, value in (('mode', 'lockstep'), ('n', 6), ('p.gain', 3.0)):
+            assert node.describe_parameter(name).read_only
+            [result] = node.set_parameters([Parameter(name, value=value)])
+            assert not result.successful and 'read-only' in result.reason, (name, result)
+        assert [node.get_parameter(p).value for p in ('mode', 'n', 'p.gain')] == ['rate', 5, 2.0]
+        [result] = node.set_parameters([Parameter('live', value=4.0)])
+        assert result.successful and node.get_parameter('live').value == 4.0
+    finally:
+        node.destroy_node()

@@ -32,7 +32,7 @@ from visualization_msgs.msg import MarkerArray
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
 from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
-from mtt_msgs_py.ready_barrier import declare_reader_names, BarrierLog, waiting_outputs
+from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names
 from mtt_msgs_py.node_main import run_node
 from mtt_msgs_py.spinning import steady_clock
 from mtt_msgs_py.node_params import declare
@@ -41,6 +41,10 @@ from sim_world.config import WorldScenario, load_world_file
 from sim_world.evaluation import RunLog
 from sim_world.run_summary import build_summary
 from sim_world.world import World
+
+
+#: Values of the ``mode`` parameter: wait for the team at every step, or step at ``rate_hz``.
+MODES = ('lockstep', 'rate')
 
 
 class WorldNode(Node):
@@ -60,9 +64,7 @@ class WorldNode(Node):
         self.consensus_rounds = declare(self, 'consensus_rounds', 0, 'consensus rounds L (for the summary)',
                                         integer_range=(0, 10 ** 6))
         self.layout = declare(self, 'layout', 'process-per-node', 'process layout (for the summary)')
-        self.mode = declare(self, 'mode', 'lockstep', "'lockstep' or 'rate'")
-        if self.mode not in ('lockstep', 'rate'):
-            raise ValueError(f"mode: expected 'lockstep' or 'rate', got {self.mode!r}")
+        self.mode = declare(self, 'mode', 'lockstep', "stepping: 'lockstep' or 'rate'", choices=MODES)
         self.rate_hz = declare(self, 'rate_hz', 2.0, 'step rate in rate mode [Hz]', floating_point_range=(0.01, 1000.0))
         self.step_timeout_s = declare(self, 'step_timeout_s', 60.0,
                                       'lockstep: wait at most this long for the team at each step [s]',
@@ -84,10 +86,7 @@ class WorldNode(Node):
         self.core = World(self.scenario, self.n, self.seed)
         self.period_ns = int(round(self.scenario.world.dt * 1e9))
         self.throttle = Throttle()
-        self.barrier_log = BarrierLog(self)
 
-        self.ready: set = set()
-        self._matched: set = set()  # publishers whose readers the barrier found matched
         self.late_steps: list = []  # steps advanced at their deadline, for the summary
         self.lost_packets: list = []  # {step, robot, missed}: trackers that fused without a neighbour
         self.started = False
@@ -103,7 +102,6 @@ class WorldNode(Node):
         self.decisions: list = []
         self.t_start = 0.0
         self.created = time.monotonic()
-        self.barrier_at: Optional[float] = None
         self.config_latest = None
         self.summary: Optional[dict] = None
         self._progress_fd: Optional[int] = None
@@ -116,7 +114,6 @@ class WorldNode(Node):
                          for i in range(self.n)]
         self.pub_markers = self.create_publisher(MarkerArray, topics.VISUALIZATION, qos.VISUALIZATION)
         self.pub_summary = self.create_publisher(String, topics.SUMMARY, qos.LATCHED)
-        self.create_subscription(Header, topics.TEAM_READY, self.on_ready, qos.TEAM_READY)
         for i in range(self.n):
             self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate, qos.LOCKSTEP,
                                      raw=True)
@@ -127,42 +124,20 @@ class WorldNode(Node):
         self.create_subscription(String, topics.DECISION, self.on_decision, qos.LATCHED)
         period = 1.0 / self.rate_hz if self.mode == 'rate' else 0.02
         self.timer = self.create_timer(period, self.on_timer, clock=steady_clock())
+        self.barrier = ReadyBarrier(self, outputs=self._barrier_outputs(), announce=False,
+                                    wait_for_nodes=self._barrier_nodes(), started=lambda: self.started)
 
     # -- barrier ------------------------------------------------------------------------------
 
-    def expected_ready(self) -> set:
-        """Fully qualified names of the nodes the ready barrier waits for."""
+    def _barrier_nodes(self) -> set:
+        """The nodes whose announcements the ready barrier waits for: every tracker, the base
+        station and, if one is expected, the recorder."""
         names = {topics.node_fqn(topics.TRACKER_NAME, i) for i in range(self.n)} | {self.reader_names['base_station']}
         return names | set(self.reader_names['recorder'])
 
-    def on_ready(self, msg: Header) -> None:
-        self.ready.add(msg.frame_id)
-
-    def barrier_passed(self) -> bool:
-        """Whether :meth:`waiting_for` is empty."""
-        return not self.waiting_for()
-
-    def waiting_for(self) -> list:
-        """What the ready barrier still waits for (empty: passed).
-
-        Every expected node announced itself, and every reader of the world's topics is matched
-        (:func:`~mtt_msgs_py.ready_barrier.missing_readers`): robot ``i``'s tracker for its scans,
-        the base station for the poses, and the recorder, if one is expected, for all of them.
-        A publisher once ready is not queried again.
-        """
-        missing = sorted(self.expected_ready() - self.ready)
-        if missing:
-            return [f"{topics.TEAM_READY}: {', '.join(missing)}"]
-        waiting = []
-        for pub, readers in self._barrier_outputs():
-            if pub not in self._matched:
-                missing = waiting_outputs(self, [(pub, readers)])
-                waiting.extend(missing)
-                if not missing:
-                    self._matched.add(pub)
-        return waiting
-
     def _barrier_outputs(self) -> list:
+        """The world's outputs and their readers: robot ``i``'s tracker for its scans, the base
+        station for the poses, and the recorder, if one is expected, for all of them."""
         rec = self.reader_names['recorder']
         out = [(p, [topics.node_fqn(topics.TRACKER_NAME, i)] + rec) for i, p in enumerate(self.pub_meas)]
         out.append((self.pub_poses, [self.reader_names['base_station']] + rec))
@@ -310,15 +285,11 @@ class WorldNode(Node):
         if self.finished:
             return
         if not self.started:
-            if self.barrier_at is None:
-                waiting = self.waiting_for()
-                self.barrier_log(waiting)
-                if not waiting:
-                    self.barrier_at = time.monotonic()
-            if self.barrier_at is not None and time.monotonic() - self.barrier_at >= self.settle_s:
+            if self.barrier.passed and time.monotonic() - self.barrier.passed_at >= self.settle_s:
                 self.started = True
                 self.t_start = time.perf_counter()
-                self.get_logger().info(f'ready barrier passed ({len(self.ready)} nodes); starting {self.steps} steps')
+                self.get_logger().info(f'ready barrier passed ({len(self.barrier.announced)} nodes); '
+                                       f'starting {self.steps} steps')
                 self._publish_step()
             return
         if self.mode == 'rate':

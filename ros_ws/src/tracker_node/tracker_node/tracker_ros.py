@@ -35,7 +35,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.errors import DecodeError
 from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
-from mtt_msgs_py.ready_barrier import declare_reader_names, BarrierLog, ready_msg, unheard, waiting_outputs
+from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names
 from mtt_msgs_py.node_main import run_node
 from mtt_msgs_py.spinning import steady_clock
 from mtt_msgs_py.node_params import declare, declare_dataclass
@@ -66,7 +66,6 @@ class TrackerNode(Node):
         self.rounds = params.rounds(self.n)
         self.name = topics.robot_ns(self.robot)
         self.throttle = Throttle()
-        self.barrier_log = BarrierLog(self)
 
         self.configs: list = []  # received configurations, ascending epoch
         self.config: Optional[Configuration] = None
@@ -81,7 +80,6 @@ class TrackerNode(Node):
         #: Neighbour packets fused without over the whole run.
         self.missed_total = 0
         self.last_step = -1
-        self.next_ready = 0.0
         #: (step, round, epoch, senders fused) of every round, for inspection and tests
         self.fusion_log: deque = deque(maxlen=100_000)
 
@@ -89,15 +87,18 @@ class TrackerNode(Node):
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.LOCKSTEP)
         self.pub_done = self.create_publisher(Header, topics.done_topic(self.robot), qos.LOCKSTEP)
-        self.pub_ready = self.create_publisher(Header, topics.TEAM_READY, qos.TEAM_READY)
         self.sub_meas = self.create_subscription(Float64MultiArray, topics.measurements_topic(self.robot),
                                                  self.on_measurements, qos.LOCKSTEP, raw=True)
         self.sub_config = self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration,
                                                    qos.LATCHED)
         self.neighbour_subs: dict = {}
-        # ready announcements and round timeouts only: a tenth of the timeout is resolution enough
+        # round timeouts and the barrier's graph checks: a tenth of the timeout is resolution enough
         period = min(0.25, max(0.05, self.round_timeout_s / 10))
         self.timer = self.create_timer(period, self.on_timer, clock=steady_clock())
+        # announced until the first scan
+        self.barrier = ReadyBarrier(self, outputs=self._barrier_outputs, inputs=self._barrier_inputs,
+                                    needs=self._barrier_needs, period_s=period,
+                                    started=lambda: self.last_step >= 0 or self.step is not None)
 
     # -- configuration --------------------------------------------------------------------
 
@@ -220,39 +221,27 @@ class TrackerNode(Node):
 
     # -- readiness and timeouts -------------------------------------------------------------
 
-    def waiting_for(self) -> list:
-        """What the ready barrier still waits for (empty: connected).
+    def _barrier_needs(self) -> list:
+        """The ready barrier's prerequisite: the configuration of step 0."""
+        return [] if self._config_for(0) is not None else [f'{topics.CONFIGURATION}: the configuration']
 
-        Configuration known, scan publisher matched, the neighbours' T-GC publishers matched,
-        and every reader of every output matched: the step-0 neighbours' trackers (T-GC
-        packets), the world (estimate, done), the base station (estimate, sensor quality) and,
-        if one is expected, the recorder (:func:`~mtt_msgs_py.ready_barrier.missing_readers`).
-        """
-        config = self._config_for(0) if self.configs else None
-        if config is None:
-            return [f'{topics.CONFIGURATION}: the configuration']
-        neighbours = config.neighbours(self.robot)
-        silent = unheard([self.sub_meas] + [self.neighbour_subs[j] for j in neighbours if j in self.neighbour_subs])
-        if silent:
-            return silent
+    def _step0_neighbours(self) -> list:
+        return self._config_for(0).neighbours(self.robot)
+
+    def _barrier_inputs(self) -> list:
+        """The scans and the step-0 neighbours' T-GC packets."""
+        return [self.sub_meas] + [self.neighbour_subs[j] for j in self._step0_neighbours() if j in self.neighbour_subs]
+
+    def _barrier_outputs(self) -> list:
+        """Every output and its readers: the step-0 neighbours' trackers (T-GC packets), the world
+        (estimate, done), the base station (estimate, sensor quality) and the recorder if expected."""
         names, rec = self.reader_names, self.reader_names['recorder']
         world, base = names['world'], names['base_station']
-        outputs = ((self.pub_tgc, [topics.node_fqn(topics.TRACKER_NAME, j) for j in neighbours] + rec),
-                   (self.pub_est, [world, base] + rec), (self.pub_diag, [base] + rec), (self.pub_done, [world] + rec))
-        return waiting_outputs(self, outputs)
-
-    def is_connected(self) -> bool:
-        """Whether :meth:`waiting_for` is empty."""
-        return not self.waiting_for()
+        neighbours = [topics.node_fqn(topics.TRACKER_NAME, j) for j in self._step0_neighbours()]
+        return [(self.pub_tgc, neighbours + rec), (self.pub_est, [world, base] + rec),
+                (self.pub_diag, [base] + rec), (self.pub_done, [world] + rec)]
 
     def on_timer(self) -> None:
-        # re-announced until the first scan: a latched sample can be missed by a late reader
-        if self.last_step < 0 and self.step is None and time.monotonic() >= self.next_ready:
-            waiting = self.waiting_for()
-            self.barrier_log(waiting)
-            if not waiting:
-                self.pub_ready.publish(ready_msg(self.get_fully_qualified_name()))
-                self.next_ready = time.monotonic() + 0.5
         if self.step is not None and time.monotonic() > self.deadline:
             self._try_fuse(timed_out=True)
 

@@ -34,11 +34,11 @@ def reference(tmp_path_factory):
     out = tmp_path_factory.mktemp('sweep') / 'one'
     res = sweep(out, '--workers', '1')
     assert res.returncode == 0, res.stdout + res.stderr
-    return results(out)
+    return results(out) + (out,)
 
 
 def test_the_smoke_grid_gives_every_cell_once(reference):
-    runs, steps = reference
+    runs, steps, _ = reference
     from mtt_bringup.sweep.grid import load_grid
     grid = load_grid('smoke')
     assert list(runs['key']) == [c.key for c in grid.cells()]
@@ -49,7 +49,7 @@ def test_the_smoke_grid_gives_every_cell_once(reference):
 
 
 def test_every_strategy_is_paired_with_the_baseline_on_the_same_world(reference):
-    runs, steps = reference
+    runs, steps, _ = reference
     for (n, seq), group in runs.groupby(['n', 'sequence']):
         assert group['seed'].nunique() == 1                        # one world per (n, sequence)
         assert group['degradations'].nunique() == 1 and group['degradations'].iloc[0]
@@ -156,3 +156,21 @@ def test_run_seeds_are_reproducible_and_distinct():
     assert len(set(seeds.values())) == len(seeds)
     assert all(0 <= v < 2 ** 31 for v in seeds.values())
     assert run_seed(0, 5, 3) == run_seed(0, 5, 3) != run_seed(1, 5, 3)
+
+
+def test_plot_sweep_writes_the_figures_and_the_claim_table(reference, tmp_path):
+    import json
+    res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'plot_sweep.py'), str(reference[2]), '--out',
+                          str(tmp_path / 'plots')], capture_output=True, text=True, timeout=300, cwd=str(ROOT))
+    assert res.returncode == 0, res.stdout + res.stderr
+    for name in ('fig3_density', 'fig3_size', 'edge_density'):
+        assert (tmp_path / 'plots' / f'{name}.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+        assert b'<svg' in (tmp_path / 'plots' / f'{name}.svg').read_bytes()[:2000]
+    claims = json.loads((tmp_path / 'plots' / 'claims.json').read_text())
+    assert [c['claim'] for c in claims['claims']] == [1, 2, 3]
+    assert all(c['verdict'] in ('supported', 'contradicted', 'inconclusive') for c in claims['claims'])
+    report = (tmp_path / 'plots' / 'report.md').read_text()
+    assert '## Claim 1' in report and '## Claim 3' in report and 'kept the configuration' in report
+    missing = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'plot_sweep.py'), str(tmp_path / 'nothing'),
+                              '--out', str(tmp_path / 'p2')], capture_output=True, text=True, timeout=120)
+    assert missing.returncode == 2 and 'no such file' in missing.stderr

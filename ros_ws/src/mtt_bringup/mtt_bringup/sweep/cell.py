@@ -18,7 +18,7 @@ from mtt_bringup.sweep.grid import Cell, Grid, run_seed
 
 #: Columns of the runs table, in order (what one cell gives).
 RUN_COLUMNS = ('key', 'n', 'sequence', 'seed', 'strategy', 'fusion', 'variant', 'steps', 'mean_ospa',
-               'mean_ospa_after_burn_in', 'nmse', 'final_edge_density', 'max_edge_density', 'reconfigurations',
+               'mean_ospa_after_burn_in', 'nmse', 'initial_edge_density', 'final_edge_density', 'max_edge_density', 'reconfigurations',
                'decisions', 'kept', 'kept_reasons', 'degradations', 'median_solve_s', 'wall_s', 'status', 'error',
                'traceback')
 #: Columns of the per-step table.
@@ -78,7 +78,7 @@ def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False) -> Dict[
         solve = [float(rec['solve_s']) for rec in records if rec.get('solve_s') is not None]
         row.update(variant=team.station.variant, mean_ospa=summary['mean_ospa'],
                    mean_ospa_after_burn_in=summary['mean_ospa_after_burn_in'], nmse=summary['nmse'],
-                   final_edge_density=summary.get('final_edge_density', initial),
+                   initial_edge_density=initial, final_edge_density=summary.get('final_edge_density', initial),
                    max_edge_density=max([initial] + densities), reconfigurations=len(records) - len(reasons),
                    decisions=len(records), kept=len(reasons),
                    kept_reasons=','.join(f'{r}:{reasons.count(r)}' for r in sorted(set(reasons))),

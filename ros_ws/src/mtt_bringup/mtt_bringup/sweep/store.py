@@ -22,6 +22,9 @@ from typing import Any, Dict, Iterable, List
 import yaml
 
 from mtt_bringup.sweep.cell import RUN_COLUMNS, STEP_COLUMNS
+
+#: Integer columns of the runs table.
+INT_RUN_COLUMNS = ('n', 'sequence', 'seed', 'steps', 'reconfigurations', 'decisions', 'kept')
 from mtt_bringup.sweep.grid import Cell, Grid
 
 
@@ -108,7 +111,9 @@ class ResultStore:
                 res = self.read(cell)
                 runs.append(res['run'])
                 steps.extend(res['steps'])
-        return (pd.DataFrame(runs, columns=list(RUN_COLUMNS)), pd.DataFrame(steps, columns=list(STEP_COLUMNS)))
+        runs_df = pd.DataFrame(runs, columns=list(RUN_COLUMNS))
+        # nullable integers: a failed cell has no counts, and the column keeps its type
+        return (runs_df.astype({c: 'Int64' for c in INT_RUN_COLUMNS}), pd.DataFrame(steps, columns=list(STEP_COLUMNS)))
 
     def write_tables(self, cells: Iterable[Cell]) -> tuple:
         """Write ``runs.parquet`` and ``steps.parquet`` (atomically); returns their paths."""

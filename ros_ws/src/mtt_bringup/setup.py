@@ -30,6 +30,7 @@ setup(
             'simulate = mtt_bringup.commands.simulate:main',
             'inspect_bag = mtt_bringup.commands.inspect_bag:main',
             'sweep = mtt_bringup.commands.sweep:main',
+            'plot_sweep = mtt_bringup.commands.plot_sweep:main',
             'team_recorder = mtt_bringup.team_recorder_ros:main',
         ],
     },

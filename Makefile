@@ -16,11 +16,15 @@ export OMP_NUM_THREADS := 1
 
 setup: $(STAMP)
 
+# The last step compiles the tracker's numba kernels into their on-disk cache (next to
+# tracker_node/kernels.py, in __pycache__), so no run or test pays the compilation; a later
+# change of kernels.py recompiles once, on its first import.
 $(STAMP): requirements.txt constraints.txt $(foreach p,$(PACKAGES),ros_ws/src/$(p)/setup.py)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt -c constraints.txt
 	$(PY) -m pip install --quiet --no-deps $(foreach p,$(PACKAGES),-e ros_ws/src/$(p))
+	$(PY) -c 'import tracker_node.kernels'
 	touch $(STAMP)
 
 # The default team: 5 robots, a sensor degradation every 20 steps, team-centric GMF

@@ -15,6 +15,7 @@ PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / 'package.xml').is_file()
 #: rosdep keys of the third-party Python modules the packages import.
 ROSDEP_KEYS = {
     'numpy': 'python3-numpy',
+    'numba': 'python3-numba',
     'scipy': 'python3-scipy',
     'yaml': 'python3-yaml',
     'cvxpy': 'python3-cvxpy',

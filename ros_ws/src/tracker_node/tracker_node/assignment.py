@@ -1,27 +1,30 @@
 """Minimum-cost one-to-one assignment of a small rectangular cost matrix, numpy only.
 
 The tracker needs an exact linear assignment for its gated T-GC matching, but
-``scipy.optimize.linear_sum_assignment`` pulls ``scipy.optimize`` and ``scipy.spatial`` into
-every tracker process (about 12 MiB of the issue's 60 MiB budget per robot) for matrices that are
-rarely larger than 10 x 10 and usually a plain matching already. This module solves the problem
-with the shortest-augmenting-path method (Jonker and Volgenant, Computing 38, 1987; in the
-rectangular form of D. F. Crouse, "On implementing 2D rectangular assignment algorithms", IEEE
-TAES 52(4), 2016): one Dijkstra search per row on reduced costs, with the dual potentials kept
-feasible, so every augmentation keeps the partial assignment optimal. For larger matrices each
-Dijkstra iteration is a vectorised pass over the columns; matrices of at most ``_LIST_MAX``
-entries (the usual T-GC matching) run the same steps on Python lists, where a numpy call per
-column scan would cost more than the arithmetic.
+``scipy.optimize.linear_sum_assignment`` would load ``scipy.optimize`` and ``scipy.spatial`` into
+every tracker process for matrices that are rarely larger than 10 x 10 and usually a plain
+matching already. This module solves the problem with the shortest-augmenting-path method
+(Jonker and Volgenant, Computing 38, 1987; in the rectangular form of D. F. Crouse, "On
+implementing 2D rectangular assignment algorithms", IEEE TAES 52(4), 2016): one Dijkstra search
+per row on reduced costs, with the dual potentials kept feasible, so every augmentation keeps
+the partial assignment optimal. For larger matrices each Dijkstra iteration is a vectorised
+pass over the columns; matrices of at most ``_LIST_MAX`` entries (the usual T-GC matching) run
+the same steps on Python lists, where a numpy call per column scan would cost more than the
+arithmetic. ``kernel='compiled'`` runs the same steps as
+compiled code (:func:`tracker_node.kernels.augment_all_rows`), with the same result.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from tracker_node.params import KERNELS
+
 #: Cost matrices up to this many entries are solved on Python lists (:func:`_augment_all_rows_lists`).
 _LIST_MAX = 64
 
 
-def min_cost_assignment(cost: np.ndarray) -> tuple:
+def min_cost_assignment(cost: np.ndarray, kernel: str = 'numpy') -> tuple:
     """Rows and columns of a minimum-cost assignment of ``min(r, c)`` pairs.
 
     Minimises ``sum_k cost[rows[k], cols[k]]`` over all one-to-one assignments that match every
@@ -32,6 +35,8 @@ def min_cost_assignment(cost: np.ndarray) -> tuple:
     ----------
     cost : ndarray, shape (r, c)
         Finite costs.
+    kernel : {'numpy', 'compiled'}
+        The numpy/list implementation (the reference) or the compiled one (same matching).
 
     Returns
     -------
@@ -41,8 +46,10 @@ def min_cost_assignment(cost: np.ndarray) -> tuple:
     Raises
     ------
     ValueError
-        If ``cost`` is not a 2-D array of finite numbers.
+        If ``cost`` is not a 2-D array of finite numbers, or on an unknown ``kernel``.
     """
+    if kernel not in KERNELS:
+        raise ValueError(f'kernel: expected one of {KERNELS}, got {kernel!r}')
     cost = np.asarray(cost, dtype=float)
     if cost.ndim != 2:
         raise ValueError(f'cost: expected a 2-D array, got shape {cost.shape}')
@@ -54,7 +61,10 @@ def min_cost_assignment(cost: np.ndarray) -> tuple:
     transposed = cost.shape[0] > cost.shape[1]
     if transposed:
         cost = cost.T
-    if cost.size <= _LIST_MAX:
+    if kernel == 'compiled':
+        from tracker_node import kernels
+        col4row = kernels.augment_all_rows(kernels.as_f64(cost))
+    elif cost.size <= _LIST_MAX:
         col4row = np.array(_augment_all_rows_lists(cost.tolist()), dtype=np.intp)
     else:
         col4row = _augment_all_rows(cost)

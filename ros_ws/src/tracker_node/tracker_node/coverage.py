@@ -14,8 +14,9 @@ integrand is a bump of width ``sigma`` around ``t = rho``, so the integral is ta
 48-point Gauss-Legendre quadrature over ``[rho - 8 sigma, rho + 8 sigma]`` clipped to ``[0, r]`` (the
 Rice density outside that window holds less than ``e^{-32}`` of the mass).
 
-numpy only: ``scipy.special.chndtr`` gives the same values but importing scipy.special costs
-every tracker process about 23 MiB (the issue's budget is 60 MiB per robot).
+numpy only: ``scipy.special.chndtr`` gives the same values, but a tracker process does not load
+scipy (its memory is paid once per robot). The compiled GM-PHD update evaluates the same
+quadrature (:func:`tracker_node.kernels.disc_coverage`).
 """
 
 from __future__ import annotations

@@ -5,6 +5,11 @@ arrays (weights (m,), means (m, d), covs (m, d, d)) with numpy broadcasting and 
 algebra; the only Python loop is the greedy pass of the merge (Vo & Ma Table II) over the group leaders,
 which only reads neighbour lists computed beforehand in one vectorised pass.
 
+These numpy functions are the reference implementation. The update and the reduction (prune,
+merge, cap) also exist as compiled kernels (:mod:`tracker_node.kernels`, numba), selected by
+``kernel='compiled'`` here or ``FilterParams.kernel``; they return the same components in the
+same order, equal within rounding (tested to 1e-9).
+
 Conventions
 -----------
 * ``merge_threshold`` is Vo & Ma's ``U`` of Table II, compared with the *squared* Mahalanobis
@@ -25,12 +30,25 @@ from typing import Optional
 
 import numpy as np
 from mtt_msgs_py.types import GaussianMixture, Measurements
-from tracker_node.coverage import disc_coverage
-from tracker_node.params import FilterParams
+from tracker_node.coverage import _NODES, _WEIGHTS, disc_coverage
+from tracker_node.params import KERNELS, FilterParams
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
 #: Coverage probabilities below this count as 0 (no detection term is computed).
 _P_IN_MIN = 1e-9
+
+
+def _compiled():
+    """The compiled kernels, imported on first use (numba costs a process about 1 s to import)."""
+    from tracker_node import kernels
+    return kernels
+
+
+def _check_kernel(kernel: str) -> bool:
+    """True for ``'compiled'``, False for ``'numpy'``; ValueError naming ``kernel`` otherwise."""
+    if kernel not in KERNELS:
+        raise ValueError(f'kernel: expected one of {KERNELS}, got {kernel!r}')
+    return kernel == 'compiled'
 
 
 def symmetrise(covs: np.ndarray) -> np.ndarray:
@@ -130,7 +148,7 @@ def detection_probability(means: np.ndarray, position: np.ndarray, fov_radius: f
 
 
 def update(mixture: GaussianMixture, meas: Measurements, p_detect: float,
-           clutter_rate: float) -> GaussianMixture:
+           clutter_rate: float, kernel: str = 'numpy') -> GaussianMixture:
     """GM-PHD update (``eqn: GM-PHD innovation`` .. ``eqn: Kalman gain``), all pairs at once.
 
     .. math::
@@ -141,6 +159,7 @@ def update(mixture: GaussianMixture, meas: Measurements, p_detect: float,
 
     with ``S_i = R + H P_i H^T`` and ``K_i = P_i H^T S_i^{-1}``; ``p_D`` is evaluated per
     component (:func:`detection_probability`) and ``kappa = clutter_rate / (pi d_sen^2)``.
+    ``kernel='compiled'`` computes the same with :func:`tracker_node.kernels.gmphd_update`.
 
     Returns
     -------
@@ -148,6 +167,12 @@ def update(mixture: GaussianMixture, meas: Measurements, p_detect: float,
         The missed-detection copies of all components (in order), then, for each measurement in
         order, the updated copies of the components that can be detected (``p_D > 0``).
     """
+    if _check_kernel(kernel):
+        k = _compiled()
+        w, mu, P = k.gmphd_update(k.as_f64(mixture.weights), k.as_f64(mixture.means), k.as_f64(mixture.covs),
+                                  k.as_f64(meas.z), k.as_f64(meas.H), k.as_f64(meas.R), k.as_f64(meas.position),
+                                  float(meas.fov_radius), float(p_detect), float(clutter_rate), _NODES, _WEIGHTS)
+        return GaussianMixture.unchecked(w, mu, P)
     pd = detection_probability(mixture.means, meas.position, meas.fov_radius, p_detect,
                                mixture.covs)
     missed = GaussianMixture.unchecked((1.0 - pd) * mixture.weights, mixture.means, mixture.covs)
@@ -207,9 +232,9 @@ def _candidate_pairs(x: np.ndarray, radius: float) -> np.ndarray:
     """All index pairs ``(a, b)``, ``a < b``, with ``|x_a - x_b| <= radius`` (k, 2).
 
     Sort and sweep: after sorting, the partners of each point form one contiguous run found by
-    ``searchsorted``; the runs are expanded into pairs without a Python loop. This replaces a
-    k-d tree (scipy.spatial, about 12 MiB per tracker process) at the same cost for the few
-    hundred components a merge sees.
+    ``searchsorted``; the runs are expanded into pairs without a Python loop. For the few
+    hundred components a merge sees this costs what a k-d tree would, without loading
+    scipy.spatial into a tracker process.
     """
     m = x.shape[0]
     order = np.argsort(x, kind='stable')
@@ -225,7 +250,7 @@ def _candidate_pairs(x: np.ndarray, radius: float) -> np.ndarray:
     return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1).astype(np.intp)
 
 
-def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
+def merge(mixture: GaussianMixture, threshold: float, kernel: str = 'numpy') -> GaussianMixture:
     r"""Mahalanobis merging, Vo & Ma Table II.
 
     Repeatedly take the heaviest remaining component ``j``, gather every remaining ``i`` with
@@ -256,7 +281,13 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     moment matching of all groups is one vectorised pass. Output components come in the order of
     their leaders. Singletons are returned bit-for-bit; a group of total weight 0 keeps its
     leader's mean and covariance.
+
+    ``kernel='compiled'``: :func:`tracker_node.kernels.merge`, the same groups and order (its
+    candidate filter is the trace bound for every size, which changes which pairs get the exact
+    test, not the result).
     """
+    if _check_kernel(kernel):
+        return _compiled_mixture('merge', mixture, float(threshold))
     m = len(mixture)
     if m <= 1:
         return mixture
@@ -321,7 +352,7 @@ def merge(mixture: GaussianMixture, threshold: float) -> GaussianMixture:
     return GaussianMixture.unchecked(tot, mean, cov)
 
 
-def cap(mixture: GaussianMixture, max_components: int) -> GaussianMixture:
+def cap(mixture: GaussianMixture, max_components: int, kernel: str = 'numpy') -> GaussianMixture:
     """Keep the ``max_components`` heaviest components (ties by index), heaviest first.
 
     The kept weights are scaled so the total weight -- the expected number of targets -- is
@@ -332,6 +363,8 @@ def cap(mixture: GaussianMixture, max_components: int) -> GaussianMixture:
     ``scripts/bench_filter.py``. Stone Soup's reducer also keeps the mass (it spreads it
     uniformly).
     """
+    if _check_kernel(kernel):
+        return _compiled_mixture('cap', mixture, int(max_components))
     if len(mixture) <= max_components:
         return mixture
     order = np.lexsort((np.arange(len(mixture)), -mixture.weights))
@@ -342,8 +375,17 @@ def cap(mixture: GaussianMixture, max_components: int) -> GaussianMixture:
     return GaussianMixture.unchecked(kept.weights * (mixture.total_weight / tot), kept.means, kept.covs)
 
 
+def _compiled_mixture(name: str, mixture: GaussianMixture, *args) -> GaussianMixture:
+    """Kernel ``name`` of :mod:`tracker_node.kernels` applied to the mixture's arrays."""
+    k = _compiled()
+    w, mu, P = getattr(k, name)(k.as_f64(mixture.weights), k.as_f64(mixture.means), k.as_f64(mixture.covs), *args)
+    return GaussianMixture.unchecked(w, mu, P)
+
+
 def reduce_mixture(mixture: GaussianMixture, params: FilterParams) -> GaussianMixture:
-    """Prune, merge, cap (Vo & Ma Table II, then the component cap)."""
+    """Prune, merge, cap (Vo & Ma Table II, then the component cap), with ``params.kernel``."""
+    if _check_kernel(params.kernel):
+        return reduce_parts(mixture, GaussianMixture.empty(), params)[0]
     out = prune(mixture, params.prune_threshold)
     out = merge(out, params.merge_threshold)
     return cap(out, int(params.max_components))
@@ -380,8 +422,17 @@ def reduce_parts(d_part: GaussianMixture, u_part: GaussianMixture, params: Filte
                  reduce_undetected: bool = True) -> tuple:
     """:func:`reduce_partitioned` of a PHD given as its detected and undetected parts.
 
-    Returns the same ``(mixture, detected)`` pair.
+    Returns the same ``(mixture, detected)`` pair. ``params.kernel='compiled'`` runs the whole
+    reduction in one call of :func:`tracker_node.kernels.reduce_parts`.
     """
+    if _check_kernel(params.kernel):
+        k = _compiled()
+        w, mu, P, flags = k.reduce_parts(
+            k.as_f64(d_part.weights), k.as_f64(d_part.means), k.as_f64(d_part.covs),
+            k.as_f64(u_part.weights), k.as_f64(u_part.means), k.as_f64(u_part.covs),
+            float(params.prune_threshold), float(params.merge_threshold), int(params.max_components),
+            bool(reduce_undetected))
+        return GaussianMixture.unchecked(w, mu, P), flags
     d_part = merge(d_part.take(d_part.weights > params.prune_threshold), params.merge_threshold)
     if reduce_undetected:
         u_part = merge(u_part.take(u_part.weights > params.prune_threshold), params.merge_threshold)
@@ -402,7 +453,7 @@ def predict_partitioned(mixture: GaussianMixture, detected: np.ndarray, F: np.nd
 
 
 def update_partitioned(mixture: GaussianMixture, detected: np.ndarray, meas: Measurements,
-                       p_detect: float, clutter_rate: float) -> tuple:
+                       p_detect: float, clutter_rate: float, kernel: str = 'numpy') -> tuple:
     r""":func:`update` carrying the split of the PHD into detected and undetected parts.
 
     The GM-PHD intensity is the sum ``v = v_U + v_D`` of the intensity of targets that have
@@ -422,7 +473,7 @@ def update_partitioned(mixture: GaussianMixture, detected: np.ndarray, meas: Mea
         The flags of the missed-detection copies (unchanged), then ``True`` for every
         measurement-updated component.
     """
-    out = update(mixture, meas, p_detect, clutter_rate)
+    out = update(mixture, meas, p_detect, clutter_rate, kernel)
     detected = np.asarray(detected, dtype=bool)
     return out, np.concatenate([detected, np.ones(len(out) - len(mixture), dtype=bool)])
 
@@ -447,7 +498,8 @@ class GMPHDFilter:
     Parameters
     ----------
     params : FilterParams
-        Motion model (``dt``, ``process_noise``), ``p_S``, ``p_D``, clutter, birth, reduction.
+        Motion model (``dt``, ``process_noise``), ``p_S``, ``p_D``, clutter, birth, reduction,
+        and the ``kernel`` that runs the update and the reduction.
     """
 
     def __init__(self, params: FilterParams) -> None:
@@ -464,7 +516,7 @@ class GMPHDFilter:
 
     def update(self, mixture: GaussianMixture, meas: Measurements) -> GaussianMixture:
         """Update with one scan (``eqn: GM-PHD innovation``)."""
-        return update(mixture, meas, self.params.p_detect, self.params.clutter_rate)
+        return update(mixture, meas, self.params.p_detect, self.params.clutter_rate, self.params.kernel)
 
     def reduce(self, mixture: GaussianMixture) -> GaussianMixture:
         """Prune, merge and cap."""

@@ -7,6 +7,9 @@ from typing import Optional
 
 import numpy as np
 
+#: Implementations of the filter's hot path (``FilterParams.kernel``).
+KERNELS = ('numpy', 'compiled')
+
 
 @dataclass(frozen=True)
 class FilterParams:
@@ -46,6 +49,10 @@ class FilterParams:
         Gate on the squared Mahalanobis distance ``(m_a - m_b)^T (P_a + P_b)^{-1} (m_a - m_b)``
         under which two robots' T-GCs are taken to describe the same target and are fused
         (GMF/AMF); default 13.28, the 99% quantile of chi-square with 4 degrees of freedom.
+    kernel : str
+        Implementation of the GM-PHD update and the prune/merge/cap: ``'compiled'`` (numba
+        kernels of tracker_node.kernels, compiled once and cached on disk) or ``'numpy'`` (the
+        vectorised numpy reference). Both give the same components within rounding.
     """
 
     dt: float = 1.0
@@ -62,6 +69,7 @@ class FilterParams:
     max_components: int = 100
     consensus_rounds: Optional[int] = None
     fusion_gate: float = 13.28
+    kernel: str = 'compiled'
 
     def __post_init__(self) -> None:
         for name in ('p_survival', 'p_detect'):
@@ -80,6 +88,8 @@ class FilterParams:
             raise ValueError(f'max_components: must be >= 1, got {self.max_components!r}')
         if self.consensus_rounds is not None and int(self.consensus_rounds) < 1:
             raise ValueError(f'consensus_rounds: must be >= 1 or null, got {self.consensus_rounds!r}')
+        if self.kernel not in KERNELS:
+            raise ValueError(f'kernel: expected one of {KERNELS}, got {self.kernel!r}')
         means = np.asarray(self.birth_means, dtype=float)
         if means.ndim != 2 or means.shape[1] != 4 or not np.all(np.isfinite(means)):
             raise ValueError(f'birth_means: expected a list of [x, y, vx, vy], got {self.birth_means!r}')

@@ -103,7 +103,8 @@ class Tracker:
             raise ValueError(f'meas.robot: expected {self.robot}, got {meas.robot!r}')
         f = self._filter
         phd, det = predict_partitioned(self._phd, self._detected, f.F, f.Q, self.params.p_survival, f.birth)
-        phd, det = update_partitioned(phd, det, meas, self.params.p_detect, self.params.clutter_rate)
+        phd, det = update_partitioned(phd, det, meas, self.params.p_detect, self.params.clutter_rate,
+                                      self.params.kernel)
         self._phd, self._detected = reduce_partitioned(phd, det, self.params)
         self._cardinality = self._phd.total_weight
         self._select()

@@ -1,0 +1,771 @@
+"""Compiled kernels (numba) of the tracker's hot path: GM-PHD update, prune/merge/cap, assignment.
+
+Each kernel computes what its numpy reference computes (:func:`tracker_node.gmphd.update`,
+:func:`~tracker_node.gmphd.merge`, :func:`~tracker_node.gmphd.cap`,
+:func:`~tracker_node.assignment.min_cost_assignment`, :func:`~tracker_node.coverage.disc_coverage`),
+with the same component order and tie-breaking, as plain loops over components: the numpy
+versions spend most of their time in the per-call overhead of numpy on arrays of a few dozen
+4x4 matrices. ``FilterParams.kernel`` selects between the two; the tests hold every kernel to
+its reference within 1e-9.
+
+Numerical conventions
+---------------------
+* Small solves, inverses and log-determinants use an LU factorisation with partial pivoting
+  written as loops (:func:`_lu_factor`), the factorisation LAPACK's ``gesv``/``getrf`` behind
+  ``numpy.linalg`` uses: numba's own ``np.linalg`` calls scipy's LAPACK, which a tracker
+  process does not load.
+* No ``fastmath``: the kernels keep IEEE semantics, so comparisons with thresholds decide as
+  the reference does except where two roundings straddle the threshold.
+* Every kernel has one explicit signature (float64 C-contiguous arrays, writable), compiled
+  when this module is imported and cached on disk (``cache=True``, next to this file in
+  ``__pycache__``): a process that imports it after ``make setup`` loads machine code instead
+  of compiling. The wrappers in the numpy modules convert their inputs to that layout.
+* All compiled code lives in this one module: numba invalidates a cached kernel when the file
+  that defines it changes, not when a helper in another file does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from typing import Callable, Iterator, List, Tuple
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def _scipy_hidden() -> Iterator[None]:
+    """Make ``import scipy`` fail inside the block, unless scipy is loaded already.
+
+    numba imports scipy to check its version (``numba/__init__``) and scipy.linalg's BLAS the
+    first time its CPU target loads (``numba.np.arraymath``), and takes both as optional; in a
+    tracker process that would load scipy for nothing (a test checks that a tracker does not
+    import it). A ``None`` entry in ``sys.modules`` makes the import raise ImportError; the
+    entry is removed afterwards, so a later ``import scipy`` in the same process works.
+    """
+    if 'scipy' in sys.modules:
+        yield
+        return
+    sys.modules['scipy'] = None
+    try:
+        yield
+    finally:
+        if sys.modules.get('scipy', 0) is None:
+            del sys.modules['scipy']
+
+
+with _scipy_hidden():
+    import numba
+
+_OPTIONS = dict(cache=True, nogil=True, error_model='numpy')
+_jit = numba.njit(**_OPTIONS)
+#: The public kernels and their one signature each, compiled (or loaded) at the end of the module.
+_SIGNATURES: List[Tuple[object, str]] = []
+
+
+def _kernel(signature: str) -> Callable:
+    """Declare a public kernel with its signature (compiled by :func:`_compile_all`)."""
+    def wrap(func: Callable) -> object:
+        dispatcher = numba.njit(**_OPTIONS)(func)
+        _SIGNATURES.append((dispatcher, signature))
+        return dispatcher
+    return wrap
+
+
+_LOG_2PI = float(np.log(2.0 * np.pi))
+#: Coverage probabilities below this count as 0 (as :data:`tracker_node.gmphd._P_IN_MIN`).
+_P_IN_MIN = 1e-9
+#: Half-width of the coverage integration window [standard deviations] (as coverage._WINDOW).
+_WINDOW = 8.0
+#: Beyond this many standard deviations from the FOV edge the coverage is 0 or 1 (gmphd).
+_EDGE_SD = 8.0
+_SERIES_MAX = 20.0
+_SERIES_TERMS = 36
+_ASYMPTOTIC_TERMS = 25
+#: Relative and absolute slack of the merge's candidate bound (as gmphd.merge).
+_BOUND_REL = 1e-9
+_BOUND_ABS = 1e-12
+
+_F1 = 'float64[::1]'
+_F2 = 'float64[:, ::1]'
+_F3 = 'float64[:, :, ::1]'
+_MIXTURE = f'Tuple(({_F1}, {_F2}, {_F3}))'
+
+
+# -- small dense linear algebra ------------------------------------------------------------------
+
+@_jit
+def _lu_factor(a, lu, piv):
+    """LU factorisation with partial pivoting, ``P A = L U``, of the n x n matrix ``a`` into ``lu``.
+
+    ``lu`` holds ``L`` (unit diagonal, below) and ``U`` (on and above the diagonal); ``piv[k]``
+    is the row swapped with row ``k`` at step ``k`` (LAPACK's ``getf2``). Returns the sign of
+    the permutation (+1.0 or -1.0); a zero pivot leaves a zero on ``U``'s diagonal.
+    """
+    n = a.shape[0]
+    for r in range(n):
+        for c in range(n):
+            lu[r, c] = a[r, c]
+    sign = 1.0
+    for k in range(n):
+        p = k
+        big = abs(lu[k, k])
+        for r in range(k + 1, n):
+            v = abs(lu[r, k])
+            if v > big:
+                big = v
+                p = r
+        piv[k] = p
+        if p != k:
+            sign = -sign
+            for c in range(n):
+                t = lu[k, c]
+                lu[k, c] = lu[p, c]
+                lu[p, c] = t
+        pivot = lu[k, k]
+        if pivot != 0.0:
+            for r in range(k + 1, n):
+                lu[r, k] /= pivot
+                f = lu[r, k]
+                if f != 0.0:
+                    for c in range(k + 1, n):
+                        lu[r, c] -= f * lu[k, c]
+    return sign
+
+
+@_jit
+def _lu_solve(lu, piv, b, x):
+    """Solve ``A x = b`` from :func:`_lu_factor`'s output (vectors of length n)."""
+    n = lu.shape[0]
+    for r in range(n):
+        x[r] = b[r]
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            t = x[k]
+            x[k] = x[p]
+            x[p] = t
+    for r in range(n):
+        s = x[r]
+        for c in range(r):
+            s -= lu[r, c] * x[c]
+        x[r] = s
+    for r in range(n - 1, -1, -1):
+        s = x[r]
+        for c in range(r + 1, n):
+            s -= lu[r, c] * x[c]
+        x[r] = s / lu[r, r]
+
+
+@_jit
+def _lu_logabsdet(lu):
+    """``ln |det A|`` from the LU factors (``-inf`` for a singular matrix)."""
+    s = 0.0
+    for k in range(lu.shape[0]):
+        s += np.log(abs(lu[k, k]))
+    return s
+
+
+@_jit
+def _sym_inverse(a, lu, piv, col, e, out):
+    """``out = (A^{-1} + A^{-T}) / 2`` for the n x n matrix ``a`` (column by column solves)."""
+    n = a.shape[0]
+    _lu_factor(a, lu, piv)
+    for c in range(n):
+        for r in range(n):
+            e[r] = 0.0
+        e[c] = 1.0
+        _lu_solve(lu, piv, e, col)
+        for r in range(n):
+            out[r, c] = col[r]
+    for r in range(n):
+        for c in range(r + 1, n):
+            v = 0.5 * (out[r, c] + out[c, r])
+            out[r, c] = v
+            out[c, r] = v
+
+
+# -- FOV coverage (tracker_node.coverage) ---------------------------------------------------------
+
+@_jit
+def _i0e(z):
+    """``e^{-z} I_0(z)`` for ``z >= 0`` (the series of :func:`tracker_node.coverage.i0e`)."""
+    if z <= _SERIES_MAX:
+        q = 0.25 * z * z
+        term = 1.0
+        s = 0.0
+        for k in range(1, _SERIES_TERMS):
+            term *= q / float(k * k)
+            s += term
+        return (1.0 + s) * np.exp(-z)
+    term = 1.0
+    s = 0.0
+    for k in range(1, _ASYMPTOTIC_TERMS):
+        term *= (2.0 * k - 1.0) ** 2 / (8.0 * k) / z
+        s += term
+    return (1.0 + s) / np.sqrt(2.0 * np.pi * z)
+
+
+@_kernel(f'float64[::1]({_F1})')
+def i0e(z):
+    """:func:`tracker_node.coverage.i0e` on a vector."""
+    out = np.empty(z.shape[0])
+    for k in range(z.shape[0]):
+        out[k] = _i0e(z[k])
+    return out
+
+
+@_jit
+def _coverage(dist, var, radius, nodes, weights):
+    """``P(||x - c|| <= radius)`` for ``x ~ N(m, var I_2)``, ``||m - c|| = dist`` (coverage module)."""
+    sd = np.sqrt(var)
+    lo = min(max(dist - _WINDOW * sd, 0.0), radius)
+    hi = min(max(dist + _WINDOW * sd, 0.0), radius)
+    half = 0.5 * (hi - lo)
+    mid = lo + half
+    s2 = sd * sd
+    acc = 0.0
+    for k in range(nodes.shape[0]):
+        t = mid + half * nodes[k]
+        density = t / s2 * np.exp(-0.5 * (t - dist) ** 2 / s2) * _i0e(t * dist / s2)
+        acc += density * weights[k]
+    return min(max(half * acc, 0.0), 1.0)
+
+
+@_kernel(f'float64[::1]({_F1}, {_F1}, float64, {_F1}, {_F1})')
+def disc_coverage(dist, var, radius, nodes, weights):
+    """:func:`tracker_node.coverage.disc_coverage` with its quadrature ``nodes`` and ``weights``."""
+    out = np.empty(dist.shape[0])
+    for k in range(dist.shape[0]):
+        out[k] = _coverage(dist[k], var[k], radius, nodes, weights)
+    return out
+
+
+@_jit
+def _detection_probability(means, covs, position, fov_radius, p_detect, nodes, weights):
+    """:func:`tracker_node.gmphd.detection_probability` with ``covs`` (the coverage average)."""
+    m = means.shape[0]
+    pd = np.empty(m)
+    for i in range(m):
+        dx = means[i, 0] - position[0]
+        dy = means[i, 1] - position[1]
+        dist = np.sqrt(dx * dx + dy * dy)
+        var = 0.5 * (covs[i, 0, 0] + covs[i, 1, 1])
+        sd = np.sqrt(var)
+        if dist + _EDGE_SD * sd <= fov_radius:
+            p = 1.0
+        elif dist - _EDGE_SD * sd < fov_radius:
+            p = _coverage(dist, var, fov_radius, nodes, weights)
+        else:
+            p = 0.0
+        pd[i] = p_detect * (p if p >= _P_IN_MIN else 0.0)
+    return pd
+
+
+@_kernel(f'float64[::1]({_F2}, {_F3}, {_F1}, float64, float64, {_F1}, {_F1})')
+def detection_probability(means, covs, position, fov_radius, p_detect, nodes, weights):
+    """:func:`tracker_node.gmphd.detection_probability` (with ``covs``) for the tests."""
+    return _detection_probability(means, covs, position, fov_radius, p_detect, nodes, weights)
+
+
+# -- GM-PHD update (tracker_node.gmphd.update) ----------------------------------------------------
+
+@_kernel(f'{_MIXTURE}({_F1}, {_F2}, {_F3}, {_F2}, {_F2}, {_F2}, {_F1}, float64, float64, float64, '
+         f'{_F1}, {_F1})')
+def gmphd_update(w, mu, P, z, H, R, position, fov_radius, p_detect, clutter_rate, nodes, weights):
+    r"""GM-PHD update (``eqn: GM-PHD innovation`` .. ``eqn: Kalman gain``): :func:`tracker_node.gmphd.update`.
+
+    ``S_i = H P_i H^T + R``, ``K_i = P_i H^T S_i^{-1}``, ``P_i^+ = (I - K_i H) P_i``; weights
+    ``p_D w_i N(z; H m_i, S_i) / (kappa + sum_j p_D w_j N(z; H m_j, S_j))``. Returns the
+    missed-detection copies of all components, then per measurement the updated copies of the
+    components with ``p_D > 0``, in order.
+    """
+    m, d = mu.shape
+    q, nz = z.shape
+    pd = _detection_probability(mu, P, position, fov_radius, p_detect, nodes, weights)
+    det = np.empty(m, dtype=np.intp)
+    ndet = 0
+    for i in range(m):
+        if pd[i] > 0.0:
+            det[ndet] = i
+            ndet += 1
+    if q == 0:
+        ndet = 0
+    total = m + q * ndet
+    out_w = np.empty(total)
+    out_mu = np.empty((total, d))
+    out_P = np.empty((total, d, d))
+    for i in range(m):
+        out_w[i] = (1.0 - pd[i]) * w[i]
+        for a in range(d):
+            out_mu[i, a] = mu[i, a]
+            for b in range(d):
+                out_P[i, a, b] = P[i, a, b]
+    if ndet == 0:
+        return out_w, out_mu, out_P
+    PHt = np.empty((d, nz))
+    S = np.empty((nz, nz))
+    S_inv = np.empty((nz, nz))
+    lu = np.empty((nz, nz))
+    piv = np.empty(nz, dtype=np.intp)
+    col = np.empty(nz)
+    e = np.empty(nz)
+    K = np.empty((d, nz))
+    Pu = np.empty((d, d))
+    hmu = np.empty(nz)
+    nu = np.empty(nz)
+    num = np.empty((ndet, q))
+    log_norm = nz * _LOG_2PI
+    for k in range(ndet):
+        i = det[k]
+        # S = H P H^T + R
+        for a in range(d):
+            for b in range(nz):
+                s = 0.0
+                for c in range(d):
+                    s += P[i, a, c] * H[b, c]
+                PHt[a, b] = s
+        for a in range(nz):
+            for b in range(nz):
+                s = 0.0
+                for c in range(d):
+                    s += H[a, c] * PHt[c, b]
+                S[a, b] = s + R[a, b]
+        for a in range(nz):
+            for b in range(a + 1, nz):
+                v = 0.5 * (S[a, b] + S[b, a])
+                S[a, b] = v
+                S[b, a] = v
+        _sym_inverse(S, lu, piv, col, e, S_inv)
+        _lu_factor(S, lu, piv)
+        logdet = _lu_logabsdet(lu)
+        # K = P H^T S^-1 ; P+ = (I - K H) P = P - K (P H^T)^T
+        for a in range(d):
+            for b in range(nz):
+                s = 0.0
+                for c in range(nz):
+                    s += PHt[a, c] * S_inv[c, b]
+                K[a, b] = s
+        for a in range(d):
+            for b in range(d):
+                s = 0.0
+                for c in range(nz):
+                    s += K[a, c] * PHt[b, c]
+                Pu[a, b] = P[i, a, b] - s
+        for a in range(d):
+            for b in range(a + 1, d):
+                v = 0.5 * (Pu[a, b] + Pu[b, a])
+                Pu[a, b] = v
+                Pu[b, a] = v
+        for a in range(nz):
+            s = 0.0
+            for c in range(d):
+                s += mu[i, c] * H[a, c]
+            hmu[a] = s
+        scale = pd[i] * w[i]
+        for j in range(q):
+            for a in range(nz):
+                nu[a] = z[j, a] - hmu[a]
+            d2 = 0.0
+            for a in range(nz):
+                s = 0.0
+                for b in range(nz):
+                    s += S_inv[a, b] * nu[b]
+                d2 += nu[a] * s
+            num[k, j] = scale * np.exp(-0.5 * (d2 + logdet + log_norm))
+            row = m + j * ndet + k
+            for a in range(d):
+                s = 0.0
+                for b in range(nz):
+                    s += K[a, b] * nu[b]
+                out_mu[row, a] = mu[i, a] + s
+                for b in range(d):
+                    out_P[row, a, b] = Pu[a, b]
+    kappa = clutter_rate / (np.pi * fov_radius ** 2)
+    for j in range(q):
+        den = kappa
+        for k in range(ndet):
+            den += num[k, j]
+        for k in range(ndet):
+            out_w[m + j * ndet + k] = num[k, j] / den if den > 0.0 else 0.0
+    return out_w, out_mu, out_P
+
+
+# -- prune, merge, cap (tracker_node.gmphd.prune / merge / cap) -----------------------------------
+
+@_jit
+def _take(w, mu, P, index):
+    """The components ``index`` (in that order), copies."""
+    n = index.shape[0]
+    d = mu.shape[1]
+    w2 = np.empty(n)
+    mu2 = np.empty((n, d))
+    P2 = np.empty((n, d, d))
+    for k in range(n):
+        i = index[k]
+        w2[k] = w[i]
+        for a in range(d):
+            mu2[k, a] = mu[i, a]
+            for b in range(d):
+                P2[k, a, b] = P[i, a, b]
+    return w2, mu2, P2
+
+
+@_jit
+def _prune(w, mu, P, threshold):
+    """The components with weight ``> threshold``, in order (copies)."""
+    keep = np.empty(w.shape[0], dtype=np.intp)
+    n = 0
+    for i in range(w.shape[0]):
+        if w[i] > threshold:
+            keep[n] = i
+            n += 1
+    return _take(w, mu, P, keep[:n])
+
+
+@_jit
+def _argsort(key):
+    """Indices that sort ``key`` ascending, ties by index (bottom-up merge sort)."""
+    n = key.shape[0]
+    idx = np.arange(n)
+    buf = np.empty(n, dtype=np.intp)
+    width = 1
+    while width < n:
+        for lo in range(0, n, 2 * width):
+            mid = min(lo + width, n)
+            hi = min(lo + 2 * width, n)
+            a, b, k = lo, mid, lo
+            while a < mid and b < hi:
+                # ``<=`` takes the left run first on ties: stable
+                if key[idx[a]] <= key[idx[b]]:
+                    buf[k] = idx[a]
+                    a += 1
+                else:
+                    buf[k] = idx[b]
+                    b += 1
+                k += 1
+            while a < mid:
+                buf[k] = idx[a]
+                a += 1
+                k += 1
+            while b < hi:
+                buf[k] = idx[b]
+                b += 1
+                k += 1
+        idx, buf = buf, idx
+        width *= 2
+    return idx
+
+
+@_jit
+def _heaviest_first(w):
+    """Indices by decreasing weight, ties by index."""
+    neg = np.empty(w.shape[0])
+    for i in range(w.shape[0]):
+        neg[i] = -w[i]
+    return _argsort(neg)
+
+
+@_jit
+def _merge(w, mu, P, threshold):
+    """Vo & Ma Table II with the symmetric criterion: :func:`tracker_node.gmphd.merge`.
+
+    Candidate pairs come from a sweep along the first coordinate and the bound
+    ``|m_a - m_b|^2 <= U (tr P_a + tr P_b)`` (the trace bounds the largest eigenvalue); the
+    exact ``(m_a - m_b)^T (P_a + P_b)^{-1} (m_a - m_b) <= U`` decides. The greedy pass takes
+    leaders heaviest first (ties by index); groups are moment matched in component order;
+    singletons and groups of total weight 0 keep their leader bit for bit. Output in leader order.
+    """
+    m, d = mu.shape
+    if m <= 1:
+        return w.copy(), mu.copy(), P.copy()
+    order = _heaviest_first(w)
+    lam = np.empty(m)
+    lam_max = 0.0
+    for i in range(m):
+        t = 0.0
+        for a in range(d):
+            t += P[i, a, a]
+        lam[i] = t
+        if t > lam_max:
+            lam_max = t
+    radius = np.sqrt(2.0 * threshold * lam_max) * (1.0 + _BOUND_REL) + _BOUND_ABS
+    by_x = _argsort(mu[:, 0].copy())
+    # close pairs, both directions, grown by doubling
+    room = 4 * m
+    pa = np.empty(room, dtype=np.intp)
+    pb = np.empty(room, dtype=np.intp)
+    npairs = 0
+    diff = np.empty(d)
+    Ssum = np.empty((d, d))
+    lu = np.empty((d, d))
+    piv = np.empty(d, dtype=np.intp)
+    sol = np.empty(d)
+    for s in range(m):
+        a = by_x[s]
+        for t in range(s + 1, m):
+            b = by_x[t]
+            if mu[b, 0] - mu[a, 0] > radius:
+                break
+            n2 = 0.0
+            for c in range(d):
+                diff[c] = mu[a, c] - mu[b, c]
+                n2 += diff[c] * diff[c]
+            if n2 > threshold * (lam[a] + lam[b]) * (1.0 + _BOUND_REL) + _BOUND_ABS:
+                continue
+            for r in range(d):
+                for c in range(d):
+                    Ssum[r, c] = P[a, r, c] + P[b, r, c]
+            _lu_factor(Ssum, lu, piv)
+            _lu_solve(lu, piv, diff, sol)
+            d2 = 0.0
+            for c in range(d):
+                d2 += diff[c] * sol[c]
+            if d2 <= threshold:
+                if npairs + 2 > room:
+                    room *= 2
+                    pa2 = np.empty(room, dtype=np.intp)
+                    pb2 = np.empty(room, dtype=np.intp)
+                    pa2[:npairs] = pa[:npairs]
+                    pb2[:npairs] = pb[:npairs]
+                    pa, pb = pa2, pb2
+                pa[npairs] = a
+                pb[npairs] = b
+                pa[npairs + 1] = b
+                pb[npairs + 1] = a
+                npairs += 2
+    # partners of each component (compressed rows)
+    start = np.zeros(m + 1, dtype=np.intp)
+    for k in range(npairs):
+        start[pa[k] + 1] += 1
+    for i in range(m):
+        start[i + 1] += start[i]
+    fill = start[:m].copy()
+    partners = np.empty(npairs, dtype=np.intp)
+    for k in range(npairs):
+        partners[fill[pa[k]]] = pb[k]
+        fill[pa[k]] += 1
+    # greedy pass: the heaviest remaining leader takes every unassigned partner
+    owner = np.full(m, -1, dtype=np.intp)
+    group = np.empty(m, dtype=np.intp)
+    leaders = np.empty(m, dtype=np.intp)
+    G = 0
+    for s in range(m):
+        j = order[s]
+        if owner[j] >= 0:
+            continue
+        owner[j] = j
+        group[j] = G
+        leaders[G] = j
+        for k in range(start[j], start[j + 1]):
+            i = partners[k]
+            if owner[i] < 0:
+                owner[i] = j
+                group[i] = G
+        G += 1
+    tot = np.zeros(G)
+    cnt = np.zeros(G, dtype=np.intp)
+    mean = np.zeros((G, d))
+    cov = np.zeros((G, d, d))
+    for i in range(m):
+        g = group[i]
+        tot[g] += w[i]
+        cnt[g] += 1
+        for a in range(d):
+            mean[g, a] += w[i] * mu[i, a]
+    for g in range(G):
+        safe = tot[g] if tot[g] > 0.0 else 1.0
+        for a in range(d):
+            mean[g, a] /= safe
+    dm = np.empty(d)
+    for i in range(m):
+        g = group[i]
+        for a in range(d):
+            dm[a] = mu[i, a] - mean[g, a]
+        for a in range(d):
+            for b in range(d):
+                cov[g, a, b] += w[i] * (P[i, a, b] + dm[a] * dm[b])
+    for g in range(G):
+        j = leaders[g]
+        if cnt[g] == 1 or tot[g] <= 0.0:
+            for a in range(d):
+                mean[g, a] = mu[j, a]
+                for b in range(d):
+                    cov[g, a, b] = P[j, a, b]
+            continue
+        safe = tot[g]
+        for a in range(d):
+            for b in range(d):
+                cov[g, a, b] /= safe
+        for a in range(d):
+            for b in range(a + 1, d):
+                v = 0.5 * (cov[g, a, b] + cov[g, b, a])
+                cov[g, a, b] = v
+                cov[g, b, a] = v
+    return tot, mean, cov
+
+
+@_kernel(f'{_MIXTURE}({_F1}, {_F2}, {_F3}, float64)')
+def merge(w, mu, P, threshold):
+    """:func:`tracker_node.gmphd.merge` (see :func:`_merge`)."""
+    return _merge(w, mu, P, threshold)
+
+
+@_jit
+def _cap_order(w, max_components):
+    """The ``max_components`` heaviest indices, heaviest first, and the factor that keeps the mass."""
+    order = _heaviest_first(w)[:max_components]
+    total = 0.0
+    for i in range(w.shape[0]):
+        total += w[i]
+    kept = 0.0
+    for k in range(order.shape[0]):
+        kept += w[order[k]]
+    return order, (total / kept if kept > 0.0 else 1.0)
+
+
+@_kernel(f'{_MIXTURE}({_F1}, {_F2}, {_F3}, intp)')
+def cap(w, mu, P, max_components):
+    """:func:`tracker_node.gmphd.cap`: the heaviest ``max_components``, total weight kept."""
+    if w.shape[0] <= max_components:
+        return w.copy(), mu.copy(), P.copy()
+    order, scale = _cap_order(w, max_components)
+    w2, mu2, P2 = _take(w, mu, P, order)
+    for k in range(w2.shape[0]):
+        w2[k] *= scale
+    return w2, mu2, P2
+
+
+@_kernel(f'Tuple(({_F1}, {_F2}, {_F3}, boolean[::1]))({_F1}, {_F2}, {_F3}, {_F1}, {_F2}, {_F3}, '
+         f'float64, float64, intp, boolean)')
+def reduce_parts(wd, md, Pd, wu, mu_u, Pu, prune_threshold, merge_threshold, max_components,
+                 reduce_undetected):
+    """:func:`tracker_node.gmphd.reduce_parts` on the two parts' arrays.
+
+    Prune and merge each part (the undetected one only if ``reduce_undetected``), concatenate
+    detected first, cap the whole (total weight kept). Returns weights, means, covariances and
+    the detected flags of the result.
+    """
+    w1, m1, P1 = _prune(wd, md, Pd, prune_threshold)
+    w1, m1, P1 = _merge(w1, m1, P1, merge_threshold)
+    if reduce_undetected:
+        w2, m2, P2 = _prune(wu, mu_u, Pu, prune_threshold)
+        w2, m2, P2 = _merge(w2, m2, P2, merge_threshold)
+    else:
+        w2, m2, P2 = wu, mu_u, Pu
+    n1, n2 = w1.shape[0], w2.shape[0]
+    d = md.shape[1]
+    w = np.empty(n1 + n2)
+    mean = np.empty((n1 + n2, d))
+    cov = np.empty((n1 + n2, d, d))
+    w[:n1] = w1
+    w[n1:] = w2
+    mean[:n1] = m1
+    mean[n1:] = m2
+    cov[:n1] = P1
+    cov[n1:] = P2
+    flags = np.zeros(n1 + n2, dtype=np.bool_)
+    flags[:n1] = True
+    if n1 + n2 <= max_components:
+        return w, mean, cov, flags
+    order, scale = _cap_order(w, max_components)
+    w3, mean3, cov3 = _take(w, mean, cov, order)
+    flags3 = np.empty(order.shape[0], dtype=np.bool_)
+    for k in range(order.shape[0]):
+        w3[k] *= scale
+        flags3[k] = flags[order[k]]
+    return w3, mean3, cov3, flags3
+
+
+# -- assignment (tracker_node.assignment) ---------------------------------------------------------
+
+@_kernel('intp[::1](float64[:, ::1])')
+def augment_all_rows(cost):
+    """Column of each row (r <= c) by shortest augmenting paths: ``assignment._augment_all_rows``.
+
+    The same operations in the same order and the same tie-breaking (among equally short
+    columns the first unassigned one, else the first), so the same matching.
+    """
+    nr, nc = cost.shape
+    u = np.zeros(nr)
+    v = np.zeros(nc)
+    col4row = np.full(nr, -1, dtype=np.intp)
+    row4col = np.full(nc, -1, dtype=np.intp)
+    shortest = np.empty(nc)
+    path = np.empty(nc, dtype=np.intp)
+    col_done = np.empty(nc, dtype=np.bool_)
+    rows_seen = np.empty(nr + 1, dtype=np.intp)
+    for start in range(nr):
+        shortest[:] = np.inf
+        path[:] = -1
+        col_done[:] = False
+        rows_seen[0] = start
+        n_seen = 1
+        i = start
+        dist = 0.0
+        sink = -1
+        while sink < 0:
+            ui = u[i]
+            best = np.inf
+            j = -1
+            for c in range(nc):
+                if col_done[c]:
+                    continue
+                reduced = dist + cost[i, c] - ui - v[c]
+                if reduced < shortest[c]:
+                    shortest[c] = reduced
+                    path[c] = i
+                s_c = shortest[c]
+                if j < 0 or s_c < best or (s_c == best and row4col[j] >= 0 and row4col[c] < 0):
+                    best = s_c
+                    j = c
+            dist = shortest[j]
+            col_done[j] = True
+            if row4col[j] < 0:
+                sink = j
+            else:
+                i = row4col[j]
+                rows_seen[n_seen] = i
+                n_seen += 1
+        u[start] += dist
+        for k in range(1, n_seen):
+            r = rows_seen[k]
+            u[r] += dist - shortest[col4row[r]]
+        for c in range(nc):
+            if col_done[c]:
+                v[c] -= dist - shortest[c]
+        j = sink
+        while True:
+            r = path[j]
+            row4col[j] = r
+            nxt = col4row[r]
+            col4row[r] = j
+            j = nxt
+            if r == start:
+                break
+    return col4row
+
+
+def _compile_all() -> None:
+    """Compile every public kernel for its signature, or load it from the cache, then freeze it.
+
+    Frozen dispatchers never compile again: a call with other types raises TypeError instead of
+    compiling inside a timed run.
+    """
+    with _scipy_hidden():
+        for dispatcher, signature in _SIGNATURES:
+            dispatcher.compile(signature)
+            dispatcher.disable_compile()
+
+
+_compile_all()
+
+
+def as_f64(x: np.ndarray) -> np.ndarray:
+    """``x`` as a writable C-contiguous float64 array (the kernels' one signature); no copy if it is."""
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
+__all__ = ['gmphd_update', 'merge', 'cap', 'reduce_parts', 'augment_all_rows', 'disc_coverage', 'i0e',
+           'detection_probability', 'as_f64']

@@ -10,8 +10,9 @@ Two layouts, same nodes, same parameters file:
 
 Every run gets localhost-only discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` plus the
 loopback-only Fast DDS profile shipped in mtt_msgs_py), its own ``ROS_DOMAIN_ID`` unless the
-user set one, and ``ROS_LOG_DIR`` inside the run folder. Used by ``scripts/start_team.py`` and
-by the integration tests.
+user set one, and ``ROS_LOG_DIR`` inside the run folder. Used by ``scripts/start_team.py``, by
+the integration tests and, for its node list and files (:func:`team_nodes`, :func:`write_files`),
+by the launch file ``mtt_bringup/launch/team.launch.py``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, List, NamedTuple, Optional
 
 import numpy as np
 import yaml
@@ -48,6 +49,14 @@ NODE_MODULES = {
     'base_station': 'base_station.station_ros',
     'tracker': 'tracker_node.tracker_ros',
     'world': 'sim_world.world_ros',
+}
+
+#: Package and console script (a ``setup.py`` entry point to the module's ``main``) of each node kind.
+NODE_EXECUTABLES = {
+    'recorder': ('mtt_bringup', 'team_recorder'),
+    'base_station': ('base_station', 'base_station'),
+    'tracker': ('tracker_node', 'tracker'),
+    'world': ('sim_world', 'world'),
 }
 
 
@@ -120,9 +129,9 @@ def participant_profiles(env: dict, names: list, folder: Path) -> dict:
 
     Without an explicit id, Fast DDS picks a participant id (and its ports) by probing, and
     participants created at the same moment can pick the same one: the loser fails with
-    ``open_and_lock_file failed`` on its shared-memory port and can stay unmatched (seen with
-    30 trackers started together). The profiles copy the run's profile (our loopback profile)
-    and add the id; a profile the user set is kept as it is (empty result).
+    ``open_and_lock_file failed`` on its shared-memory port and can stay unmatched. The
+    profiles copy the run's profile (our loopback profile) and add the id; a profile the user
+    set is kept as it is (empty result).
     """
     base = Path(env.get('FASTRTPS_DEFAULT_PROFILES_FILE', ''))
     if base != Path(profile_path()) or not base.is_file():
@@ -138,6 +147,118 @@ def participant_profiles(env: dict, names: list, folder: Path) -> dict:
                         encoding='utf-8')
         out[name] = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(path.resolve())}
     return out
+
+
+class TeamNode(NamedTuple):
+    """One node of a run: what to start, under which name, with which parameters file.
+
+    Attributes
+    ----------
+    package, executable : str
+        The node's ROS package and console script (``ros2 run <package> <executable>``).
+    name, namespace : str
+        Its ROS name (the name its class gives it) and namespace (``'/'`` or ``'/robot_<i>'``).
+    params_file : Path
+        The run's parameters file, keyed by node name (:func:`write_files`).
+    kind : str
+        Its key in :data:`NODE_MODULES` and :data:`NODE_EXECUTABLES`.
+    """
+
+    package: str
+    executable: str
+    name: str
+    namespace: str
+    params_file: Path
+    kind: str
+
+    @property
+    def fqn(self) -> str:
+        """Fully qualified node name, e.g. ``/robot_0/tracker``: what the ready barriers expect."""
+        return f"{self.namespace.rstrip('/')}/{self.name}"
+
+    @property
+    def label(self) -> str:
+        """The name without its leading slash (``robot_0/tracker``): log files, ``pids.json``."""
+        return self.fqn.lstrip('/')
+
+
+def params_path(run: TeamRun) -> Path:
+    """The run's parameters file (written by :func:`write_files`)."""
+    return (run.out_dir / 'params.yaml').resolve()
+
+
+def team_nodes(run: TeamRun) -> List[TeamNode]:
+    """Every node of ``run``: the recorder (with ``run.record``), the base station, the trackers, the world.
+
+    The one node list that both layouts of the orchestrator and the launch file
+    (``mtt_bringup/launch/team.launch.py``) start, so they cannot differ; the names are those
+    the nodes' ready barriers wait for (:func:`mtt_msgs_py.topics.node_fqn`).
+    """
+    params = params_path(run)
+
+    def node(kind: str, name: str, namespace: str = '/') -> TeamNode:
+        package, executable = NODE_EXECUTABLES[kind]
+        return TeamNode(package, executable, name, namespace, params, kind)
+
+    nodes = [node('recorder', topics.RECORDER_NAME)] if run.record is not None else []
+    nodes.append(node('base_station', topics.BASE_STATION_NAME))
+    nodes.extend(node('tracker', topics.TRACKER_NAME, f'/{topics.robot_ns(i)}') for i in range(run.robots))
+    nodes.append(node('world', topics.WORLD_NAME))
+    return nodes
+
+
+#: The launch file's arguments ``(name, default, description)``; all but ``record`` and ``out``
+#: are the start_team flags of the same name, checked by the same parser (:func:`launch_run`).
+LAUNCH_ARGUMENTS = (
+    ('robots', '5', 'team size n'),
+    ('steps', '60', 'number of time steps K'),
+    ('seed', '0', 'random seed'),
+    ('fusion', 'gmf', 'fusion rule (the table tracker_node.fusion_rules)'),
+    ('strategy', 'none', 'reconfiguration strategy: tc, rc, greedy, random or none'),
+    ('preset', 'default', 'scenario preset when no config is given: default or paper '
+                          '(their files are installed in share/mtt_bringup/config)'),
+    ('config', '', "scenario YAML file, may start with 'preset: paper' ('' = the preset alone)"),
+    ('record', '', "record every topic to this MCAP file ('' = no recording)"),
+    ('out', '', "run folder for the parameters, scenario, logs and summary ('' = out/team-<time>)"),
+)
+
+
+def launch_run(arguments: dict) -> TeamRun:
+    """The run that the launch file's ``arguments`` (names of :data:`LAUNCH_ARGUMENTS`) describe.
+
+    The values are strings, as ``ros2 launch`` gives them; missing ones take their defaults. They
+    are checked as start_team.py checks its flags (the same parser and scenario loading).
+
+    Raises
+    ------
+    ValueError
+        For an unknown argument or a bad value; the message names the argument and the value.
+    """
+    import argparse
+
+    from mtt_bringup.cli import add_run_arguments, scenario_from_args
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> None:
+            raise ValueError(f'team.launch.py: {message}')
+
+    defaults = {name: default for name, default, _ in LAUNCH_ARGUMENTS}
+    unknown = sorted(set(arguments) - set(defaults))
+    if unknown:
+        raise ValueError(f"team.launch.py: unknown argument(s) {', '.join(unknown)}; expected {', '.join(defaults)}")
+    values = {**defaults, **{k: str(v) for k, v in arguments.items()}}
+    parser = Parser(prog='team.launch.py')
+    add_run_arguments(parser)
+    argv = [item for name in ('robots', 'steps', 'seed', 'fusion', 'strategy', 'preset', 'config')
+            if values[name] != '' for item in (f'--{name}', values[name])]
+    args = parser.parse_args(argv)
+    scenario = scenario_from_args(parser, args)
+    record = values['record'] or None
+    if record is not None and not record.endswith('.mcap'):
+        raise ValueError(f'team.launch.py: record: expected a path ending in .mcap, got {record!r}')
+    out_dir = Path(values['out'] or f'out/team-{time.strftime("%Y%m%d-%H%M%S")}')
+    return TeamRun(scenario=scenario, robots=args.robots, steps=args.steps, seed=args.seed, fusion=args.fusion,
+                   strategy=args.strategy, out_dir=out_dir, record=None if record is None else Path(record))
 
 
 def write_files(run: TeamRun) -> Path:
@@ -178,7 +299,7 @@ def write_files(run: TeamRun) -> Path:
         params['/recorder'] = {'ros__parameters': {
             'output': str(Path(run.record).resolve()), 'team_size': run.robots, 'use_sim_time': True,
             'step_period_ns': int(round(sc.world.dt * 1e9))}}
-    path = (run.out_dir / 'params.yaml').resolve()
+    path = params_path(run)
     with open(path, 'w', encoding='utf-8') as fh:
         yaml.safe_dump(params, fh, sort_keys=False)
     return path
@@ -226,16 +347,19 @@ class InProcessTeam:
         rclpy.init(context=self.context, domain_id=self.domain,
                    args=['--ros-args', '--params-file', str(self.params), '--log-level', run.log_level])
         try:
-            self.recorder = None
+            classes = {'base_station': BaseStationNode, 'tracker': TrackerNode, 'world': WorldNode}
             if run.record is not None:
                 from mtt_bringup.team_recorder_ros import TeamRecorderNode
-                self.recorder = TeamRecorderNode(context=self.context)
-                self.nodes.append(self.recorder)
-            self.base_station = BaseStationNode(context=self.context)
-            self.trackers = [TrackerNode(context=self.context, namespace=f'/{topics.robot_ns(i)}')
-                             for i in range(run.robots)]
-            self.world = WorldNode(context=self.context)
-            self.nodes.extend([self.base_station, *self.trackers, self.world])
+                classes['recorder'] = TeamRecorderNode
+            kinds: dict = {}
+            for spec in team_nodes(run):
+                node = classes[spec.kind](context=self.context, namespace=spec.namespace)
+                if node.get_fully_qualified_name() != spec.fqn:
+                    raise TeamError(f'node {node.get_fully_qualified_name()!r}: team_nodes() names it {spec.fqn!r}')
+                self.nodes.append(node)
+                kinds.setdefault(spec.kind, []).append(node)
+            self.recorder = kinds.get('recorder', [None])[0]
+            [self.base_station], self.trackers, [self.world] = kinds['base_station'], kinds['tracker'], kinds['world']
             self.executor = make_executor(context=self.context)
             for node in self.nodes:
                 self.executor.add_node(node)
@@ -361,8 +485,8 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
             time.sleep(0.05)
 
 
-#: Grace after SIGINT for the nodes other than the recorder once the world has finished [s]: a
-#: node stops within 1-6 s at n = 30, and one stuck in its DDS teardown has nothing left to do.
+#: Grace after SIGINT for the nodes other than the recorder once the world has finished [s]:
+#: longer than a normal stop, and a node stuck in its DDS teardown has nothing left to do.
 END_GRACE_S = 8.0
 
 #: Longest wait for the non-tracker nodes to initialise rcl before the trackers start [s].
@@ -374,9 +498,9 @@ def clean_stale_shared_memory() -> Optional[str]:
 
     A process killed with SIGKILL leaves its ports and segments in /dev/shm; a new participant
     that picks the same port then fails with ``open_and_lock_file failed`` and can stay
-    unmatched (seen at n = 30). Fast DDS's own tool only removes files whose lock no process
-    holds, so other runs on the machine are untouched. Returns the tool's output, or None if
-    the tool is not installed or failed (then nothing is cleaned).
+    unmatched. Fast DDS's own tool only removes files whose lock no process holds, so other
+    runs on the machine are untouched. Returns the tool's output, or None if the tool is not
+    installed or failed (then nothing is cleaned).
     """
     tool = Path(sys.prefix) / 'tools' / 'fastdds' / 'fastdds.py'
     if not tool.is_file():
@@ -429,26 +553,28 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     server: Optional[ForkServer] = None
     node_args = ['--ros-args', '--params-file', str(params), '--log-level', run.log_level]
 
-    names = (['recorder'] if run.record is not None else []) + ['base_station', 'world'] + \
-        [f'robot_{i}/tracker' for i in range(run.robots)]
-    profiles = participant_profiles(env, names, run.out_dir / 'fastdds')
+    nodes = team_nodes(run)
+    others = [n for n in nodes if n.kind != 'tracker']     # started first, the trackers forked after
+    trackers = [n for n in nodes if n.kind == 'tracker']
+    profiles = participant_profiles(env, [n.label for n in others + trackers], run.out_dir / 'fastdds')
 
-    def spawn(name: str, kind: str, extra: tuple = ()) -> _Child:
-        return _spawn(name, NODE_MODULES[kind], params, {**env, **profiles.get(name, {})}, log_dir, extra,
-                      log_level=run.log_level)
+    def namespace_args(node: TeamNode) -> tuple:
+        return () if node.namespace == '/' else ('-r', f'__ns:={node.namespace}')
 
-    def fork(name: str, kind: str, extra: tuple = ()) -> _Child:
-        log = log_dir / f'{name.strip("/").replace("/", "_")}.log'
-        return _Child(name, server.spawn(name, NODE_MODULES[kind], [*node_args, *extra], str(log),
-                                         env=profiles.get(name)), log)
+    def spawn(node: TeamNode) -> _Child:
+        return _spawn(node.label, NODE_MODULES[node.kind], node.params_file, {**env, **profiles.get(node.label, {})},
+                      log_dir, namespace_args(node), log_level=run.log_level)
+
+    def fork(node: TeamNode) -> _Child:
+        log = log_dir / f'{node.label.replace("/", "_")}.log'
+        return _Child(node.label, server.spawn(node.label, NODE_MODULES[node.kind], [*node_args, *namespace_args(node)],
+                                               str(log), env=profiles.get(node.label)), log)
 
     try:
         clean_stale_shared_memory()
-        if run.record is not None:
-            children.append(spawn('recorder', 'recorder'))
-        children.append(spawn('base_station', 'base_station'))
-        world = spawn('world', 'world')
-        children.append(world)
+        for node in others:
+            children.append(spawn(node))
+        [world] = [c for c, n in zip(children, others) if n.kind == 'world']
         try:      # the server imports while those nodes start
             server = ForkServer(env, str(run.out_dir.resolve()), list(TRACKER_PRELOAD), timeout_s=run.start_timeout_s)
         except RuntimeError as exc:
@@ -458,8 +584,8 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         # start together: discovery converges faster in one burst than participant by participant.
         _wait_rcl_init(children, log_dir, STARTUP_WAIT_S)
         try:
-            for i in range(run.robots):
-                children.append(fork(f'robot_{i}/tracker', 'tracker', ('-r', f'__ns:=/{topics.robot_ns(i)}')))
+            for node in trackers:
+                children.append(fork(node))
         except RuntimeError as exc:
             raise TeamError(f'cannot start the trackers: {exc}') from None
         (run.out_dir / 'pids.json').write_text(json.dumps({c.name: c.proc.pid for c in children}, indent=1))

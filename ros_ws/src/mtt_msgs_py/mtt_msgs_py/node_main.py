@@ -14,12 +14,12 @@ class StopSignal:
 
     rclpy's own handler shuts the context down and then raises ``KeyboardInterrupt`` wherever
     the main thread happens to be; inside a callback that the EventsExecutor runs from C++ this
-    is logged as a FATAL "Exception in 'timers' callback" although the node only stops as told
-    (seen at the end of process-per-node runs). Nodes therefore init rclpy without its signal
-    handlers and install this one: the spin loop checks :attr:`requested` between slices and the
-    node shuts down in order. Repeated SIGINTs only repeat the request: a Ctrl-C in a terminal
-    reaches every node of a process-per-node run and the orchestrator then sends its own SIGINT,
-    which must not interrupt the recorder while it finishes the MCAP. A node stuck in a long
+    is logged as a FATAL "Exception in 'timers' callback" although the node only stops as told.
+    Nodes therefore init rclpy without its signal handlers and install this one: the spin loop
+    checks :attr:`requested` between slices and the node shuts down in order. Repeated SIGINTs
+    only repeat the request: a Ctrl-C in a terminal reaches every node of a process-per-node run
+    and the orchestrator then sends its own SIGINT, which must not interrupt the recorder while
+    it finishes the MCAP. A node stuck in a long
     callback (a solve) yields to the SIGTERM the orchestrator sends after its grace period.
     :meth:`restore` puts the previous handlers back. Outside the main thread (where Python
     allows no signal handlers) it installs nothing and never requests a stop.

@@ -93,7 +93,7 @@ def missing_readers(node, publisher, readers) -> list:
 
 
 #: How long a ready-barrier item must stay missing before a node logs it [s]: longer than a
-#: normal start-up (a 30-robot team on 2 cores takes about 15 s).
+#: normal start-up of the largest team, so only a real hold-up is logged.
 BARRIER_LOG_AFTER_S = 20.0
 
 

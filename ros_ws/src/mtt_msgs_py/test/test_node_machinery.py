@@ -52,7 +52,7 @@ def test_slices_return_while_the_executor_is_flooded(context):
 
 def test_no_slice_is_shorter_than_its_length_while_the_queue_is_backlogged(context):
     # A backlog longer than a slice (callbacks that publish more work) must neither multiply the
-    # slices (a reset-per-slice timer doubled them on every pass through the queue, growing the
+    # slices (a timer reset per slice doubles them on every pass through the queue, growing the
     # queue without bound) nor starve the subscription: every message is delivered.
     import rclpy
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -150,8 +150,8 @@ sys.exit(run_node(Busy, 'busy'))
 
 @pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM', 'SIGINT twice'])
 def test_a_signal_stops_a_node_in_order_not_inside_a_callback(sig, tmp_path):
-    # rclpy's own handler raised KeyboardInterrupt inside whichever callback was running, which
-    # the EventsExecutor logged as FATAL; StopSignal ends the spin between slices instead
+    # rclpy's own handler raises KeyboardInterrupt inside whichever callback is running, which
+    # the EventsExecutor logs as FATAL; StopSignal ends the spin between slices instead
     import os
     import signal
     import subprocess

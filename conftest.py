@@ -14,6 +14,7 @@ blas_threads.pin()
 # --- a synthetic recorded run ------------------------------------------------------------
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -54,8 +55,9 @@ def _gm(means, rng):
     return GaussianMixture(np.full(m, 0.9), means + 0.1 * rng.normal(size=means.shape), covs)
 
 
-def write_synthetic_run(path, seed=0, with_summary=True):
-    """Write a small fake run (all topics, sim time from /clock); return what was written.
+def write_synthetic_run(path, seed=0, with_summary=True, with_metrics=True):
+    """Write a small fake run (all topics, sim time from /clock; ``/metrics`` unless not
+    ``with_metrics``); return what was written.
 
     Returns a dict topic -> list of the Python messages written, and 'summary'.
     """
@@ -118,6 +120,8 @@ def write_synthetic_run(path, seed=0, with_summary=True):
             per_step.append({'step': k, 'ospa': [0.5 + 0.1 * i for i in range(n)],
                              'cardinality': [e.cardinality for e in estimates],
                              'truth_count': m_live, 'truth_total': m_live})
+            if with_metrics:
+                put(topics.METRICS, cv.metrics_to_msg(SimpleNamespace(**per_step[-1])), k)
         summary = {'n_robots': n, 'steps': N_STEPS, 'mean_ospa': 0.65, 'per_step': per_step}
         if with_summary:
             rec.attach_summary(summary)
@@ -135,5 +139,5 @@ def synthetic_run(tmp_path):
 
 @pytest.fixture
 def write_run():
-    """The synthetic-run writer itself, for variants (seed, with_summary)."""
+    """The synthetic-run writer itself, for variants (seed, with_summary, with_metrics)."""
     return write_synthetic_run

@@ -1,8 +1,9 @@
 """Reading an MCAP recording of a run: topics, summary, decisions, configurations, metrics.
 
 :func:`load` decodes a recording made by a ROS run or by the headless engine into a
-:class:`Run`; the functions below it answer questions about it (which robots were degraded at a
-step, which steps the views of a reconfiguration show, the OSPA and cardinality series).
+:class:`Run` (the two differ only in :attr:`Run.runner`); the functions below it answer
+questions about it (which robots were degraded at a step, which steps the views of a
+reconfiguration show, the OSPA and cardinality series).
 :mod:`mtt_bringup.bag_plots` draws them; ``scripts/inspect_bag.py`` prints and plots them.
 A missing file or one that is not a readable MCAP raises :class:`BagError`.
 """
@@ -50,11 +51,14 @@ class Run:
 
     stats: Dict[str, TopicStats] = field(default_factory=dict)
     summary: Optional[dict] = None
+    #: Who recorded the run: the ``summary`` metadata's ``runner`` (``headless``, ``ros-<layout>``).
+    runner: Optional[str] = None
     decisions: List[tuple] = field(default_factory=list)     # (log time ns, record)
     truth: Dict[int, object] = field(default_factory=dict)   # step -> TruthSnapshot
     poses: Dict[int, np.ndarray] = field(default_factory=dict)
     robot_pose: Dict[int, Dict[int, np.ndarray]] = field(default_factory=lambda: defaultdict(dict))
     estimates: Dict[int, Dict[int, object]] = field(default_factory=lambda: defaultdict(dict))
+    metrics: Dict[int, object] = field(default_factory=dict)   # step -> convert.StepMetrics of /metrics
     configurations: Dict[int, object] = field(default_factory=dict)   # epoch -> Configuration
     waypoints: Dict[int, np.ndarray] = field(default_factory=dict)    # epoch -> (n, 3)
     degraded: Dict[int, set] = field(default_factory=lambda: defaultdict(set))
@@ -96,7 +100,7 @@ def load(path: Path, decode: bool = True) -> Run:
     from mtt_msgs_py import convert as cv
     from mtt_msgs_py import topics
     from mtt_msgs_py.errors import DecodeError
-    from mtt_msgs_py.mcap_recorder import read_summary
+    from mtt_msgs_py.mcap_recorder import read_runner, read_summary
     from mtt_msgs_py.recorder_ros import message_class
 
     _check_file(path)
@@ -116,7 +120,7 @@ def load(path: Path, decode: bool = True) -> Run:
                     continue
                 topic = channel.topic
                 wanted = (topic in (topics.TRUTH, topics.ROBOT_POSES, topics.CONFIGURATION, topics.DECISION,
-                                    topics.DIAGNOSTICS, topics.WAYPOINTS)
+                                    topics.DIAGNOSTICS, topics.WAYPOINTS, topics.METRICS)
                           or topic.endswith('/' + topics.ESTIMATE) or topic.endswith('/' + topics.MEASUREMENTS)
                           or topic.endswith('/' + topics.POSE))
                 if not wanted or n == 0:
@@ -136,6 +140,9 @@ def load(path: Path, decode: bool = True) -> Run:
                     elif topic == topics.WAYPOINTS:
                         w = cv.waypoints_from_msg(msg, n)
                         run.waypoints[w.epoch] = w.positions
+                    elif topic == topics.METRICS:
+                        m = cv.metrics_from_msg(msg, n)
+                        run.metrics[m.step] = m
                     elif topic == topics.DECISION:
                         run.decisions.append((message.log_time, cv.decision_from_msg(msg)))
                     elif topic == topics.DIAGNOSTICS:
@@ -155,6 +162,7 @@ def load(path: Path, decode: bool = True) -> Run:
                 except (DecodeError, ValueError, TypeError):
                     run.dropped += 1
         run.summary = read_summary(path)
+        run.runner = read_runner(path)
     except BagError:
         raise
     except (McapError, OSError, EOFError, json.JSONDecodeError, KeyError, ValueError, AssertionError) as exc:
@@ -180,6 +188,7 @@ def format_topics(run: Run) -> str:
              for r in rows]
     total = sum(s.count for s in run.stats.values())
     lines.append(f'{len(run.stats)} topics, {total} messages')
+    lines.append(f'recorded by: {run.runner or "unknown (no runner in the metadata)"}')
     return '\n'.join(lines)
 
 
@@ -295,7 +304,8 @@ def config_at(run: Run, step: int):
 
 
 def metric_series(run: Run):
-    """(steps, ospa (s, n), cardinality (s, n), true count (s,)) from the summary or recomputed."""
+    """(steps, ospa (s, n), cardinality (s, n), true count (s,), source) from the summary, else
+    from ``/metrics``, else recomputed from the truth and the estimates."""
     per_step = (run.summary or {}).get('per_step') if isinstance(run.summary, dict) else None
     if per_step:
         try:
@@ -306,6 +316,11 @@ def metric_series(run: Run):
             return steps, ospa, card, true, 'summary'
         except (KeyError, TypeError, ValueError):
             pass
+    if run.metrics:
+        steps = sorted(run.metrics)
+        return (np.array(steps), np.array([run.metrics[s].ospa for s in steps], dtype=float),
+                np.array([run.metrics[s].cardinality for s in steps], dtype=float),
+                np.array([run.metrics[s].truth_count for s in steps], dtype=float), '/metrics')
     steps = sorted(s for s in run.truth if len(run.estimates.get(s, {})) == run.n and run.n)
     if not steps:
         return None

@@ -76,10 +76,13 @@ class HeadlessTeam:
         (``'gmf'``, ``'amf'``).
     strategy : {'tc', 'rc', 'greedy', 'random', 'none'}
         Reconfiguration strategy of the base station.
+    on_packets : callable, optional
+        Called with each consensus round's packets (one per robot, in robot order) once they
+        are built, before any tracker fuses them (the recording of a headless run).
     """
 
     def __init__(self, scenario: Scenario, n_robots: int, seed: int, fusion: str = 'gmf',
-                 strategy: str = 'none') -> None:
+                 strategy: str = 'none', on_packets: Optional[Callable[[list], None]] = None) -> None:
         fusion_rules.rule(fusion)  # ValueError naming the known rules
         if strategy not in STRATEGIES:
             raise ValueError(f'strategy: expected one of {STRATEGIES}, got {strategy!r}')
@@ -90,6 +93,7 @@ class HeadlessTeam:
         self.seed = int(seed)
         self.fusion = fusion
         self.strategy = strategy
+        self.on_packets = on_packets
         self.world = World(scenario, self.n, self.seed)
         self.trackers = [Tracker(i, scenario.filter, fusion) for i in range(self.n)]
         self.station = BaseStation(self.n, scenario.reconfig, scenario.formation, strategy, fusion, self.seed,
@@ -113,6 +117,8 @@ class HeadlessTeam:
         rows = [neighbour_weights(config, i) for i in range(self.n)]
         for rnd in range(self.rounds):
             packets = [t.packet(k, rnd, config.epoch) for t in self.trackers]
+            if self.on_packets is not None:
+                self.on_packets(packets)
             for i, tracker in enumerate(self.trackers):
                 tracker.fuse(rows[i], {j: packets[j] for j in config.neighbours(i)})
         estimates = [t.estimate(k, config.epoch) for t in self.trackers]

@@ -58,7 +58,7 @@ def _brute_ospa(X, Y, c=5.0):
 
 def test_metrics_recomputed_without_summary(tmp_path, write_run):
     path = tmp_path / 'nosummary.mcap'
-    write_run(path, seed=3, with_summary=False)
+    write_run(path, seed=3, with_summary=False, with_metrics=False)
     run = bag.load(path)
     assert run.summary is None and run.n == 4 and run.dropped == 0
     steps, ospa, card, true, source = bag.metric_series(run)
@@ -72,6 +72,18 @@ def test_metrics_recomputed_without_summary(tmp_path, write_run):
     assert sorted(run.configurations) == [0, 1] and run.degraded[6] == {2}
     out = write_plots(run, tmp_path / 'p')
     assert {p.name for p in out} == {'metrics.png', 'reconfig_1_graph.png', 'reconfig_1_overhead.png'}
+
+
+def test_metrics_topic_without_summary(tmp_path, write_run):
+    path = tmp_path / 'metrics.mcap'
+    written = write_run(path, seed=3, with_summary=False)
+    run = bag.load(path)
+    steps, ospa, card, true, source = bag.metric_series(run)
+    assert source == topics.METRICS and list(steps) == list(range(12)) and run.dropped == 0
+    for k, msg in enumerate(written[topics.METRICS]):
+        assert list(ospa[k]) == list(msg.position) and list(card[k]) == list(msg.velocity)
+        assert true[k] == msg.effort[0] == (2 if k < 3 else 3)
+    assert run.runner is None and 'recorded by: unknown' in bag.format_topics(run)
 
 
 @pytest.mark.parametrize('kind', ['missing', 'directory', 'not_mcap', 'truncated', 'empty'])

@@ -25,13 +25,14 @@ import json
 import math
 import struct
 from dataclasses import dataclass
-from typing import Callable, Iterable, Optional, Sequence, Tuple, TypeVar, Union
+from typing import Callable, Iterable, Optional, Protocol, Sequence, Tuple, TypeVar, Union
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseArray, PoseStamped, Quaternion
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension, String
 
 from . import cdr, topics
@@ -857,6 +858,102 @@ def decision_from_msg(msg: String) -> dict:
     return record
 
 
+# ---------------------------------------------------------------------------------------------
+# Per-step metrics (sensor_msgs/JointState)
+
+
+class StepMetricsLike(Protocol):
+    """What :func:`metrics_to_msg` reads (``sim_world.evaluation.StepEvaluation`` has it)."""
+
+    step: int
+    truth_count: int
+    ospa: Sequence[float]
+    cardinality: Sequence[float]
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """The evaluation of one step, as ``/metrics`` carries it.
+
+    ``ospa[i]`` [m] and ``cardinality[i]`` are robot ``i``'s; ``truth_count`` is the number of
+    true targets in the evaluation region (what the OSPA is computed against).
+    """
+
+    step: int
+    truth_count: int
+    ospa: tuple
+    cardinality: tuple
+
+
+def _metric_values(name: str, values: Sequence[float], n: int) -> list:
+    out = [float(v) for v in values]
+    if len(out) != n:
+        raise ValueError(f'{name}: expected {n} values (one per robot), got {len(out)}')
+    for i, v in enumerate(out):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f'{name}[{i}]: must be finite and >= 0, got {v!r}')
+    return out
+
+
+def metrics_to_msg(metrics: StepMetricsLike, period_ns: int = STEP_PERIOD_NS) -> JointState:
+    """The evaluation of one step as a ``sensor_msgs/JointState`` that Foxglove plots by index.
+
+    One entry per robot: ``name[i] = 'robot_<i>'``, ``position[i]`` its OSPA [m],
+    ``velocity[i]`` its cardinality estimate and ``effort[i]`` the number of true targets it is
+    scored against (``truth_count``, the same for every robot). ``header.stamp`` = sim time
+    of the step, ``frame_id = ''``. So robot ``i`` is ``/metrics.position[i]`` and
+    ``/metrics.velocity[i]`` whatever the team size, and ``/metrics.effort[0]`` is the truth.
+    """
+    card = [float(v) for v in metrics.cardinality]
+    n = len(card)
+    if n < 1:
+        raise ValueError('cardinality: at least one robot is needed')
+    ospa_v = _metric_values('ospa', metrics.ospa, n)
+    card = _metric_values('cardinality', card, n)
+    count = metrics.truth_count
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0 or count > _MAX_INT:
+        raise ValueError(f'truth_count: must be a non-negative integer, got {count!r}')
+    return JointState(header=Header(stamp=step_to_time(metrics.step, period_ns), frame_id=''),
+                      name=[topics.robot_ns(i) for i in range(n)],
+                      position=array.array('d', ospa_v), velocity=array.array('d', card),
+                      effort=array.array('d', [float(count)] * n))
+
+
+@_decoder
+def metrics_from_msg(msg: JointState, n: int, period_ns: int = STEP_PERIOD_NS) -> StepMetrics:
+    """Decode ``/metrics`` of a team of ``n`` (layout of :func:`metrics_to_msg`, strictly)."""
+    n = _team_size(n)
+    if not isinstance(msg, JointState):
+        raise DecodeError('message', f'expected sensor_msgs/JointState, got {type(msg).__name__}')
+    if msg.header.frame_id != '':
+        raise DecodeError('header.frame_id', f"expected '', got {msg.header.frame_id!r}")
+    step = time_to_step(msg.header.stamp, period_ns)
+    if len(msg.name) != n:
+        raise DecodeError('name', f'expected {n} entries (one per robot), got {len(msg.name)}')
+    for i, got in enumerate(msg.name):
+        if got != topics.robot_ns(i):
+            raise DecodeError(f'name[{i}]', f'expected {topics.robot_ns(i)!r}, got {got!r}')
+    columns = {}
+    for field in ('position', 'velocity', 'effort'):
+        values = np.asarray(getattr(msg, field), dtype=np.float64)
+        if values.shape != (n,):
+            raise DecodeError(field, f'expected {n} values, got {values.size}')
+        bad = ~(np.isfinite(values) & (values >= 0))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise DecodeError(f'{field}[{k}]', f'must be finite and >= 0, got {values[k]!r}')
+        columns[field] = values
+    effort = columns['effort']
+    count = float(effort[0])
+    if count != math.floor(count) or count > _MAX_INT:
+        raise DecodeError('effort[0]', f'truth_count is not an integer: {count!r}')
+    if (effort != count).any():
+        k = int(np.flatnonzero(effort != count)[0])
+        raise DecodeError(f'effort[{k}]', f'every robot is scored against the same truth_count '
+                                          f'{count!r}, got {effort[k]!r}')
+    return StepMetrics(step=step, truth_count=int(count), ospa=tuple(float(v) for v in columns['position']),
+                       cardinality=tuple(float(v) for v in columns['velocity']))
+
 __all__ = ['STEP_PERIOD_NS', 'MAP_FRAME', 'GM_COLUMNS', 'DoneMarker', 'RobotPoses',
            'step_to_time', 'time_to_ns', 'time_to_step', 'clock_msg', 'clock_to_step',
            'F64Array', 'tgc_packet_to_msg', 'tgc_packet_to_cdr', 'tgc_packet_from_msg',
@@ -866,4 +963,5 @@ __all__ = ['STEP_PERIOD_NS', 'MAP_FRAME', 'GM_COLUMNS', 'DoneMarker', 'RobotPose
            'sensor_quality_from_msg', 'configuration_to_msg', 'configuration_from_msg',
            'robot_poses_to_msg', 'robot_poses_from_msg', 'pose_to_msg', 'pose_from_msg',
            'waypoints_to_msg', 'waypoints_from_msg', 'truth_to_msg', 'truth_from_msg',
-           'done_to_msg', 'done_from_msg', 'decision_to_msg', 'decision_from_msg']
+           'done_to_msg', 'done_from_msg', 'decision_to_msg', 'decision_from_msg',
+           'StepMetricsLike', 'StepMetrics', 'metrics_to_msg', 'metrics_from_msg']

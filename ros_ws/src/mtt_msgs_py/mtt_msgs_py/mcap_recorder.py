@@ -10,8 +10,9 @@ What rosbag2 would write, and what Foxglove, ``mcap_ros2`` and ``rosbags`` read:
   rosbag2's (Jazzy) YAML form;
 * messages as the raw CDR bytes a ``raw=True`` subscription delivers; log and publish time are
   sim time (the caller passes them; :func:`header_stamp_ns` reads a header stamp out of CDR);
-* at close, the run's summary (if given) as a metadata record ``summary`` (key ``json``) and as
-  an attachment ``summary.json``.
+* at close, the run's summary (if given) as a metadata record ``summary`` (key ``json``, and
+  key ``runner``: the summary's ``runner``, ``headless`` or ``ros-<layout>``, the one thing that
+  tells a headless recording from a ROS one) and as an attachment ``summary.json``.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from mcap.writer import CompressionType, Writer
 SEPARATOR = '=' * 80
 SUMMARY_NAME = 'summary'
 SUMMARY_ATTACHMENT = 'summary.json'
+RUNNER_KEY = 'runner'
 
 _PRIMITIVES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
                          'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
@@ -357,7 +359,7 @@ class McapRecorder:
         if self._closed:
             return
         if self._summary is not None:
-            self._writer.add_metadata(SUMMARY_NAME, {'json': self._summary})
+            self._writer.add_metadata(SUMMARY_NAME, summary_metadata(self._summary))
             self._writer.add_attachment(create_time=int(log_time_ns), log_time=int(log_time_ns),
                                         name=SUMMARY_ATTACHMENT, media_type='application/json',
                                         data=self._summary.encode('utf-8'))
@@ -371,6 +373,25 @@ class McapRecorder:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def summary_metadata(text: str) -> Dict[str, str]:
+    """The ``summary`` metadata record of a summary JSON: ``json``, and ``runner`` if it names one."""
+    record = {'json': text}
+    parsed = json.loads(text)
+    runner = parsed.get(RUNNER_KEY) if isinstance(parsed, dict) else None
+    if isinstance(runner, str):
+        record[RUNNER_KEY] = runner
+    return record
+
+
+def read_runner(path: Union[str, Path]) -> Optional[str]:
+    """Which runner wrote the recording (the ``summary`` metadata's ``runner``), or None."""
+    with open(path, 'rb') as f:
+        for md in make_reader(f).iter_metadata():
+            if md.name == SUMMARY_NAME and RUNNER_KEY in md.metadata:
+                return md.metadata[RUNNER_KEY]
+    return None
 
 
 def read_summary(path: Union[str, Path]) -> Optional[dict]:
@@ -429,7 +450,7 @@ def add_summary(path: Union[str, Path], summary: Union[dict, str]) -> None:
             for att in make_reader(f).iter_attachments():
                 if att.name != SUMMARY_ATTACHMENT:
                     out.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
-            out.add_metadata(SUMMARY_NAME, {'json': text})
+            out.add_metadata(SUMMARY_NAME, summary_metadata(text))
             out.add_attachment(0, 0, SUMMARY_ATTACHMENT, 'application/json', text.encode('utf-8'))
             out.finish()
     except BaseException:
@@ -438,7 +459,7 @@ def add_summary(path: Union[str, Path], summary: Union[dict, str]) -> None:
     os.replace(tmp, path)
 
 
-__all__ = ['SEPARATOR', 'SUMMARY_NAME', 'SUMMARY_ATTACHMENT', 'RecorderError', 'normalize_type',
+__all__ = ['SEPARATOR', 'SUMMARY_NAME', 'SUMMARY_ATTACHMENT', 'RUNNER_KEY', 'RecorderError', 'normalize_type',
            'share_dirs', 'DefinitionSource', 'header_stamp_ns', 'marker_array_stamp_ns',
            'SimTimeReader', 'qos_yaml', 'McapRecorder',
-           'read_summary', 'add_summary']
+           'summary_metadata', 'read_runner', 'read_summary', 'add_summary']

@@ -30,6 +30,11 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
 VISUALIZATION = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
+#: Each step's evaluation: every step must reach the recording and the plots (reliable, a
+#: lockstep-deep queue), and a late joiner gets the live stream only (volatile).
+METRICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
+                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
 #: The ready barrier: each node's latest announcement only, kept for late joiners.
 TEAM_READY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -57,6 +62,8 @@ def qos_for_topic(topic: str) -> QoSProfile:
         return VISUALIZATION
     if topic == topics.TEAM_READY:
         return TEAM_READY
+    if topic == topics.METRICS:
+        return METRICS
     return LOCKSTEP
 
 
@@ -80,5 +87,5 @@ def to_rosbag2_dict(profile: QoSProfile) -> dict:
     }
 
 
-__all__ = ['LOCKSTEP_DEPTH', 'LATCHED_DEPTH', 'TGC_DEPTH', 'TGC', 'LOCKSTEP', 'LATCHED', 'CLOCK', 'VISUALIZATION', 'TEAM_READY',
+__all__ = ['LOCKSTEP_DEPTH', 'LATCHED_DEPTH', 'TGC_DEPTH', 'TGC', 'LOCKSTEP', 'LATCHED', 'CLOCK', 'VISUALIZATION', 'METRICS', 'TEAM_READY',
            'qos_for_topic', 'to_rosbag2_dict']

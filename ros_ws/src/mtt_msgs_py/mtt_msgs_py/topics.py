@@ -17,6 +17,8 @@ WAYPOINTS = '/base_station/waypoints'
 DECISION = '/base_station/decision'
 BASE_STATION_DONE = '/base_station/done'
 VISUALIZATION = '/visualization'
+#: Each step's evaluation (per robot: OSPA, cardinality, the true count it is scored against).
+METRICS = '/metrics'
 SUMMARY = '/run/summary'
 RECORDER_READY = '/recorder/ready'
 #: Latched topic on which every node announces that it is connected (the ready barrier).
@@ -44,6 +46,7 @@ TYPE_POSE_STAMPED = 'geometry_msgs/msg/PoseStamped'
 TYPE_DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 TYPE_MARKER_ARRAY = 'visualization_msgs/msg/MarkerArray'
 TYPE_CLOCK = 'rosgraph_msgs/msg/Clock'
+TYPE_JOINT_STATE = 'sensor_msgs/msg/JointState'
 
 _GLOBAL_TYPES = {
     CLOCK: TYPE_CLOCK,
@@ -55,6 +58,7 @@ _GLOBAL_TYPES = {
     DECISION: TYPE_STRING,
     BASE_STATION_DONE: TYPE_HEADER,
     VISUALIZATION: TYPE_MARKER_ARRAY,
+    METRICS: TYPE_JOINT_STATE,
     SUMMARY: TYPE_STRING,
     RECORDER_READY: TYPE_HEADER,
 }
@@ -143,7 +147,7 @@ def topic_type(topic: str) -> str:
 
 
 __all__ = ['CLOCK', 'TRUTH', 'ROBOT_POSES', 'DIAGNOSTICS', 'CONFIGURATION', 'WAYPOINTS', 'DECISION',
-           'BASE_STATION_DONE', 'VISUALIZATION', 'SUMMARY', 'RECORDER_READY', 'TEAM_READY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
+           'BASE_STATION_DONE', 'VISUALIZATION', 'METRICS', 'SUMMARY', 'RECORDER_READY', 'TEAM_READY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
            'DONE', 'PER_ROBOT', 'BASE_STATION_NAME', 'WORLD_NAME', 'RECORDER_NAME', 'TRACKER_NAME', 'node_fqn', 'robot_ns', 'robot_index',
            'robot_topic', 'measurements_topic', 'pose_topic', 'tgc_topic', 'estimate_topic',
            'done_topic', 'all_topics', 'topic_type']

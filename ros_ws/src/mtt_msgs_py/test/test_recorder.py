@@ -136,6 +136,21 @@ def test_summary_metadata_and_rewrite(synthetic_run, tmp_path):
                                                                         if p.name.startswith('junk')) == ['junk.mcap']
 
 
+def test_runner_metadata_names_who_wrote_the_recording(synthetic_run, tmp_path):
+    path, _ = synthetic_run
+    assert mr.read_runner(path) is None          # its summary names no runner
+    mr.add_summary(path, {'runner': 'ros-in-process', 'steps': 3})
+    assert mr.read_runner(path) == 'ros-in-process' and mr.read_summary(path)['steps'] == 3
+    with mr.McapRecorder(tmp_path / 'h.mcap') as rec:
+        rec.add_channel('/clock', 'rosgraph_msgs/msg/Clock')
+        rec.attach_summary('{"runner": "headless"}')
+    assert mr.read_runner(tmp_path / 'h.mcap') == 'headless'
+    with open(tmp_path / 'h.mcap', 'rb') as fh:
+        records = [(md.name, dict(md.metadata)) for md in make_reader(fh).iter_metadata()]
+    assert records == [('summary', {'json': '{"runner": "headless"}', 'runner': 'headless'})]
+    assert mr.summary_metadata('[1, 2]') == {'json': '[1, 2]'}
+
+
 def _ros_env(tmp_path):
     env = dict(os.environ)
     env.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 101)),
@@ -279,7 +294,7 @@ def test_sim_time_reader_reads_each_message_own_time(synthetic_run):
             elif channel.topic != topics.WAYPOINTS:  # stamped at the decision step
                 assert t == message.log_time, channel.topic
                 checked += 1
-    assert checked == 12 * 30  # every stamped or step-carrying message of the 12 steps
+    assert checked == 12 * 31  # every stamped or step-carrying message of the 12 steps
     assert reader('/other', 'std_msgs/msg/Float64MultiArray', serialize_message(written[topics.TRUTH][3])) is None
     assert mr.marker_array_stamp_ns(serialize_message(type(written[topics.VISUALIZATION][0])())) is None
 

@@ -9,7 +9,8 @@ the waypoints of the epoch the base station announced), or until ``step_timeout_
 (logging who was late). In ``rate`` mode steps start at a fixed real-time rate instead.
 
 The world also evaluates each step (OSPA, cardinality) with the same functions as the headless
-engine and, at the end, writes the summary JSON and publishes it on ``/run/summary``.
+engine, publishes the evaluation on ``/metrics`` (stamped with the step's sim time) and, at
+the end, writes the summary JSON and publishes it on ``/run/summary``.
 
 Scans are published as CDR bytes and estimates taken as bytes (``raw=True``): no Python
 message objects on the per-robot topics (:mod:`mtt_msgs_py.cdr`).
@@ -26,6 +27,7 @@ from typing import Optional
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, String
 from visualization_msgs.msg import MarkerArray
 
@@ -113,6 +115,7 @@ class WorldNode(Node):
         self.pub_meas = [self.create_publisher(Float64MultiArray, topics.measurements_topic(i), qos.LOCKSTEP)
                          for i in range(self.n)]
         self.pub_markers = self.create_publisher(MarkerArray, topics.VISUALIZATION, qos.VISUALIZATION)
+        self.pub_metrics = self.create_publisher(JointState, topics.METRICS, qos.METRICS)
         self.pub_summary = self.create_publisher(String, topics.SUMMARY, qos.LATCHED)
         for i in range(self.n):
             self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate, qos.LOCKSTEP,
@@ -142,7 +145,8 @@ class WorldNode(Node):
         out = [(p, [topics.node_fqn(topics.TRACKER_NAME, i)] + rec) for i, p in enumerate(self.pub_meas)]
         out.append((self.pub_poses, [self.reader_names['base_station']] + rec))
         if rec:
-            out.extend((p, rec) for p in [self.pub_clock, self.pub_truth, self.pub_markers, *self.pub_pose])
+            out.extend((p, rec) for p in [self.pub_clock, self.pub_truth, self.pub_markers, self.pub_metrics,
+                                          *self.pub_pose])
         return out
 
     # -- inputs -------------------------------------------------------------------------------
@@ -225,7 +229,8 @@ class WorldNode(Node):
             self.late_steps.append({'step': int(ws.step), 'late': late})
         estimates = [self.estimates.get(i) or Estimate(i, ws.step, self.epoch, 0.0, GaussianMixture.empty())
                      for i in range(self.n)]
-        self.log.evaluate(ws.truth, ws.positions, estimates)
+        evaluation = self.log.evaluate(ws.truth, ws.positions, estimates)
+        self.pub_metrics.publish(convert.metrics_to_msg(evaluation, self.period_ns))
         if self.markers:
             wp = self.waypoints.get(self.epoch)
             # births: the corner areas, 2 sigma (86 % of births) around each corner

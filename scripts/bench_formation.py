@@ -27,38 +27,12 @@ import numpy as np
 
 from base_station.formation import synthesize_formation
 from base_station.formation_objective import tree_coverage_optimum
+from base_station.graphs import line_graph
+from base_station.instances import add_random_edges, random_tree
 from base_station.params import FormationParams
 
 SIZES = (5, 10, 20, 30)
 TARGET = np.array([0.0, 25.0])
-
-
-def line_graph(n: int) -> np.ndarray:
-    adj = np.zeros((n, n), bool)
-    i = np.arange(n - 1)
-    adj[i, i + 1] = adj[i + 1, i] = True
-    return adj
-
-
-def random_tree(n: int, rng: np.random.Generator, max_degree: int = 3) -> np.ndarray:
-    adj = np.zeros((n, n), bool)
-    for v in range(1, n):
-        u = int(rng.integers(0, v))
-        while adj[u].sum() >= max_degree:
-            u = int(rng.integers(0, v))
-        adj[u, v] = adj[v, u] = True
-    return adj
-
-
-def add_random_edges(adj: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    adj = adj.copy()
-    n = adj.shape[0]
-    while count:
-        i, j = rng.integers(0, n, 2)
-        if i != j and not adj[i, j]:
-            adj[i, j] = adj[j, i] = True
-            count -= 1
-    return adj
 
 
 def graphs(n: int, seed: int) -> Dict[str, np.ndarray]:

@@ -10,8 +10,7 @@ early and report ``enumeration_s`` extrapolated (first SDP, which includes cvxpy
 plus the mean time of the others; ``enumeration_complete`` false). Machine load makes every
 timing noisy.
 
-``--method dense`` measures the former cvxpy branch and bound. ``max_alpha`` is raised to the
-benchmark's alpha so the cap does not change the instance.
+``max_alpha`` is raised to the benchmark's alpha so the cap does not change the instance.
 
 Every row says whether it is ``proven`` (gap <= PROVEN_GAP, 1e-6); the JSON's top level and the
 printed summary count the ``proven`` and ``unproven`` rows and list the unproven ones, so that one
@@ -45,14 +44,14 @@ VARIANTS = ('rcgmc', 'rcamc', 'tcamc', 'tcgmc')
 
 
 def bench_case(variant: str, n: int, alpha: int, e: int, seed: int, enum_max_s: float, time_limit: float,
-               enumerate_: bool, method: str = 'subset') -> dict:
+               enumerate_: bool) -> dict:
     rng = np.random.default_rng(seed)
     degraded = n // 3
     covs = random_covariances(rng, n, alpha, degraded)
     adj = line_graph(n)
     params = ReconfigParams(edge_budget=e, time_limit_s=time_limit, max_alpha=max(alpha, 1))
-    res = generate_configuration(variant, covs, adj, degraded, params, method=method)
-    row = {'variant': variant, 'n': n, 'alpha': alpha, 'e': e, 'seed': seed, 'method': method, 'solve_s': res.solve_s,
+    res = generate_configuration(variant, covs, adj, degraded, params)
+    row = {'variant': variant, 'n': n, 'alpha': alpha, 'e': e, 'seed': seed, 'solve_s': res.solve_s,
            'nodes': res.nodes, 'gap': res.gap, 'status': res.status, 'objective': res.objective,
            'incumbent_s': res.heuristic_s, 'added': res.added, 'proven': res.proven,
            'retried_solves': res.retried, 'failed_solves': res.failed, 'inaccurate_solves': res.inaccurate,
@@ -141,8 +140,6 @@ def main(argv: list | None = None) -> int:
     ap.add_argument('--time-limit', type=float, default=600.0, help='branch-and-bound time limit [s]')
     ap.add_argument('--no-enumeration', action='store_true')
     ap.add_argument('--no-e2', action='store_true')
-    ap.add_argument('--method', default='subset', choices=('subset', 'dense'),
-                    help="branch and bound: 'subset' (sparse solver, default) or 'dense' (cvxpy relaxations)")
     ap.add_argument('--formation-sizes', default='5,10,20,30')
     ap.add_argument('--sweep', action='store_true',
                     help='regression sweep: n = 30, alpha 1,3,5, seeds 0-19, every variant, e = 1, no formation, '
@@ -163,7 +160,7 @@ def main(argv: list | None = None) -> int:
     for v, n, a, e in cases:
         for seed in seeds:
             row = bench_case(v, n, a, e, seed, args.enum_max_s, args.time_limit,
-                             not args.no_enumeration and not (e == 2 and n > 10), args.method)
+                             not args.no_enumeration and not (e == 2 and n > 10))
             out['results'].append(row)
             print(json.dumps({k: row[k] for k in ('variant', 'n', 'alpha', 'e', 'seed', 'solve_s', 'enumeration_s',
                                                    'nodes', 'gap', 'proven', 'status', 'incumbent_s')}), flush=True)

@@ -45,10 +45,8 @@ def test_paper_settings_five_robots_track_well_after_burn_in(fusion):
     Bound: OSPA (c = 5, p = 1) over the team's FOV is c times the fraction of unmatched
     targets/estimates plus the mean localisation error of the matched ones, so 2.5 is half the
     cut-off: a team that missed or invented half of the targets in view would sit at it even
-    with perfect localisation. Measured over seeds 1-3: GMF 2.27-2.59 (mean 2.38), AMF
-    2.09-2.52 (mean 2.23); before the T-GC and detection-probability fixes in tracker_node the
-    same runs scored 2.8-3.4, and a team that reports nothing scores 4-5. The mean over three
-    seeds keeps one unlucky seed (single seeds range 2.1-2.9) from deciding the test.
+    with perfect localisation, and a team that reports nothing scores 4-5. The mean over three
+    seeds keeps one unlucky seed from deciding the test (docs/DECISIONS.md has the scores).
     """
     import dataclasses
     sc = load_scenario(None, preset='paper')
@@ -116,9 +114,8 @@ def test_greedy_without_candidate_keeps_the_configuration(make_scenario):
 
 
 def test_simulate_gives_the_same_numbers_whatever_the_callers_blas_threading(script, tmp_path):
-    # OpenBLAS with 2 threads rounds the formation synthesis differently: the run used to drift
-    # by 1e-7 from the first reconfiguration on, away from the process-per-node team whose
-    # children always ran with one thread
+    # OpenBLAS with 2 threads rounds the formation synthesis differently, so every command pins one
+    # BLAS thread (docs/DECISIONS.md): the caller's threading must not change a number
     args = ['--robots', '5', '--steps', '24', '--fault-every', '20', '--strategy', 'tc', '--quiet']
     runs = []
     for name, value in (('unset', None), ('one', '1')):
@@ -138,19 +135,21 @@ def test_a_rule_added_to_the_fusion_table_runs_in_the_engine_the_cli_and_the_bas
                                                                                           make_scenario):
     import argparse
 
-    import numpy as np
-
-    from base_station.station import variant_for
+    from base_station.strategies import variant_for
     from mtt_bringup.cli import add_run_arguments
     from tracker_node import fusion_rules
+    from tracker_node.amf import AMFRule
 
     calls = []
 
-    def keep_own(own, own_weight, neighbours, gate, reserve=None):
-        calls.append(len(neighbours))
-        return own, np.zeros(0, dtype=bool)
+    class KeepOwn(AMFRule):
+        """No fusion: a robot keeps its own T-GCs (and counts the neighbours it was offered)."""
 
-    monkeypatch.setitem(fusion_rules.RULES, 'own', fusion_rules.FusionRuleSpec(keep_own, 'arithmetic', 'no fusion'))
+        def fuse(self, own, own_weight, neighbours, gate):
+            calls.append(len(neighbours))
+            return own
+
+    monkeypatch.setitem(fusion_rules.RULES, 'own', fusion_rules.FusionRuleSpec(KeepOwn(), 'arithmetic', 'no fusion'))
     parser = argparse.ArgumentParser()
     add_run_arguments(parser)
     assert parser.parse_args(['--fusion', 'own']).fusion == 'own'
@@ -162,5 +161,42 @@ def test_a_rule_added_to_the_fusion_table_runs_in_the_engine_the_cli_and_the_bas
     # skips the rule
     assert 0 < len(calls) <= 18 * rounds * 3 and set(calls) <= {1, 2}
     assert [r['variant'] for r in summary['reconfigurations']] == ['tcamc']
-    with pytest.raises(ValueError, match="unknown rule 'nope'.*'own'"):
+    with pytest.raises(ValueError, match=r"fusion: expected one of \['gmf', 'amf', 'own'\], got 'nope'"):
         HeadlessTeam(make_scenario([]), 3, 0, fusion='nope')
+
+
+def test_a_strategy_added_to_the_table_runs_in_the_engine_and_the_cli(monkeypatch, make_scenario, capsys):
+    """A strategy linking the degraded robot to its *farthest* robot on the line (the largest index
+    gap): in a 5-robot line robot 0 gets the edge (0, 4), whatever the sensors, through the table."""
+    import argparse
+
+    from base_station import strategies
+    from base_station.baselines import none_configuration
+    from base_station.graphs import with_edges
+    from mtt_bringup.cli import add_run_arguments
+
+    seen = []
+
+    def link_farthest(problem):
+        seen.append((problem.variant, problem.degraded))
+        n = problem.adjacency.shape[0]
+        far = max(range(n), key=lambda j: (abs(j - problem.degraded), -j))
+        # Metropolis-Hastings weights on the new graph
+        return none_configuration(with_edges(problem.adjacency, [(min(problem.degraded, far), max(problem.degraded, far))]))
+
+    monkeypatch.setitem(strategies.STRATEGIES, 'far', strategies.Strategy(link_farthest, None, 'link the farthest robot'))
+    parser = argparse.ArgumentParser()
+    add_run_arguments(parser)
+    assert parser.parse_args(['--strategy', 'far']).strategy == 'far'
+    with pytest.raises(SystemExit):
+        parser.parse_args(['--strategy', 'farther'])
+    assert "invalid choice: 'farther'" in capsys.readouterr().err
+    team = HeadlessTeam(make_scenario([(6, 0)]), 5, 1, fusion='gmf', strategy='far')
+    configs = [team.step().configuration for _ in range(9)]
+    assert seen == [('far', 0)]
+    (rec,) = team.reconfigurations
+    assert rec['variant'] == 'far' and rec['added'] == [[0, 4]] and rec['proven'] is None
+    assert [c.epoch for c in configs] == [0] * 7 + [1] * 2 and configs[-1].neighbours(0) == [1, 4]
+    with pytest.raises(ValueError, match=r"strategy: expected one of \['tc', 'rc', 'greedy', 'random', 'none', "
+                                         r"'far'\], got 'best'"):
+        HeadlessTeam(make_scenario([]), 3, 0, strategy='best')

@@ -1,9 +1,9 @@
 """Exact configuration generation: branch and bound over the candidate edge additions.
 
 The binary variables are the off-diagonal entries of ``Pi`` outside the current graph (removals
-never help, see :mod:`base_station.misdp`).
+never help, see :mod:`base_station.objectives`).
 
-Default method (``_SubsetSearch``, on :class:`~base_station.fixed_graph.FixedGraphSolver`): a node
+The search (``_SubsetSearch``, on :class:`~base_station.fixed_graph.FixedGraphSolver`): a node
 ``(F, S, r)`` is "the current graph plus the fixed additions F plus at most r of the allowed
 candidates S". Its bound is the edge-weight relaxation over S only, whose LMIs stay sparse while
 S is small (Clarabel's chordal decomposition), raised by the dual bounds of every exact solve so
@@ -20,13 +20,9 @@ multipliers (:meth:`~base_station.fixed_graph.FixedGraphSolver.probe_bounds`) le
 ``e >= 2`` a greedy incumbent (``e`` successive exact ``e = 1`` searches) comes first. A solve
 that fails even after the retries of :meth:`~base_station.fixed_graph.FixedGraphSolver.solve`
 leaves its graph with the bound of its multipliers, and a failed relaxation is branched on; the
-result is then proven only if those bounds close the gap (:attr:`ConfigResult.proven`). Times:
-``scripts/bench_reconfig.py`` (README).
-
-``method='dense'`` keeps the former search on the cvxpy :class:`~base_station.misdp.RelaxationModel`
-(one dense SDP per node, Lagrangian bounds from every solve's duals, reduced-cost fixing, the
-row-hull relaxation for TCGMC) for comparison. Ties (objectives within ``rel_gap``) go to the
-configuration with fewer added edges in both.
+result is then proven only if those bounds close the gap (:attr:`ConfigResult.proven`). Ties
+(objectives within ``rel_gap``) go to the configuration with fewer added edges. Times:
+``scripts/bench_reconfig.py`` (README); the choices and their measurements: ``docs/DECISIONS.md``.
 """
 
 from __future__ import annotations
@@ -40,22 +36,20 @@ from typing import Optional
 import numpy as np
 
 from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected, metropolis_hastings, non_edges
-from .fixed_graph import FixedGraphSolver
-from .misdp import (LINEAR_VARIANTS, LINK_BOUND, VARIANTS, NodeSolution, RelaxationModel, add_one_bounds,
-                    clean_weights, objective_value, stack_covariances)
+from .fixed_graph import LINK_BOUND, FixedGraphSolver
+from .objectives import VARIANTS, clean_weights, objective_value, stack_covariances
 from .params import ReconfigParams
 
-INTEGRAL_TOL = 1e-6
 #: Relative gap up to which a configuration counts as proven optimal (:attr:`ConfigResult.proven`).
 PROVEN_GAP = 1e-6
 #: TCGMC: outer-approximation (tangent-cut) iterations per graph or node before an exact solve.
 OA_ITERATIONS = 4
-#: Subset search: single additions with the best dual bounds settled before the search.
+#: Single additions with the best dual bounds settled before the search.
 SUBSET_HEURISTIC_K = 8
 #: TCGMC: tangent-cut iterations per relaxation node (the node is split after them).
 OA_RELAX_ITERATIONS = 2
 #: Nodes with at most this many candidates left (one addition) are settled graph by graph (TCGMC:
-#: every such node; at n = 30 that took 5.5 s against 7.6 s with its OA relaxations).
+#: every one-addition node without fixed additions, cheaper than its relaxations).
 SUBSET_LEAF = 2
 #: TCGMC: tangents every OA solve starts from (the current graph's and the latest incumbents').
 OA_BASE_CUTS = 4
@@ -63,10 +57,6 @@ OA_BASE_CUTS = 4
 GREEDY_SHARE = 0.25
 #: TCGMC: weight moved onto a graph's new edges for its extra starting tangents (see _probe_cuts).
 OA_PROBES = (0.1, 0.25)
-#: Row-hull relaxation (TCGMC, e = 1): the plain root's largest candidates that get their own
-#: disjunct (the others of a row share one). All candidates individually was 4-10x slower per
-#: solve at n = 30 for little extra bound.
-HULL_INDIVIDUAL = 8
 
 
 @dataclass
@@ -137,228 +127,6 @@ def _gap(obj: float, bound: float) -> float:
     if not np.isfinite(obj):
         return np.inf
     return float(max(0.0, obj - bound) / max(abs(obj), 1e-12))
-
-
-class _Search:
-    """State of one branch-and-bound run (incumbent, solve pool, counters)."""
-
-    def __init__(self, model: RelaxationModel, rel_gap: float, deadline: float, t0: float) -> None:
-        self.model, self.rel_gap, self.deadline, self.t0 = model, rel_gap, deadline, t0
-        self.m = model.m
-        self.inc_value = np.inf
-        self.inc_set: Optional[tuple] = None
-        self.inc_sol: Optional[NodeSolution] = None
-        self.inc_time = 0.0
-        self.nodes = 0
-        self.pool: list = []
-        self.cache: dict = {}
-        self.errors: list = []
-        self.inaccurate = 0
-        self.relax_model: Optional[RelaxationModel] = None
-
-    def tol(self) -> float:
-        return self.rel_gap * max(abs(self.inc_value), 1e-12) if np.isfinite(self.inc_value) else 0.0
-
-    def timed_out(self) -> bool:
-        return time.perf_counter() > self.deadline
-
-    def solve(self, lo: np.ndarray, hi: np.ndarray) -> NodeSolution:
-        self.nodes += 1
-        relax = self.relax_model is not None and not np.array_equal(lo, hi)
-        sol = (self.relax_model if relax else self.model).solve(lo, hi)
-        if sol.ok and sol.mu is not None:
-            self.pool.append(sol)
-        if sol.ok:
-            self.inaccurate += int(sol.inaccurate)
-        elif sol.status != 'infeasible':
-            self.errors.append(sol.status)
-        return sol
-
-    def effective(self, sol: NodeSolution, chosen: tuple) -> tuple:
-        """The chosen additions that actually carry weight in ``sol``."""
-        w = sol.weights
-        return tuple(c for c in chosen if w[self.model.candidates[c]] > SUPPORT_TOL)
-
-    def offer(self, sol: NodeSolution, chosen: tuple) -> None:
-        """Consider an integer-feasible solution as the incumbent (tie -> fewer edges)."""
-        eff = self.effective(sol, chosen)
-        v = sol.value
-        better = v < self.inc_value - self.tol()
-        tie = (not better and abs(v - self.inc_value) <= self.tol() and self.inc_set is not None
-               and len(eff) < len(self.inc_set))
-        if self.inc_set is None or better or tie:
-            self.inc_value, self.inc_set, self.inc_sol = v, eff, sol
-            self.inc_time = time.perf_counter() - self.t0
-
-    def evaluate(self, chosen: tuple) -> Optional[NodeSolution]:
-        """Solve the fixed graph "current + chosen additions" exactly (cached)."""
-        key = tuple(sorted(chosen))
-        if key in self.cache:
-            return self.cache[key]
-        x = np.zeros(self.m)
-        x[list(key)] = 1.0
-        sol = self.solve(x, x)
-        self.cache[key] = sol
-        if sol.ok:
-            self.offer(sol, key)
-        return sol
-
-    def pool_add_one(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """Best Lagrangian bound, over all solves so far, for "x_c = 1" inside the box, per c."""
-        best = np.full(self.m, -np.inf)
-        for s in self.pool:
-            best = np.maximum(best, add_one_bounds(s, lo, hi, self.model.budget))
-        return best
-
-    def pool_box(self, lo: np.ndarray, hi: np.ndarray) -> float:
-        """Best Lagrangian bound over all solves for the integer points of the box."""
-        if not self.pool:
-            return -np.inf
-        return max(self.model.child_bound(s, lo, hi) for s in self.pool)
-
-
-def _branch_and_bound(model: RelaxationModel, rel_gap: float, time_limit_s: float, heuristic_k: int,
-                      t0: float, hull_factory=None) -> tuple:
-    """Run the search; returns ``(search, bound, status)``."""
-    S = _Search(model, rel_gap, t0 + time_limit_s, t0)
-    m, e = model.m, model.budget
-    if m == 0 or e == 0:
-        S.evaluate(())
-        if S.inc_sol is None:
-            return S, -np.inf, S.errors[0] if S.errors else 'infeasible'
-        return S, S.inc_value, 'optimal'
-    lo0, hi0 = np.zeros(m), np.ones(m)
-    root = S.solve(lo0, hi0)
-    if not root.ok:
-        # No relaxation: fall back on the current graph, unproven.
-        S.evaluate(())
-        status = 'infeasible' if root.status == 'infeasible' and S.inc_sol is None else f'numerical: root {root.status}'
-        return S, -np.inf, status
-    # Rounding heuristic: the few largest relaxed additions, singly, then the top-e set.
-    order = np.argsort(-root.x, kind='stable')
-    for c in order[:heuristic_k]:
-        if root.x[c] > INTEGRAL_TOL:
-            S.evaluate((int(c),))
-    if e > 1:
-        top = tuple(int(c) for c in order[:e] if root.x[c] > INTEGRAL_TOL)
-        if len(top) > 1:
-            S.evaluate(top)
-    if hull_factory is not None and e == 1 and not S.timed_out():
-        # TCGMC: a stronger (row-hull) relaxation for the nodes, built around the candidates the
-        # plain root relaxation uses; evaluations stay on the plain model. The plain root's duals
-        # remain in the pool.
-        individual = {int(c) for c in np.argsort(-root.x, kind='stable')[:HULL_INDIVIDUAL]}
-        S.relax_model = hull_factory(individual)
-        plain_root = root
-        root = S.solve(lo0, hi0)
-        if not root.ok:
-            S.relax_model, root = None, plain_root
-        elif root.bound < plain_root.bound:
-            root = plain_root
-    # "No change" is evaluated unless the duals already prove it worse than the incumbent (then
-    # no tie with it is possible either).
-    if not S.pool or S.pool_box(lo0, np.zeros(m)) <= S.inc_value + S.tol():
-        S.evaluate(())
-    tick = itertools.count(1)
-    heap = [(root.bound, 0, lo0, hi0, root)]
-    unresolved_bound = np.inf
-    status = 'optimal'
-    while heap:
-        bound, _, lo, hi, sol = heapq.heappop(heap)
-        if bound >= S.inc_value - S.tol():
-            continue
-        bound = max(bound, S.pool_box(lo, hi))
-        if bound >= S.inc_value - S.tol():
-            continue
-        if S.timed_out():
-            heapq.heappush(heap, (bound, next(tick), lo, hi, sol))
-            status = 'time_limit'
-            break
-        # Reduced-cost fixing with every solve's duals.
-        hi = hi.copy()
-        add_lb = S.pool_add_one(lo, hi)
-        hi[(lo < 0.5) & (add_lb >= S.inc_value - S.tol())] = 0.0
-        if np.any(sol.x > hi + INTEGRAL_TOL) or np.any(sol.x < lo - INTEGRAL_TOL):
-            if S.timed_out():
-                heapq.heappush(heap, (bound, next(tick), lo, hi, sol))
-                status = 'time_limit'
-                break
-            sol = S.solve(lo, hi)
-            if not sol.ok:
-                if sol.status != 'infeasible':
-                    unresolved_bound = min(unresolved_bound, bound)
-                continue
-            bound = max(bound, sol.bound)
-            if bound >= S.inc_value - S.tol():
-                continue
-        x = sol.x
-        frac = (x > INTEGRAL_TOL) & (x < 1 - INTEGRAL_TOL) & (lo < 0.5) & (hi > 0.5)
-        if not frac.any():
-            chosen = tuple(int(c) for c in np.flatnonzero(x > 0.5))
-            S.offer(sol, chosen)
-            S.cache.setdefault(chosen, sol)
-            continue
-        if e > 1:
-            rest = e - int((lo > 0.5).sum())
-            cand = np.flatnonzero((lo < 0.5) & (hi > 0.5))
-            top = cand[np.argsort(-x[cand], kind='stable')][:rest]
-            rounded = tuple(sorted(int(c) for c in np.flatnonzero(lo > 0.5)) +
-                            sorted(int(c) for c in top if x[c] > INTEGRAL_TOL))
-            if rounded not in S.cache and not S.timed_out():
-                S.evaluate(rounded)
-        children = []
-        free_idx = np.flatnonzero((lo < 0.5) & (hi > 0.5))
-        positive = free_idx[x[free_idx] > INTEGRAL_TOL]
-        rest = e - int((lo > 0.5).sum())
-        if rest == 1 and positive.size >= 2:
-            # SOS1 dichotomy (at most one more addition): the candidates holding the first half
-            # of the relaxed mass, versus all the others. Both children cut off the current x.
-            order = positive[np.argsort(-x[positive], kind='stable')]
-            k = int(np.searchsorted(np.cumsum(x[order]), 0.5 * x[order].sum())) + 1
-            k = min(max(k, 1), order.size - 1)
-            group = order[:k]
-            a_hi = hi.copy()
-            a_hi[group] = 0.0
-            b_hi = np.zeros_like(hi)
-            b_hi[lo > 0.5] = 1.0
-            b_hi[group] = 1.0
-            children.append((lo.copy(), a_hi))
-            if k == 1:
-                b_lo = lo.copy()
-                b_lo[group] = 1.0
-                children.append((b_lo, b_hi))
-            else:
-                children.append((lo.copy(), b_hi))
-        else:
-            c = int(np.flatnonzero(frac)[np.argmax(x[frac])])
-            for val in (1.0, 0.0):
-                clo, chi = lo.copy(), hi.copy()
-                clo[c] = chi[c] = val
-                children.append((clo, chi))
-        for clo, chi in children:
-            cb = max(bound, S.pool_box(clo, chi))
-            if cb >= S.inc_value - S.tol():
-                continue
-            if S.timed_out():
-                heapq.heappush(heap, (cb, next(tick), clo, chi, sol))
-                status = 'time_limit'
-                continue
-            if int(clo.sum()) == e:
-                S.evaluate(tuple(int(i) for i in np.flatnonzero(clo > 0.5)))
-                continue
-            csol = S.solve(clo, chi)
-            if not csol.ok:
-                if csol.status != 'infeasible':
-                    unresolved_bound = min(unresolved_bound, cb)
-                continue
-            heapq.heappush(heap, (max(cb, csol.bound), next(tick), clo, chi, csol))
-    open_bound = min([h[0] for h in heap], default=np.inf)
-    global_bound = min(open_bound, unresolved_bound, S.inc_value)
-    if status == 'optimal' and np.isfinite(unresolved_bound) and unresolved_bound < S.inc_value - S.tol():
-        status = f'numerical: {S.errors[0] if S.errors else "node failure"}'
-    if status == 'optimal' and heap and open_bound < S.inc_value - S.tol():
-        status = 'time_limit'
-    return S, global_bound, status
 
 
 class _SubsetSearch:
@@ -494,8 +262,7 @@ class _SubsetSearch:
 
         A first outer approximation with only the current graph's tangent over-rates a new edge
         (the linearisation sees no curvature) and puts much weight on it; a tangent taken where the
-        new edge already carries weight corrects that before any solve. Measured at n = 30 (TCGMC,
-        alpha = 3): the first solve pruned 60 of 270 candidates without, 260 with ``delta = 0.2``.
+        new edge already carries weight corrects that before any solve (``docs/DECISIONS.md``).
         """
         if self.ref_weights is None or not added:
             return []
@@ -569,10 +336,9 @@ class _SubsetSearch:
     def _run_pairs(self) -> tuple:
         """TCGMC, ``e = 2``: bound every single addition and every pair, settle those left.
 
-        Pair relaxations of TCGMC are weak and dense (the former search and the subset search both
-        ended at the time limit at n = 20), while bounds per graph are cheap: the pool's dual bounds
-        and the current graph's probe bounds (about 86 % of the pairs at n = 20), then, per pair,
-        the probe bounds of its two single additions' own solves.
+        Pair relaxations of TCGMC are weak and dense, while bounds per graph are cheap: the pool's
+        dual bounds and the current graph's probe bounds (which settle most pairs), then, per pair,
+        the probe bounds of its two single additions' own solves (``docs/DECISIONS.md``).
         """
         m = self.m
         unresolved = np.inf
@@ -784,14 +550,14 @@ class _SubsetSearch:
 
 def generate_configuration(variant: str, covariances: list, adjacency: np.ndarray, degraded: int,
                            params: ReconfigParams, current_weights: Optional[np.ndarray] = None,
-                           time_limit_s: Optional[float] = None, heuristic_k: Optional[int] = None,
-                           monolithic: bool = False, hull: bool = True, method: str = 'subset') -> ConfigResult:
+                           time_limit_s: Optional[float] = None) -> ConfigResult:
     """Solve one configuration-generation MISDP to proven optimality (or to the time limit).
 
     Parameters
     ----------
     variant : str
-        ``'rcgmc'``, ``'tcgmc'``, ``'rcamc'``, ``'tcamc'`` or ``'tcamc_paper'`` (see :mod:`base_station.misdp`).
+        ``'rcgmc'``, ``'tcgmc'``, ``'rcamc'``, ``'tcamc'`` or ``'tcamc_paper'`` (see
+        :mod:`base_station.objectives`).
     covariances : list of ndarray (alpha, 4, 4)
         Per robot, its ``alpha`` T-GC covariances (``alpha`` the smallest T-GC count of the team),
         heaviest first: only the first ``params.max_alpha`` are used.
@@ -806,19 +572,6 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         Weights kept when ``alpha = 0`` (default: Metropolis-Hastings of ``adjacency``).
     time_limit_s : float, optional
         Overrides ``params.time_limit_s``.
-    heuristic_k : int, optional
-        How many of the root relaxation's largest additions are evaluated as incumbents
-        (default 2 for the linear variants, 3 for TCGMC, whose relaxation is weaker).
-    monolithic : bool
-        TCGMC: use the paper's single LMI (slow; for cross-checks).
-    hull : bool
-        TCGMC with ``e = 1``: bound the nodes with the row-hull relaxation (default); False uses
-        the plain relaxation everywhere (for measuring what the hull buys); ``method='dense'`` only.
-    method : str
-        ``'subset'`` (default): :class:`_SubsetSearch` on the sparse edge-weight solver of
-        :mod:`base_station.fixed_graph` (clarabel's API, no cvxpy). ``'dense'``: the cvxpy
-        :class:`~base_station.misdp.RelaxationModel` branch and bound (the former method, kept for
-        comparison; ``monolithic`` implies it).
 
     Returns
     -------
@@ -831,8 +584,6 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     t0 = time.perf_counter()
     if variant not in VARIANTS:
         raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
-    if method not in ('subset', 'dense'):
-        raise ValueError(f"method: expected 'subset' or 'dense', got {method!r}")
     adj = check_adjacency(adjacency)
     n = adj.shape[0]
     if not is_connected(adj):
@@ -848,28 +599,16 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
                             'no_tgcs' if covs.shape[1] == 0 else 'optimal')
     nu = connectivity_margin(n, params.nu)
     limit = params.time_limit_s if time_limit_s is None else float(time_limit_s)
-    if heuristic_k is None:
-        heuristic_k = 3 if variant == 'tcgmc' else 2
     try:
-        if method == 'subset' and not monolithic:
-            solver = FixedGraphSolver(variant, covs, adj, int(degraded), nu, params.eps_diag)
-            candidates = non_edges(adj) if int(params.edge_budget) > 0 else []
-            def make_solver(graph: np.ndarray) -> FixedGraphSolver:
-                return FixedGraphSolver(variant, covs, graph, int(degraded), nu, params.eps_diag)
-            S = _SubsetSearch(solver, candidates, int(params.edge_budget), params.rel_gap, t0 + limit, t0,
-                              int(degraded), make_solver)
-            bound, status = S.run()
-            cand_pairs = S.cands
-        else:
-            model = RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag, int(params.edge_budget),
-                                    monolithic=monolithic, hull=False)
-            factory = None
-            if variant == 'tcgmc' and hull and not monolithic:
-                def factory(individual: set) -> RelaxationModel:
-                    return RelaxationModel(variant, covs, adj, int(degraded), nu, params.eps_diag,
-                                           int(params.edge_budget), hull=True, hull_individual=individual)
-            S, bound, status = _branch_and_bound(model, params.rel_gap, limit, heuristic_k, t0, factory)
-            cand_pairs = model.candidates
+        solver = FixedGraphSolver(variant, covs, adj, int(degraded), nu, params.eps_diag)
+        candidates = non_edges(adj) if int(params.edge_budget) > 0 else []
+
+        def make_solver(graph: np.ndarray) -> FixedGraphSolver:
+            return FixedGraphSolver(variant, covs, graph, int(degraded), nu, params.eps_diag)
+
+        S = _SubsetSearch(solver, candidates, int(params.edge_budget), params.rel_gap, t0 + limit, t0,
+                          int(degraded), make_solver)
+        bound, status = S.run()
     except (ArithmeticError, np.linalg.LinAlgError, MemoryError) as exc:  # never crash the caller
         return ConfigResult(None, None, np.inf, -np.inf, np.inf, 0, time.perf_counter() - t0,
                             f'solver_error: {type(exc).__name__}: {exc}'[:300])
@@ -880,7 +619,7 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     new_adj = adj.copy()
     added = []
     for c in S.inc_set:
-        i, j = cand_pairs[c]
+        i, j = S.cands[c]
         new_adj[i, j] = new_adj[j, i] = True
         added.append([i, j])
     weights = clean_weights(S.inc_sol.weights, new_adj)
@@ -888,7 +627,7 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     bound = min(bound, obj)
     gap = _gap(obj, bound)
     return ConfigResult(new_adj, weights, obj, bound, gap, S.nodes, solve_s, status, sorted(added), S.inc_time,
-                        S.inaccurate, getattr(S, 'retried', 0), getattr(S, 'failed', 0))
+                        S.inaccurate, S.retried, S.failed)
 
 
-__all__ = ['ConfigResult', 'generate_configuration', 'LINEAR_VARIANTS', 'PROVEN_GAP', 'VARIANTS']
+__all__ = ['ConfigResult', 'generate_configuration', 'PROVEN_GAP']

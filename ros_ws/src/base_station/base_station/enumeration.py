@@ -20,7 +20,7 @@ import numpy as np
 from mtt_msgs_py.types import STATE_DIM
 
 from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected
-from .misdp import VARIANTS, clean_weights, covariance_scores, information_scores, objective_value, stack_covariances
+from .objectives import VARIANTS, clean_weights, covariance_scores, information_scores, objective_value, stack_covariances
 from .params import ReconfigParams
 
 

@@ -43,21 +43,33 @@ then bounds the optimum of *any* graph ``H'`` (not only ``H``)::
     r_e = q_e + M_ii + M_jj - 2 M_ij + y_i + y_j,   M = Z1 - U Z2 U^T,
     const = q0 - Tr(Z1) + nu <Z2, U^T U> - (1 - eps) 1^T y,
 
-with ``u_e = 1/2`` the bound on any off-diagonal entry of a feasible ``A`` (see
-:data:`base_station.misdp.LINK_BOUND`). ``r`` is computed for every pair at once, so one solve
-bounds every candidate graph. Because weak duality holds for *any* minorant with the same
-multipliers, TCGMC's tangent may be re-taken per candidate at a point where the new edge already
-carries weight (:meth:`FixedGraphSolver.probe_bounds`, no solve needed): at n = 30, alpha = 3 the
-current graph's multipliers then rule out 337 of the 406 single additions instead of 136.
+with ``u_e = 1/2`` the bound on any off-diagonal entry of a feasible ``A`` (:data:`LINK_BOUND`).
+``r`` is computed for every pair at once, so one solve bounds every candidate graph. Because weak
+duality holds for *any* minorant with the same multipliers, TCGMC's tangent may be re-taken per
+candidate at a point where the new edge already carries weight
+(:meth:`FixedGraphSolver.probe_bounds`, no solve needed), which rules out far more single
+additions than the tangent at the current graph's optimum (``docs/DECISIONS.md``).
 
 Relaxations and outer approximations
 ------------------------------------
 ``solve(added, relax=S)`` is the continuous relaxation over a candidate set ``S``
-(``w_c <= x_c / 2``, ``sum x <= budget``, with the vertex and degree cuts of
-:class:`~base_station.misdp.RelaxationModel`); sparse while ``S`` is small. ``solve(..., oa=True)``
-(TCGMC) replaces the ``n alpha`` Schur-complement LMIs by tangent cuts collected with
+(``w_c <= x_c / 2``, ``sum x <= budget``, with valid cuts); sparse while ``S`` is small. Three
+families of valid inequalities tighten it without changing any integer point's value:
+
+1. ``w_c <= x_c / 2``: any symmetric PSD doubly stochastic ``A`` has ``A_ij^2 <= A_ii A_jj`` and
+   ``A_ii, A_jj <= 1 - A_ij``, so ``A_ij <= 1/2`` (:data:`LINK_BOUND`);
+2. vertex cuts ``sum_{c in S at v} w_c <= budget sqrt(A_vv)`` for every robot ``v``: at most
+   ``budget`` candidate edges are active and each has ``A_vc <= sqrt(A_vv A_cc) <= sqrt(A_vv)``;
+3. degree cuts ``1 / A_vv <= deg_v + 1 + sum_{c in S at v} x_c``: for PSD ``A`` and the support
+   ``T`` of row ``v``, ``(sum_T A_vj)^2 <= A_vv 1^T A_TT 1 <= A_vv (|T| - sum_T A_vj)`` (rows sum
+   to one), i.e. ``A_vv >= 1 / (|T| + 1)``.
+
+Without them the relaxation spreads the weight over many fractional edges (each adding PSD room,
+letting ``A_vv`` fall); the cuts cap what ``budget`` real edges could carry. ``solve(...,
+oa=True)`` (TCGMC) replaces the ``n alpha`` Schur-complement LMIs by tangent cuts collected with
 :meth:`FixedGraphSolver.add_cut` (outer approximation: a lower bound, and for a fixed graph a
-feasible ``A`` whose true objective is an upper bound), about 15 ms instead of 150 ms at n = 30.
+feasible ``A`` whose true objective is an upper bound), linear rows that solve about ten times
+faster than the LMIs.
 
 Numerical failures
 ------------------
@@ -83,10 +95,13 @@ import scipy.sparse as sp
 from mtt_msgs_py.types import STATE_DIM
 
 from .graphs import check_adjacency, edges
-from .misdp import (INACCURATE_MARGIN, LINK_BOUND, check_problem, clean_weights, covariance_scores,
-                    information_scores, objective_value)
+from .objectives import check_problem, clean_weights, covariance_scores, information_scores, objective_value
 
 SQRT2 = float(np.sqrt(2.0))
+#: Upper bound on any off-diagonal entry of a feasible ``A`` (valid inequality 1 of the module docstring).
+LINK_BOUND = 0.5
+#: Relative safety margin on bounds from solves Clarabel ends at its reduced tolerances.
+INACCURATE_MARGIN = 1e-5
 #: The attempts of a solve, in order, as (basis of the connectivity LMI, Clarabel settings): the
 #: spanning tree's incidence (the sparsest, accepted only at Clarabel's full tolerances), then the
 #: orthonormal Haar basis (reduced tolerances accepted, with INACCURATE_MARGIN on the bound), with
@@ -288,7 +303,7 @@ class FixedGraphSolver:
     Parameters
     ----------
     variant : str
-        One of :data:`base_station.misdp.VARIANTS`.
+        One of :data:`base_station.objectives.VARIANTS`.
     covs : ndarray, shape (n, alpha, 4, 4)
         T-GC covariances, ``alpha >= 1``.
     adjacency : ndarray of bool (n, n)
@@ -396,7 +411,7 @@ class FixedGraphSolver:
         With ``relax`` empty this is the exact fixed-graph SDP and the solution carries the dual
         bound data. Otherwise the pairs in ``relax`` get weights ``w_c <= x_c / 2``,
         ``0 <= x_c <= 1``, ``sum x <= budget`` (the continuous relaxation of "at most ``budget``
-        of them") with the valid vertex and degree cuts of :class:`~base_station.misdp.RelaxationModel`,
+        of them") with the valid vertex and degree cuts of the module docstring,
         and ``value`` lower-bounds every graph "current + added + at most ``budget`` of ``relax``".
 
         ``oa`` (TCGMC): replace the ``n alpha`` Schur-complement LMIs by the outer approximation
@@ -454,9 +469,16 @@ class FixedGraphSolver:
         return sol
 
     def _solve_oracle(self, added: tuple, time_limit_s: Optional[float]) -> GraphSolution:
-        """The exact graph "current + ``added``" through the dense cvxpy model (``A`` as the variable)."""
-        from .enumeration import FixedGraphModel  # lazy: cvxpy compiles the model only when needed
+        """The exact graph "current + ``added``" through the dense cvxpy model (``A`` as the variable).
+
+        The last rung of :meth:`solve`, reached only after every Clarabel try failed; without cvxpy
+        installed it fails too (status ``'oracle unavailable: ...'``), and the solve keeps its bound.
+        """
         key = tuple(added)
+        try:
+            from .enumeration import FixedGraphModel  # lazy: cvxpy is imported only when needed
+        except ImportError as exc:
+            return GraphSolution(f'oracle unavailable: {exc}'[:300], key)
         if self._oracle is None:
             self._oracle = FixedGraphModel(self.variant, self.covs, self.degraded, self.nu, self.eps)
         pi = self.adjacency.copy()
@@ -617,7 +639,7 @@ class FixedGraphSolver:
     def _add_cuts(self, bld: '_Builder', E: list, ei: np.ndarray, ej: np.ndarray, S: list, kf: int, xoff: int,
                   budget: int) -> None:
         """Vertex cuts ``sum_{c in S at v} w_c <= budget sqrt(A_vv)`` and degree cuts
-        ``1 / A_vv <= deg_v + 1 + sum_{c in S at v} x_c`` (see :class:`~base_station.misdp.RelaxationModel`),
+        ``1 / A_vv <= deg_v + 1 + sum_{c in S at v} x_c`` (the module docstring's valid inequalities),
         as 3-dimensional second-order cones."""
         n = self.n
         deg = np.bincount(np.concatenate([ei[:kf], ej[:kf]]), minlength=n)

@@ -1,10 +1,13 @@
 """The base station's brain without ROS: detect a degradation, reconfigure, synthesise a formation.
 
-Behaviour (issue #3)
---------------------
+Behaviour
+---------
 * A robot's sensor *degraded* at step ``k`` when its ``trace(R)`` report exceeds its previous one
   (paper Sec. Tracking under Sensor Quality Deterioration). The first report of a robot only sets
   its reference.
+* On a degradation ``observe`` calls the strategy's entry of
+  :data:`base_station.strategies.STRATEGIES` with the degraded robot, the current configuration,
+  the T-GC covariances and the sensor traces.
 * Several robots degrading at the same step: the *worst* one (largest ratio of new to old
   ``trace(R)``, lowest index on ties) is handled; the others are listed in the record
   (``also_degraded``). One reconfiguration per step keeps the edge budget ``e`` per decision.
@@ -34,29 +37,11 @@ from typing import Optional
 import numpy as np
 
 from mtt_msgs_py.types import Configuration, Estimate, Waypoints
-from tracker_node import fusion_rules
 
-from .baselines import greedy_configuration, none_configuration, random_configuration
-from .branch_and_bound import VARIANTS as MISDP_VARIANTS, ConfigResult, generate_configuration
+from .branch_and_bound import ConfigResult
 from .graphs import edge_changes, line_graph, metropolis_hastings
 from .params import FormationParams, ReconfigParams
-
-STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
-#: The built-in fusion rules' names (a rule added at run time: :func:`tracker_node.fusion_rules.names`).
-FUSIONS = fusion_rules.NAMES
-
-
-def variant_for(strategy: str, fusion: str) -> str:
-    """Variant name of a strategy: ``tc``/``rc`` with a geometric / arithmetic rule -> ``tcgmc`` .. ``rcamc``.
-
-    The fusion rule's ``model`` (:mod:`tracker_node.fusion_rules`) picks the MISDP family.
-    """
-    if strategy not in STRATEGIES:
-        raise ValueError(f'strategy: unknown {strategy!r}, expected one of {STRATEGIES}')
-    model = fusion_rules.rule(fusion).model
-    if strategy in ('tc', 'rc'):
-        return f"{strategy}{'g' if model == 'geometric' else 'a'}mc"
-    return strategy
+from .strategies import STRATEGIES, Problem, variant_for
 
 
 def _num(v: float) -> Optional[float]:
@@ -83,9 +68,11 @@ class BaseStation:
     reconfig, formation : ReconfigParams, FormationParams
         Solver and formation settings.
     strategy : str
-        ``'tc'``, ``'rc'``, ``'greedy'``, ``'random'`` or ``'none'``.
+        A name of :data:`base_station.strategies.STRATEGIES` (``'tc'``, ``'rc'``, ``'greedy'``,
+        ``'random'``, ``'none'``): what ``observe`` does on a degradation.
     fusion : str
-        ``'gmf'`` or ``'amf'`` (selects the MISDP variant for ``tc``/``rc``).
+        A name of :data:`tracker_node.fusion_rules.RULES` (its model selects the MISDP variant
+        of an MISDP strategy).
     seed : int
         Seed of every random choice.
     initial_positions : ndarray, shape (n, 3)
@@ -161,25 +148,14 @@ class BaseStation:
                   'previous_adjacency': prev.adjacency.astype(int).tolist(),
                   'previous_epoch': int(prev.epoch)}
         traces = np.array([self._trace.get(i, np.inf) for i in range(self.n)])
-        result: Optional[ConfigResult] = None
-        if self.variant == 'none':
-            result = none_configuration(prev.adjacency, prev.weights)
-            result.status = 'unchanged'
-        elif self.variant == 'random':
-            result = random_configuration(prev.adjacency, self._rng_random, self.reconfig.edge_budget)
-        elif self.variant == 'greedy':
-            result = greedy_configuration(prev.adjacency, degraded, traces, self.reconfig.edge_budget)
-        else:
-            try:
-                result = generate_configuration(self.variant, covs, prev.adjacency, degraded, self.reconfig,
-                                                current_weights=prev.weights)
-            except ValueError as exc:  # e.g. covariances a tracker produced that are not SPD
-                result = ConfigResult(None, None, np.inf, -np.inf, np.inf, 0, 0.0, f'solver_error: {exc}'[:300])
+        spec = STRATEGIES[self.strategy]
+        result: ConfigResult = spec.decide(Problem(self.variant, covs, prev.adjacency, prev.weights, int(degraded),
+                                                   traces, self.reconfig, self._rng_random))
         record.update({'objective': _num(result.objective), 'bound': _num(result.bound), 'gap': _num(result.gap),
                        'nodes': int(result.nodes), 'solve_s': float(result.solve_s), 'status': result.status,
                        'incumbent_s': float(result.heuristic_s), 'inaccurate_solves': int(result.inaccurate),
                        # an MISDP decision is proven when its gap is at most PROVEN_GAP; baselines optimise nothing
-                       'proven': result.proven if self.variant in MISDP_VARIANTS else None,
+                       'proven': result.proven if spec.misdp is not None else None,
                        'retried_solves': int(result.retried), 'failed_solves': int(result.failed)})
         keep = result.adjacency is None or result.status in ('unchanged', 'no_tgcs')
         if (not keep and np.array_equal(np.asarray(result.adjacency, bool), prev.adjacency)
@@ -219,4 +195,4 @@ class BaseStation:
         return Decision(new, waypoints, record)
 
 
-__all__ = ['BaseStation', 'Decision', 'STRATEGIES', 'FUSIONS', 'variant_for']
+__all__ = ['BaseStation', 'Decision']

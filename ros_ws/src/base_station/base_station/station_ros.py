@@ -19,6 +19,7 @@ from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header, String
 
+from base_station import strategies
 from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
@@ -35,8 +36,10 @@ class BaseStationNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('base_station', **kwargs)
         self.n = declare(self, 'n_robots', 5, 'team size n', integer_range=(1, 64))
-        strategy = declare(self, 'strategy', 'none', "strategy: 'tc', 'rc', 'greedy', 'random' or 'none'")
-        fusion = declare(self, 'fusion', 'gmf', 'fusion rule of the team: ' + ', '.join(fusion_rules.names()))
+        strategy = declare(self, 'strategy', 'none', 'reconfiguration strategy: ' + ', '.join(strategies.STRATEGIES))
+        strategies.strategy(strategy)  # ValueErrors naming the tables' entries: main() reports a bad parameter
+        fusion = declare(self, 'fusion', 'gmf', 'fusion rule of the team: ' + ', '.join(fusion_rules.RULES))
+        fusion_rules.rule(fusion)
         seed = declare(self, 'seed', 0, 'seed of the random baseline and the formation annealing',
                        integer_range=(0, 2 ** 31 - 1))
         initial = declare(self, 'initial_positions', [0.0] * (3 * self.n),

@@ -11,7 +11,7 @@ from base_station.enumeration import FixedGraphModel, admissible_graphs, enumera
 from base_station.graphs import (connectivity_margin, edge_changes, is_connected, line_graph,
                                  metropolis_hastings, non_edges, with_edges)
 from base_station.instances import random_covariances
-from base_station.misdp import fused_amf_covariances, fused_gmf_covariances, objective_value, stack_covariances
+from base_station.objectives import fused_amf_covariances, fused_gmf_covariances, objective_value, stack_covariances
 from base_station.params import ReconfigParams
 from mtt_msgs_py.types import Configuration
 
@@ -73,15 +73,17 @@ def test_connectivity_lmi_rejects_disconnected_graph():
     assert ref.infeasible + ref.failed == disconnected == n - 1 and ref.failed_connected == 0
 
 
-def test_tcgmc_decomposed_equals_monolithic():
+def test_tcgmc_optimum_is_the_mean_trace_of_the_fused_covariances_and_matches_the_oracle():
+    """TCGMC's blocks against the oracle's direct ``Tr(Delta^-1)`` model (cvxpy's tr_inv atom, no
+    Schur complements), and its objective against the GMF-fused covariances in closed form."""
     for seed, (n, e) in enumerate([(3, 1), (4, 1), (4, 2)]):
         rng = np.random.default_rng(10 + seed)
         covs = random_covariances(rng, n, 2, 1)
         params = ReconfigParams(edge_budget=e)
         dec = generate_configuration('tcgmc', covs, line_graph(n), 1, params)
-        mono = generate_configuration('tcgmc', covs, line_graph(n), 1, params, monolithic=True)
-        assert dec.status == mono.status == 'optimal'
-        assert dec.objective == pytest.approx(mono.objective, rel=1e-6)
+        ref = enumerate_configurations('tcgmc', covs, line_graph(n), 1, params, additions_only=True)
+        assert dec.status == 'optimal'
+        assert dec.objective == pytest.approx(ref.objective, rel=1e-6)
         # Objective = mean trace of the GMF-fused covariances (eqn: GMF covariance rule).
         fused = fused_gmf_covariances(dec.weights, stack_covariances(covs, n))
         assert dec.objective == pytest.approx(np.trace(fused, axis1=-2, axis2=-1).mean(), rel=1e-9)
@@ -151,18 +153,14 @@ def test_time_limit_returns_best_found_with_gap():
     assert_valid(res, line_graph(n), 2)
 
 
-@pytest.mark.parametrize('method', ['subset', 'dense'])
-def test_solver_failure_is_reported_not_raised(monkeypatch, method):
-    from base_station import fixed_graph, misdp
+def test_solver_failure_is_reported_not_raised(monkeypatch):
+    from base_station import fixed_graph
     from base_station.fixed_graph import GraphSolution
-    from base_station.misdp import NodeSolution
 
-    monkeypatch.setattr(misdp.RelaxationModel, 'solve', lambda self, lo=None, hi=None: NodeSolution('solver_error: boom'))
     monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve',
                         lambda self, added=(), relax=(), budget=1, time_limit_s=None: GraphSolution('solver_error: boom'))
     rng = np.random.default_rng(8)
-    res = generate_configuration('rcgmc', random_covariances(rng, 4, 1, 0), line_graph(4), 0, ReconfigParams(),
-                                 method=method)
+    res = generate_configuration('rcgmc', random_covariances(rng, 4, 1, 0), line_graph(4), 0, ReconfigParams())
     assert not res.ok and res.status.startswith('solver_error')
 
 
@@ -224,28 +222,6 @@ def test_metropolis_hastings_and_density():
         pairs = list(itertools.combinations(range(n), 2))
         density = Configuration(epoch=0, start_step=0, adjacency=adj, weights=W).edge_density
         assert density == pytest.approx(sum(bool(adj[i, j]) for i, j in pairs) / len(pairs))
-
-
-@pytest.mark.parametrize('variant', MISDP_VARIANTS)
-def test_strengthened_relaxations_are_valid_and_tighter(variant):
-    from base_station.misdp import RelaxationModel
-
-    rng = np.random.default_rng(30)
-    n, degraded = 6, 2
-    covs = random_covariances(rng, n, 1, degraded)
-    stack = stack_covariances(covs, n)
-    adj = line_graph(n)
-    nu = connectivity_margin(n, 1e-3)
-    optimum = enumerate_configurations(variant, covs, adj, degraded, ReconfigParams(), additions_only=True).objective
-    plain = RelaxationModel(variant, stack, adj, degraded, nu, 1e-3, 1, strengthen=False, hull=False).solve()
-    cuts = RelaxationModel(variant, stack, adj, degraded, nu, 1e-3, 1, hull=False).solve()
-    tol = 1e-7 * abs(optimum)
-    assert plain.value <= cuts.value + tol <= optimum + 2 * tol
-    if variant == 'tcgmc':
-        hull = RelaxationModel(variant, stack, adj, degraded, nu, 1e-3, 1, hull=True).solve()
-        assert cuts.value - tol <= hull.value <= optimum + tol
-        same = generate_configuration(variant, covs, adj, degraded, ReconfigParams(), hull=False)
-        assert same.objective == pytest.approx(optimum, rel=1e-6)
 
 
 BOUND_CASES = [(n, seed) for n in (5, 6) for seed in (40, 41)]
@@ -372,7 +348,7 @@ def test_branch_and_bound_on_a_general_current_graph(seed):
 @pytest.mark.parametrize('variant', ['rcgmc', 'tcgmc', 'rcamc'])
 def test_a_failed_solve_of_the_optimum_is_never_reported_optimal(variant, monkeypatch):
     # the exact solve of the true optimal graph fails; the search may not then claim optimality
-    # with a worse configuration (a cached failure once counted as "settled")
+    # with a worse configuration (a cached failure settles nothing)
     from base_station import fixed_graph
     from base_station.enumeration import enumerate_configurations
     from base_station.graphs import line_graph
@@ -455,8 +431,8 @@ def test_rcgmc_n30_alpha5_seed1_is_proven_and_matches_the_oracle_on_its_graph():
     oracle = FixedGraphModel('rcgmc', stack, degraded, connectivity_margin(n, params.nu), params.eps_diag)
     st, value, _ = oracle.solve(res.adjacency)
     assert st == 'optimal' and res.objective == pytest.approx(value, rel=1e-6)
-    st, former, _ = oracle.solve(with_edges(adj, [(3, 10)]))
-    assert st == 'optimal' and res.objective < former - 1e-3 * abs(former)
+    st, rival, _ = oracle.solve(with_edges(adj, [(3, 10)]))
+    assert st == 'optimal' and res.objective < rival - 1e-3 * abs(rival)
 
 
 @pytest.mark.parametrize('variant', MISDP_VARIANTS)
@@ -488,6 +464,28 @@ def test_a_failed_solve_is_retried_then_bounded_by_its_multipliers(variant, monk
     assert -np.inf < sol.lower <= exact[graph] + tol
     for g in others:
         assert sol.bound(np.array(g, np.int64).reshape(1, -1, 2))[0] <= exact[g] + tol, g
+
+
+def test_without_cvxpy_the_oracle_rung_fails_and_the_solve_keeps_its_bound(monkeypatch):
+    """cvxpy is not needed at run time: the retry ladder's last rung then fails like the others,
+    and the solve's bound (projected multipliers) stays below the oracle's optimum."""
+    import sys
+
+    from base_station.fixed_graph import ATTEMPTS, FixedGraphSolver
+
+    rng = np.random.default_rng(71)
+    n, degraded = 10, 3
+    stack = stack_covariances(random_covariances(rng, n, 2, degraded), n)
+    adj = line_graph(n)
+    nu = connectivity_margin(n, 1e-3)
+    exact = FixedGraphModel('rcgmc', stack, degraded, nu, 1e-3).solve(with_edges(adj, [(3, 8)]))[1]
+    monkeypatch.setitem(sys.modules, 'cvxpy', None)  # import cvxpy raises ImportError
+    monkeypatch.delitem(sys.modules, 'base_station.enumeration')
+    solver = FixedGraphSolver('rcgmc', stack, adj, degraded, nu, 1e-3)
+    solver.settings.max_iter = 6
+    sol = solver.solve(((3, 8),))
+    assert not sol.ok and sol.attempts == len(ATTEMPTS) + 1
+    assert -np.inf < sol.lower <= exact + 1e-7 * abs(exact)
 
 
 @pytest.mark.parametrize('variant', ['rcgmc', 'rcamc', 'tcamc'])

@@ -16,44 +16,17 @@ import pytest
 from base_station.formation import FEASIBILITY_TOL, infeasibility_reasons, synthesize_formation
 from base_station.formation_objective import coverage_objective, tree_coverage_optimum
 from base_station.formation_search import FormationProblem, move_energies
+from base_station.graphs import line_graph
+from base_station.instances import add_random_edges, random_tree
 from base_station.params import FormationParams
 
 PARAMS = FormationParams()  # the paper's values: d_s 10, d_mc 25, d_sen 20, box x[-50,50] y[-50,100] z[0,100]
 TARGET = np.array([0.0, 25.0])
 
 
-def line_graph(n: int) -> np.ndarray:
-    adj = np.zeros((n, n), bool)
-    i = np.arange(n - 1)
-    adj[i, i + 1] = adj[i + 1, i] = True
-    return adj
-
-
 def star_graph(leaves: int) -> np.ndarray:
     adj = np.zeros((leaves + 1, leaves + 1), bool)
     adj[0, 1:] = adj[1:, 0] = True
-    return adj
-
-
-def random_tree(n: int, rng: np.random.Generator, max_degree: int = 3) -> np.ndarray:
-    """Random recursive tree with degrees capped (degree <= 4 is embeddable at the optimum in 3D)."""
-    adj = np.zeros((n, n), bool)
-    for v in range(1, n):
-        u = int(rng.integers(0, v))
-        while adj[u].sum() >= max_degree:
-            u = int(rng.integers(0, v))
-        adj[u, v] = adj[v, u] = True
-    return adj
-
-
-def add_random_edges(adj: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
-    adj = adj.copy()
-    n = adj.shape[0]
-    while count:
-        i, j = rng.integers(0, n, 2)
-        if i != j and not adj[i, j]:
-            adj[i, j] = adj[j, i] = True
-            count -= 1
     return adj
 
 
@@ -327,3 +300,20 @@ def test_bad_initial_raises(initial):
 def test_zero_one_integer_adjacency_accepted():
     result = synthesize_formation(line_graph(4).astype(int), TARGET, PARAMS, np.random.default_rng(0))
     check_feasible(result, line_graph(4))
+
+
+def test_random_graph_helpers_give_capped_trees_and_exactly_the_edges_asked_for():
+    """The instances the formation tests and bench_formation.py share: a tree has n - 1 edges, is
+    connected and respects the degree cap; add_random_edges keeps every edge and adds `count`."""
+    from base_station.graphs import is_connected
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 7, 30):
+        tree = random_tree(n, rng)
+        assert int(np.triu(tree, 1).sum()) == n - 1 and is_connected(tree)
+        assert tree.sum(axis=1).max(initial=0) <= 3 and np.array_equal(tree, tree.T)
+    more = add_random_edges(tree, 4, rng)
+    assert np.all(more[tree]) and int(np.triu(more & ~tree, 1).sum()) == 4 and np.array_equal(more, more.T)
+    assert not np.any(np.diag(more))
+    with pytest.raises(ValueError, match='count'):
+        add_random_edges(line_graph(3), 2, rng)

@@ -5,11 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from base_station import station as station_mod
+from base_station import strategies
 from base_station.branch_and_bound import ConfigResult
 from base_station.graphs import is_connected, line_graph, metropolis_hastings
 from base_station.params import FormationParams, ReconfigParams
-from base_station.station import BaseStation, variant_for
+from base_station.station import BaseStation
+from base_station.strategies import variant_for
 from mtt_msgs_py.types import Estimate, GaussianMixture, SensorQuality
 
 N = 5
@@ -88,7 +89,7 @@ def test_none_and_alpha_zero_keep_the_previous_configuration():
 
 def test_solver_failure_keeps_the_previous_configuration(monkeypatch):
     fail = ConfigResult(None, None, np.inf, -np.inf, np.inf, 3, 0.1, 'solver_error: boom')
-    monkeypatch.setattr(station_mod, 'generate_configuration', lambda *a, **k: fail)
+    monkeypatch.setattr(strategies, 'generate_configuration', lambda *a, **k: fail)
     bs, d = run('tc')
     assert d.configuration.epoch == 0 and d.record['status'] == 'solver_error: boom'
     assert bs.configuration.epoch == 0
@@ -101,7 +102,7 @@ def test_an_unproven_decision_is_adopted_and_recorded_as_not_proven(monkeypatch)
     adj[0, 2] = adj[2, 0] = True
     best = ConfigResult(adj, metropolis_hastings(adj), 1.0, 0.9, 0.1, 7, 0.1,
                         'numerical: solver_error: status InsufficientProgress', [[0, 2]], failed=1)
-    monkeypatch.setattr(station_mod, 'generate_configuration', lambda *a, **k: best)
+    monkeypatch.setattr(strategies, 'generate_configuration', lambda *a, **k: best)
     bs, d = run('rc')
     assert d.configuration.epoch == 1 and bs.configuration.epoch == 1
     assert d.record['proven'] is False and d.record['gap'] == pytest.approx(0.1)
@@ -110,9 +111,10 @@ def test_an_unproven_decision_is_adopted_and_recorded_as_not_proven(monkeypatch)
 
 
 def test_bad_arguments():
-    with pytest.raises(ValueError, match='strategy'):
+    with pytest.raises(ValueError, match=r"strategy: expected one of \['tc', 'rc', 'greedy', 'random', 'none'\], "
+                                         r"got 'best'"):
         BaseStation(N, ReconfigParams(), FormationParams(), 'best', 'gmf', 0, positions())
-    with pytest.raises(ValueError, match='fusion'):
+    with pytest.raises(ValueError, match=r"fusion: expected one of \['gmf', 'amf'\], got 'xmf'"):
         BaseStation(N, ReconfigParams(), FormationParams(), 'rc', 'xmf', 0, positions())
     with pytest.raises(ValueError, match='initial_positions'):
         BaseStation(N, ReconfigParams(), FormationParams(), 'rc', 'gmf', 0, np.zeros((N, 2)))
@@ -137,3 +139,37 @@ def test_max_alpha_keeps_each_robots_heaviest_tgcs():
     for i, e in enumerate(est):
         heaviest = np.argsort(-e.tgcs.weights, kind='stable')[:3]
         np.testing.assert_array_equal(got[i], e.tgcs.covs[heaviest])
+
+
+def test_decisions_of_every_strategy_run_without_importing_cvxpy():
+    """cvxpy is the tests' oracle only: the station's import and its decisions (both MISDP families
+    with both rules, and the baselines) use numpy, scipy and Clarabel."""
+    import subprocess
+    import sys
+
+    code = '''
+import sys
+import numpy as np
+from base_station.params import FormationParams, ReconfigParams
+from base_station.station import BaseStation
+from base_station.strategies import STRATEGIES
+from mtt_msgs_py.types import Estimate, GaussianMixture, SensorQuality
+assert 'cvxpy' not in sys.modules, 'imported by the station'
+n, rng = 4, np.random.default_rng(3)
+pos = np.column_stack([np.arange(n) * 20.0, np.zeros(n), np.full(n, 30.0)])
+est = [Estimate(i, 0, 0, 2.0, GaussianMixture(np.array([0.9, 0.8]), rng.normal(size=(2, 4)) * 10,
+                                              np.stack([np.eye(4) * (1.0 + i + k) for k in range(2)])))
+       for i in range(n)]
+for strategy in STRATEGIES:
+    for fusion in ('gmf', 'amf'):
+        bs = BaseStation(n, ReconfigParams(), FormationParams(), strategy, fusion, 0, pos)
+        bs.observe(0, [SensorQuality(i, 0, 2.0) for i in range(n)], est, pos)
+        d = bs.observe(1, [SensorQuality(i, 1, 6.0 if i == 1 else 2.0) for i in range(n)], est, pos)
+        assert d.record['status'] in ('optimal', 'unchanged'), (strategy, fusion, d.record['status'])
+        assert (d.configuration.epoch == 1) == (strategy != 'none'), (strategy, fusion)
+assert 'cvxpy' not in sys.modules, 'imported by a decision'
+print('decided without cvxpy')
+'''
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert 'decided without cvxpy' in res.stdout

@@ -15,7 +15,7 @@ from typing import Callable, Optional
 
 from sim_world.config import ConfigError
 from mtt_bringup.scenario import Scenario, load_scenario
-from mtt_bringup.engine import STRATEGIES
+from base_station.strategies import STRATEGIES
 from tracker_node import fusion_rules
 
 #: Largest team: localhost discovery probes 32 participant ids; 30 robots + world, station.
@@ -44,11 +44,13 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--robots', type=_positive_int, default=5, help=f'team size n (1..{MAX_ROBOTS}, default 5)')
     parser.add_argument('--steps', type=_positive_int, default=60, help='number of time steps K (default 60)')
     parser.add_argument('--seed', type=_non_negative_int, default=0, help='random seed (default 0)')
-    parser.add_argument('--fusion', choices=fusion_rules.names(), default='gmf',
-                        help='fusion rule (default gmf; the table is tracker_node.fusion_rules)')
+    # the tables themselves: an entry added at run time is a valid choice
+    parser.add_argument('--fusion', choices=fusion_rules.RULES, default='gmf',
+                        help='fusion rule (default gmf; the table is tracker_node.fusion_rules.RULES)')
     parser.add_argument('--strategy', choices=STRATEGIES, default='none',
                         help='reconfiguration strategy: tc/rc solve the MISDPs (with --fusion), '
-                             'greedy/random are baselines, none keeps the graph (default none)')
+                             'greedy/random are baselines, none keeps the graph (default none; the '
+                             'table is base_station.strategies.STRATEGIES)')
     parser.add_argument('--edge-budget', type=_non_negative_int, default=None,
                         help='edges that a reconfiguration may change (default: the scenario\'s, 1)')
     parser.add_argument('--config', metavar='FILE', default=None,

@@ -19,6 +19,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from base_station import strategies
 from base_station.station import BaseStation, Decision
 from mtt_msgs_py.types import Configuration
 from mtt_bringup.scenario import Scenario
@@ -26,18 +27,8 @@ from sim_world.evaluation import RunLog, StepEvaluation
 from sim_world.run_summary import build_summary
 from sim_world.world import World, WorldStep
 from tracker_node import fusion_rules
+from tracker_node.consensus import fusion_row
 from tracker_node.tracker import Tracker
-
-#: The built-in fusion rules' names (a rule added at run time: :func:`tracker_node.fusion_rules.names`).
-FUSIONS = fusion_rules.NAMES
-
-STRATEGIES = ('tc', 'rc', 'greedy', 'random', 'none')
-
-
-def neighbour_weights(config: Configuration, robot: int) -> dict:
-    """Robot ``robot``'s row of the fusion weights restricted to itself and its neighbours."""
-    ids = [robot] + config.neighbours(robot)
-    return {j: float(config.weights[robot, j]) for j in sorted(ids)}
 
 
 @dataclass
@@ -74,8 +65,10 @@ class HeadlessTeam:
     fusion : str
         Fusion rule of every tracker, a name of :data:`tracker_node.fusion_rules.RULES`
         (``'gmf'``, ``'amf'``).
-    strategy : {'tc', 'rc', 'greedy', 'random', 'none'}
-        Reconfiguration strategy of the base station.
+    strategy : str
+        Reconfiguration strategy of the base station, a name of
+        :data:`base_station.strategies.STRATEGIES` (``'tc'``, ``'rc'``, ``'greedy'``, ``'random'``,
+        ``'none'``).
     on_packets : callable, optional
         Called with each consensus round's packets (one per robot, in robot order) once they
         are built, before any tracker fuses them (the recording of a headless run).
@@ -83,9 +76,8 @@ class HeadlessTeam:
 
     def __init__(self, scenario: Scenario, n_robots: int, seed: int, fusion: str = 'gmf',
                  strategy: str = 'none', on_packets: Optional[Callable[[list], None]] = None) -> None:
-        fusion_rules.rule(fusion)  # ValueError naming the known rules
-        if strategy not in STRATEGIES:
-            raise ValueError(f'strategy: expected one of {STRATEGIES}, got {strategy!r}')
+        fusion_rules.rule(fusion)  # ValueErrors naming the known rules and strategies
+        strategies.strategy(strategy)
         if n_robots < 1:
             raise ValueError(f'n_robots: must be >= 1, got {n_robots!r}')
         self.scenario = scenario
@@ -114,7 +106,7 @@ class HeadlessTeam:
         config = self.configuration
         for tracker, meas in zip(self.trackers, ws.measurements):
             tracker.local_update(meas)
-        rows = [neighbour_weights(config, i) for i in range(self.n)]
+        rows = [fusion_row(config, i) for i in range(self.n)]
         for rnd in range(self.rounds):
             packets = [t.packet(k, rnd, config.epoch) for t in self.trackers]
             if self.on_packets is not None:

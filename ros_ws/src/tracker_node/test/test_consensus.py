@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from mtt_msgs_py.types import GaussianMixture
-from tracker_node.consensus import (consensus_iterate, consensus_round, local_consensus,
+from mtt_msgs_py.types import Configuration, GaussianMixture
+from tracker_node.consensus import (consensus_iterate, consensus_round, fusion_row, local_consensus,
                                     normalise_weights, rescale)
 from tracker_node.tgc import select_tgcs, tgc_count
 
@@ -63,3 +63,21 @@ def test_tgc_rank_rule_uses_closest_integer():
     w = np.array([0.3, 0.9, 0.2, 0.8, 0.4])
     mix = GaussianMixture.unchecked(w, np.arange(20.0).reshape(5, 4), np.repeat(np.eye(4)[None], 5, 0))
     np.testing.assert_array_equal(select_tgcs(mix).weights, [0.9, 0.8, 0.4])   # sum 2.6 -> 3 heaviest
+
+
+def test_fusion_row_is_the_robots_row_of_a_on_its_closed_neighbourhood():
+    """Every robot's row: its own id and its neighbours, ascending, with the entries of A; the rows
+    of a doubly stochastic A sum to 1, and one round over the rows is x <- A x."""
+    n = 6
+    adj = np.zeros((n, n), dtype=bool)
+    for i, j in ((0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (0, 4), (1, 5)):
+        adj[i, j] = adj[j, i] = True
+    A = _metropolis(adj)
+    config = Configuration(3, 10, adj, A)
+    x = np.arange(1.0, n + 1.0)
+    for i in range(n):
+        row = fusion_row(config, i)
+        assert list(row) == sorted([i] + [int(j) for j in np.flatnonzero(adj[i])])
+        assert all(row[j] == A[i, j] for j in row)
+        assert sum(row.values()) == pytest.approx(1.0, abs=1e-12)
+        assert local_consensus(row, dict(enumerate(x))) == pytest.approx((A @ x)[i], rel=1e-12)

@@ -5,9 +5,9 @@ import pytest
 from scipy import integrate
 
 from mtt_msgs_py.types import GaussianMixture
-from tracker_node.amf import amf_exact, amf_fuse_tgcs, amf_reduce
+from tracker_node.amf import AMF_RULE, amf_exact, amf_reduce
 from tracker_node.association import gated_assignment, pairwise_mahalanobis2
-from tracker_node.gmf import gci_product, gmf_exact, gmf_fuse_tgcs
+from tracker_node.gmf import GMF_RULE, gci_product, gmf_exact
 
 
 def _spd(rng, d):
@@ -81,7 +81,7 @@ def test_gmf_exact_enumerates_products_and_handles_self_fusion():
 def test_gmf_practical_self_fusion_is_identity():
     rng = np.random.default_rng(13)
     mix = _mixture(rng, 6)
-    out, _ = gmf_fuse_tgcs(mix, 0.5, [(0.3, mix), (0.2, mix)], gate=13.28)
+    out = GMF_RULE.fuse(mix, 0.5, [(0.3, mix), (0.2, mix)], gate=13.28)
     assert len(out) == len(mix)
     np.testing.assert_allclose(out.weights, mix.weights, rtol=1e-12)
     np.testing.assert_allclose(out.means, mix.means, atol=1e-10)
@@ -98,7 +98,7 @@ def test_gmf_practical_equals_exact_gci_over_contributors():
                                     np.stack([P[1], np.eye(4)]))
     nb2 = GaussianMixture.unchecked(np.array([0.95]), (base + rng.normal(0, 0.3, 4))[None], P[2][None])
     w = [0.5, 0.3, 0.2]
-    out, _ = gmf_fuse_tgcs(own, w[0], [(w[1], nb1), (w[2], nb2)], gate=13.28)
+    out = GMF_RULE.fuse(own, w[0], [(w[1], nb1), (w[2], nb2)], gate=13.28)
     exact = gmf_exact([own, nb1.take(np.array([0])), nb2], w)
     assert len(out) == 2
     np.testing.assert_allclose(out.weights[0], exact.weights[0], rtol=1e-10)
@@ -120,14 +120,14 @@ def test_group_started_by_one_neighbour_fuses_with_the_next():
     nb1 = GaussianMixture.unchecked(np.array([0.8]), (tgt + rng.normal(0, 0.2, 4))[None], P1[None])
     nb2 = GaussianMixture.unchecked(np.array([0.7]), (tgt + rng.normal(0, 0.2, 4))[None], P2[None])
     w = [0.5, 0.3, 0.2]
-    out, _ = gmf_fuse_tgcs(own, w[0], [(w[1], nb1), (w[2], nb2)], gate=13.28)
+    out = GMF_RULE.fuse(own, w[0], [(w[1], nb1), (w[2], nb2)], gate=13.28)
     assert len(out) == 2
     np.testing.assert_array_equal(out.means[0], own_t)           # own target untouched
     exact = gmf_exact([nb1, nb2], [0.6, 0.4])
     np.testing.assert_allclose(out.weights[1], exact.weights[0], rtol=1e-10)
     np.testing.assert_allclose(out.means[1], exact.means[0], atol=1e-9)
     np.testing.assert_allclose(out.covs[1], exact.covs[0], atol=1e-10)
-    out, _ = amf_fuse_tgcs(own, w[0], [(w[1], nb1), (w[2], nb2)], gate=13.28)
+    out = AMF_RULE.fuse(own, w[0], [(w[1], nb1), (w[2], nb2)], gate=13.28)
     alpha, mean, cov = amf_reduce(np.array([0.8, 0.7]), np.stack([nb1.means[0], nb2.means[0]]),
                                   np.stack([P1, P2]), np.array([0.3, 0.2]))
     assert len(out) == 2
@@ -141,18 +141,18 @@ def test_gmf_zero_weights_raise_no_floating_point_warning():
     own, nb = _mixture(rng, 2), _mixture(rng, 2)
     nb = GaussianMixture.unchecked(np.array([0.0, 0.5]), nb.means, nb.covs)   # a zero coefficient
     with np.errstate(all='raise'):
-        out, _ = gmf_fuse_tgcs(own, 0.0, [(1.0, nb)], 1e9)
+        out = GMF_RULE.fuse(own, 0.0, [(1.0, nb)], 1e9)
     assert len(out) >= 2
 
 
 def test_fusion_with_no_own_tgcs_and_empty_neighbours():
     rng = np.random.default_rng(16)
     nb = _mixture(rng, 3)
-    for fuse in (gmf_fuse_tgcs, amf_fuse_tgcs):
-        out, used = fuse(GaussianMixture.empty(), 0.5, [(0.25, GaussianMixture.empty()), (0.25, nb)], 13.28)
-        assert len(out) == 3 and used.size == 0
+    for rule in (GMF_RULE, AMF_RULE):
+        out = rule.fuse(GaussianMixture.empty(), 0.5, [(0.25, GaussianMixture.empty()), (0.25, nb)], 13.28)
+        assert len(out) == 3
         np.testing.assert_allclose(out.means, nb.means, rtol=1e-12)
-        out, _ = fuse(GaussianMixture.empty(), 1.0, [], 13.28)
+        out = rule.fuse(GaussianMixture.empty(), 1.0, [], 13.28)
         assert len(out) == 0
 
 
@@ -162,7 +162,7 @@ def test_amf_exact_and_identity():
     w = [0.2, 0.5, 0.3]
     ex = amf_exact([mix, mix, mix], w)
     assert len(ex) == 15 and np.isclose(ex.total_weight, mix.total_weight)
-    out, _ = amf_fuse_tgcs(mix, w[0], [(w[1], mix), (w[2], mix)], gate=13.28)
+    out = AMF_RULE.fuse(mix, w[0], [(w[1], mix), (w[2], mix)], gate=13.28)
     np.testing.assert_allclose(out.weights, mix.weights, rtol=1e-12)
     np.testing.assert_allclose(out.means, mix.means, atol=1e-12)
     np.testing.assert_allclose(out.covs, mix.covs, atol=1e-12)
@@ -181,7 +181,7 @@ def test_amf_reduce_follows_the_arithmetic_mean():
     own = GaussianMixture.unchecked(alphas[:1], means[:1], covs[:1])
     nb = GaussianMixture.unchecked(np.array([0.6, 0.5]), np.stack([means[1], [40.0, 0, 0, 0]]),
                                    np.stack([covs[1], np.eye(4)]))
-    out, _ = amf_fuse_tgcs(own, 0.25, [(0.75, nb)], gate=13.28)
+    out = AMF_RULE.fuse(own, 0.25, [(0.75, nb)], gate=13.28)
     np.testing.assert_allclose(out.weights, [a, 0.75 * 0.5])
     np.testing.assert_allclose(out.means[0], m)
     np.testing.assert_allclose(out.covs[0], P)
@@ -211,18 +211,14 @@ def test_association_prefers_the_tight_partner_over_a_diffuse_blob():
     assert ia.size == 0 and ib.size == 0
 
 
-@pytest.mark.parametrize('rule', ['gmf', 'amf'])
-def test_neighbour_tgc_fuses_with_own_component_that_missed_the_rank_cut(rule):
-    fuse = gmf_fuse_tgcs if rule == 'gmf' else amf_fuse_tgcs
-    P = np.diag([0.5, 0.5, 0.1, 0.1])
-    own = GaussianMixture.unchecked(np.array([0.9]), np.array([[0.0, 0.0, 1.0, 0.0]]), P[None])
-    reserve = GaussianMixture.unchecked(np.array([0.4, 0.3]), np.array([[20.0, 5.0, 0, 0], [-30.0, 0, 0, 0]]),
-                                        np.stack([P, P]))
-    nb = GaussianMixture.unchecked(np.array([0.9, 0.8]), np.array([[0.2, 0.1, 1.0, 0.0], [20.5, 5.2, 0, 0]]),
-                                   np.stack([P, P]))
-    fused, used = fuse(own, 0.5, [(0.5, nb)], 13.28, reserve)
-    np.testing.assert_array_equal(used, [True, False])
-    assert len(fused) == 2                      # no duplicate of the target at (20, 5)
-    alone, _ = fuse(reserve.take(np.array([0])), 0.5, [(0.5, nb.take(np.array([1])))], 13.28)
-    np.testing.assert_allclose(fused.weights[1], alone.weights[0], rtol=1e-12)
-    np.testing.assert_allclose(fused.means[1], alone.means[0], rtol=1e-12)
+def test_the_rules_table_holds_the_rule_objects_and_names_its_entries_on_bad_input():
+    from tracker_node import fusion_rules
+
+    assert fusion_rules.RULES['gmf'].rule is GMF_RULE and fusion_rules.RULES['gmf'].model == 'geometric'
+    assert fusion_rules.RULES['amf'].rule is AMF_RULE and fusion_rules.RULES['amf'].model == 'arithmetic'
+    with pytest.raises(ValueError, match='rule: expected a FusionRule, got function'):
+        fusion_rules.FusionRuleSpec(lambda *args: None, 'geometric', 'a bare function')
+    with pytest.raises(ValueError, match='model'):
+        fusion_rules.FusionRuleSpec(GMF_RULE, 'harmonic', 'unknown model')
+    with pytest.raises(ValueError, match=r"fusion: expected one of \['gmf', 'amf'\], got 'mean'"):
+        fusion_rules.rule('mean')

@@ -72,10 +72,8 @@ def test_team_spreads_targets_and_agrees_on_cardinality(fusion):
     truth, scans = _scans(31, 30)
     team = _run(fusion, scans)
     cards = np.array([t.cardinality for t in team])
-    # 0.6 held for both rules while neighbour T-GCs were also matched against the non-T-GC
-    # part of the own PHD; without that (tracker.py, it cost GMF most of a target's mass) AMF
-    # keeps a neighbour's T-GC next to an own sub-cut fragment of the same target for a few
-    # rounds: measured here gmf 3.18-3.30, amf 3.36-3.63
+    # AMF keeps a neighbour's T-GC next to an own sub-cut fragment of the same target for a few
+    # rounds (neighbour T-GCs are matched with own T-GCs only, tracker.py), hence its wider margin
     assert np.all(np.abs(cards - 3.0) < (0.6 if fusion == 'gmf' else 0.75))
     # robot 3 sees no target, yet estimates all three through fusion
     pos = team[3].estimate(29, 0).positions

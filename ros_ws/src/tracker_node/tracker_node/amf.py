@@ -9,24 +9,22 @@
   have in ``v_AMF``, ``alpha = sum_i omega_i alpha_i``, and the state rule weights accordingly,
   ``mu = sum_i omega_i alpha_i mu_i / alpha``. The covariance rule is the paper's,
   ``P = sum_i omega_i P_i``, with the omegas renormalised over the components being reduced.
-* :func:`amf_fuse_tgcs` -- what the tracker uses: sequential (own first, then neighbours in
-  ascending id) gated optimal one-to-one association (as for GMF, squared Mahalanobis distance
+* :class:`AMFRule` (:data:`AMF_RULE`, ``AMF_RULE.fuse(...)``) -- what the tracker uses:
+  sequential (own first, then neighbours in ascending id) gated optimal one-to-one association
+  (:func:`~tracker_node.association.sequential_fusion`; as for GMF, squared Mahalanobis distance
   with ``P_a + P_b``) decides which T-GCs describe the same target; each group is reduced with
   :func:`amf_reduce`; an unmatched T-GC of robot ``j`` keeps its place in the mean with mass
-  ``omega_j alpha`` (the other robots contribute 0 mass there, as in ``v_AMF``). With a
-  ``reserve`` (the rest of the own PHD), a neighbour T-GC that no own T-GC matches is first
-  matched against it (:func:`~tracker_node.association.sequential_fusion`); the tracker passes
-  none, so such a T-GC starts a new component (see :mod:`tracker_node.tracker` for why).
+  ``omega_j alpha`` (the other robots contribute 0 mass there, as in ``v_AMF``).
 """
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from mtt_msgs_py.types import GaussianMixture
-from tracker_node.association import FusionRule, sequential_fusion, stack_sources
+from tracker_node.association import FusionRule, stack_sources
 from tracker_node.gmphd import symmetrise
 
 
@@ -130,34 +128,8 @@ class AMFRule(FusionRule):
         return GaussianMixture.unchecked(state['wa'][:state['size']], mean, cov)
 
 
+#: The rule object of ``'amf'`` in :data:`tracker_node.fusion_rules.RULES`.
 AMF_RULE = AMFRule()
 
 
-def amf_fuse_tgcs(own: GaussianMixture, own_weight: float, neighbours: Sequence[tuple],
-                  gate: float, reserve: Optional[GaussianMixture] = None) -> tuple:
-    """Practical AMF of a robot's T-GCs with its neighbours' (see the module docstring).
-
-    Parameters
-    ----------
-    own : GaussianMixture
-        The robot's T-GCs.
-    own_weight : float
-        Its fusion weight ``A_ii`` (renormalised with the neighbours present).
-    neighbours : sequence of (float, GaussianMixture)
-        ``(A_ij, T-GCs of j)`` in ascending ``j``; the weights with ``own_weight`` sum to 1.
-    gate : float
-        Squared-Mahalanobis gate (``FilterParams.fusion_gate``).
-    reserve : GaussianMixture, optional
-        The rest of the own PHD (see :func:`~tracker_node.association.sequential_fusion`).
-
-    Returns
-    -------
-    fused : GaussianMixture
-        One component per group: own groups first, then new groups in order of creation.
-    used : ndarray of bool
-        Reserve components absorbed into ``fused``.
-    """
-    return sequential_fusion(AMF_RULE, own, own_weight, neighbours, gate, reserve)
-
-
-__all__ = ['amf_exact', 'amf_reduce', 'AMFRule', 'AMF_RULE', 'amf_fuse_tgcs']
+__all__ = ['amf_exact', 'amf_reduce', 'AMFRule', 'AMF_RULE']

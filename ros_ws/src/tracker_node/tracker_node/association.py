@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Optional, Sequence, Union
+from typing import Sequence, Union
 
 import numpy as np
 from mtt_msgs_py.types import GaussianMixture
@@ -101,7 +101,9 @@ class FusionRule(ABC):
     rule keeps, per group, whatever running sums it needs in ``state`` (a dict of preallocated
     arrays with one row per possible group) and implements the methods below, vectorised over
     rows. ``state['size']``, the number of groups in use, is the one key :func:`sequential_fusion`
-    reads: :meth:`start` sets it to ``len(own)`` and :meth:`add` increases it.
+    reads: :meth:`start` sets it to ``len(own)`` and :meth:`add` increases it. The tracker calls
+    :meth:`fuse`, which drives these methods through :func:`sequential_fusion`; an instance is
+    what :data:`tracker_node.fusion_rules.RULES` holds.
     """
 
     @abstractmethod
@@ -124,36 +126,46 @@ class FusionRule(ABC):
     def finalize(self, state: dict) -> GaussianMixture:
         """The fused mixture, one component per group in use."""
 
+    def fuse(self, own: GaussianMixture, own_weight: float, neighbours: Sequence[tuple],
+             gate: float) -> GaussianMixture:
+        """Fuse a robot's T-GCs with its neighbours' by :func:`sequential_fusion` (what the tracker calls).
+
+        Parameters
+        ----------
+        own : GaussianMixture
+            The robot's T-GCs.
+        own_weight : float
+            Its own fusion weight ``A_ii`` (renormalised with the neighbours present).
+        neighbours : sequence of (float, GaussianMixture)
+            ``(A_ij, T-GCs of j)`` in ascending ``j``; the weights with ``own_weight`` sum to 1.
+        gate : float
+            Squared-Mahalanobis gate (``FilterParams.fusion_gate``).
+
+        Returns
+        -------
+        GaussianMixture
+            Own components (fused in place where matched), then new groups in order of creation.
+        """
+        return sequential_fusion(self, own, own_weight, neighbours, gate)
+
 
 def sequential_fusion(rule: FusionRule, own: GaussianMixture, own_weight: float,
-                      neighbours: Sequence[tuple], gate: float,
-                      reserve: Optional[GaussianMixture] = None) -> tuple:
+                      neighbours: Sequence[tuple], gate: float) -> GaussianMixture:
     """Fuse a robot's T-GCs with its neighbours' T-GCs, one neighbour at a time.
 
     For each neighbour ``(w_j, T-GCs_j)`` in the given order: its T-GCs are matched to the
     current groups (own T-GCs, possibly already fused, and earlier neighbours' unmatched T-GCs)
-    by :func:`gated_assignment` and combined with ``rule.combine``. If a ``reserve`` (the rest
-    of the robot's own PHD) is given, those still unmatched are then matched against its unused
-    components: a matched reserve component joins the fusion as an own component (weight
-    ``own_weight``), so a neighbour's T-GC is not added next to an own component for the same
-    target that merely missed the rank-rule cut. (:class:`~tracker_node.tracker.Tracker` passes
-    no reserve: under GMF the match took most of a tracked target's mass away; its module
-    docstring has the numbers.) What is still unmatched starts a new group. A neighbour whose
-    weight is not positive (0, or NaN) or that sent no T-GC is skipped.
+    by :func:`gated_assignment` and combined with ``rule.combine``; those still unmatched start
+    new groups (``rule.add``). A neighbour whose weight is not positive (0, or NaN) or that sent
+    no T-GC is skipped.
 
     Returns
     -------
-    fused : GaussianMixture
+    GaussianMixture
         One component per group: own T-GCs first, then in order of creation.
-    used : ndarray of bool, shape (len(reserve),)
-        Reserve components absorbed into ``fused`` (drop them from the PHD).
     """
     active = [(float(w_j), mix) for w_j, mix in neighbours if len(mix) and float(w_j) > 0.0]
-    n_res = 0 if reserve is None else len(reserve)
-    sources = [mix for _, mix in active] + ([reserve] if n_res else [])
-    own_weight = float(own_weight)
-    state = rule.start(own, own_weight, sources)
-    used = np.zeros(n_res, dtype=bool)
+    state = rule.start(own, float(own_weight), [mix for _, mix in active])
     for j, (w_j, mix) in enumerate(active):
         mean, cov = rule.current(state)
         ia, ib = gated_assignment(mean, cov, mix.means, mix.covs, gate)
@@ -163,20 +175,8 @@ def sequential_fusion(rule: FusionRule, own: GaussianMixture, own_weight: float,
                 continue
         rem = np.ones(len(mix), dtype=bool)
         rem[ib] = False
-        if n_res and not used.all():
-            free = np.flatnonzero(~used)
-            left = np.flatnonzero(rem)
-            ra, rb = gated_assignment(reserve.means[free], reserve.covs[free], mix.means[left],
-                                      mix.covs[left], gate)
-            if ra.size:
-                used[free[ra]] = True
-                first = state['size']
-                rule.add(state, len(active), free[ra], own_weight)
-                rule.combine(state, first + np.arange(ra.size), j, left[rb], w_j)
-                rem[left[rb]] = False
-        if rem.any():
-            rule.add(state, j, np.flatnonzero(rem), w_j)
-    return rule.finalize(state), used
+        rule.add(state, j, np.flatnonzero(rem), w_j)
+    return rule.finalize(state)
 
 
 __all__ = ['pairwise_mahalanobis2', 'gated_assignment', 'stack_sources', 'FusionRule', 'sequential_fusion']

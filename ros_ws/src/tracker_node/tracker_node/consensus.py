@@ -7,7 +7,7 @@ from typing import Mapping
 
 import numpy as np
 
-from mtt_msgs_py.types import GaussianMixture
+from mtt_msgs_py.types import Configuration, GaussianMixture
 
 
 def consensus_round(A: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -61,6 +61,16 @@ def normalise_weights(weights: Mapping[int, float]) -> dict:
     return {k: v / tot for k, v in zip(keys, vals)}
 
 
+def fusion_row(config: Configuration, robot: int) -> dict:
+    """Robot ``robot``'s row of the fusion weights ``A`` on itself and its neighbours, ascending ids.
+
+    What :meth:`~tracker_node.tracker.Tracker.fuse` takes as ``weights``; the headless engine and
+    the tracker node both build it here.
+    """
+    ids = sorted([int(robot)] + config.neighbours(robot))
+    return {j: float(config.weights[robot, j]) for j in ids}
+
+
 def local_consensus(weights: Mapping[int, float], values: Mapping[int, float]) -> float:
     """Per-robot form: ``sum_j w_j x_j`` over the keys of ``weights`` (ascending order).
 
@@ -88,4 +98,4 @@ def rescale(mixture: GaussianMixture, cardinality: float) -> GaussianMixture:
     return GaussianMixture.unchecked(mixture.weights * (cardinality / tot), mixture.means, mixture.covs)
 
 
-__all__ = ['consensus_round', 'consensus_iterate', 'normalise_weights', 'local_consensus', 'rescale']
+__all__ = ['consensus_round', 'consensus_iterate', 'normalise_weights', 'fusion_row', 'local_consensus', 'rescale']

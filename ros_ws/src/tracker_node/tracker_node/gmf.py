@@ -6,33 +6,31 @@ Two forms:
   (``eqn: GM pow approx``) the fused PHD has one component per tuple ``(i_1, ..., i_n)`` of
   components, with covariance (``eqn: GMF covariance rule``), mean (``eqn: GMF state rule``) and
   coefficient (``eqn: GMF coeff rule``) given by :func:`gci_product`.
-* :func:`gmf_fuse_tgcs` -- what the tracker uses on T-GCs. The literal product has two defects
-  with limited FOVs: a target seen by only some robots is multiplied by the ~0 density of a robot
-  that has no T-GC near it (it is annihilated, although that robot simply could not see it), and
-  the number of components grows as the product of the mixture sizes. The practical rule fuses
-  sequentially (own T-GCs first, then each neighbour in ascending id order): a gated optimal
-  one-to-one assignment (gate on the squared Mahalanobis distance with ``P_a + P_b``, cost
-  ``d^2 + ln |P_a + P_b|``, :func:`~tracker_node.association.gated_assignment`) decides which
-  components describe the same target; matched pairs are combined with :func:`gci_product` using
-  the fusion weights renormalised over the robots that contributed, and unmatched T-GCs are kept
-  unchanged. Because an unnormalised product of powers is associative, the sequential result for
-  a target is exactly the paper's GCI term over the robots that have a T-GC for it, with their
-  omegas renormalised over those robots; a target only one robot sees keeps its component as is.
-  With a ``reserve`` (the rest of the own PHD), a neighbour T-GC that no own T-GC matches is
-  next matched against it (an own component for that target that missed the rank-rule cut;
-  :func:`~tracker_node.association.sequential_fusion`). The tracker passes none, so such a T-GC
-  is added as it is (see :mod:`tracker_node.tracker` for why).
+* :class:`GMFRule` (:data:`GMF_RULE`, ``GMF_RULE.fuse(...)``) -- what the tracker uses on T-GCs.
+  The literal product has two defects with limited FOVs: a target seen by only some robots is
+  multiplied by the ~0 density of a robot that has no T-GC near it (it is annihilated, although
+  that robot simply could not see it), and the number of components grows as the product of the
+  mixture sizes. The practical rule fuses sequentially
+  (:func:`~tracker_node.association.sequential_fusion`: own T-GCs first, then each neighbour in
+  ascending id order): a gated optimal one-to-one assignment (gate on the squared Mahalanobis
+  distance with ``P_a + P_b``, cost ``d^2 + ln |P_a + P_b|``,
+  :func:`~tracker_node.association.gated_assignment`) decides which components describe the
+  same target; matched pairs are combined with :func:`gci_product` using the fusion weights
+  renormalised over the robots that contributed, and unmatched T-GCs are kept unchanged.
+  Because an unnormalised product of powers is associative, the sequential result for a target
+  is exactly the paper's GCI term over the robots that have a T-GC for it, with their omegas
+  renormalised over those robots; a target only one robot sees keeps its component as is.
   Each step is vectorised over all matched pairs; the loop runs over neighbours only.
 """
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from mtt_msgs_py.types import GaussianMixture
-from tracker_node.association import FusionRule, sequential_fusion, stack_sources
+from tracker_node.association import FusionRule, stack_sources
 from tracker_node.gmphd import symmetrise
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -243,35 +241,8 @@ class GMFRule(FusionRule):
         return GaussianMixture.unchecked(alpha, mean, cov)
 
 
+#: The rule object of ``'gmf'`` in :data:`tracker_node.fusion_rules.RULES`.
 GMF_RULE = GMFRule()
 
 
-def gmf_fuse_tgcs(own: GaussianMixture, own_weight: float, neighbours: Sequence[tuple],
-                  gate: float, reserve: Optional[GaussianMixture] = None) -> tuple:
-    """Practical GMF of a robot's T-GCs with its neighbours' (see the module docstring).
-
-    Parameters
-    ----------
-    own : GaussianMixture
-        The robot's T-GCs.
-    own_weight : float
-        Its own fusion weight ``A_ii`` (renormalised with the neighbours present).
-    neighbours : sequence of (float, GaussianMixture)
-        ``(A_ij, T-GCs of j)`` in ascending ``j``; the weights with ``own_weight`` sum to 1.
-    gate : float
-        Squared-Mahalanobis gate (``FilterParams.fusion_gate``).
-    reserve : GaussianMixture, optional
-        The rest of the own PHD, matched against neighbour T-GCs that no own T-GC matched
-        (:func:`~tracker_node.association.sequential_fusion`).
-
-    Returns
-    -------
-    fused : GaussianMixture
-        Own components (fused in place where matched), then new groups in order of creation.
-    used : ndarray of bool
-        Reserve components absorbed into ``fused``.
-    """
-    return sequential_fusion(GMF_RULE, own, own_weight, neighbours, gate, reserve)
-
-
-__all__ = ['gci_product', 'gmf_exact', 'GMFRule', 'GMF_RULE', 'gmf_fuse_tgcs']
+__all__ = ['gci_product', 'gmf_exact', 'GMFRule', 'GMF_RULE']

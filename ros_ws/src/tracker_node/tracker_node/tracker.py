@@ -7,15 +7,13 @@ random and nothing depends on time.
 One consensus round (:meth:`Tracker.fuse`), after Li et al. (2018) partial consensus:
 
 1. drop neighbours whose packet is missing and renormalise the remaining weights of the row of A;
-2. fuse the own T-GCs with the neighbours' T-GCs (:func:`~tracker_node.gmf.gmf_fuse_tgcs` or
-   :func:`~tracker_node.amf.amf_fuse_tgcs`, own first, then ascending sender); a neighbour T-GC
-   no own T-GC matches is added as new. (It used to be matched against the rest of the own PHD
-   first, the ``reserve`` of :func:`~tracker_node.association.sequential_fusion`; that fused a
-   neighbour's tracked target with a low-weight own fragment -- under GMF the geometric mean of
-   the weights, e.g. sqrt(0.05 * 0.9) = 0.21, took most of the target's mass away. Measured,
-   paper preset, 5 robots, seeds 11/3: GMF 2.80/2.46 -> 2.65/2.27, AMF 3.03/2.61 ->
-   2.41/2.09 mean OSPA without it. The duplicates it was meant to prevent are bounded by the
-   cardinality consensus and rescaling and by the merge.)
+2. fuse the own T-GCs with the neighbours' T-GCs (the rule of
+   :data:`tracker_node.fusion_rules.RULES`, e.g. :class:`~tracker_node.gmf.GMFRule` or
+   :class:`~tracker_node.amf.AMFRule`, own first, then ascending sender); a neighbour T-GC no own
+   T-GC matches is added as new, not matched against the rest of the own PHD: under GMF such a
+   match with a low-weight own fragment takes most of the target's mass away (the geometric
+   mean of the weights), while the duplicates it would prevent are bounded by the cardinality
+   consensus, the rescaling and the merge (``docs/DECISIONS.md``);
 3. cardinality consensus ``c_i <- sum_j A_ij c_j`` (``eqn: consnss crdinlty updte``);
 4. the PHD becomes its non-T-GC components plus the fused T-GCs, reduced (prune, merge, cap: the
    paper merges "during fusion" too), then rescaled so its total weight is ``c_i``. Only the
@@ -29,11 +27,11 @@ belongs to ``v_D`` (descends from a measurement update, or from a fused T-GC) or
 With limited FOVs ``v_U`` is large and legitimate -- up to ``w_b / (1 - p_S)`` expected unseen
 targets per corner, travelling along the diagonals -- but it is not target-likely: Li et al.
 (2018) take the T-GCs among the components with the largest weights as the ones that stand for
-targets, and the rank rule over the whole PHD then picked mostly these diffuse never-seen
-components (position covariance trace 100-400 m^2) and left in-FOV targets out. So the rank
-rule runs on ``v_D``: ``N = round(sum of the v_D weights)`` heaviest ``v_D`` components. The cardinality consensus still runs on the whole PHD (``v_U`` included),
-as the paper's. Measured (paper preset, seed 11, 60 steps, burn-in 15): single robot 2.65 ->
-2.31 mean OSPA; the base station now gets T-GC covariances of tracked targets (trace ~1).
+targets, and the rank rule over the whole PHD picks mostly these diffuse never-seen components
+(position covariance trace 100-400 m^2) and leaves in-FOV targets out. So the rank rule runs on
+``v_D``: ``N = round(sum of the v_D weights)`` heaviest ``v_D`` components, and the base station
+gets T-GC covariances of tracked targets (``docs/DECISIONS.md``). The cardinality consensus still
+runs on the whole PHD (``v_U`` included), as the paper's.
 """
 
 from __future__ import annotations
@@ -49,9 +47,6 @@ from tracker_node.gmphd import (GMPHDFilter, predict_partitioned, reduce_partiti
                                update_partitioned)
 from tracker_node.params import FilterParams
 from tracker_node.tgc import select_tgc_indices
-
-#: The built-in fusion rules' names (a rule added at run time: :func:`tracker_node.fusion_rules.names`).
-FUSION_RULES = fusion_rules.NAMES
 
 
 class Tracker:
@@ -83,7 +78,7 @@ class Tracker:
         self.params = params
         self.fusion = fusion
         self._filter = GMPHDFilter(params)
-        self._fuse_rule = spec.fuse
+        self._rule = spec.rule
         self._phd = GaussianMixture.empty()
         self._detected = np.zeros(0, dtype=bool)
         self._tgc_idx = np.zeros(0, dtype=np.intp)
@@ -170,12 +165,11 @@ class Tracker:
             return
         rest = np.ones(len(self._phd), dtype=bool)
         rest[self._tgc_idx] = False
-        reserve = self._phd.take(rest & self._detected)
+        others = self._phd.take(rest & self._detected)
         undetected = self._phd.take(~self._detected)
-        # no reserve matching (see the module docstring): neighbour T-GCs are fused with own
-        # T-GCs only
-        fused, _ = self._fuse_rule(self.tgcs, w[self.robot], neighbours, self.params.fusion_gate, None)
-        phd, det = reduce_parts(GaussianMixture.concatenate([reserve, fused]), undetected, self.params,
+        # neighbour T-GCs are matched with own T-GCs only (see the module docstring)
+        fused = self._rule.fuse(self.tgcs, w[self.robot], neighbours, self.params.fusion_gate)
+        phd, det = reduce_parts(GaussianMixture.concatenate([others, fused]), undetected, self.params,
                                 reduce_undetected=False)
         self._phd, self._detected = rescale(phd, card), det
         self._cardinality = float(card)
@@ -210,4 +204,4 @@ class Tracker:
                                          self._phd.covs.copy())
 
 
-__all__ = ['Tracker', 'FUSION_RULES']
+__all__ = ['Tracker']

@@ -42,6 +42,7 @@ from mtt_msgs_py.node_params import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
 from tracker_node import fusion_rules
+from tracker_node.consensus import fusion_row
 from tracker_node.tracker import Tracker
 
 
@@ -56,7 +57,8 @@ class TrackerNode(Node):
         self.robot = topics.robot_index(self.get_namespace()) if robot < 0 else int(robot)
         if self.robot >= self.n:
             raise ValueError(f'robot_id: {self.robot} is outside a team of {self.n}')
-        fusion = declare(self, 'fusion', 'gmf', 'fusion rule: ' + ', '.join(fusion_rules.names()))
+        fusion = declare(self, 'fusion', 'gmf', 'fusion rule: ' + ', '.join(fusion_rules.RULES))
+        fusion_rules.rule(fusion)  # ValueError naming the table's rules: main() reports a bad parameter
         self.round_timeout_s = declare(self, 'round_timeout_s', 10.0,
                                        'wall-clock wait for a neighbour packet before fusing without it [s]',
                                        floating_point_range=(0.01, 3600.0))
@@ -165,7 +167,7 @@ class TrackerNode(Node):
             return
         self.config = config
         self.needed = config.neighbours(self.robot)
-        self.row = {j: float(config.weights[self.robot, j]) for j in [self.robot] + self.needed}
+        self.row = fusion_row(config, self.robot)
         self._prune_subscriptions()
         self.core.local_update(scan)
         self.step, self.round = scan.step, 0

@@ -42,6 +42,7 @@ def test_the_smoke_grid_gives_every_cell_once(reference):
     from mtt_bringup.sweep.grid import load_grid
     grid = load_grid('smoke')
     assert list(runs['key']) == [c.key for c in grid.cells()]
+    assert set(runs['strategy']) == set(grid.strategies) | {'centralised'}
     assert (runs['status'] == 'ok').all() and (runs['steps'] == grid.steps).all()
     assert len(steps) == len(runs) * grid.steps
     assert runs['mean_ospa'].between(0, 5).all()                  # OSPA with c = 5 lies in [0, c]
@@ -96,7 +97,8 @@ def test_a_failing_cell_is_recorded_and_the_sweep_goes_on(reference, tmp_path):
     expected = reference[0][reference[0]['key'] != bad].reset_index(drop=True)
     pd.testing.assert_frame_equal(others, expected)
     again = sweep(tmp_path / 'bad', '--workers', '1', '--retry-failed')   # only the failed cell runs
-    assert again.returncode == 0 and '1 run now, 11 found' in again.stdout, again.stdout + again.stderr
+    found = len(reference[0]) - 1
+    assert again.returncode == 0 and f'1 run now, {found} found' in again.stdout, again.stdout + again.stderr
     pd.testing.assert_frame_equal(results(tmp_path / 'bad')[0], reference[0])
 
 

@@ -227,10 +227,32 @@ def format_report(result: Dict[str, object], runs) -> str:
                 reasons[k] = reasons.get(k, 0) + int(v)
         lines.append(f"| {s} | {int(g['decisions'].sum())} | {int(g['kept'].sum())} | "
                      + ', '.join(f'{k} {v}' for k, v in sorted(reasons.items())) + ' |')
-    lines += ['', 'The distance of the distributed team from a centralised filter is not in this report: the '
-              'centralised reference run is not built yet.', '']
+    lines += ['']
+    gap = reference_gap(runs)
+    if gap is None:
+        lines += ['No centralised reference runs in this table (grid key `centralised: false`).', '']
+    else:
+        lines += ['## Distance from the centralised reference', '',
+                  'Mean over sequences of (mean OSPA of the run) minus (mean OSPA of the centralised filter on the '
+                  'same world); smaller is closer.', '',
+                  '| strategy | fusion | ' + ' | '.join(f'n = {n}' for n in gap.columns) + ' |',
+                  '|---|---|' + '---|' * len(gap.columns)]
+        for (strategy, fusion), row in gap.iterrows():
+            lines.append(f'| {strategy} | {fusion} | ' + ' | '.join(f'{v:+.3f}' for v in row.to_numpy()) + ' |')
+        lines.append('')
     return '\n'.join(lines)
 
 
+def reference_gap(runs):
+    """Per (strategy, fusion) and team size: mean paired ``mean_ospa - mean_ospa(centralised)``; None without it."""
+    ok = runs[runs['status'] == 'ok']
+    ref = ok[ok['strategy'] == 'centralised'].set_index(['n', 'sequence'])['mean_ospa']
+    if ref.empty:
+        return None
+    team = ok[ok['strategy'] != 'centralised'].copy()
+    team['gap'] = team['mean_ospa'].to_numpy() - ref.reindex(list(zip(team['n'], team['sequence']))).to_numpy()
+    return team.groupby(['strategy', 'fusion', 'n'])['gap'].mean().unstack('n')
+
+
 __all__ = ['METRICS', 'DENSITY_BOUND', 'normalised_difference', 'wilcoxon_p', 'holm', 'bootstrap_ci',
-           'Comparison', 'paired_improvements', 'evaluate_claims', 'format_report']
+           'Comparison', 'paired_improvements', 'evaluate_claims', 'format_report', 'reference_gap']

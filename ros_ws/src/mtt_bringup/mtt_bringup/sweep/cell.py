@@ -14,7 +14,7 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 
 from mtt_bringup.scenario import Scenario, load_scenario
-from mtt_bringup.sweep.grid import Cell, Grid, run_seed
+from mtt_bringup.sweep.grid import CENTRALISED, Cell, Grid, run_seed
 
 #: Columns of the runs table, in order (what one cell gives).
 RUN_COLUMNS = ('key', 'n', 'sequence', 'seed', 'strategy', 'fusion', 'variant', 'steps', 'mean_ospa',
@@ -45,6 +45,27 @@ def _kept_reason(record: dict) -> Optional[str]:
     return status.split(':')[0] or 'kept'
 
 
+def run_centralised(grid: Grid, cell: Cell, seed: int) -> dict:
+    """The centralised reference of (n, sequence): its run summary's metrics and per-step evaluations.
+
+    The world of the paired runs (same seed), robots kept on their initial formation (no
+    reconfiguration), one filter with every robot's scans, evaluated like every robot's estimate.
+    """
+    from sim_world.evaluation import RunLog, burn_in_steps, summarise
+    from sim_world.world import World
+    from tracker_node.centralised import CentralisedFilter
+    scenario = cell_scenario(grid, cell.n)
+    world, central, log = World(scenario, cell.n, seed), CentralisedFilter(scenario.filter), RunLog(scenario)
+    for _ in range(grid.steps):
+        ws = world.step()
+        log.degraded(ws.step, ws.degraded, world.R)
+        central.update(ws.measurements)
+        log.evaluate(ws.truth, ws.positions, [central.estimate(ws.step, i) for i in range(cell.n)])
+    summary = summarise(log.evaluations, burn_in_steps(grid.steps, grid.burn_in))
+    summary.update(per_step=[e.to_dict() for e in log.evaluations], degradations=log.degradations)
+    return summary
+
+
 def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False) -> Dict[str, Any]:
     """Run one cell headless and return ``{'run': row, 'steps': [rows]}``.
 
@@ -69,17 +90,21 @@ def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False) -> Dict[
     try:
         if fail:
             raise RuntimeError(f'injected failure in cell {cell.key}')
-        team = HeadlessTeam(cell_scenario(grid, cell.n), cell.n, seed, fusion=cell.fusion, strategy=cell.strategy)
-        initial = team.configuration.edge_density
-        summary = team.run(grid.steps, burn_in=grid.burn_in).summary
+        if cell.strategy == CENTRALISED:
+            summary, variant, initial = run_centralised(grid, cell, seed), CENTRALISED, None
+            summary.update(reconfigurations=[], final_edge_density=None)
+        else:
+            team = HeadlessTeam(cell_scenario(grid, cell.n), cell.n, seed, fusion=cell.fusion, strategy=cell.strategy)
+            variant, initial = team.station.variant, team.configuration.edge_density
+            summary = team.run(grid.steps, burn_in=grid.burn_in).summary
         records = summary['reconfigurations']
         reasons = [r for r in (_kept_reason(rec) for rec in records) if r is not None]
         densities = [float(rec['edge_density']) for rec in records if rec.get('edge_density') is not None]
         solve = [float(rec['solve_s']) for rec in records if rec.get('solve_s') is not None]
-        row.update(variant=team.station.variant, mean_ospa=summary['mean_ospa'],
+        row.update(variant=variant, mean_ospa=summary['mean_ospa'],
                    mean_ospa_after_burn_in=summary['mean_ospa_after_burn_in'], nmse=summary['nmse'],
                    initial_edge_density=initial, final_edge_density=summary.get('final_edge_density', initial),
-                   max_edge_density=max([initial] + densities), reconfigurations=len(records) - len(reasons),
+                   max_edge_density=None if initial is None else max([initial] + densities), reconfigurations=len(records) - len(reasons),
                    decisions=len(records), kept=len(reasons),
                    kept_reasons=','.join(f'{r}:{reasons.count(r)}' for r in sorted(set(reasons))),
                    degradations=','.join(f"{d['step']}:{d['robot']}" for d in summary['degradations']),

@@ -18,6 +18,8 @@ from tracker_node.fusion_rules import RULES
 
 #: The grids shipped with the sweep (``--grid <name>``).
 GRIDS = ('paper', 'smoke')
+#: The strategy name of the centralised reference's cells.
+CENTRALISED = 'centralised'
 
 
 
@@ -47,6 +49,10 @@ class Grid:
         Root of every run's seed (:func:`run_seed`).
     burn_in : int or None
         Burn-in steps of the summary's ``mean_ospa_after_burn_in`` (None: automatic).
+    centralised : bool
+        Also run, per (size, sequence), the centralised reference: one GM-PHD filter with every
+        robot's scans (:class:`tracker_node.centralised.CentralisedFilter`), robots on the initial
+        formation; its cells have strategy ``centralised`` and fusion ``none``.
     """
 
     sizes: Tuple[int, ...] = (3, 4)
@@ -60,6 +66,7 @@ class Grid:
     edge_budget: int = 1
     base_seed: int = 0
     burn_in: Optional[int] = None
+    centralised: bool = True
 
     def __post_init__(self) -> None:
         if not self.sizes or any(isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 30
@@ -78,6 +85,8 @@ class Grid:
             bad = [v for v in values if v not in allowed]
             if not values or bad or len(set(values)) != len(values):
                 raise ConfigError(f'{name}: expected distinct names from {list(allowed)}, got {list(values)!r}')
+        if not isinstance(self.centralised, bool):
+            raise ConfigError(f'centralised: expected true or false, got {self.centralised!r}')
         if self.burn_in is not None and (isinstance(self.burn_in, bool) or self.burn_in < 0):
             raise ConfigError(f'burn_in: expected an integer >= 0 or null, got {self.burn_in!r}')
 
@@ -96,8 +105,13 @@ class Grid:
 
     def cells(self) -> List['Cell']:
         """Every cell, in a fixed order (size, sequence, fusion, strategy)."""
-        return [Cell(n, s, strategy, fusion) for n in self.sizes for s in range(self.sequences)
-                for fusion in self.fusions for strategy in self.strategies]
+        cells = []
+        for n in self.sizes:
+            for s in range(self.sequences):
+                cells += [Cell(n, s, strategy, fusion) for fusion in self.fusions for strategy in self.strategies]
+                if self.centralised:
+                    cells.append(Cell(n, s, CENTRALISED, 'none'))
+        return cells
 
 
 @dataclass(frozen=True)
@@ -175,4 +189,4 @@ def load_grid(spec: str) -> Grid:
     return grid_from_dict(data)
 
 
-__all__ = ['GRIDS', 'Grid', 'Cell', 'run_seed', 'grid_from_dict', 'load_grid']
+__all__ = ['GRIDS', 'CENTRALISED', 'Grid', 'Cell', 'run_seed', 'grid_from_dict', 'load_grid']

@@ -9,6 +9,7 @@ from typing import List
 import numpy as np
 
 from mtt_bringup.sweep.analysis import DENSITY_BOUND, METRICS, paired_improvements
+from mtt_bringup.sweep.grid import CENTRALISED
 
 #: Edge-density bins of Fig. 3.
 DENSITY_BINS = np.linspace(0.0, 1.0, 11)
@@ -29,7 +30,7 @@ def write_figures(runs, out: Path) -> List[Path]:
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
-    ok = runs[runs['status'] == 'ok']
+    ok = runs[(runs['status'] == 'ok') & (runs['strategy'] != CENTRALISED)]
     strategies = [s for s in ('random', 'greedy', 'rc', 'tc') if s in set(ok['strategy'])]
     fusions = sorted(set(ok['fusion']))
     density = ok.set_index(['n', 'sequence', 'fusion', 'strategy'])['final_edge_density']
@@ -52,11 +53,12 @@ def write_figures(runs, out: Path) -> List[Path]:
             ax.axhline(0.0, color='grey', lw=0.8)
             ax.axvline(DENSITY_BOUND, color='grey', ls=':', lw=0.8)
             ax.set_ylim(-1.05, 1.05)
+            ax.set_xlim(0.0, 1.0)
             ax.set_xlabel('edge density after the run')
             ax.set_ylabel(f'{_LABELS[metric]} improvement over none')
             ax.set_title(f'{fusion.upper()}: {_LABELS[metric]}', fontsize=10)
             ax.legend(fontsize=8)
-    fig.suptitle('normalised improvement over the paired baseline (positive: better), by edge density')
+    fig.suptitle('improvement over the paired baseline (positive: better)', fontsize=11)
     fig.tight_layout()
     written += _save(fig, out, 'fig3_density')
     plt.close(fig)

@@ -143,8 +143,9 @@ def psd_project(M: np.ndarray) -> np.ndarray:
     return (vecs * np.maximum(vals, 0.0)) @ vecs.T
 
 
-def spanning_tree_incidence(adjacency: np.ndarray) -> np.ndarray:
-    """``n x (n - 1)`` incidence matrix ``D`` of a BFS spanning tree from robot 0 (columns ``e_parent - e_child``).
+def _search(adjacency: np.ndarray, depth_first: bool) -> list:
+    """``(robot, parent)`` in visiting order from robot 0 (parent -1 for it), neighbours in
+    increasing index: breadth-first or depth-first.
 
     Raises
     ------
@@ -153,44 +154,36 @@ def spanning_tree_incidence(adjacency: np.ndarray) -> np.ndarray:
     """
     adj = check_adjacency(adjacency)
     n = adj.shape[0]
-    D = np.zeros((n, max(n - 1, 0)))
     seen = np.zeros(n, bool)
-    seen[0] = True
-    queue, col = [0], 0
-    while queue:
-        u = queue.pop(0)
-        for v in np.flatnonzero(adj[u] & ~seen):
-            seen[v] = True
-            D[u, col], D[v, col] = 1.0, -1.0
-            col += 1
-            queue.append(int(v))
-    if col != n - 1:
+    visits: list = []
+    frontier = [(0, -1)]
+    while frontier:
+        u, parent = frontier.pop() if depth_first else frontier.pop(0)
+        if seen[u]:
+            continue
+        seen[u] = True
+        visits.append((u, parent))
+        nxt = np.flatnonzero(adj[u] & ~seen)
+        frontier.extend((int(v), u) for v in (nxt[::-1] if depth_first else nxt))
+    if len(visits) != n:
         raise ValueError('adjacency: current graph is not connected')
+    return visits
+
+
+def spanning_tree_incidence(adjacency: np.ndarray) -> np.ndarray:
+    """``n x (n - 1)`` incidence matrix ``D`` of a BFS spanning tree from robot 0 (columns
+    ``e_parent - e_child``, in visiting order); ValueError if the graph is not connected."""
+    visits = _search(adjacency, depth_first=False)[1:]
+    D = np.zeros((len(visits) + 1, len(visits)))
+    for col, (v, parent) in enumerate(visits):
+        D[parent, col], D[v, col] = 1.0, -1.0
     return D
 
 
 def dfs_order(adjacency: np.ndarray) -> np.ndarray:
-    """Depth-first preorder of the graph from robot 0 (neighbours in increasing index).
-
-    Raises
-    ------
-    ValueError
-        If the graph is not connected.
-    """
-    adj = check_adjacency(adjacency)
-    n = adj.shape[0]
-    seen = np.zeros(n, bool)
-    order, stack = [], [0]
-    while stack:
-        u = stack.pop()
-        if seen[u]:
-            continue
-        seen[u] = True
-        order.append(u)
-        stack.extend(int(v) for v in np.flatnonzero(adj[u] & ~seen)[::-1])
-    if len(order) != n:
-        raise ValueError('adjacency: current graph is not connected')
-    return np.array(order, np.int64)
+    """Depth-first preorder of the graph from robot 0 (neighbours in increasing index); ValueError
+    if the graph is not connected."""
+    return np.array([u for u, _ in _search(adjacency, depth_first=True)], np.int64)
 
 
 def haar_basis(adjacency: np.ndarray) -> np.ndarray:

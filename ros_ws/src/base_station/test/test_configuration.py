@@ -31,6 +31,12 @@ def assert_valid(res, adjacency, budget):
     assert len(added) + len(removed) <= budget
 
 
+def line_instance(seed: int, n: int, degraded: int) -> tuple:
+    """``(covariances (n, 2, 4, 4), line graph, nu)`` of a seeded instance with one degraded robot."""
+    stack = stack_covariances(random_covariances(np.random.default_rng(seed), n, 2, degraded), n)
+    return stack, line_graph(n), connectivity_margin(n, 1e-3)
+
+
 CASES = [(n, e, seed) for n in range(2, 7) for e in (1, 2) for seed in ((0, 1) if n <= 4 else (2, 3))]
 
 
@@ -442,11 +448,8 @@ def test_a_failed_solve_is_retried_then_bounded_by_its_multipliers(variant, monk
     independent cvxpy optima of the graph and of others must not exceed."""
     from base_station.fixed_graph import ATTEMPTS, FixedGraphSolver, GraphSolution
 
-    rng = np.random.default_rng(71)
-    n, degraded = 10, 3
-    stack = stack_covariances(random_covariances(rng, n, 2, degraded), n)
-    adj = line_graph(n)
-    nu = connectivity_margin(n, 1e-3)
+    degraded = 3
+    stack, adj, nu = line_instance(71, 10, degraded)
     ref = FixedGraphModel(variant, stack, degraded, nu, 1e-3)
     graph = ((3, 8),)
     others = [graph, ((3, 8), (0, 5)), ((1, 6),)]
@@ -473,11 +476,8 @@ def test_without_cvxpy_the_oracle_rung_fails_and_the_solve_keeps_its_bound(monke
 
     from base_station.fixed_graph import ATTEMPTS, FixedGraphSolver
 
-    rng = np.random.default_rng(71)
-    n, degraded = 10, 3
-    stack = stack_covariances(random_covariances(rng, n, 2, degraded), n)
-    adj = line_graph(n)
-    nu = connectivity_margin(n, 1e-3)
+    degraded = 3
+    stack, adj, nu = line_instance(71, 10, degraded)
     exact = FixedGraphModel('rcgmc', stack, degraded, nu, 1e-3).solve(with_edges(adj, [(3, 8)]))[1]
     monkeypatch.setitem(sys.modules, 'cvxpy', None)  # import cvxpy raises ImportError
     monkeypatch.delitem(sys.modules, 'base_station.enumeration')
@@ -519,11 +519,8 @@ def test_a_tree_basis_solve_short_of_full_accuracy_is_repeated_in_the_haar_basis
     optimum as the cvxpy model); if every Haar try fails, the reduced-tolerance result is kept."""
     from base_station.fixed_graph import FixedGraphSolver, GraphSolution
 
-    rng = np.random.default_rng(72)
-    n, degraded = 10, 3
-    stack = stack_covariances(random_covariances(rng, n, 2, degraded), n)
-    adj = line_graph(n)
-    nu = connectivity_margin(n, 1e-3)
+    degraded = 3
+    stack, adj, nu = line_instance(72, 10, degraded)
     exact = FixedGraphModel('rcgmc', stack, degraded, nu, 1e-3).solve(with_edges(adj, [(3, 8)]))[1]
     solver = FixedGraphSolver('rcgmc', stack, adj, degraded, nu, 1e-3)
     orig = FixedGraphSolver._solve_clarabel

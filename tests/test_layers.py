@@ -23,7 +23,7 @@ CORE_MAY_IMPORT = {
     'sim_world': {'mtt_msgs_py', 'sim_world'},
     'mtt_bringup': set(PACKAGES),
 }
-ROS_MODULES = ('rclpy', 'std_msgs', 'geometry_msgs', 'visualization_msgs', 'rosgraph_msgs', 'diagnostic_msgs',
+ROS_MODULES = ('rclpy', 'std_msgs', 'geometry_msgs', 'visualization_msgs', 'rosgraph_msgs', 'diagnostic_msgs', 'sensor_msgs',
                'builtin_interfaces', 'rcl_interfaces')
 
 

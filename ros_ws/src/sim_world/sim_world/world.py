@@ -7,11 +7,15 @@ Order inside step ``k`` (the first call to :meth:`World.step` is step 0):
 3. the degradation scheduled at ``k`` is applied to the robots' ``R``;
 4. every robot takes its scan with its current position and ``R``.
 
-Random streams: ``numpy.random.SeedSequence(seed).spawn(3 + n)`` gives, in order, the birth,
-motion and degradation streams, then one sensor stream per robot. Children of a seed
-sequence do not depend on how many are spawned, so the targets and the fault times do not
-depend on the team size, and nothing the robots do (where they fly, what they see) changes
-the target trajectories or the fault sequence.
+Random streams: ``numpy.random.SeedSequence(seed).spawn(3)`` gives the birth, motion and
+degradation streams; robot ``i``'s scan at step ``k`` draws from its own stream
+``SeedSequence(seed, spawn_key=(SENSOR_STREAM, k, i))``. So the targets and the fault times do
+not depend on the team size, nothing the robots do (where they fly, what they see) changes the
+target trajectories or the fault sequence, and a robot that flies elsewhere after a
+reconfiguration changes no one else's draws and none of its own at other steps: runs of
+different strategies on one seed share their random numbers step by step. What still differs
+between them is what the draws are used for: a robot that sees other targets spends its stream
+on them (which detections, whose noise, where clutter falls in its new field of view).
 """
 
 from __future__ import annotations
@@ -27,6 +31,9 @@ from sim_world.degradation import DegradationSchedule
 from sim_world.robots import RobotBodies, initial_positions
 from sim_world.sensors import measure
 from sim_world.targets import TargetPopulation
+
+#: First element of the sensor streams' spawn keys; the children 0, 1, 2 are births, motion, faults.
+SENSOR_STREAM = 3
 
 
 @dataclass(frozen=True)
@@ -75,11 +82,10 @@ class World:
         self.scenario = scenario
         self.n_robots = int(n_robots)
         self.seed = int(seed)
-        births, motion, faults, *sensors = np.random.SeedSequence(self.seed).spawn(3 + self.n_robots)
+        births, motion, faults = np.random.SeedSequence(self.seed).spawn(3)
         self._targets = TargetPopulation(scenario.world, scenario.targets, np.random.default_rng(births),
                                          np.random.default_rng(motion))
         self._faults = DegradationSchedule(scenario.degradation, self.n_robots, np.random.default_rng(faults))
-        self._sensor_rngs = [np.random.default_rng(s) for s in sensors]
         self._bodies = RobotBodies(initial_positions(self.n_robots, scenario), scenario.robots)
         r0 = scenario.sensor.R_matrix
         self._R = [r0.copy() for _ in range(self.n_robots)]
@@ -118,6 +124,10 @@ class World:
         return TruthSnapshot(step=max(self._k - 1, 0), states=self._targets.states.copy(),
                              ids=self._targets.ids.copy())
 
+    def sensor_rng(self, step: int, robot: int) -> np.random.Generator:
+        """The generator of ``robot``'s scan at ``step``: a stream of its own (module docstring)."""
+        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(SENSOR_STREAM, int(step), int(robot))))
+
     def set_waypoints(self, waypoints: Waypoints) -> None:
         """Fly the robots toward ``waypoints.positions`` (n, 3) from the next step on.
 
@@ -142,7 +152,7 @@ class World:
         states = self._targets.states
         pos = self._bodies.positions
         cfg = self.scenario.sensor
-        meas = [measure(i, k, states, pos[i], self._R[i], cfg, self._sensor_rngs[i]) for i in range(self.n_robots)]
+        meas = [measure(i, k, states, pos[i], self._R[i], cfg, self.sensor_rng(k, i)) for i in range(self.n_robots)]
         truth = TruthSnapshot(step=k, states=states.copy(), ids=self._targets.ids.copy())
         self._k += 1
         return WorldStep(step=k, truth=truth, positions=pos.copy(), measurements=meas, degraded=sorted(degraded))

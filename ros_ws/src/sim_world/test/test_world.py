@@ -165,3 +165,33 @@ def test_core_modules_do_not_import_rclpy():
             'sim_world.degradation, sim_world.metrics, sim_world.world; '
             'sys.exit(1 if any(m.split(".")[0] == "rclpy" for m in sys.modules) else 0)')
     assert subprocess.run([sys.executable, '-c', code], check=False).returncode == 0
+
+
+def test_a_robot_that_flew_away_and_back_sees_what_it_would_have_seen(world_scenario):
+    """Common random numbers: a scan draws from the stream of its (step, robot), so a detour
+    that used other draws leaves the scans after the return as they were without it."""
+    s = world_scenario('paper')
+    a, b = World(s, 2, 11), World(s, 2, 11)
+    home = a.positions.copy()
+    away = home.copy()
+    away[0, 0] = s.robots.box_max[0] if home[0, 0] < 0 else s.robots.box_min[0]
+    same_after_return, seen_away = 0, set()
+    for k in range(100):
+        if k == 40:                                     # the box has filled: the detour sees other targets
+            b.set_waypoints(Waypoints(epoch=1, positions=away))
+        if k == 50:
+            b.set_waypoints(Waypoints(epoch=2, positions=home))
+        wa, wb = a.step(), b.step()
+        if not np.array_equal(wa.positions[0], wb.positions[0]):
+            seen_away.add(wb.measurements[0].z.shape[0] - wa.measurements[0].z.shape[0])
+        elif k > 50:
+            np.testing.assert_array_equal(wa.measurements[0].z, wb.measurements[0].z)
+            same_after_return += 1
+    assert len(seen_away) > 1 and same_after_return > 20    # the detour drew differently, then nothing differs
+
+
+def test_a_scan_stream_is_keyed_by_step_and_robot(world_scenario):
+    w = World(world_scenario(), 2, 4)
+    x = [w.sensor_rng(k, i).random() for k in range(3) for i in range(2)]
+    assert len(set(x)) == 6                                        # distinct streams
+    assert w.sensor_rng(1, 1).random() == x[3]                     # reproducible

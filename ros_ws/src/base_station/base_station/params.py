@@ -8,6 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 
+#: The rules for a robot with fewer T-GCs than the others (:attr:`ReconfigParams.short_tgcs`).
+SHORT_TGCS = ('prior', 'drop')
+
+
 @dataclass(frozen=True)
 class ReconfigParams:
     """Configuration-generation settings.
@@ -34,6 +38,16 @@ class ReconfigParams:
         confirmed targets, and they are the same targets in every robot's list. Smallest trace
         would keep the targets that are already tracked best and drop exactly the uncertain ones
         fusion should improve; largest trace would favour broad, often spurious components.
+    short_tgcs : {'prior', 'drop'}
+        What a robot with fewer than ``alpha`` T-GCs contributes. ``'prior'`` (default): ``alpha``
+        is the largest T-GC count of the team (capped by ``max_alpha``), and a robot short of it
+        stands for each target it knows nothing about with the prior covariance
+        ``diag(prior_std^2)``: a decision never does nothing because one robot sees no target.
+        ``'drop'``: the paper's rule, ``alpha`` is the smallest count, and the MISDP strategies keep
+        the configuration (``'no_tgcs'``) as soon as one robot has none.
+    prior_std : tuple of 4 floats
+        Standard deviations ``(x, y, vx, vy)`` of that prior covariance; the scenario links it to
+        ``filter.birth_std`` (a robot that has seen nothing knows what the birth model knows).
     """
 
     edge_budget: int = 1
@@ -42,6 +56,8 @@ class ReconfigParams:
     time_limit_s: float = 60.0
     rel_gap: float = 1e-7
     max_alpha: int = 5
+    short_tgcs: str = 'prior'
+    prior_std: tuple = (10.0, 10.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         if int(self.edge_budget) < 0:
@@ -55,6 +71,16 @@ class ReconfigParams:
         if (isinstance(self.max_alpha, bool) or not isinstance(self.max_alpha, (int, float, np.integer, np.floating))
                 or not math.isfinite(self.max_alpha) or int(self.max_alpha) != self.max_alpha or int(self.max_alpha) < 1):
             raise ValueError(f'max_alpha: must be an integer >= 1, got {self.max_alpha!r}')
+        if self.short_tgcs not in SHORT_TGCS:
+            raise ValueError(f'short_tgcs: expected one of {list(SHORT_TGCS)}, got {self.short_tgcs!r}')
+        std = np.asarray(self.prior_std, dtype=float)
+        if std.shape != (4,) or not np.all(np.isfinite(std)) or not np.all(std > 0):
+            raise ValueError(f'prior_std: expected 4 positive numbers, got {self.prior_std!r}')
+
+    @property
+    def prior_covariance(self) -> np.ndarray:
+        """``diag(prior_std^2)``, (4, 4): what a robot short of ``alpha`` T-GCs contributes."""
+        return np.diag(np.asarray(self.prior_std, dtype=float) ** 2)
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,12 @@ Behaviour
 * Several robots degrading at the same step: the *worst* one (largest ratio of new to old
   ``trace(R)``, lowest index on ties) is handled; the others are listed in the record
   (``also_degraded``). One reconfiguration per step keeps the edge budget ``e`` per decision.
-* ``alpha`` is the smallest T-GC count over the team; every robot contributes its ``alpha``
-  heaviest T-GC covariances. With ``alpha = 0`` the MISDP strategies have nothing to optimise
+* Every robot contributes its ``alpha`` heaviest T-GC covariances. By default
+  (``reconfig.short_tgcs = 'prior'``) ``alpha`` is the largest T-GC count of the team, capped
+  by ``max_alpha``, and a robot with fewer pads its list with the prior covariance
+  (``reconfig.prior_covariance``); the record's ``padded`` counts them per robot. With the
+  paper's rule (``'drop'``) ``alpha`` is the smallest count. With ``alpha = 0`` (nobody has a
+  T-GC, or with ``'drop'`` one robot has none) the MISDP strategies have nothing to optimise
   and the configuration stays as it is (status ``'no_tgcs'``); the baselines do not need T-GCs.
 * The formation's target centroid is the mean ``(x, y)`` of the degraded robot's T-GC means; if
   it has none, the team's current ground centroid (the team stays where it is on average).
@@ -118,10 +122,14 @@ class BaseStation:
         worst = max(rises, key=lambda r: (r[0], -r[1]))[1]
         return worst, [r for _, r in rises if r != worst]
 
-    @staticmethod
-    def _heaviest_covs(est: Estimate, alpha: int) -> np.ndarray:
+    def _heaviest_covs(self, est: Estimate, alpha: int) -> np.ndarray:
+        """The ``alpha`` heaviest T-GC covariances of ``est``, padded with the prior covariance."""
         order = np.argsort(-est.tgcs.weights, kind='stable')[:alpha]
-        return est.tgcs.covs[order]
+        covs = est.tgcs.covs[order]
+        short = alpha - covs.shape[0]
+        if short > 0:
+            covs = np.concatenate([covs, np.repeat(self.reconfig.prior_covariance[None], short, axis=0)])
+        return covs
 
     def observe(self, step: int, qualities: list, estimates: list, positions: np.ndarray) -> Optional[Decision]:
         """Process step ``step``'s reports; a :class:`Decision` when a sensor degraded, else None.
@@ -139,11 +147,14 @@ class BaseStation:
         if set(by_robot) != set(range(self.n)):
             raise ValueError(f'estimates: need one per robot 0..{self.n - 1}, got robots {sorted(by_robot)}')
         # ReconfigParams.max_alpha caps the heaviest T-GCs per robot (see its docstring for why weight).
-        alpha = min(min(len(by_robot[i].tgcs) for i in range(self.n)), int(self.reconfig.max_alpha))
+        counts = [len(by_robot[i].tgcs) for i in range(self.n)]
+        pick = max if self.reconfig.short_tgcs == 'prior' else min
+        alpha = min(pick(counts), int(self.reconfig.max_alpha))
         covs = [self._heaviest_covs(by_robot[i], alpha) for i in range(self.n)]
         prev = self._config
         record = {'step': int(step), 'robot': int(degraded), 'also_degraded': [int(r) for r in others],
                   'variant': self.variant, 'alpha': int(alpha),
+                  'padded': [max(alpha - c, 0) for c in counts],
                   'covariances': [c.tolist() for c in covs],
                   'previous_adjacency': prev.adjacency.astype(int).tolist(),
                   'previous_epoch': int(prev.epoch)}

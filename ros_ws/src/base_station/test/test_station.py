@@ -32,9 +32,9 @@ def positions():
     return np.column_stack([np.arange(N) * 20.0 - 40.0, np.zeros(N), np.full(N, 30.0)])
 
 
-def run(strategy, fusion='gmf', seed=0, counts=(2, 3, 2, 2, 4), degrade=(2,)):
+def run(strategy, fusion='gmf', seed=0, counts=(2, 3, 2, 2, 4), degrade=(2,), reconfig=ReconfigParams()):
     rng = np.random.default_rng(42)
-    bs = BaseStation(N, ReconfigParams(), FormationParams(), strategy, fusion, seed, positions())
+    bs = BaseStation(N, reconfig, FormationParams(), strategy, fusion, seed, positions())
     est = estimates(rng, counts)
     assert bs.observe(0, [SensorQuality(i, 0, 2.0) for i in range(N)], est, positions()) is None
     assert bs.observe(1, [SensorQuality(i, 1, 2.0) for i in range(N)], est, positions()) is None
@@ -58,7 +58,8 @@ def test_decision_is_valid_and_record_complete(strategy, fusion):
     assert rec['status'] == 'optimal'
     assert rec['proven'] is (True if strategy in ('rc', 'tc') else None)
     assert rec['failed_solves'] == 0
-    assert np.array(rec['covariances']).shape == (N, 2, 4, 4)  # alpha = smallest T-GC count = 2
+    assert np.array(rec['covariances']).shape == (N, 4, 4, 4)  # alpha = largest T-GC count = 4, others padded
+    assert rec['padded'] == [2, 1, 2, 2, 0]
     np.testing.assert_allclose(np.array(rec['weights']), cfg.weights)
     assert rec['previous_adjacency'] == line_graph(N).astype(int).tolist()
     assert d.waypoints.positions.shape == (N, 3)
@@ -82,9 +83,37 @@ def test_none_and_alpha_zero_keep_the_previous_configuration():
     bs, d = run('none')
     assert d.configuration.epoch == 0 and d.record['status'] == 'unchanged'
     np.testing.assert_allclose(d.configuration.weights, metropolis_hastings(line_graph(N)))
-    bs, d = run('rc', counts=(2, 0, 2, 2, 2))
+    bs, d = run('rc', counts=(0, 0, 0, 0, 0))
     assert d.record['status'] == 'no_tgcs' and d.record['alpha'] == 0
     assert d.configuration is bs.configuration and d.configuration.epoch == 0
+    bs, d = run('rc', counts=(2, 0, 2, 2, 2), reconfig=ReconfigParams(short_tgcs='drop'))   # the paper's rule
+    assert d.record['status'] == 'no_tgcs' and d.record['alpha'] == 0 and d.configuration.epoch == 0
+
+
+@pytest.mark.parametrize('strategy', ['rc', 'tc'])
+def test_a_robot_without_tgcs_stands_for_the_others_targets_with_the_prior(strategy):
+    prior = ReconfigParams(prior_std=(7.0, 6.0, 0.5, 0.4))
+    counts = (2, 0, 3, 2, 1)
+    bs, d = run(strategy, counts=counts, reconfig=prior)
+    assert d.record['status'] == 'optimal' and d.record['alpha'] == 3
+    assert d.record['padded'] == [1, 3, 0, 1, 2]
+    covs = np.array(d.record['covariances'])
+    assert covs.shape == (N, 3, 4, 4)
+    expected = np.diag(np.array([7.0, 6.0, 0.5, 0.4]) ** 2)
+    for i, c in enumerate(counts):
+        for k in range(c, 3):
+            np.testing.assert_array_equal(covs[i, k], expected)       # the padding is the prior
+        assert not any(np.array_equal(covs[i, k], expected) for k in range(c))
+    assert d.configuration.epoch == 1
+
+
+def test_short_tgcs_and_prior_std_are_checked():
+    with pytest.raises(ValueError, match='short_tgcs'):
+        ReconfigParams(short_tgcs='pad')
+    with pytest.raises(ValueError, match='prior_std'):
+        ReconfigParams(prior_std=(1.0, 0.0, 1.0, 1.0))
+    np.testing.assert_array_equal(ReconfigParams(prior_std=(1.0, 2.0, 3.0, 4.0)).prior_covariance,
+                                  np.diag([1.0, 4.0, 9.0, 16.0]))
 
 
 def test_solver_failure_keeps_the_previous_configuration(monkeypatch):

@@ -154,6 +154,10 @@ def merge_overrides(base: Dict[str, Any], override: Dict[str, Any]) -> Dict[str,
         targets = build_dataclass(TargetsConfig, merged.get('targets', {}), 'targets')
         if isinstance(merged.get('filter', {}), dict):
             merged.setdefault('filter', {}).update(plain(corner_birth_model(world, targets)))
+    if not _has(override, 'reconfig.prior_std') and _has(merged, 'filter.birth_std') \
+            and isinstance(merged.get('reconfig', {}), dict):
+        # a robot that has seen nothing knows what the birth model knows
+        merged.setdefault('reconfig', {})['prior_std'] = copy.deepcopy(merged['filter']['birth_std'])
     return merged
 
 

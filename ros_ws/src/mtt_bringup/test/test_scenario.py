@@ -186,3 +186,16 @@ def test_initial_spacing_outside_safe_and_comm_range_is_rejected():
     s = load_scenario()
     with pytest.raises(ValueError, match='initial_spacing'):
         dataclasses.replace(s, robots=dataclasses.replace(s.robots, initial_spacing=5.0))
+
+
+def test_the_prior_of_a_robot_without_tgcs_follows_the_filter_s_birth_std(tmp_path):
+    for preset in PRESETS:
+        s = load_scenario(preset=preset)
+        assert s.reconfig.prior_std == s.filter.birth_std and s.reconfig.short_tgcs == 'prior'
+    s = load_scenario(write(tmp_path, {'filter': {'birth_std': [4.0, 4.0, 0.2, 0.2]}}))
+    assert s.reconfig.prior_std == (4.0, 4.0, 0.2, 0.2)
+    s = load_scenario(write(tmp_path, {'filter': {'birth_std': [4.0, 4.0, 0.2, 0.2]},
+                                       'reconfig': {'prior_std': [9.0, 9.0, 1.0, 1.0], 'short_tgcs': 'drop'}}))
+    assert s.reconfig.prior_std == (9.0, 9.0, 1.0, 1.0) and s.reconfig.short_tgcs == 'drop'
+    with pytest.raises(ConfigError, match='reconfig.short_tgcs'):
+        load_scenario(write(tmp_path, {'reconfig': {'short_tgcs': 'pad'}}))

@@ -28,6 +28,17 @@ def domain_id() -> int:
             return d
 
 
+@pytest.fixture
+def context(domain_id):
+    """An rclpy context of its own on the test's domain, shut down afterwards."""
+    import rclpy
+    from rclpy.context import Context
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
 domain_id.used = set()  # type: ignore[attr-defined]
 
 

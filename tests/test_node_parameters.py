@@ -9,16 +9,6 @@ from rclpy.parameter import Parameter
 RCLPY_RUNTIME = {'use_sim_time'}
 
 
-@pytest.fixture
-def context(domain_id):
-    import rclpy
-    from rclpy.context import Context
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
-    yield ctx
-    rclpy.shutdown(context=ctx)
-
-
 def _other_value(value):
     """A value of the same ROS type as ``value`` but different from it."""
     if isinstance(value, bool):

@@ -16,16 +16,6 @@ from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.types import Configuration
 
 
-@pytest.fixture
-def context(domain_id):
-    import rclpy
-    from rclpy.context import Context
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
-    yield ctx
-    rclpy.shutdown(context=ctx)
-
-
 @contextlib.contextmanager
 def spun(context, nodes):
     """A SliceSpinner over ``nodes`` on one executor; every node is destroyed afterwards."""

@@ -36,56 +36,46 @@ def write_figures(runs, out: Path) -> List[Path]:
     density = ok.set_index(['n', 'sequence', 'fusion', 'strategy'])['final_edge_density']
     written: List[Path] = []
 
-    fig, axes = plt.subplots(len(METRICS), len(fusions), figsize=(5.5 * len(fusions), 7), squeeze=False)
     centres = 0.5 * (DENSITY_BINS[1:] + DENSITY_BINS[:-1])
-    for col, fusion in enumerate(fusions):
-        for row, metric in enumerate(METRICS):
-            ax = axes[row][col]
-            for s in strategies:
-                d = paired_improvements(ok, s, metric)
-                d = d[d.index.get_level_values('fusion') == fusion]
-                if d.empty:
-                    continue
-                dens = np.array([density.get((n, q, f, s), np.nan) for n, q, f in d.index])
-                which = np.clip(np.digitize(dens, DENSITY_BINS) - 1, 0, len(centres) - 1)
-                means = [d.to_numpy()[which == b].mean() if (which == b).any() else np.nan for b in range(len(centres))]
-                ax.plot(centres, means, 'o-', label=s)
-            ax.axhline(0.0, color='grey', lw=0.8)
-            ax.axvline(DENSITY_BOUND, color='grey', ls=':', lw=0.8)
-            ax.set_ylim(-1.05, 1.05)
-            ax.set_xlim(0.0, 1.0)
-            ax.set_xlabel('edge density after the run')
-            ax.set_ylabel(f'{_LABELS[metric]} improvement over none')
-            ax.set_title(f'{fusion.upper()}: {_LABELS[metric]}', fontsize=10)
-            ax.legend(fontsize=8)
-    fig.suptitle('improvement over the paired baseline (positive: better)', fontsize=11)
-    fig.tight_layout()
-    written += _save(fig, out, 'fig3_density')
-    plt.close(fig)
-
     sizes = sorted(set(ok['n']))
-    fig, axes = plt.subplots(len(METRICS), len(fusions), figsize=(5.5 * len(fusions), 7), squeeze=False)
-    for col, fusion in enumerate(fusions):
-        for row, metric in enumerate(METRICS):
-            ax = axes[row][col]
-            for s in strategies:
-                d = paired_improvements(ok, s, metric)
-                d = d[d.index.get_level_values('fusion') == fusion]
-                if d.empty:
-                    continue
-                by_n = d.groupby(level='n')
-                ax.errorbar(list(by_n.mean().index), by_n.mean().to_numpy(), yerr=by_n.sem().fillna(0).to_numpy(),
-                            marker='o', capsize=3, label=s)
-            ax.axhline(0.0, color='grey', lw=0.8)
-            ax.set_ylim(-1.05, 1.05)
-            ax.set_xticks(sizes)
-            ax.set_xlabel('team size n')
-            ax.set_ylabel(f'{_LABELS[metric]} improvement over none')
-            ax.set_title(f'{fusion.upper()}: {_LABELS[metric]} (mean, standard error)', fontsize=10)
-            ax.legend(fontsize=8)
-    fig.tight_layout()
-    written += _save(fig, out, 'fig3_size')
-    plt.close(fig)
+
+    def by_density(ax, s, d):
+        dens = np.array([density.get((n, q, f, s), np.nan) for n, q, f in d.index])
+        which = np.clip(np.digitize(dens, DENSITY_BINS) - 1, 0, len(centres) - 1)
+        means = [d.to_numpy()[which == b].mean() if (which == b).any() else np.nan for b in range(len(centres))]
+        ax.plot(centres, means, 'o-', label=s)
+
+    def by_size(ax, s, d):
+        by_n = d.groupby(level='n')
+        ax.errorbar(list(by_n.mean().index), by_n.mean().to_numpy(), yerr=by_n.sem().fillna(0).to_numpy(),
+                    marker='o', capsize=3, label=s)
+
+    for name, draw, xlabel, note in (('fig3_density', by_density, 'edge density after the run', ''),
+                                     ('fig3_size', by_size, 'team size n', ' (mean, standard error)')):
+        fig, axes = plt.subplots(len(METRICS), len(fusions), figsize=(5.5 * len(fusions), 7), squeeze=False)
+        for col, fusion in enumerate(fusions):
+            for row, metric in enumerate(METRICS):
+                ax = axes[row][col]
+                for s in strategies:
+                    d = paired_improvements(ok, s, metric)
+                    d = d[d.index.get_level_values('fusion') == fusion]
+                    if not d.empty:
+                        draw(ax, s, d)
+                ax.axhline(0.0, color='grey', lw=0.8)
+                if draw is by_density:
+                    ax.axvline(DENSITY_BOUND, color='grey', ls=':', lw=0.8)
+                    ax.set_xlim(0.0, 1.0)
+                else:
+                    ax.set_xticks(sizes)
+                ax.set_ylim(-1.05, 1.05)
+                ax.set_xlabel(xlabel)
+                ax.set_ylabel(f'{_LABELS[metric]} improvement over none')
+                ax.set_title(f'{fusion.upper()}: {_LABELS[metric]}{note}', fontsize=10)
+                ax.legend(fontsize=8)
+        fig.suptitle('improvement over the paired baseline (positive: better)', fontsize=11)
+        fig.tight_layout()
+        written += _save(fig, out, name)
+        plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 4))
     present = [s for s in ('none', 'random', 'greedy', 'rc', 'tc') if s in set(ok['strategy'])]

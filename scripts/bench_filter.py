@@ -15,12 +15,17 @@ tracker publishes), averaged over the steps after all targets are born.
 Consensus: one round (every robot fuses its T-GCs with its neighbours' and runs the cardinality
 consensus) for a line of n = 5, 10, 30 robots with Metropolis-Hastings weights.
 
+Kernels: our filter runs with both ``FilterParams.kernel`` values on the same streams, in the
+same process. The top-level keys are the default kernel's (``kernel``); ``by_kernel`` holds
+both, and ``compiled_vs_numpy`` / ``consensus_compiled_vs_numpy`` the ratios of their times.
+
 Timings are wall-clock on a shared machine: noisy.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import time
@@ -30,7 +35,7 @@ import numpy as np
 from mtt_msgs_py.types import GaussianMixture, Measurements
 from sim_world.metrics import ospa
 from tracker_node.gmphd import GMPHDFilter, process_noise_matrix, transition_matrix
-from tracker_node.params import FilterParams
+from tracker_node.params import KERNELS, FilterParams
 from tracker_node.tgc import select_tgcs
 from tracker_node.tracker import Tracker
 
@@ -65,6 +70,7 @@ def make_stream(n_targets: int, steps: int, params: FilterParams, rng: np.random
 
 def run_ours(params: FilterParams, scans):
     filt = GMPHDFilter(params)
+    filt.step(GaussianMixture.empty(), Measurements(0, 0, scans[0], H, R, np.array([0.0, 0.0, 50.0]), FOV))
     mix = GaussianMixture.empty()
     est, times = [], []
     for k, z in enumerate(scans):
@@ -172,28 +178,43 @@ def main() -> None:
     ap.add_argument('--steps', type=int, default=20)
     args = ap.parse_args()
     params = FilterParams(clutter_rate=2.0)
-    res = {k: {} for k in ('gmphd_ms_per_step', 'stonesoup_ms_per_step', 'speedup_vs_stonesoup',
-                           'ospa', 'stonesoup_ospa', 'consensus_round_ms')}
+    by_kernel = {kernel: {k: {} for k in ('gmphd_ms_per_step', 'speedup_vs_stonesoup', 'ospa', 'consensus_round_ms')}
+                 for kernel in KERNELS}
+    res = {k: {} for k in ('stonesoup_ms_per_step', 'stonesoup_ospa', 'compiled_vs_numpy',
+                           'consensus_compiled_vs_numpy')}
     for n_t in (5, 20, 50):
         truth, scans = make_stream(n_t, args.steps, params, np.random.default_rng(args.seed + n_t))
-        ours, t_ours = run_ours(params, scans)
         theirs, t_ss = run_stonesoup(params, scans)
         tail = range(SPAWN_STEPS, args.steps)
         key = str(n_t)
-        res['gmphd_ms_per_step'][key] = 1e3 * float(np.mean(t_ours))
         res['stonesoup_ms_per_step'][key] = 1e3 * float(np.mean(t_ss))
-        res['speedup_vs_stonesoup'][key] = float(np.mean(t_ss) / np.mean(t_ours))
-        res['ospa'][key] = float(np.mean([ospa(truth[k], ours[k], 5.0, 1.0) for k in tail]))
         res['stonesoup_ospa'][key] = float(np.mean([ospa(truth[k], theirs[k], 5.0, 1.0) for k in tail]))
+        for kernel in KERNELS:
+            ours, t_ours = run_ours(dataclasses.replace(params, kernel=kernel), scans)
+            row = by_kernel[kernel]
+            row['gmphd_ms_per_step'][key] = 1e3 * float(np.mean(t_ours))
+            row['speedup_vs_stonesoup'][key] = float(np.mean(t_ss) / np.mean(t_ours))
+            row['ospa'][key] = float(np.mean([ospa(truth[k], ours[k], 5.0, 1.0) for k in tail]))
+        res['compiled_vs_numpy'][key] = (by_kernel['numpy']['gmphd_ms_per_step'][key]
+                                         / by_kernel['compiled']['gmphd_ms_per_step'][key])
     for n in (5, 10, 30):
-        res['consensus_round_ms'][str(n)] = bench_consensus(n, params, np.random.default_rng(args.seed + n))
-    print(f"{'targets':>8} {'ours ms':>9} {'stonesoup ms':>13} {'speedup':>8} {'OSPA':>6} {'SS OSPA':>8}")
+        for kernel in KERNELS:
+            by_kernel[kernel]['consensus_round_ms'][str(n)] = bench_consensus(
+                n, dataclasses.replace(params, kernel=kernel), np.random.default_rng(args.seed + n))
+        res['consensus_compiled_vs_numpy'][str(n)] = (by_kernel['numpy']['consensus_round_ms'][str(n)]
+                                                      / by_kernel['compiled']['consensus_round_ms'][str(n)])
+    res.update(by_kernel[params.kernel], kernel=params.kernel, by_kernel=by_kernel)
+    print(f"{'targets':>8} {'kernel':>9} {'ours ms':>9} {'stonesoup ms':>13} {'speedup':>8} {'OSPA':>6} {'SS OSPA':>8}")
     for key in ('5', '20', '50'):
-        print(f"{key:>8} {res['gmphd_ms_per_step'][key]:9.2f} {res['stonesoup_ms_per_step'][key]:13.1f} "
-              f"{res['speedup_vs_stonesoup'][key]:8.0f} {res['ospa'][key]:6.3f} {res['stonesoup_ospa'][key]:8.3f}")
-    print(f"{'robots':>8} {'round ms':>9}")
+        for kernel in KERNELS:
+            row = by_kernel[kernel]
+            print(f"{key:>8} {kernel:>9} {row['gmphd_ms_per_step'][key]:9.2f} {res['stonesoup_ms_per_step'][key]:13.1f} "
+                  f"{row['speedup_vs_stonesoup'][key]:8.0f} {row['ospa'][key]:6.3f} {res['stonesoup_ospa'][key]:8.3f}")
+        print(f"{'':>8} compiled is {res['compiled_vs_numpy'][key]:.1f}x numpy")
+    print(f"{'robots':>8} {'numpy ms':>9} {'compiled ms':>12} {'ratio':>6}")
     for key in ('5', '10', '30'):
-        print(f"{key:>8} {res['consensus_round_ms'][key]:9.2f}")
+        print(f"{key:>8} {by_kernel['numpy']['consensus_round_ms'][key]:9.2f} "
+              f"{by_kernel['compiled']['consensus_round_ms'][key]:12.2f} {res['consensus_compiled_vs_numpy'][key]:6.2f}")
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(res, f, indent=2)

@@ -1,15 +1,23 @@
 #!/usr/bin/env python3
 """Benchmark the full system: steps per second in lockstep, per layout and team size.
 
-For each n (default 5, 10, 30) it runs the same scenario (default preset, one degradation
-unless --no-faults, strategy tc + gmf, recorder on) headless (scripts/simulate.py's engine), in-process (every node
-on one executor) and process-per-node, each in a fresh Python process, and reports:
+For each n (default 5, 10, 30) and filter kernel (``--kernels``, default the scenario's) it runs
+the same scenario (``--preset``, default ``default``; one degradation unless --no-faults,
+strategy tc + gmf, recorder on) headless (scripts/simulate.py's engine), in-process (every node
+on one executor) and process-per-node (``--layouts``, default all three), each in a fresh Python
+process, and reports:
 
 * ``steps_per_s``: steps / wall time from the first step to the last (start-up excluded);
 * ``pss_mib_per_robot``: proportional set size per robot [MiB] -- for process-per-node the
   largest PSS of a tracker process seen while all n trackers run (every 0.5 s), otherwise the PSS of the whole
   process divided by n;
-* ``ratio_vs_headless``: steps_per_s / the headless engine's in the same run;
+* ``ratio_vs_headless``: steps_per_s / the headless engine's in the same run (same n and kernel;
+  ``None`` when the headless layout is not run);
+* ``preset``, ``kernel`` (``FilterParams.kernel``: ``numpy`` or ``compiled``) and
+  ``warmup_steps``: steps run before the timed ones (headless only; ``--warmup``, e.g. 40 on the
+  paper preset, whose box fills with targets over its first 40 steps);
+* ``ratio_vs_numpy``: steps_per_s / the numpy kernel's for the same layout and n, when both
+  kernels are run (``None`` otherwise);
 * ``reconfiguration_s``: base-station time spent in configuration generation and formation
   synthesis (the summary's ``solve_s + formation_s``, summed over reconfigurations);
 * ``steps_per_s_without_reconfiguration``: steps / (wall time - ``reconfiguration_s``), the
@@ -23,6 +31,8 @@ and says which run failed and why, since its rate would not be the system's.
 Example::
 
     python scripts/bench_team.py --json out/bench_team.json [--sizes 5 10 30] [--steps 20]
+    python scripts/bench_team.py --json out/paper.json --preset paper --no-faults --layouts headless \
+        --kernels numpy compiled --warmup 40 --steps 60
 """
 
 from __future__ import annotations
@@ -41,8 +51,11 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Optional
 
 LAYOUTS = ('headless', 'in-process', 'process-per-node')
+PRESETS = ('default', 'paper')
+KERNELS = ('numpy', 'compiled')
 
 
 def pss_kib(pid: int) -> int:
@@ -70,21 +83,34 @@ RUN_TIMEOUT_S = 300.0
 
 
 def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
-            timeout_s: float = RUN_TIMEOUT_S) -> dict:
-    """One measurement in this process (called in a fresh child by :func:`main`)."""
+            timeout_s: float = RUN_TIMEOUT_S, preset: str = 'default', kernel: Optional[str] = None,
+            warmup: int = 0) -> dict:
+    """One measurement in this process (called in a fresh child by :func:`main`).
+
+    ``kernel`` None keeps the preset's ``filter.kernel``; ``warmup`` steps (headless only) run
+    before the timed ``steps``.
+    """
     import dataclasses
 
     from mtt_bringup.scenario import load_scenario
     from mtt_bringup.engine import HeadlessTeam
     from mtt_bringup.orchestration import TeamRun, run_team
 
-    sc = load_scenario(None, preset='default')
-    events = ((steps // 2, n // 2),) if faults else ()
+    sc = load_scenario(None, preset=preset)
+    if layout != 'headless':
+        warmup = 0
+    events = ((warmup + steps // 2, n // 2),) if faults else ()
     sc = dataclasses.replace(sc, degradation=dataclasses.replace(sc.degradation, mode='list' if faults else 'none',
                                                                     events=events))
+    if kernel is not None:
+        sc = dataclasses.replace(sc, filter=dataclasses.replace(sc.filter, kernel=kernel))
+    info = {'preset': preset, 'kernel': sc.filter.kernel, 'warmup_steps': warmup}
     if layout == 'headless':
-        summary = HeadlessTeam(sc, n, seed, fusion='gmf', strategy='tc').run(steps).summary
-        return _rates(summary, steps) | {'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n}
+        team = HeadlessTeam(sc, n, seed, fusion='gmf', strategy='tc')
+        for _ in range(warmup):
+            team.step()
+        summary = team.run(steps).summary
+        return _rates(summary, steps) | {'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n} | info
     out = Path(tempfile.mkdtemp(prefix=f'bench-{layout}-{n}-'))
     run = TeamRun(scenario=sc, robots=n, steps=steps, seed=seed, strategy='tc', layout=layout, out_dir=out,
                   record=out / 'run.mcap', start_timeout_s=min(120.0, timeout_s), step_timeout_s=120.0)
@@ -116,7 +142,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
                          f"deadline (first {summary['late_steps'][:1]}), {summary['lost_packets']} packets lost "
                          f"(first {summary['lost_packet_steps'][:1]}); run folder {out}")
     per_robot = peak['kib'] / 1024 if layout == 'process-per-node' else peak['kib'] / 1024 / n
-    return _rates(summary, steps) | {'pss_mib_per_robot': per_robot}
+    return _rates(summary, steps) | {'pss_mib_per_robot': per_robot} | info
 
 
 def _rates(summary: dict, steps: int) -> dict:
@@ -140,45 +166,67 @@ def main(argv=None) -> int:
                              'measured by bench_reconfig.py)')
     parser.add_argument('--run-timeout', type=float, default=RUN_TIMEOUT_S,
                         help=f'limit of one ROS run, start-up included [s] (default {RUN_TIMEOUT_S:g})')
+    parser.add_argument('--preset', choices=PRESETS, default='default', help='scenario preset (default default)')
+    parser.add_argument('--kernels', nargs='+', choices=KERNELS, default=None,
+                        help="filter kernels to compare (default: the preset's filter.kernel only)")
+    parser.add_argument('--layouts', nargs='+', choices=LAYOUTS, default=list(LAYOUTS),
+                        help='layouts to run (default all three)')
+    parser.add_argument('--warmup', type=int, default=0,
+                        help='headless only: untimed steps before the timed ones (default 0)')
     parser.add_argument('--one', nargs=2, metavar=('LAYOUT', 'N'), help=argparse.SUPPRESS)
+    parser.add_argument('--kernel', choices=KERNELS, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.steps < 2 or any(n < 1 or n > 30 for n in args.sizes):
         parser.error('--steps must be >= 2 and --sizes within 1..30')
+    if args.warmup < 0:
+        parser.error(f'--warmup: expected >= 0, got {args.warmup!r}')
     if not 10.0 <= args.run_timeout <= 3600.0:
         parser.error(f'--run-timeout: expected 10..3600 s, got {args.run_timeout!r}')
     if args.one:
         print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.seed, not args.no_faults,
-                                 args.run_timeout)))
+                                 args.run_timeout, args.preset, args.kernel, args.warmup)))
         return 0
     results = []
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    layouts = [layout for layout in LAYOUTS if layout in args.layouts]
+    kernels = [k for k in KERNELS if k in args.kernels] if args.kernels else [None]
     for n in args.sizes:
-        base = None
-        for layout in LAYOUTS:
-            t0 = time.perf_counter()
-            cmd = [sys.executable, __file__, '--json', '-', '--steps', str(args.steps), '--seed', str(args.seed),
-                   '--run-timeout', str(args.run_timeout), '--one', layout, str(n)]
-            try:
-                # the child's own limit plus its start-up and the headless run's import time
-                proc = subprocess.run(cmd + (['--no-faults'] if args.no_faults else []), capture_output=True,
-                                      text=True, env=env, timeout=args.run_timeout + 60.0)
-            except subprocess.TimeoutExpired as exc:
-                print(f'{layout} n={n} failed: no result within {exc.timeout:.0f} s', file=sys.stderr)
-                return 1
-            if proc.returncode != 0:
-                print(f'{layout} n={n} failed:\n{proc.stderr[-2000:]}', file=sys.stderr)
-                return 1
-            res = json.loads(proc.stdout.strip().splitlines()[-1])
-            res.update(layout=layout, n=n, steps=args.steps, faults=not args.no_faults,
-                       total_s=time.perf_counter() - t0)
-            if layout == 'headless':
-                base = res['steps_per_s']
-            res['ratio_vs_headless'] = res['steps_per_s'] / base
-            results.append(res)
-            print(f"{layout:>17} n={n:>2}: {res['steps_per_s']:7.2f} steps/s ({res['ratio_vs_headless']:.2f}x "
-                  f"headless; {res['steps_per_s_without_reconfiguration'] or float('nan'):.2f} without the "
-                  f"{res['reconfiguration_s']:.1f} s of reconfiguration), "
-                  f"{res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s with start-up", flush=True)
+        numpy_rate = {}
+        for kernel in kernels:
+            base = None
+            for layout in layouts:
+                t0 = time.perf_counter()
+                cmd = [sys.executable, __file__, '--json', '-', '--steps', str(args.steps), '--seed', str(args.seed),
+                       '--run-timeout', str(args.run_timeout), '--preset', args.preset,
+                       '--warmup', str(args.warmup), '--one', layout, str(n)]
+                cmd += (['--kernel', kernel] if kernel else []) + (['--no-faults'] if args.no_faults else [])
+                # the child's own limit plus its start-up, the headless run's import time and warm-up
+                limit = args.run_timeout + 60.0 + (30.0 * args.warmup if layout == 'headless' else 0.0)
+                try:
+                    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=limit)
+                except subprocess.TimeoutExpired as exc:
+                    print(f'{layout} n={n} failed: no result within {exc.timeout:.0f} s', file=sys.stderr)
+                    return 1
+                if proc.returncode != 0:
+                    print(f'{layout} n={n} failed:\n{proc.stderr[-2000:]}', file=sys.stderr)
+                    return 1
+                res = json.loads(proc.stdout.strip().splitlines()[-1])
+                res.update(layout=layout, n=n, steps=args.steps, faults=not args.no_faults,
+                           total_s=time.perf_counter() - t0)
+                if layout == 'headless':
+                    base = res['steps_per_s']
+                res['ratio_vs_headless'] = res['steps_per_s'] / base if base else None
+                if res['kernel'] == 'numpy':
+                    numpy_rate[layout] = res['steps_per_s']
+                res['ratio_vs_numpy'] = (res['steps_per_s'] / numpy_rate[layout]
+                                         if len(kernels) > 1 and layout in numpy_rate else None)
+                results.append(res)
+                vs_numpy = f", {res['ratio_vs_numpy']:.2f}x numpy" if res['ratio_vs_numpy'] else ''
+                vs_headless = f"{res['ratio_vs_headless']:.2f}x headless; " if res['ratio_vs_headless'] else ''
+                print(f"{layout:>17} n={n:>2} {res['kernel']:>8}: {res['steps_per_s']:7.2f} steps/s ({vs_headless}"
+                      f"{res['steps_per_s_without_reconfiguration'] or float('nan'):.2f} without the "
+                      f"{res['reconfiguration_s']:.1f} s of reconfiguration{vs_numpy}), "
+                      f"{res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s with start-up", flush=True)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     with open(args.json, 'w', encoding='utf-8') as fh:
         json.dump({'results': results}, fh, indent=1)

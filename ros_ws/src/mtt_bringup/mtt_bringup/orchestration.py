@@ -576,7 +576,9 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
             children.append(spawn(node))
         [world] = [c for c, n in zip(children, others) if n.kind == 'world']
         try:      # the server imports while those nodes start
-            server = ForkServer(env, str(run.out_dir.resolve()), list(TRACKER_PRELOAD), timeout_s=run.start_timeout_s)
+            # compiled kernels are loaded once, in the server: every forked tracker shares their pages
+            preload = list(TRACKER_PRELOAD) + (['tracker_node.kernels'] if run.scenario.filter.kernel == 'compiled' else [])
+            server = ForkServer(env, str(run.out_dir.resolve()), preload, timeout_s=run.start_timeout_s)
         except RuntimeError as exc:
             raise TeamError(f'cannot start the trackers: {exc}') from None
         # n discovering trackers starve the imports of the nodes that gate the barrier (the base

@@ -273,6 +273,8 @@ def test_kernel_signatures_are_frozen():
     # no compilation for other types inside a run: a wrong dtype is refused, not compiled
     with pytest.raises(TypeError):
         kernels.augment_all_rows(np.zeros((2, 2), dtype=np.float32))
+    with pytest.raises(ValueError, match='rows'):
+        kernels.augment_all_rows(np.zeros((3, 2)))
 
 
 # -- the process ------------------------------------------------------------------------------------

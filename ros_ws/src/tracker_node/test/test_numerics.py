@@ -112,7 +112,7 @@ def test_disc_coverage_monte_carlo():
 
 
 def test_tracker_processes_do_not_import_scipy():
-    # every tracker process pays for what it imports (issue 4: under 60 MiB per robot)
+    # every tracker process pays for what it imports, once per robot; scipy is not needed
     code = ('import sys, tracker_node.tracker_ros, tracker_node.tracker; '
             'bad = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy.")); '
             'print(bad); sys.exit(1 if bad else 0)')

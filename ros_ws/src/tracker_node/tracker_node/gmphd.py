@@ -265,9 +265,8 @@ def merge(mixture: GaussianMixture, threshold: float, kernel: str = 'numpy') -> 
     same metric as the fusion gate, :mod:`tracker_node.association`): it is symmetric, so the
     result no longer depends on which of two components happens to be heavier, and two tight
     fragments of one target (which U = 0.2 with ``P_j`` alone leaves split, see the paper preset)
-    merge sooner. Measured (paper preset, seeds 11 and 3, single robot): mean OSPA after burn-in
-    2.04/2.39 with ``P_j``, 1.89/2.15 with ``P_i + P_j``. Diffuse never-detected components are
-    kept apart from tight ones by :func:`reduce_partitioned`, not by the criterion.
+    merge sooner, which lowers the OSPA (``docs/DECISIONS.md``). Diffuse never-detected
+    components are kept apart from tight ones by :func:`reduce_partitioned`, not by the criterion.
 
     ``d^2 <= U`` implies ``|m_i - m_j|^2 <= U lambda_max(P_i + P_j) <= U (lambda_i + lambda_j)``,
     so only pairs that pass this test get the exact distance. Mixtures of at most
@@ -357,11 +356,9 @@ def cap(mixture: GaussianMixture, max_components: int, kernel: str = 'numpy') ->
 
     The kept weights are scaled so the total weight -- the expected number of targets -- is
     unchanged: the cap is a computational budget, not evidence against targets. Plain truncation
-    (Vo & Ma) loses the mass of the dropped components, and with many targets (each spread over
-    a few components under the small merge threshold) that biased the cardinality low: at 50
-    targets in view it cost 15% of the estimated count and 0.25 m of OSPA in
-    ``scripts/bench_filter.py``. Stone Soup's reducer also keeps the mass (it spreads it
-    uniformly).
+    (Vo & Ma) loses the mass of the dropped components, which biases the cardinality low when
+    many targets are each spread over a few components under the small merge threshold
+    (``docs/DECISIONS.md``). Stone Soup's reducer also keeps the mass (it spreads it uniformly).
     """
     if _check_kernel(kernel):
         return _compiled_mixture('cap', mixture, int(max_components))
@@ -505,6 +502,8 @@ class GMPHDFilter:
     def __init__(self, params: FilterParams) -> None:
         if not isinstance(params, FilterParams):
             raise ValueError(f'params: expected FilterParams, got {type(params).__name__}')
+        if _check_kernel(params.kernel):
+            _compiled()                 # load the kernels now, not inside the first step
         self.params = params
         self.F = transition_matrix(params.dt)
         self.Q = process_noise_matrix(params.dt, params.process_noise)

@@ -168,7 +168,10 @@ def _lu_logabsdet(lu):
 
 @_jit
 def _sym_inverse(a, lu, piv, col, e, out):
-    """``out = (A^{-1} + A^{-T}) / 2`` for the n x n matrix ``a`` (column by column solves)."""
+    """``out = (A^{-1} + A^{-T}) / 2`` for the n x n matrix ``a`` (column by column solves).
+
+    Leaves the LU factors of ``a`` in ``lu`` and ``piv``.
+    """
     n = a.shape[0]
     _lu_factor(a, lu, piv)
     for c in range(n):
@@ -337,8 +340,7 @@ def gmphd_update(w, mu, P, z, H, R, position, fov_radius, p_detect, clutter_rate
                 S[a, b] = v
                 S[b, a] = v
         _sym_inverse(S, lu, piv, col, e, S_inv)
-        _lu_factor(S, lu, piv)
-        logdet = _lu_logabsdet(lu)
+        logdet = _lu_logabsdet(lu)                     # ln |S| from the factors of S
         # K = P H^T S^-1 ; P+ = (I - K H) P = P - K (P H^T)^T
         for a in range(d):
             for b in range(nz):
@@ -687,6 +689,8 @@ def augment_all_rows(cost):
     columns the first unassigned one, else the first), so the same matching.
     """
     nr, nc = cost.shape
+    if nr > nc:
+        raise ValueError('cost: expected no more rows than columns')
     u = np.zeros(nr)
     v = np.zeros(nc)
     col4row = np.full(nr, -1, dtype=np.intp)

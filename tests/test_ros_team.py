@@ -454,3 +454,42 @@ def test_a_signal_stops_a_running_team_cleanly(domain_id, tmp_path, layout, sig)
             assert 'FATAL' not in body and 'Traceback' not in body, f'{log.name}:\n{body[-2000:]}'
     with open(mcap_path, 'rb') as fh:
         assert make_reader(fh).get_summary() is not None
+
+
+def test_the_barrier_lines_of_the_logs_name_each_waiting_node(tmp_path):
+    (tmp_path / 'python_1_2.log').write_text(
+        '[INFO] [1797451915.93] [robot_11.tracker]: ready barrier: waiting for /robot_11/tgc: /robot_10/tracker\n'
+        '[INFO] [1797451917.80] [robot_11.tracker]: ready barrier: waiting for /robot_11/tgc: /recorder '
+        '(7 similar messages suppressed)\n')
+    (tmp_path / 'world.log').write_text(
+        '[INFO] [1797451936.09] [world]: ready barrier: waiting for /team/ready: /robot_11/tracker\n'
+        '[INFO] [1797451937.00] [world]: step 0\n')
+    (tmp_path / 'robot_0_tracker.log').write_text('[WARN] [1.0] [robot_0.tracker]: something else\n')
+    assert orchestration.barrier_waits(tmp_path) == ['robot_11.tracker: /robot_11/tgc: /recorder',
+                                                     'world: /team/ready: /robot_11/tracker']
+
+
+def test_a_process_per_node_team_that_never_steps_is_stopped_with_what_it_waits_for(domain_id, tmp_path, make_scenario,
+                                                                                  monkeypatch):
+    # a base station that never publishes the configuration: no tracker passes its barrier
+    (tmp_path / 'silent_station.py').write_text(
+        'import signal, sys, time\n'
+        'stop = []\n'
+        'signal.signal(signal.SIGINT, lambda *a: stop.append(1))\n'
+        'while not stop:\n'
+        '    time.sleep(0.05)\n')
+    monkeypatch.setitem(orchestration.NODE_MODULES, 'base_station', 'silent_station')
+    env = {'PYTHONPATH': os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')])}
+    run = orchestration.TeamRun(scenario=make_scenario([]), robots=2, steps=5, seed=0, fusion='gmf', strategy='none',
+                                layout='process-per-node', out_dir=tmp_path / 'run', domain_id=domain_id,
+                                start_timeout_s=25.0, step_timeout_s=0.01, extra_env=env)
+    shm_before = {f for f in os.listdir('/dev/shm') if 'fastrtps' in f}
+    with pytest.raises(orchestration.TeamError, match='no step finished within 25 s of the start; the ready barrier '
+                                                      'waits: .*robot_0.tracker: /base_station/configuration'):
+        orchestration.run_process_per_node(run, timeout_s=TIMEOUT_S)
+    pids = json.loads((tmp_path / 'run' / 'pids.json').read_text())
+    assert len(pids) == 4
+    for pid in pids.values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    assert {f for f in os.listdir('/dev/shm') if 'fastrtps' in f} <= shm_before

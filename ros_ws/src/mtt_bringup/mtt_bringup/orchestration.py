@@ -119,6 +119,8 @@ def run_environment(run: TeamRun, domain_id: int) -> dict:
     env.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', profile_path())
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env['PYTHONUNBUFFERED'] = '1'
+    # a node's log lines reach its file as they are written, not when it exits
+    env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
     blas_threads.pin(env)  # many processes on few cores; and the same as the orchestrator's
     env.update(run.extra_env)
     return env
@@ -604,6 +606,11 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
             if timeout_s is not None and time.monotonic() - start > timeout_s:
                 raise TeamError(f'run did not finish within {timeout_s} s')
             done = _read_progress(progress_file)
+            if done == 0 and time.monotonic() - start > run.start_timeout_s + run.step_timeout_s:
+                waits = barrier_waits(log_dir)
+                raise TeamError(f'no step finished within {run.start_timeout_s + run.step_timeout_s:.0f} s of the '
+                                'start; ' + ('the ready barrier waits: ' + '; '.join(waits) if waits else
+                                             f'logs in {log_dir}'))
             if progress is not None and done != shown:
                 shown = done
                 progress(done, run.steps)
@@ -629,6 +636,26 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         if server is not None:
             server.close()
         clean_stale_shared_memory()     # a node that had to be killed leaves its segments
+
+
+def barrier_waits(log_dir: Path) -> list:
+    """``'<node>: <what it waits for>'``: the last ready-barrier line of every node that logged one.
+
+    Read from rcl's own log files in ``log_dir`` (one per process, written as the lines come).
+    """
+    import re
+    line_re = re.compile(r'\[([^\]\[]+)\]: ready barrier: waiting for (.*?)(?: \(\d+ similar messages suppressed\))?$')
+    last: dict = {}
+    for path in sorted(log_dir.glob('*.log')):
+        try:
+            text = path.read_text(errors='replace')
+        except OSError:
+            continue
+        for line in text.splitlines():
+            m = line_re.search(line)
+            if m:
+                last[m.group(1)] = m.group(2)
+    return [f'{node}: {what}' for node, what in sorted(last.items())]
 
 
 def check_rmw(env: dict) -> None:

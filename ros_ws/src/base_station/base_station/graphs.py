@@ -9,7 +9,7 @@ import numpy as np
 
 from mtt_msgs_py.types import is_connected
 
-#: Weight below which an entry of ``A`` is not a link (edge density is measured on the support).
+#: Weight below which an entry of ``A`` is not a link.
 SUPPORT_TOL = 1e-6
 
 

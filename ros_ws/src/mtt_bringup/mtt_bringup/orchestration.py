@@ -512,7 +512,54 @@ def clean_stale_shared_memory() -> Optional[str]:
                              timeout=30, stdin=subprocess.DEVNULL)
     except (OSError, subprocess.TimeoutExpired):
         return None
+    remove_unmapped_ports()
     return res.stdout if res.returncode == 0 else None
+
+
+def _mapped_shm_files() -> Optional[set]:
+    """Names of the /dev/shm files some process maps; None without /proc.
+
+    A process whose map this user may not read (a sandbox's init, another user's daemon) was
+    not started by a run of this user, so it cannot be a participant of ours, and is skipped.
+    """
+    if not Path('/proc/self/maps').exists():
+        return None
+    mapped = set()
+    for maps in Path('/proc').glob('[0-9]*/maps'):
+        try:
+            text = maps.read_text(errors='replace')
+        except (FileNotFoundError, ProcessLookupError, PermissionError):   # gone, or not ours
+            continue
+        for line in text.splitlines():
+            at = line.find('/dev/shm/')
+            if at >= 0:
+                mapped.add(line[at + len('/dev/shm/'):].split(' ')[0])
+    return mapped
+
+
+def remove_unmapped_ports(shm: Path = Path('/dev/shm')) -> list:
+    """Remove the Fast DDS port files (``fastrtps_port<N>``) that no process maps.
+
+    A port's owner maps it for as long as it listens, so a port no process maps belongs to a
+    participant that is gone. ``fastdds shm clean`` judges by the port's lock file and leaves the
+    ports of a participant that died without one; a new participant given that port number then
+    fails to open it. The port's mutex and lock files are left to the tool (a live port's mutex
+    is not mapped, so it cannot be judged this way). Returns the names removed.
+    """
+    import re
+    mapped = _mapped_shm_files()
+    if mapped is None:
+        return []
+    port = re.compile(r'^fastrtps_port\d+$')
+    removed = []
+    for path in shm.glob('*fastrtps_port*'):
+        if port.match(path.name) and path.name not in mapped:
+            try:
+                path.unlink()
+                removed.append(path.name)
+            except OSError:
+                continue
+    return sorted(removed)
 
 
 def _wait_rcl_init(children: list, log_dir: Path, timeout_s: float) -> bool:

@@ -156,3 +156,28 @@ def test_every_node_gets_its_own_participant_id(tmp_path):
     assert sorted(ids) == list(range(len(names)))          # distinct, and all probed by peers (< 64)
     assert participant_profiles({'FASTRTPS_DEFAULT_PROFILES_FILE': str(tmp_path / 'mine.xml')}, names,
                                 tmp_path / 'x') == {}       # a profile of the user's is left alone
+
+
+def test_a_port_file_nobody_maps_is_removed_and_a_mapped_one_is_kept():
+    import mmap
+    import random
+
+    from mtt_bringup.orchestration import remove_unmapped_ports
+    rng = random.SystemRandom()
+    stale, live = (f'fastrtps_port{rng.randint(60000, 65000)}{k}' for k in ('1', '2'))
+    other = f'fastrtps_{rng.getrandbits(64):016x}'                    # a segment: not a port, left alone
+    for name in (stale, live, other):
+        with open(f'/dev/shm/{name}', 'wb') as fh:
+            fh.write(b'\0' * 4096)
+    with open(f'/dev/shm/{live}', 'r+b') as fh:
+        m = mmap.mmap(fh.fileno(), 4096)
+    try:
+        removed = remove_unmapped_ports()
+        assert stale in removed and live not in removed
+        assert not os.path.exists(f'/dev/shm/{stale}') and os.path.exists(f'/dev/shm/{live}')
+        assert os.path.exists(f'/dev/shm/{other}')
+    finally:
+        m.close()
+        for name in (stale, live, other):
+            if os.path.exists(f'/dev/shm/{name}'):
+                os.unlink(f'/dev/shm/{name}')

@@ -218,7 +218,7 @@ def format_report(result: Dict[str, object], runs) -> str:
         lines.append('')
     lines += ['## Decisions that kept the configuration', '', '| strategy | decisions | kept | reasons |',
               '|---|---|---|---|']
-    ok = runs[runs['status'] == 'ok']
+    ok = runs[(runs['status'] == 'ok') & (runs['strategy'] != 'centralised')]    # it makes no decisions
     for s, g in ok.groupby('strategy'):
         reasons: Dict[str, int] = {}
         for text in g['kept_reasons'].fillna(''):

@@ -136,10 +136,14 @@ class RunLog:
         #: ``{'step', 'robot', 'trace_r'}`` per degradation, in order.
         self.degradations: list = []
 
-    def degraded(self, step: int, robots: Sequence[int], R: Sequence[np.ndarray]) -> None:
-        """Log the robots whose sensor degraded at ``step``; ``R[i]`` is robot ``i``'s new covariance."""
-        for robot in robots:
-            self.degradations.append({'step': int(step), 'robot': int(robot), 'trace_r': float(np.trace(R[robot]))})
+    def degraded(self, step: int, robots: Sequence[int], R: Sequence[np.ndarray]) -> list:
+        """Log the robots whose sensor degraded at ``step`` and return the new entries.
+
+        ``R[i]`` is robot ``i``'s covariance after the degradation.
+        """
+        entries = [{'step': int(step), 'robot': int(robot), 'trace_r': float(np.trace(R[robot]))} for robot in robots]
+        self.degradations.extend(entries)
+        return entries
 
     def evaluate(self, truth: TruthSnapshot, positions: np.ndarray, estimates: Sequence[Estimate]) -> StepEvaluation:
         """Evaluate one step (:func:`evaluate_step` with the scenario's settings) and keep it."""

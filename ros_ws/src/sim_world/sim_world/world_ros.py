@@ -204,8 +204,7 @@ class WorldNode(Node):
             self.pub_pose[i].publish(convert.pose_to_msg(k, ws.positions[i], self.period_ns))
         for i, scan in enumerate(ws.measurements):
             self.pub_meas[i].publish(convert.measurements_to_cdr(scan, epoch=self.epoch))
-        self.log.degraded(k, ws.degraded, self.core.R)
-        for entry in self.log.degradations[len(self.log.degradations) - len(ws.degraded):]:
+        for entry in self.log.degraded(k, ws.degraded, self.core.R):
             self.get_logger().info(f"step {k}: sensor of robot {entry['robot']} degraded, "
                                    f"trace(R) = {entry['trace_r']:.3f}")
         self.deadline = time.monotonic() + self.step_timeout_s

@@ -259,8 +259,12 @@ def _wait_for(path: Path, proc, timeout: float = 60.0) -> None:
     ((signal.SIGTERM,), 0.0),
     ((signal.SIGINT,), 0.7),
     ((signal.SIGTERM,), 1.3),
-    ((signal.SIGINT, signal.SIGINT, signal.SIGTERM), 0.5),   # Ctrl-C, the orchestrator's SIGINT, then SIGTERM
-], ids=['sigint-at-start', 'sigterm-ready', 'sigint-0.7s', 'sigterm-1.3s', 'sigint-sigint-sigterm'])
+    # Ctrl-C, the orchestrator's SIGINT, then SIGTERM, 20 ms apart: the later ones repeat the request
+    ((signal.SIGINT, signal.SIGINT, signal.SIGTERM), 0.0),
+    ((signal.SIGINT, signal.SIGINT, signal.SIGTERM), 0.5),
+    ((signal.SIGTERM, signal.SIGINT, signal.SIGTERM), 1.3),
+], ids=['sigint-at-start', 'sigterm-ready', 'sigint-0.7s', 'sigterm-1.3s', 'sigint-sigint-sigterm-ready',
+        'sigint-sigint-sigterm-0.5s', 'sigterm-sigint-sigterm-1.3s'])
 def test_sigint_or_sigterm_at_any_moment_leaves_a_complete_file(tmp_path, domain_id, signals, after_ready_s):
     from mcap.reader import make_reader
     proc, out, ready = _start_node(tmp_path, 'stop', domain_id)
@@ -278,10 +282,7 @@ def test_sigint_or_sigterm_at_any_moment_leaves_a_complete_file(tmp_path, domain
     if not out.exists():
         assert after_ready_s is None, 'a running recorder left no file'
         return
-    if len(signals) == 1:
-        assert proc.returncode == 0, proc.stderr.read().decode()[-2000:]
-    # else the SIGTERM after a stop request interrupts the teardown (StopSignal's escalation),
-    # which may end the process with any code; the file was finished before it
+    assert proc.returncode == 0, proc.stderr.read().decode()[-2000:]
     report = recover(out, tmp_path / 'copy.mcap')
     assert report.complete, report.stopped              # ends in a data-end record: finished
     with open(out, 'rb') as f:

@@ -19,8 +19,12 @@ class StopSignal:
     checks :attr:`requested` between slices and the node shuts down in order. Repeated SIGINTs
     only repeat the request: a Ctrl-C in a terminal reaches every node of a process-per-node run
     and the orchestrator then sends its own SIGINT, which must not interrupt the recorder while
-    it finishes the MCAP. A node stuck in a long
-    callback (a solve) yields to the SIGTERM the orchestrator sends after its grace period.
+    it finishes the MCAP. A node stuck in a long callback (a solve) yields to a SIGTERM that
+    comes at least :data:`ESCALATE_AFTER_S` after the request (the orchestrator sends it after
+    its grace period); an earlier one only repeats the request. Once :meth:`hold` is called (the
+    node's teardown has begun) every signal is ignored: raised inside rclpy's teardown, a
+    ``KeyboardInterrupt`` aborts the process (``std::terminate``), and a teardown that hangs is
+    reported by its stack dump and ended by the orchestrator's SIGKILL.
     :meth:`restore` puts the previous handlers back. Outside the main thread (where Python
     allows no signal handlers) it installs nothing and never requests a stop.
     """
@@ -30,20 +34,37 @@ class StopSignal:
         self.requested = False
         #: The signal that requested the stop (None before).
         self.signum: Optional[int] = None
+        self.requested_at: Optional[float] = None
+        self.holding = False
         self._previous: dict = {}
         if threading.current_thread() is threading.main_thread():
             self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def _handle(self, signum: int, frame: object) -> None:
-        if self.requested and signum == signal.SIGTERM:
+        if self.holding:
+            return
+        if self.requested and signum == signal.SIGTERM and time.monotonic() - self.requested_at >= ESCALATE_AFTER_S:
             import faulthandler
             import sys
             # the node did not stop after the first request: say where it was stuck
             print('stop requested earlier and the node is still running; its threads:', file=sys.stderr)
             faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
             raise KeyboardInterrupt(signum)
-        self.requested = True
-        self.signum = signum
+        if not self.requested:
+            self.requested, self.signum, self.requested_at = True, signum, time.monotonic()
+
+    def hold(self) -> None:
+        """Ignore every later SIGINT and SIGTERM (the node is shutting down).
+
+        They are ignored by the kernel (``SIG_IGN``), not by a Python handler: a handler would
+        run inside rclpy's teardown, and in the interpreter's finalization Python puts its
+        handled signals back to their default action, which ends the process (exit -2 or -15).
+        :meth:`restore` undoes it.
+        """
+        self.holding = True
+        if self._previous:
+            for sig in self._previous:
+                signal.signal(sig, signal.SIG_IGN)
 
     def restore(self) -> None:
         """Reinstall the handlers that were in place before (idempotent)."""
@@ -52,12 +73,43 @@ class StopSignal:
         self._previous = {}
 
 
+#: A SIGTERM this long after the stop request interrupts a node that has not stopped [s].
+ESCALATE_AFTER_S = 1.0
+
+
 def init_without_signal_handlers(args=None) -> StopSignal:
     """``rclpy.init`` for a node process, with :class:`StopSignal` instead of rclpy's handlers."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     return StopSignal()
+
+
+#: Environment variable naming the folder where :func:`run_node` writes each node's rejected messages.
+REJECTIONS_DIR_ENV = 'MTT_REJECTIONS_DIR'
+
+
+def write_rejections(node) -> None:
+    """Write ``node.throttle.rejections`` to ``$MTT_REJECTIONS_DIR/<node name>.json`` (if both exist).
+
+    The orchestrator of a process-per-node run reads these files into the summary's
+    ``rejected_messages``; a node without a throttle, or a process without the variable, writes
+    nothing.
+    """
+    import json
+    import os
+    import sys
+    folder = os.environ.get(REJECTIONS_DIR_ENV)
+    throttle = getattr(node, 'throttle', None)
+    if not folder or throttle is None:
+        return
+    name = node.get_fully_qualified_name().strip('/').replace('/', '_')
+    try:
+        os.makedirs(folder, exist_ok=True)
+        with open(os.path.join(folder, f'{name}.json'), 'w', encoding='utf-8') as fh:
+            json.dump({'node': node.get_fully_qualified_name(), 'rejections': dict(throttle.rejections)}, fh)
+    except OSError as exc:
+        print(f'{name}: cannot write its rejected-message counts to {folder!r}: {exc}', file=sys.stderr)
 
 
 #: Seconds a node's teardown may take before it dumps its threads' stacks into its log.
@@ -99,6 +151,9 @@ def run_node(factory: Callable[[], object], name: str, args=None,
         print(f'{name}: bad parameter: {exc}', file=sys.stderr)
         code = 2
     finally:
+        stop.hold()
+        if node is not None:
+            write_rejections(node)
         import faulthandler
         # a teardown that hangs (inside the middleware) says where, before it is killed
         faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False, file=sys.stderr)
@@ -110,6 +165,6 @@ def run_node(factory: Callable[[], object], name: str, args=None,
                 node.destroy_node()
             rclpy.try_shutdown()
         finally:
+            # signals stay ignored (not restored): the process ends here
             faulthandler.cancel_dump_traceback_later()
-            stop.restore()
     return code

@@ -219,11 +219,11 @@ def main(args: Optional[Sequence[str]] = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        stop.hold()   # a signal raised inside rclpy's teardown would abort the process
         if node is not None:
             node.close()
             node.destroy_node()
-        rclpy.try_shutdown()
-        stop.restore()
+        rclpy.try_shutdown()   # signals stay ignored (StopSignal.hold): the process ends here
 
 
 if __name__ == '__main__':

@@ -32,6 +32,7 @@ setup(
             'sweep = mtt_bringup.commands.sweep:main',
             'plot_sweep = mtt_bringup.commands.plot_sweep:main',
             'team_recorder = mtt_bringup.team_recorder_ros:main',
+            'fuzzer = mtt_bringup.fuzzer_ros:main',
         ],
     },
 )

@@ -38,6 +38,7 @@ import yaml
 
 from mtt_msgs_py import topics
 from mtt_msgs_py.message_loss import losses_parameter
+from mtt_msgs_py.node_main import REJECTIONS_DIR_ENV
 from mtt_msgs_py.node_params import dataclass_to_parameters
 from mtt_bringup import blas_threads
 from mtt_bringup.scenario import Scenario
@@ -55,6 +56,7 @@ NODE_MODULES = {
     'base_station': 'base_station.station_ros',
     'tracker': 'tracker_node.tracker_ros',
     'world': 'sim_world.world_ros',
+    'fuzzer': 'mtt_bringup.fuzzer_ros',
 }
 
 #: Package and console script (a ``setup.py`` entry point to the module's ``main``) of each node kind.
@@ -63,7 +65,14 @@ NODE_EXECUTABLES = {
     'base_station': ('base_station', 'base_station'),
     'tracker': ('tracker_node', 'tracker'),
     'world': ('sim_world', 'world'),
+    'fuzzer': ('mtt_bringup', 'fuzzer'),
 }
+
+#: Name of the fuzzer node (:mod:`mtt_bringup.fuzzer_ros`), started with ``TeamRun.fuzz_rate_hz``.
+FUZZER_NAME = 'fuzzer'
+
+#: Highest ``TeamRun.fuzz_rate_hz`` [messages per second per topic] (the node's parameter range).
+MAX_FUZZ_RATE_HZ = 1000.0
 
 
 class TeamError(RuntimeError):
@@ -93,12 +102,18 @@ class TeamRun:
     extra_env: dict = field(default_factory=dict)
     #: Severity threshold of the nodes' ROS logs ('debug', 'info', 'warn', 'error', 'fatal').
     log_level: str = 'info'
+    #: Start the fuzzer node: this many malformed messages per second on each decoded topic
+    #: (None: no fuzzer). Every one is rejected, so the results equal a run without it.
+    fuzz_rate_hz: Optional[float] = None
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
             raise ValueError(f'layout: expected one of {LAYOUTS}, got {self.layout!r}')
         if self.log_level not in LOG_LEVELS:
             raise ValueError(f'log_level: expected one of {LOG_LEVELS}, got {self.log_level!r}')
+        if self.fuzz_rate_hz is not None and not 0.0 < self.fuzz_rate_hz <= MAX_FUZZ_RATE_HZ:
+            raise ValueError(f'fuzz_rate_hz: expected a rate in (0, {MAX_FUZZ_RATE_HZ:g}] messages/s, '
+                             f'got {self.fuzz_rate_hz!r}')
         self.out_dir = Path(self.out_dir)
 
 
@@ -128,6 +143,7 @@ def run_environment(run: TeamRun, domain_id: int) -> dict:
     # a node's log lines reach its file as they are written, not when it exits
     env.setdefault('RCUTILS_LOGGING_BUFFERED_STREAM', '0')
     blas_threads.pin(env)  # many processes on few cores; and the same as the orchestrator's
+    env[REJECTIONS_DIR_ENV] = str(rejections_dir(run))   # each node's rejected messages, at its exit
     env.update(run.extra_env)
     return env
 
@@ -212,6 +228,8 @@ def team_nodes(run: TeamRun) -> List[TeamNode]:
     nodes.append(node('base_station', topics.BASE_STATION_NAME))
     nodes.extend(node('tracker', topics.TRACKER_NAME, f'/{topics.robot_ns(i)}') for i in range(run.robots))
     nodes.append(node('world', topics.WORLD_NAME))
+    if run.fuzz_rate_hz is not None:
+        nodes.append(node('fuzzer', FUZZER_NAME))
     return nodes
 
 
@@ -305,6 +323,10 @@ def write_files(run: TeamRun) -> Path:
         '/base_station': {'ros__parameters': base},
         '/**/tracker': {'ros__parameters': tracker},
     }
+    if run.fuzz_rate_hz is not None:
+        params['/' + FUZZER_NAME] = {'ros__parameters': {
+            'n_robots': run.robots, 'consensus_rounds': int(sc.filter.rounds(run.robots)),
+            'rate_hz': float(run.fuzz_rate_hz), 'seed': run.seed, 'step_period_ns': int(round(sc.world.dt * 1e9))}}
     if run.record is not None:
         params['/recorder'] = {'ros__parameters': {
             'output': str(Path(run.record).resolve()), 'team_size': run.robots, 'use_sim_time': True,
@@ -324,6 +346,35 @@ def run_losses(run: TeamRun) -> list:
         For a schedule that does not fit the team (a robot outside it, lost twice, or all lost).
     """
     return run.scenario.failures.schedule(run.robots, run.seed, run.steps)
+
+
+def rejections_dir(run: TeamRun) -> Path:
+    """The folder where the nodes of a process-per-node run write their rejected-message counts."""
+    return (run.out_dir / 'rejections').resolve()
+
+
+def read_rejections(folder: Path) -> dict:
+    """``{node name: {key: count}}`` from the files the nodes wrote at exit (:func:`mtt_msgs_py.node_main.write_rejections`).
+
+    A node that was killed (a scheduled loss) wrote none; an unreadable file is skipped.
+    """
+    out = {}
+    for path in sorted(folder.glob('*.json')):
+        try:
+            entry = json.loads(path.read_text(encoding='utf-8'))
+            out[str(entry['node'])] = {str(k): int(v) for k, v in entry['rejections'].items()}
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            continue
+    return out
+
+
+def with_rejections(summary: dict, counts: dict) -> dict:
+    """``summary`` with ``rejected_messages``: ``{node: {key: count}}`` of the messages each node's
+    decoders rejected (the key names the subscription: ``tgc``, ``meas``, ``config``, ``est``, ...),
+    nodes that rejected none left out, and ``rejected_total``."""
+    kept = {node: dict(sorted((k, int(v)) for k, v in c.items() if v)) for node, c in sorted(counts.items())}
+    kept = {node: c for node, c in kept.items() if c}
+    return {**summary, 'rejected_messages': kept, 'rejected_total': int(sum(sum(c.values()) for c in kept.values()))}
 
 
 def _due_losses(losses: list, done: int, stopped: set) -> list:
@@ -378,6 +429,9 @@ class InProcessTeam:
                    args=['--ros-args', '--params-file', str(self.params), '--log-level', run.log_level])
         try:
             classes = {'base_station': BaseStationNode, 'tracker': TrackerNode, 'world': WorldNode}
+            if run.fuzz_rate_hz is not None:
+                from mtt_bringup.fuzzer_ros import FuzzerNode
+                classes['fuzzer'] = FuzzerNode
             if run.record is not None:
                 from mtt_bringup.team_recorder_ros import TeamRecorderNode
                 classes['recorder'] = TeamRecorderNode
@@ -389,6 +443,7 @@ class InProcessTeam:
                 self.nodes.append(node)
                 kinds.setdefault(spec.kind, []).append(node)
             self.recorder = kinds.get('recorder', [None])[0]
+            self.fuzzer = kinds.get('fuzzer', [None])[0]
             [self.base_station], self.trackers, [self.world] = kinds['base_station'], kinds['tracker'], kinds['world']
             self.executor = make_executor(context=self.context)
             for node in self.nodes:
@@ -449,7 +504,10 @@ class InProcessTeam:
         finally:
             stop.restore()
             spinner.close()
-        return world.summary
+        return with_rejections(world.summary, {
+            node.get_fully_qualified_name(): node.throttle.rejections
+            for node in [self.base_station, self.world, *self.trackers] + ([self.recorder] if self.recorder else [])
+            if getattr(node, 'throttle', None) is not None})
 
     def __exit__(self, *exc) -> None:
         import rclpy
@@ -652,6 +710,8 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     log_dir = run.out_dir / 'log'
     progress_file = run.out_dir / 'progress'
     progress_file.write_text('0')
+    for old in rejections_dir(run).glob('*.json'):
+        old.unlink()
     summary_file = run.out_dir / 'summary.json'
     summary_file.unlink(missing_ok=True)   # an old run's summary must not pass for this one's
     children: list = []
@@ -739,7 +799,7 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         stop_children(children, grace_s=END_GRACE_S)
         try:
             with open(summary_file, encoding='utf-8') as fh:
-                return json.load(fh)
+                return with_rejections(json.load(fh), read_rejections(rejections_dir(run)))
         except (OSError, ValueError) as exc:
             raise TeamError(f'the world finished but its summary {str(summary_file)!r} cannot be read ({exc}); '
                             f'its log ({world.log}) ends with:\n{_tail(world.log)}') from None

@@ -9,8 +9,9 @@ from typing import Callable
 class Throttle:
     """Log at most once per ``period_s`` per key (high-rate callbacks must not flood the log).
 
-    ``counts[key]`` is the number of events of ``key`` so far, logged or suppressed (for a
-    node's dropped messages: its rejections).
+    ``counts[key]`` is the number of events of ``key`` so far, logged or suppressed;
+    ``rejections[key]`` counts only the messages a decoder rejected (:func:`decode_or_drop`),
+    which the run summary reports as ``rejected_messages``.
     """
 
     def __init__(self, period_s: float = 2.0) -> None:
@@ -18,6 +19,7 @@ class Throttle:
         self._last: dict = {}
         self.suppressed: dict = {}
         self.counts: dict = {}
+        self.rejections: dict = {}
 
     def __call__(self, log: Callable[[str], None], key: str, text: str) -> None:
         self.counts[key] = self.counts.get(key, 0) + 1
@@ -42,5 +44,6 @@ def decode_or_drop(node, key: str, what: str, decoder: Callable, *args, **kwargs
     try:
         return decoder(*args, **kwargs)
     except DecodeError as exc:
+        node.throttle.rejections[key] = node.throttle.rejections.get(key, 0) + 1
         node.throttle(node.get_logger().warn, key, f'dropped {what}: {exc}')
         return None

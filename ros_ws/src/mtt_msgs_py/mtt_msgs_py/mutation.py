@@ -14,7 +14,8 @@ from __future__ import annotations
 import array
 import math
 import struct
-from typing import Callable, Sequence
+from dataclasses import dataclass
+from typing import Callable, List, Optional, Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -24,9 +25,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, String
 
-from mtt_msgs_py import cdr
+from mtt_msgs_py import cdr, topics
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py.errors import DecodeError
+from mtt_msgs_py.types import (Configuration, Estimate, GaussianMixture, Measurements, SensorQuality, TGCPacket,
+                               Waypoints)
 
 def special_floats(n: int, min_epoch: int, rounds: int) -> tuple:
     """Float values at the edges of what the decoders accept (non-finite, huge, subnormal, signed
@@ -371,5 +374,212 @@ def rejected_by_all(msg: object, decoders: Sequence[Callable[[object], object]])
     return True
 
 
+
+
+# ------------------------------------------------------------------ garbage for a live team
+
+
+@dataclass(frozen=True)
+class FuzzTarget:
+    """A topic the team subscribes to, and what its subscribers do with a message.
+
+    Attributes
+    ----------
+    topic : str
+        Absolute topic name.
+    msg_type : type
+        Its message class.
+    samples : tuple
+        Valid messages of ``msg_type`` that the mutations start from.
+    decoders : tuple of callables
+        Every subscriber's decoder call, in its loosest form (the lowest epoch a node may
+        expect): a message all of them reject is rejected by every subscriber in any state.
+    raw_only : bool
+        Every subscriber takes the CDR bytes (``raw=True``); else some take a message object,
+        which rclpy deserializes first (bytes it cannot deserialize are dropped by rclpy and never
+        reach a decoder, so they are not sent).
+    """
+
+    topic: str
+    msg_type: type
+    samples: tuple
+    decoders: tuple
+    raw_only: bool = False
+
+
+def _mixture(rng: np.random.Generator, m: int) -> GaussianMixture:
+    a = rng.normal(size=(m, 4, 4))
+    covs = a @ np.swapaxes(a, 1, 2) + 0.1 * np.eye(4)
+    return GaussianMixture(rng.random(m) + 0.1, rng.normal(scale=30.0, size=(m, 4)),
+                           0.5 * (covs + np.swapaxes(covs, 1, 2)))
+
+
+def _line(n: int) -> Configuration:
+    """The line graph with Metropolis-Hastings weights."""
+    adj = np.zeros((n, n), dtype=bool)
+    for i in range(n - 1):
+        adj[i, i + 1] = adj[i + 1, i] = True
+    deg = adj.sum(1)
+    w = np.zeros((n, n))
+    for i, j in zip(*np.nonzero(adj)):
+        w[i, j] = 1.0 / (1 + max(deg[i], deg[j]))
+    w[np.diag_indices(n)] = 1.0 - w.sum(1)
+    return Configuration(epoch=1, start_step=3, adjacency=adj, weights=w)
+
+
+def team_targets(n: int, rounds: int, period_ns: int, rng: np.random.Generator) -> List[FuzzTarget]:
+    """Every topic a team of ``n`` subscribes to with a decoder, with valid samples and the
+    subscribers' decoder calls (those of the tracker, base station and world nodes).
+
+    ``/clock`` (read by rclpy's time source) and ``/team/ready`` (the ready barrier) have no
+    decoder to reject a message with and are left out.
+
+    Parameters
+    ----------
+    n : int
+        Team size (>= 1).
+    rounds : int
+        Consensus rounds ``L`` (the trackers' ``max_round``).
+    period_ns : int
+        The run's step period [ns], with which the world decodes the done markers (the base
+        station decodes reports and poses, and the world the waypoints, with the default
+        period :data:`mtt_msgs_py.convert.STEP_PERIOD_NS`, as their nodes do).
+    rng : numpy.random.Generator
+        Draws the samples' values.
+    """
+    if int(n) != n or n < 1:
+        raise ValueError(f'n: must be a positive integer, got {n!r}')
+    if int(rounds) != rounds or rounds < 1:
+        raise ValueError(f'rounds: must be a positive integer, got {rounds!r}')
+    if int(period_ns) != period_ns or period_ns < 1:
+        raise ValueError(f'period_ns: must be a positive integer, got {period_ns!r}')
+    n, rounds, period_ns = int(n), int(rounds), int(period_ns)
+    default = cv.STEP_PERIOD_NS
+    out = []
+    for i in range(n):
+        packets = [TGCPacket(i, 4 + k, k % rounds, 1, float(rng.random() * 3), _mixture(rng, m))
+                   for k, m in enumerate((0, 1, 3))]
+        out.append(FuzzTarget(topics.tgc_topic(i), Float64MultiArray, tuple(cv.tgc_packet_to_msg(p) for p in packets),
+                              (lambda m: cv.tgc_packet_from_msg(m, n, max_round=rounds),), raw_only=True))
+        scans = [Measurements(robot=i, step=5 + q, z=rng.normal(scale=20.0, size=(q, 2)), H=np.eye(2, 4),
+                              R=np.eye(2) * (1.0 + rng.random()), position=rng.normal(size=3) * 10.0,
+                              fov_radius=20.0) for q in (0, 2, 5)]
+        out.append(FuzzTarget(topics.measurements_topic(i), Float64MultiArray,
+                              tuple(cv.measurements_to_msg(s, epoch=1) for s in scans),
+                              (lambda m: cv.measurements_with_epoch_from_msg(m, n),), raw_only=True))
+        estimates = [Estimate(i, 6 + k, 1, float(rng.random() * 3), _mixture(rng, m)) for k, m in enumerate((0, 2))]
+        out.append(FuzzTarget(topics.estimate_topic(i), Float64MultiArray, tuple(cv.estimate_to_msg(e) for e in estimates),
+                              (lambda m: cv.estimate_from_msg(m, n),)))
+        out.append(FuzzTarget(topics.done_topic(i), Header, (cv.done_to_msg(topics.robot_ns(i), 7, period_ns, missed=0),),
+                              (lambda m: cv.done_from_msg(m, n, period_ns),)))
+    out.append(FuzzTarget(topics.BASE_STATION_DONE, Header,
+                          (cv.done_to_msg(topics.BASE_STATION_NAME, 7, period_ns, epoch=1),),
+                          (lambda m: cv.done_from_msg(m, n, period_ns),)))
+    out.append(FuzzTarget(topics.CONFIGURATION, Float64MultiArray, (cv.configuration_to_msg(_line(n)),),
+                          (lambda m: cv.configuration_from_msg(m, n),)))
+    qualities = [SensorQuality(j, 8, 1.0 + j) for j in range(n)]
+    out.append(FuzzTarget(topics.DIAGNOSTICS, DiagnosticArray,
+                          (cv.sensor_quality_to_msg(qualities, default, degraded=[0]),),
+                          (lambda m: cv.sensor_quality_from_msg(m, n, default),)))
+    positions = rng.normal(size=(n, 3)) * 20.0
+    out.append(FuzzTarget(topics.ROBOT_POSES, PoseArray, (cv.robot_poses_to_msg(8, positions, default),),
+                          (lambda m: cv.robot_poses_from_msg(m, n, default),)))
+    out.append(FuzzTarget(topics.WAYPOINTS, PoseArray, (cv.waypoints_to_msg(Waypoints(1, positions), 8, default),),
+                          (lambda m: cv.waypoints_from_msg(m, n, period_ns=default),)))
+    out.append(FuzzTarget(topics.DECISION, String,
+                          (cv.decision_to_msg({'step': 8, 'robot': 0, 'edges': [[0, 1]], 'objective': 1.5,
+                                               'status': 'optimal'}),), (cv.decision_from_msg,)))
+    return out
+
+
+class Garbage:
+    """Malformed messages for :class:`FuzzTarget` s, drawn by :class:`Mutator` from their samples.
+
+    :meth:`draw` returns the CDR bytes of a mutation that every decoder of the target rejects
+    (:func:`rejected_by_all`), on the bytes for raw subscribers and on the message rclpy
+    deserializes from them for the others; mutations that some decoder accepts, that rclpy
+    cannot serialize, or (for a target that is not raw-only) that rclpy cannot deserialize are
+    drawn again.
+
+    The draws are seeded, up to the CDR padding bytes of the messages rclpy serializes (it
+    leaves them uninitialised; no decoder reads them).
+
+    Parameters
+    ----------
+    targets : sequence of FuzzTarget
+        What may be asked for.
+    rng : numpy.random.Generator
+        The only source of randomness.
+    n, rounds : int
+        Team size and consensus rounds (edge values of the mutations).
+    """
+
+    #: Mutations tried per message before :meth:`draw` gives up.
+    MAX_TRIES = 1000
+
+    def __init__(self, targets: Sequence[FuzzTarget], rng: np.random.Generator, n: int, rounds: int) -> None:
+        others = [s for t in targets if t.msg_type is Float64MultiArray for s in t.samples]
+        self.mutator = Mutator(rng, others, n=n, min_epoch=0, rounds=rounds)
+        self.rng = rng
+        self._raw = {id(s): serialize_message(s) for t in targets for s in t.samples}
+        #: Mutations drawn and found valid by some decoder (so not sent), per topic.
+        self.accepted: dict = {}
+
+    def _candidate(self, target: FuzzTarget) -> Optional[bytes]:
+        sample = target.samples[int(self.rng.integers(len(target.samples)))]
+        raw = self._raw[id(sample)]
+        m = self.mutator
+        if target.msg_type is Float64MultiArray:
+            bad = m.f64(raw)
+            if isinstance(bad, bytes):
+                return bad
+            try:
+                return serialize_message(bad)
+            except Exception:  # noqa: BLE001 - rclpy refuses to serialize it: nothing to send
+                return None
+        try:
+            bad = m.ros(sample, raw)
+            if not isinstance(bad, target.msg_type):
+                return None             # another type: a typed publisher cannot send it
+            return serialize_message(bad)
+        except Exception:  # noqa: BLE001 - a field value rclpy cannot serialize
+            return None
+        finally:
+            m.restore()
+
+    def draw(self, target: FuzzTarget) -> bytes:
+        """CDR bytes of a ``target.msg_type`` message that every decoder of ``target`` rejects.
+
+        Raises
+        ------
+        RuntimeError
+            If :attr:`MAX_TRIES` mutations in a row were all accepted or unsendable.
+        """
+        for _ in range(self.MAX_TRIES):
+            data = self._candidate(target)
+            if data is None:
+                continue
+            if target.msg_type is Float64MultiArray:
+                if not rejected_by_all(data, target.decoders):
+                    self.accepted[target.topic] = self.accepted.get(target.topic, 0) + 1
+                    continue
+                try:
+                    cdr.decode(data)
+                except DecodeError:     # not a well-formed Float64MultiArray: rclpy could not take it
+                    if target.raw_only:
+                        return data
+                    continue
+            try:
+                msg = deserialize_message(data, target.msg_type)
+            except Exception:  # noqa: BLE001 - bytes rclpy drops before any decoder
+                if target.raw_only:
+                    return data
+                continue
+            if rejected_by_all(msg, target.decoders):
+                return data
+            self.accepted[target.topic] = self.accepted.get(target.topic, 0) + 1
+        raise RuntimeError(f'{target.topic}: no rejected mutation in {self.MAX_TRIES} tries')
+
+
 __all__ = ['SPECIAL_U32', 'SPECIAL_STRINGS', 'INT_RANGES', 'special_floats', 'encode_cdr', 'Mutator',
-           'rejected_by_all']
+           'rejected_by_all', 'FuzzTarget', 'team_targets', 'Garbage']

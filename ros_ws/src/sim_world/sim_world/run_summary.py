@@ -109,6 +109,11 @@ def format_summary(summary: dict) -> str:
                      f"(faults.drop_rate {(summary.get('scenario') or {}).get('faults', {}).get('drop_rate')})")
     for loss in summary.get('losses') or []:
         lines.append(f"  robot {loss['robot']} lost from step {loss['step']} ({loss['detected']})")
+    rejected = summary.get('rejected_messages') or {}
+    if rejected:
+        per_node = '; '.join(f"{node.lstrip('/')}: " + ', '.join(f'{k} {v}' for k, v in counts.items())
+                             for node, counts in rejected.items())
+        lines.append(f"  {summary.get('rejected_total', 0)} malformed messages rejected ({per_node})")
     for seg in summary.get('loss_segments') or []:
         lines.append(f"    steps {seg['first_step']}-{seg['last_step']}: {len(seg['robots'])} robots, "
                      f"mean OSPA {seg['mean_ospa']:.3f}")

@@ -158,11 +158,10 @@ class TrackerNode(Node):
     # -- one step ---------------------------------------------------------------------------
 
     def on_measurements(self, msg: bytes) -> None:
-        try:
-            scan, epoch = convert.measurements_with_epoch_from_msg(msg, self.n)
-        except DecodeError as exc:
-            self.throttle(self.get_logger().warn, 'meas', f'dropped measurements: {exc}')
+        decoded = decode_or_drop(self, 'meas', 'measurements', convert.measurements_with_epoch_from_msg, msg, self.n)
+        if decoded is None:
             return
+        scan, epoch = decoded
         if scan.robot != self.robot:
             self.throttle(self.get_logger().warn, 'meas-robot', f'dropped scan of robot {scan.robot}')
             return

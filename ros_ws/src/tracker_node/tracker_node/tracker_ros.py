@@ -39,7 +39,6 @@ from std_msgs.msg import Float64MultiArray, Header
 from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.errors import DecodeError
 from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
 from mtt_msgs_py.message_loss import losses_from_parameter, packet_dropped
 from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names

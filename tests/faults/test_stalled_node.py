@@ -1,11 +1,12 @@
 """A stalled node: a tracker stopped (SIGSTOP) for 3 s mid-run, then continued (SIGCONT).
 
-Process per node, n = 3 on the line 0-1-2, the middle robot stalled. The rule the code
-follows today: a tracker waits ``round_timeout_s`` for a neighbour's packet and then fuses the
-round without it; the world waits up to ``step_timeout_s`` for every live robot's estimate and
-done marker. Nothing declares a silent robot lost, so with ``step_timeout_s`` longer than the
-stall the world holds the step until the stalled robot finishes it and the robot rejoins at
-the step it was stopped in. Checked:
+Process per node, n = 3 on the line 0-1-2, the middle robot stalled. The rule: a tracker waits
+``round_timeout_s`` for a neighbour's packet and then fuses the round without it; the world
+waits up to ``step_timeout_s`` for every live robot's estimate and done marker, and declares a
+robot lost only when, ``team.node_timeout_s`` (5 s) after the step started, the robot has not
+delivered and its done writer's DDS liveliness (lease 5 s) has lapsed. The 3 s stall ends
+before that deadline and the writer is alive again by then, so the world holds the step until
+the stalled robot finishes it and the robot rejoins at the step it was stopped in. Checked:
 
 * no deadlock: the run finishes every step and writes its summary, and the stalled step took
   at least the stall;

@@ -129,6 +129,21 @@ class BaseStation:
         """The robots lost so far, ascending."""
         return sorted(self._lost)
 
+    def resume(self, configuration: Configuration) -> None:
+        """Continue from ``configuration``, the one in force, as a restarted station does.
+
+        Its robots without an edge are taken as lost (a configuration gives a lost robot no
+        edge); the waypoints keep their positions under its epoch. The next decision gets epoch
+        ``configuration.epoch + 1``. Sensor traces start anew, so the first reports after a
+        restart are no degradation.
+        """
+        if configuration.adjacency.shape != (self.n, self.n):
+            raise ValueError(f'configuration: expected a team of {self.n}, got shape {configuration.adjacency.shape}')
+        self._config = configuration
+        self._waypoints = Waypoints(configuration.epoch, self._waypoints.positions)
+        if self.n > 1:
+            self._lost = {i for i in range(self.n) if not configuration.adjacency[i].any()}
+
     def _degraded(self, qualities: list) -> tuple:
         rises = []
         for q in sorted(qualities, key=lambda q: q.robot):

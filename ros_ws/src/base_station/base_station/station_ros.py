@@ -6,18 +6,30 @@ sensor-quality report on ``/diagnostics`` and the robot poses; then ``observe``:
 degradation it publishes the new configuration (``start_step = k + 1``), the waypoints and the
 decision record (JSON on ``/base_station/decision``, also logged); in every case it then
 publishes its done marker for ``k``, which carries the configuration epoch in force from
-``k + 1`` so the world waits for the matching waypoints.
+``k + 1`` so the world waits for the matching waypoints. The done marker asserts AUTOMATIC DDS
+liveliness with lease ``liveliness_lease_s`` (the world's liveness rule, ``team.node_timeout_s``).
+
+Robots lost by the schedule (``losses``) or declared lost by the world (latched
+``/world/losses``) are left out of the team from their loss step; ``observe`` reconfigures around
+them.
+
+A restarted station (``resume``: true) publishes no initial configuration: it waits for the
+configuration in force on ``/base_station/configuration`` (held there by the world once the
+dead station's writer lapsed), adopts it (``BaseStation.resume``: the next decision has the next
+epoch) and starts at the first step whose robot poses it receives.
 """
 
 from __future__ import annotations
 
 import sys
+from typing import Optional
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, Header, String
+from mtt_msgs_py.types import Configuration
 
 from base_station import strategies
 from base_station.params import FormationParams, ReconfigParams
@@ -51,6 +63,12 @@ class BaseStationNode(Node):
         # a robot lost from step s sends nothing from s on; observe reconfigures around it at s
         self.lost_from = losses_from_parameter(
             declare(self, 'losses', '[]', 'scheduled robot losses, JSON [[step, robot], ...]'), self.n)
+        lease = declare(self, 'liveliness_lease_s', 5.0, "the done marker's DDS liveliness lease [s] "
+                        '(team.node_timeout_s; 0 = none)', floating_point_range=(0.0, 86400.0))
+        self.resume = declare(self, 'resume', False, 'a restarted station: take the configuration in force '
+                              'from /base_station/configuration instead of publishing epoch 0')
+        self.resumed: Optional[Configuration] = None   # the configuration a restarted station took
+        self.observed = False                            # a step observed: the configuration is ours
         self.reader_names = declare_reader_names(self)
         reconfig = declare_dataclass(self, ReconfigParams, 'reconfig')
         formation = declare_dataclass(self, FormationParams, 'formation')
@@ -65,17 +83,44 @@ class BaseStationNode(Node):
         self.pub_config = self.create_publisher(Float64MultiArray, topics.CONFIGURATION, qos.LATCHED)
         self.pub_waypoints = self.create_publisher(PoseArray, topics.WAYPOINTS, qos.LATCHED)
         self.pub_decision = self.create_publisher(String, topics.DECISION, qos.LATCHED)
-        self.pub_done = self.create_publisher(Header, topics.BASE_STATION_DONE, qos.LOCKSTEP)
+        self.pub_done = self.create_publisher(Header, topics.BASE_STATION_DONE,
+                                              qos.with_liveliness(qos.LOCKSTEP, lease) if lease > 0 else qos.LOCKSTEP)
         self.subs = [self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate,
                                               qos.LOCKSTEP) for i in range(self.n)]
         self.subs.append(self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.on_diagnostics,
                                                   qos.LOCKSTEP))
         self.subs.append(self.create_subscription(PoseArray, topics.ROBOT_POSES, self.on_poses, qos.LOCKSTEP))
-        self.pub_config.publish(convert.configuration_to_msg(self.core.configuration))
+        self.sub_losses = self.create_subscription(String, topics.LOSSES, self.on_losses, qos.LATCHED)
+        if self.resume:
+            self.sub_config = self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration,
+                                                       qos.LATCHED)
+        else:
+            self.pub_config.publish(convert.configuration_to_msg(self.core.configuration))
         # announced until the first estimate
         self.barrier = ReadyBarrier(
             self, inputs=self.subs, outputs=[(self.pub_done, [self.reader_names['world']] + self.reader_names['recorder'])],
             started=lambda: self.last_step >= 0 or bool(self.estimates))
+
+    def on_configuration(self, msg: Float64MultiArray) -> None:
+        """A restarted station, before its first step: adopt the newest configuration in force."""
+        config = decode_or_drop(self, 'config', 'configuration', convert.configuration_from_msg, msg, self.n)
+        if config is None or self.observed or (self.resumed is not None and config.epoch <= self.resumed.epoch):
+            return
+        self.core.resume(config)
+        self.resumed = config
+        self.get_logger().info(f'resumed from configuration epoch {config.epoch} (start step {config.start_step}); '
+                               f'robots out of the team: {self.core.lost}')
+        self._try_observe()
+
+    def on_losses(self, msg: String) -> None:
+        """Robots the world declared lost: out of the team from their loss step."""
+        entries = decode_or_drop(self, 'losses', 'losses', convert.losses_from_msg, msg, self.n)
+        if entries is None:
+            return
+        for e in entries:
+            if e['robot'] not in self.lost_from:
+                self.lost_from[e['robot']] = e['step']
+        self._try_observe()
 
     def on_estimate(self, msg: Float64MultiArray) -> None:
         est = decode_or_drop(self, 'est', 'estimate', convert.estimate_from_msg, msg, self.n)
@@ -99,10 +144,14 @@ class BaseStationNode(Node):
         if poses is None:
             return
         if poses.step > self.last_step:
+            if self.resume and self.last_step < 0 and not self.poses:
+                self.last_step = poses.step - 1     # a restarted station starts at the step it first sees
             self.poses[poses.step] = poses.positions
             self._try_observe()
 
     def _try_observe(self) -> None:
+        if self.resume and self.resumed is None:
+            return
         k = self.last_step + 1
         est, qual = self.estimates.get(k, {}), self.qualities.get(k, {})
         lost = sorted(i for i, step in self.lost_from.items() if step <= k)
@@ -127,7 +176,7 @@ class BaseStationNode(Node):
                 self.pub_waypoints.publish(convert.waypoints_to_msg(decision.waypoints, k))
         self.pub_done.publish(convert.done_to_msg(topics.BASE_STATION_NAME, k,
                                                   epoch=self.core.configuration.epoch))
-        self.last_step = k
+        self.last_step, self.observed = k, True
         for table in (self.estimates, self.qualities, self.poses):
             for key in [key for key in table if key <= k]:
                 del table[key]

@@ -13,6 +13,14 @@ has finished step ``k - 1``: its process is killed with SIGKILL (process per nod
 is destroyed (in-process). Every node is given the schedule (the ``losses`` parameter), so none
 waits for it and its own node takes no scan of step ``k`` even before it is stopped.
 
+Process per node, a tracker or the base station that dies unscheduled (killed from outside,
+crashed) once the run has stepped is not an error by itself: the world's liveness rule
+(``team.node_timeout_s``) declares the robot lost or the station down, and the run goes on; the
+orchestrator raises TeamError only if the world has not declared it within
+``2 team.node_timeout_s + 10 s`` of the death (``liveness.json`` in the run folder). With
+``TeamRun.restart_base_station`` a dead station is started again at once, with ``resume`` set:
+it takes the configuration in force (held by the world) and decides from the next degradation.
+
 Every run gets localhost-only discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` plus the
 loopback-only Fast DDS profile shipped in mtt_msgs_py), its own ``ROS_DOMAIN_ID`` unless the
 user set one, and ``ROS_LOG_DIR`` inside the run folder. Used by ``scripts/start_team.py``, by
@@ -105,6 +113,13 @@ class TeamRun:
     #: Start the fuzzer node: this many malformed messages per second on each decoded topic
     #: (None: no fuzzer). Every one is rejected, so the results equal a run without it.
     fuzz_rate_hz: Optional[float] = None
+    #: Process per node: start a base station that died again, resuming from the configuration in force.
+    restart_base_station: bool = False
+
+    @property
+    def node_timeout_s(self) -> Optional[float]:
+        """The liveness rule's wait (``team.node_timeout_s`` against ``step_timeout_s``); None = no rule."""
+        return self.scenario.team.node_timeout(self.step_timeout_s)
 
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
@@ -115,6 +130,9 @@ class TeamRun:
             raise ValueError(f'fuzz_rate_hz: expected a rate in (0, {MAX_FUZZ_RATE_HZ:g}] messages/s, '
                              f'got {self.fuzz_rate_hz!r}')
         self.out_dir = Path(self.out_dir)
+        self.node_timeout_s  # ValueError naming team.node_timeout_s if it is not shorter than step_timeout_s
+        if self.restart_base_station and self.layout != 'process-per-node':
+            raise ValueError(f'restart_base_station: needs layout process-per-node, got {self.layout!r}')
 
 
 def profile_path() -> str:
@@ -308,13 +326,16 @@ def write_files(run: TeamRun) -> Path:
         'summary_path': str((run.out_dir / 'summary.json').resolve()),
         'burn_in': -1 if run.burn_in is None else int(run.burn_in),
         'progress_path': str((run.out_dir / 'progress').resolve()),
+        'liveness_path': str((run.out_dir / 'liveness.json').resolve()),
     }
+    lease = float(run.node_timeout_s or 0.0)
     tracker = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'use_sim_time': True,
                'round_timeout_s': float(run.round_timeout_s),
                'drop_rate': float(sc.faults.drop_rate), 'seed': run.seed, 'losses': losses,
+               'liveliness_lease_s': lease,
                'filter': dataclass_to_parameters(sc.filter)}
     base = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
-            'use_sim_time': True, 'losses': losses,
+            'use_sim_time': True, 'losses': losses, 'liveliness_lease_s': lease,
             'initial_positions': [float(v) for v in np.asarray(init, dtype=float).reshape(-1)],
             'reconfig': dataclass_to_parameters(sc.reconfig),
             'formation': dataclass_to_parameters(sc.formation)}
@@ -381,6 +402,14 @@ def _due_losses(losses: list, done: int, stopped: set) -> list:
     """The robots whose loss step ``k`` has come (``done >= k`` steps finished) and who are not
     stopped yet."""
     return [robot for step, robot in losses if done >= step and robot not in stopped]
+
+
+def _read_liveness(path: Path) -> dict:
+    """The world's liveness declarations: ``{'lost': [{'step', 'robot', 'detected'}], 'base_station': [...]}``."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {'lost': [], 'base_station': []}
 
 
 def _read_progress(path: Path) -> int:
@@ -546,8 +575,8 @@ class _Child:
 
 
 def _spawn(name: str, module: str, params: Path, env: dict, log_dir: Path, extra: tuple = (),
-           log_level: str = 'info') -> _Child:
-    log = log_dir / f'{name.strip("/").replace("/", "_")}.log'
+           log_level: str = 'info', log_name: Optional[str] = None) -> _Child:
+    log = log_dir / f'{(log_name or name).strip("/").replace("/", "_")}.log'
     fh = open(log, 'w', encoding='utf-8')
     cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params), '--log-level', log_level,
            *extra]
@@ -600,6 +629,12 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
         while time.monotonic() < end and any(c.proc.poll() is None for c in live):
             time.sleep(0.05)
 
+
+#: Base-station restarts a run allows (``TeamRun.restart_base_station``).
+MAX_STATION_RESTARTS = 3
+
+#: Time beyond two node timeouts the orchestrator gives the world to declare a dead node [s].
+DECLARE_GRACE_S = 10.0
 
 #: Grace after SIGINT for the nodes other than the recorder once the world has finished [s]:
 #: longer than a normal stop, and a node stuck in its DDS teardown has nothing left to do.
@@ -721,7 +756,11 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
     nodes = team_nodes(run)
     others = [n for n in nodes if n.kind != 'tracker']     # started first, the trackers forked after
     trackers = [n for n in nodes if n.kind == 'tracker']
-    profiles = participant_profiles(env, [n.label for n in others + trackers], run.out_dir / 'fastdds')
+    # a restarted station gets a participant id of its own: the dead one's ports may be left behind
+    restart_labels = [f'base_station.restart{i}' for i in range(1, MAX_STATION_RESTARTS + 1)] \
+        if run.restart_base_station else []
+    profiles = participant_profiles(env, [n.label for n in others + trackers] + restart_labels,
+                                    run.out_dir / 'fastdds')
 
     def namespace_args(node: TeamNode) -> tuple:
         return () if node.namespace == '/' else ('-r', f'__ns:={node.namespace}')
@@ -760,6 +799,22 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         shown = -1
         losses, killed = run_losses(run), set()
         by_robot = dict(enumerate(children[len(others):]))   # the trackers, in robot order
+        liveness_file = run.out_dir / 'liveness.json'
+        died: dict = {}         # child name -> when it was seen dead, until the world declares it
+        tolerated: set = set()  # names of children the world declared lost or down
+        restarts = 0
+
+        def declared(c: _Child, done: int) -> bool:
+            """Whether the world's liveness rule covers the death of ``c`` (after the first step)."""
+            if done == 0 or run.node_timeout_s is None:
+                return False
+            doc = _read_liveness(liveness_file)
+            robot = next((r for r, t in by_robot.items() if t is c), None)
+            if robot is not None:
+                return any(e['robot'] == robot for e in doc.get('lost', []))
+            return c.name == topics.BASE_STATION_NAME and any(o.get('to_step') is None
+                                                               for o in doc.get('base_station', []))
+
         while world.proc.poll() is None:
             for robot in _due_losses(losses, _read_progress(progress_file), killed):
                 try:
@@ -769,11 +824,38 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
                 killed.add(robot)
                 print(f'team: {by_robot[robot].name} killed (SIGKILL): robot {robot} lost from step '
                       f'{dict((r, k) for k, r in losses)[robot]}', file=sys.stderr)
-            for c in children:
+            for c in list(children):
                 code = c.proc.poll()
-                if c is not world and code is not None and c not in [by_robot[r] for r in killed]:
-                    raise TeamError(f'node {c.name} {_how_it_ended(code)} {_when(progress_file, run.steps)}; '
-                                    f'its log ({c.log}) ends with:\n{_tail(c.log)}')
+                if c is world or code is None or c in [by_robot[r] for r in killed] or id(c) in tolerated:
+                    continue
+                done = _read_progress(progress_file)
+                if (c.name == topics.BASE_STATION_NAME and run.restart_base_station and done > 0
+                        and restarts < MAX_STATION_RESTARTS):
+                    restarts += 1
+                    label = restart_labels[restarts - 1]
+                    [spec] = [n for n in others if n.kind == 'base_station']
+                    new = _spawn(spec.label, NODE_MODULES['base_station'], spec.params_file,
+                                 {**env, **profiles.get(label, {})}, log_dir, ('-p', 'resume:=true'),
+                                 log_level=run.log_level, log_name=label)
+                    children[children.index(c)] = new
+                    (run.out_dir / 'pids.json').write_text(json.dumps({x.name: x.proc.pid for x in children},
+                                                                      indent=1))
+                    print(f'team: {c.name} {_how_it_ended(code)} {_when(progress_file, run.steps)}; restarted '
+                          f'(pid {new.proc.pid}, log {new.log}) to resume from the configuration in force',
+                          file=sys.stderr)
+                    continue
+                if declared(c, done):
+                    tolerated.add(id(c))
+                    print(f'team: {c.name} {_how_it_ended(code)} {_when(progress_file, run.steps)}; the world '
+                          'declared it ' + ('down' if c.name == topics.BASE_STATION_NAME else 'lost') +
+                          '; the run goes on without it', file=sys.stderr)
+                    continue
+                first = died.setdefault(c.name, time.monotonic())
+                if done > 0 and run.node_timeout_s is not None and \
+                        time.monotonic() - first < 2 * run.node_timeout_s + DECLARE_GRACE_S:
+                    continue    # the world's liveness rule declares it within about a node timeout
+                raise TeamError(f'node {c.name} {_how_it_ended(code)} {_when(progress_file, run.steps)}; '
+                                f'its log ({c.log}) ends with:\n{_tail(c.log)}')
             if timeout_s is not None and time.monotonic() - start > timeout_s:
                 raise TeamError(f'run did not finish within {timeout_s} s')
             done = _read_progress(progress_file)

@@ -1,8 +1,8 @@
 """The team's scenario: the world's sections plus the filter, reconfiguration and formation ones.
 
-A scenario is one :class:`Scenario` made of sections. Eight describe the world
+A scenario is one :class:`Scenario` made of sections. Nine describe the world
 (:mod:`sim_world.config`: ``world``, ``targets``, ``sensor``, ``robots``, ``degradation``,
-``metrics``, ``faults``, ``failures``); three belong to the packages that use them (``filter``: :class:`tracker_node.params.FilterParams`, ``reconfig``:
+``metrics``, ``faults``, ``failures``, ``team``); three belong to the packages that use them (``filter``: :class:`tracker_node.params.FilterParams`, ``reconfig``:
 :class:`base_station.params.ReconfigParams`, ``formation``:
 :class:`base_station.params.FormationParams`).
 
@@ -48,7 +48,7 @@ PRESETS = ('default', 'paper')
 
 
 SECTIONS = ('world', 'targets', 'sensor', 'robots', 'degradation', 'filter', 'reconfig', 'formation', 'metrics',
-            'faults', 'failures')
+            'faults', 'failures', 'team')
 
 #: (source, mirror): an override of ``source`` without ``mirror`` also sets ``mirror``.
 LINKED_KEYS = (

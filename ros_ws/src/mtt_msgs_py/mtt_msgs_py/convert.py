@@ -870,6 +870,56 @@ def decision_from_msg(msg: String) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
+# Detected robot losses (std_msgs/String)
+
+#: How a loss on ``/world/losses`` was detected: the liveness rule (``team.node_timeout_s``).
+LOSS_DETECTIONS = ('timeout',)
+
+
+def losses_to_msg(losses: Sequence[dict]) -> String:
+    """Every loss the world detected so far, ``[{'step', 'robot', 'detected'}, ...]``, as compact JSON."""
+    out = []
+    for i, e in enumerate(losses):
+        step, robot, detected = e['step'], e['robot'], e['detected']
+        if int(step) != step or step < 0 or int(robot) != robot or robot < 0 or detected not in LOSS_DETECTIONS:
+            raise ValueError(f'losses[{i}]: expected step >= 0, robot >= 0 and detected in {LOSS_DETECTIONS}, got {e!r}')
+        out.append({'step': int(step), 'robot': int(robot), 'detected': str(detected)})
+    return String(data=json.dumps(out, separators=(',', ':')))
+
+
+@_decoder
+def losses_from_msg(msg: String, n: int) -> list:
+    """Decode ``/world/losses``: a list of ``{'step', 'robot', 'detected'}``, robots in ``0 .. n-1``,
+    each robot at most once."""
+    n = _team_size(n)
+    if not isinstance(msg, String):
+        raise DecodeError('message', f'expected std_msgs/String, got {type(msg).__name__}')
+    try:
+        items = json.loads(msg.data, parse_constant=_reject_constant, parse_float=_finite_float)
+    except json.JSONDecodeError as exc:
+        raise DecodeError('data', f'not JSON ({exc})') from None
+    except RecursionError:
+        raise DecodeError('data', 'JSON nested too deeply') from None
+    if not isinstance(items, list) or len(items) > n:
+        raise DecodeError('data', f'expected a JSON list of at most {n} losses, got {str(items)[:80]}')
+    out, seen = [], set()
+    for i, e in enumerate(items):
+        if not isinstance(e, dict) or set(e) != {'step', 'robot', 'detected'}:
+            raise DecodeError(f'data[{i}]', f'expected {{step, robot, detected}}, got {str(e)[:80]}')
+        step, robot = e['step'], e['robot']
+        for name, v, hi in (('step', step, 2 ** 53), ('robot', robot, n)):
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < hi:
+                raise DecodeError(f'data[{i}].{name}', f'expected an integer in [0, {hi}), got {v!r}')
+        if e['detected'] not in LOSS_DETECTIONS:
+            raise DecodeError(f'data[{i}].detected', f'expected one of {LOSS_DETECTIONS}, got {e["detected"]!r}')
+        if robot in seen:
+            raise DecodeError(f'data[{i}].robot', f'robot {robot} is listed twice')
+        seen.add(robot)
+        out.append({'step': step, 'robot': robot, 'detected': e['detected']})
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
 # Per-step metrics (sensor_msgs/JointState)
 
 
@@ -975,4 +1025,5 @@ __all__ = ['STEP_PERIOD_NS', 'MAP_FRAME', 'GM_COLUMNS', 'DoneMarker', 'RobotPose
            'robot_poses_to_msg', 'robot_poses_from_msg', 'pose_to_msg', 'pose_from_msg',
            'waypoints_to_msg', 'waypoints_from_msg', 'truth_to_msg', 'truth_from_msg',
            'done_to_msg', 'done_from_msg', 'decision_to_msg', 'decision_from_msg',
+           'LOSS_DETECTIONS', 'losses_to_msg', 'losses_from_msg',
            'StepMetricsLike', 'StepMetrics', 'metrics_to_msg', 'metrics_from_msg']

@@ -39,7 +39,7 @@ METRICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
 TEAM_READY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-_LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY, topics.RECORDER_READY)
+_LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY, topics.RECORDER_READY, topics.LOSSES)
 
 
 #: T-GC packets: lockstep, but transient_local with a history of a few steps, so a tracker that
@@ -67,6 +67,21 @@ def qos_for_topic(topic: str) -> QoSProfile:
     return LOCKSTEP
 
 
+def with_liveliness(profile: QoSProfile, lease_s: float) -> QoSProfile:
+    """``profile`` with AUTOMATIC liveliness and a lease of ``lease_s`` seconds.
+
+    The participant asserts an automatic writer's liveliness from its own thread, so a node
+    busy in Python stays alive; a killed or stopped process lapses within the lease. A reader
+    asking for a lease matches writers that offer the same or a shorter one.
+    """
+    from rclpy.duration import Duration
+    if not lease_s > 0:
+        raise ValueError(f'lease_s: must be positive, got {lease_s!r}')
+    return QoSProfile(history=profile.history, depth=profile.depth, reliability=profile.reliability,
+                      durability=profile.durability, liveliness=LivelinessPolicy.AUTOMATIC,
+                      liveliness_lease_duration=Duration(seconds=float(lease_s)))
+
+
 def _duration(d) -> dict:
     ns = int(d.nanoseconds)
     return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
@@ -88,4 +103,4 @@ def to_rosbag2_dict(profile: QoSProfile) -> dict:
 
 
 __all__ = ['LOCKSTEP_DEPTH', 'LATCHED_DEPTH', 'TGC_DEPTH', 'TGC', 'LOCKSTEP', 'LATCHED', 'CLOCK', 'VISUALIZATION', 'METRICS', 'TEAM_READY',
-           'qos_for_topic', 'to_rosbag2_dict']
+           'qos_for_topic', 'with_liveliness', 'to_rosbag2_dict']

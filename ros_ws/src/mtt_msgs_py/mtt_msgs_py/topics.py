@@ -20,6 +20,8 @@ VISUALIZATION = '/visualization'
 #: Each step's evaluation (per robot: OSPA, cardinality, the true count it is scored against).
 METRICS = '/metrics'
 SUMMARY = '/run/summary'
+#: Latched: the robots the world declared lost by the liveness rule (``team.node_timeout_s``).
+LOSSES = '/world/losses'
 RECORDER_READY = '/recorder/ready'
 #: Latched topic on which every node announces that it is connected (the ready barrier).
 TEAM_READY = '/team/ready'
@@ -60,6 +62,7 @@ _GLOBAL_TYPES = {
     VISUALIZATION: TYPE_MARKER_ARRAY,
     METRICS: TYPE_JOINT_STATE,
     SUMMARY: TYPE_STRING,
+    LOSSES: TYPE_STRING,
     RECORDER_READY: TYPE_HEADER,
 }
 
@@ -147,7 +150,7 @@ def topic_type(topic: str) -> str:
 
 
 __all__ = ['CLOCK', 'TRUTH', 'ROBOT_POSES', 'DIAGNOSTICS', 'CONFIGURATION', 'WAYPOINTS', 'DECISION',
-           'BASE_STATION_DONE', 'VISUALIZATION', 'METRICS', 'SUMMARY', 'RECORDER_READY', 'TEAM_READY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
+           'BASE_STATION_DONE', 'VISUALIZATION', 'METRICS', 'SUMMARY', 'LOSSES', 'RECORDER_READY', 'TEAM_READY', 'MEASUREMENTS', 'POSE', 'TGC', 'ESTIMATE',
            'DONE', 'PER_ROBOT', 'BASE_STATION_NAME', 'WORLD_NAME', 'RECORDER_NAME', 'TRACKER_NAME', 'node_fqn', 'robot_ns', 'robot_index',
            'robot_topic', 'measurements_topic', 'pose_topic', 'tgc_topic', 'estimate_topic',
            'done_topic', 'all_topics', 'topic_type']

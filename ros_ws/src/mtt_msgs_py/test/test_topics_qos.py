@@ -26,7 +26,7 @@ def test_robot_namespaces_round_trip():
 def test_all_topics_unique_and_typed():
     pairs = topics.all_topics(5)
     names = [t for t, _ in pairs]
-    assert len(names) == len(set(names)) == 12 + 5 * len(topics.PER_ROBOT)  # 12 global topics (README table)
+    assert len(names) == len(set(names)) == 13 + 5 * len(topics.PER_ROBOT)  # 13 global topics (README table)
     for name, ty in pairs:
         assert topics.topic_type(name) == ty
         assert name.startswith('/')

@@ -1,7 +1,7 @@
 """The world's configuration: frozen dataclasses, one per section, and the generic builder.
 
-Eight sections describe the simulated world (``world``, ``targets``, ``sensor``, ``robots``,
-``degradation``, ``metrics``, ``faults``, ``failures``); :class:`WorldScenario` holds them together. The team's whole
+Nine sections describe the simulated world and its team's faults (``world``, ``targets``, ``sensor``, ``robots``,
+``degradation``, ``metrics``, ``faults``, ``failures``, ``team``); :class:`WorldScenario` holds them together. The team's whole
 scenario (these plus the filter, reconfiguration and formation sections, presets and YAML
 loading) is :class:`mtt_bringup.scenario.Scenario`, a subclass, so the world never needs the
 tracker or the solver.
@@ -349,7 +349,50 @@ class FailuresConfig:
         return out
 
 
-WORLD_SECTIONS = ('world', 'targets', 'sensor', 'robots', 'degradation', 'metrics', 'faults', 'failures')
+#: The node timeout of a team whose scenario leaves ``team.node_timeout_s`` unset [s].
+DEFAULT_NODE_TIMEOUT_S = 5.0
+
+
+@dataclass(frozen=True)
+class TeamConfig:
+    """Liveness of the team's nodes in a ROS run (the headless engine has no nodes to lose).
+
+    Attributes
+    ----------
+    node_timeout_s : float or None
+        How long the world waits at a step for a robot's estimate and done marker (or the base
+        station's done marker) before it checks the node's liveness [s]; the nodes' done
+        publishers assert DDS liveliness with this lease. A node that missed the wait and whose
+        liveliness has lapsed is declared lost (a robot) or down (the base station). It must be
+        shorter than the run's ``step_timeout_s`` (:meth:`node_timeout`). None: the default,
+        :data:`DEFAULT_NODE_TIMEOUT_S`, or no liveness rule when ``step_timeout_s`` is not
+        longer than that (the step deadline then comes first).
+    """
+
+    node_timeout_s: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        v = self.node_timeout_s
+        if v is not None and not (isinstance(v, (int, float, np.integer, np.floating)) and np.isfinite(v) and v > 0):
+            raise ValueError(f'node_timeout_s: must be a positive number of seconds or null, got {v!r}')
+
+    def node_timeout(self, step_timeout_s: float) -> Optional[float]:
+        """The node timeout of a run whose step timeout is ``step_timeout_s`` [s]; None = no liveness rule.
+
+        Raises
+        ------
+        ValueError
+            If ``node_timeout_s`` is set and not shorter than ``step_timeout_s``.
+        """
+        if self.node_timeout_s is None:
+            return DEFAULT_NODE_TIMEOUT_S if DEFAULT_NODE_TIMEOUT_S < step_timeout_s else None
+        if not float(self.node_timeout_s) < float(step_timeout_s):
+            raise ValueError(f'team.node_timeout_s: must be shorter than step_timeout_s ({step_timeout_s!r}), '
+                             f'got {self.node_timeout_s!r}')
+        return float(self.node_timeout_s)
+
+
+WORLD_SECTIONS = ('world', 'targets', 'sensor', 'robots', 'degradation', 'metrics', 'faults', 'failures', 'team')
 
 
 @dataclass(frozen=True)
@@ -365,6 +408,7 @@ class WorldScenario:
     metrics: MetricsConfig = MetricsConfig()
     faults: FaultsConfig = FaultsConfig()
     failures: FailuresConfig = FailuresConfig()
+    team: TeamConfig = TeamConfig()
 
     @classmethod
     def from_dict(cls, d: Optional[Dict[str, Any]] = None) -> 'WorldScenario':
@@ -563,4 +607,4 @@ def build_dataclass(cls: type, data: Any, prefix: str) -> Any:
 
 
 __all__ = ['ConfigError', 'WorldConfig', 'TargetsConfig', 'SensorConfig', 'RobotsConfig', 'DegradationConfig',
-           'MetricsConfig', 'FaultsConfig', 'FailuresConfig', 'WorldScenario', 'WORLD_SECTIONS', 'build_dataclass', 'load_world_file', 'corner_birth_model', 'plain']
+           'MetricsConfig', 'FaultsConfig', 'FailuresConfig', 'TeamConfig', 'DEFAULT_NODE_TIMEOUT_S', 'WorldScenario', 'WORLD_SECTIONS', 'build_dataclass', 'load_world_file', 'corner_birth_model', 'plain']

@@ -12,6 +12,19 @@ A robot lost by the scenario's ``failures`` schedule (the orchestrator stops its
 scan from its loss step on, and the world no longer waits for it; the loss is logged, kept in
 the summary's ``losses`` and the metrics leave the robot out.
 
+Liveness rule (lockstep, ``team.node_timeout_s`` = T): the done markers are read with AUTOMATIC
+DDS liveliness of lease T, which the nodes' participants assert from their own threads. When T
+has passed since step ``k`` started and a robot's estimate or done marker of ``k`` is missing
+while its done writer's liveliness has lapsed (a killed process, or one stopped for longer than
+about T), the robot is declared lost from ``k`` (``detected: timeout``): logged, in the summary's
+``losses``, and on the latched ``/world/losses``, from which the trackers and the base station
+learn it. A slow node (its writer alive) is waited for up to ``step_timeout_s`` as before, so a
+node stopped for less than T rejoins. The same rule for the base station declares it down: the
+world no longer waits for its done marker (the team keeps the configuration in force) until it
+hears a done marker from it again (a restarted station). When the station's done writer lapses
+the world republishes the configuration in force on ``/base_station/configuration``, since a
+latched sample dies with its writer and a restarted station reads the configuration there.
+
 The world also evaluates each step (OSPA, cardinality) with the same functions as the headless
 engine, counts the T-GC packets the seeded message-loss rule dropped (``faults.drop_rate``; the
 trackers evaluate the same rule, :mod:`mtt_msgs_py.message_loss`), publishes the evaluation on ``/metrics`` (stamped with the step's sim time) and, at
@@ -45,6 +58,7 @@ from mtt_msgs_py.node_main import run_node
 from mtt_msgs_py.spinning import steady_clock
 from mtt_msgs_py.node_params import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
+from rclpy.event_handler import SubscriptionEventCallbacks
 from sim_world.config import WorldScenario, load_world_file
 from sim_world.evaluation import RunLog
 from sim_world.run_summary import build_summary
@@ -94,6 +108,10 @@ class WorldNode(Node):
         self.core = World(self.scenario, self.n, self.seed)
         self.loss_schedule = self.scenario.failures.schedule(self.n, self.seed, self.steps)
         self.period_ns = int(round(self.scenario.world.dt * 1e9))
+        self.liveness_path = declare(self, 'liveness_path', '',
+                                     "write the liveness rule's declarations here as JSON ('' = do not)")
+        #: The liveness rule's wait [s]; None = no rule (rate mode, or a step timeout not longer than it).
+        self.node_timeout_s = self.scenario.team.node_timeout(self.step_timeout_s) if self.mode == 'lockstep' else None
         self.throttle = Throttle()
 
         self.late_steps: list = []  # steps advanced at their deadline, for the summary
@@ -114,6 +132,12 @@ class WorldNode(Node):
         self.config_latest = None
         self.summary: Optional[dict] = None
         self._progress_fd: Optional[int] = None
+        self.node_deadline = 0.0
+        self.alive = [True] * self.n     # robot -> its done writer's liveliness (alive_count > 0)
+        self.base_lapsed = False         # the station's done writer lapsed since its last done marker
+        self.base_down: Optional[dict] = None   # the outage in progress: {'from_step', 'to_step'}
+        self.base_outages: list = []
+        self.pub_held_config = None      # created when the station's writer first lapses
 
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, qos.CLOCK)
         self.pub_truth = self.create_publisher(Float64MultiArray, topics.TRUTH, qos.LOCKSTEP)
@@ -124,11 +148,20 @@ class WorldNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, topics.VISUALIZATION, qos.VISUALIZATION)
         self.pub_metrics = self.create_publisher(JointState, topics.METRICS, qos.METRICS)
         self.pub_summary = self.create_publisher(String, topics.SUMMARY, qos.LATCHED)
+        self.pub_losses = self.create_publisher(String, topics.LOSSES, qos.LATCHED)
+        done_qos = qos.LOCKSTEP if self.node_timeout_s is None else qos.with_liveliness(qos.LOCKSTEP, self.node_timeout_s)
+
+        def events(robot):
+            if self.node_timeout_s is None:
+                return None
+            return SubscriptionEventCallbacks(liveliness=lambda info, r=robot: self.on_liveliness(r, info))
+
         for i in range(self.n):
             self.create_subscription(Float64MultiArray, topics.estimate_topic(i), self.on_estimate, qos.LOCKSTEP,
                                      raw=True)
-            self.create_subscription(Header, topics.done_topic(i), self.on_done, qos.LOCKSTEP)
-        self.create_subscription(Header, topics.BASE_STATION_DONE, self.on_done, qos.LOCKSTEP)
+            self.create_subscription(Header, topics.done_topic(i), self.on_done, done_qos, event_callbacks=events(i))
+        self.create_subscription(Header, topics.BASE_STATION_DONE, self.on_done, done_qos,
+                                 event_callbacks=events(None))
         self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration, qos.LATCHED)
         self.create_subscription(PoseArray, topics.WAYPOINTS, self.on_waypoints, qos.LATCHED)
         self.create_subscription(String, topics.DECISION, self.on_decision, qos.LATCHED)
@@ -170,6 +203,8 @@ class WorldNode(Node):
         marker = decode_or_drop(self, 'done', 'done marker', convert.done_from_msg, msg, self.n, self.period_ns)
         if marker is None:
             return
+        if marker.robot is None and marker.sender == topics.BASE_STATION_NAME:
+            self._on_station_marker(marker)
         if self.current is None or marker.step != self.current.step:
             return
         if marker.robot is not None:
@@ -182,6 +217,74 @@ class WorldNode(Node):
         elif marker.sender == topics.BASE_STATION_NAME:
             self.base_done = marker.epoch if marker.epoch is not None else self.epoch
         self._try_advance()
+
+    def _on_station_marker(self, marker) -> None:
+        # any done marker of the station, of any step: it is back (the world waits for it again)
+        self.base_lapsed = False
+        if self.base_down is not None:
+            self.base_down['to_step'] = int(self.current.step if self.current is not None else marker.step)
+            self.get_logger().info(f"step {self.base_down['to_step']}: the base station is back "
+                                   f'(done marker of step {marker.step}); waiting for it again')
+            self.base_down = None
+            self._write_liveness()
+
+    def on_liveliness(self, robot: Optional[int], info) -> None:
+        """Liveliness of a done writer changed: robot ``robot``'s, or the base station's (None)."""
+        if robot is None:
+            if info.not_alive_count_change > 0:
+                self.base_lapsed = True
+                self._hold_configuration()
+        else:
+            self.alive[robot] = info.alive_count > 0
+        self._check_liveness()
+
+    def _hold_configuration(self) -> None:
+        """Republish the configuration in force: the station's latched sample died with its writer."""
+        if self.config_latest is None or self.finished:
+            return
+        if self.pub_held_config is None:
+            self.pub_held_config = self.create_publisher(Float64MultiArray, topics.CONFIGURATION, qos.LATCHED)
+        self.pub_held_config.publish(convert.configuration_to_msg(self.config_latest))
+        self.get_logger().info(f'the base station\'s done writer lapsed; holding configuration epoch '
+                               f'{self.config_latest.epoch} on {topics.CONFIGURATION}')
+
+    def _check_liveness(self) -> None:
+        """The liveness rule (module docstring) at the current step, once its node deadline has passed."""
+        if (self.node_timeout_s is None or self.finished or self.current is None
+                or time.monotonic() < self.node_deadline):
+            return
+        k = self.current.step
+        dead = [i for i in range(self.n) if i not in self.log.lost and not self.alive[i]
+                and (i not in self.done or i not in self.estimates)]
+        live = self.n - len(self.log.lost) - len(dead)
+        if dead and live < 1:
+            dead = dead[1:]      # the team keeps one robot: the step deadline handles the last one
+        changed = False
+        for entry in self.log.robots_lost(k, dead, detected='timeout'):
+            changed = True
+            self.get_logger().warn(f"step {k}: robot {entry['robot']} lost (timeout: no estimate or done marker "
+                                   f'within {self.node_timeout_s} s and its liveliness lapsed); '
+                                   'the team goes on without it')
+        if changed:
+            self.pub_losses.publish(convert.losses_to_msg([e for e in self.log.losses if e['detected'] == 'timeout']))
+        if self.base_done is None and self.base_lapsed and self.base_down is None:
+            self.base_down = {'from_step': int(k), 'to_step': None}
+            self.base_outages.append(self.base_down)
+            changed = True
+            self.get_logger().warn(f'step {k}: the base station is down (no done marker within {self.node_timeout_s} s '
+                                   'and its liveliness lapsed); the team keeps the configuration in force')
+        if changed:
+            self._write_liveness()
+            self._try_advance()
+
+    def _write_liveness(self) -> None:
+        if not self.liveness_path:
+            return
+        doc = {'lost': [e for e in self.log.losses if e['detected'] == 'timeout'], 'base_station': self.base_outages}
+        tmp = f'{self.liveness_path}.tmp'
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            json.dump(doc, fh)
+        os.replace(tmp, self.liveness_path)
 
     def on_waypoints(self, msg: PoseArray) -> None:
         wp = decode_or_drop(self, 'wp', 'waypoints', convert.waypoints_from_msg, msg, self.n)
@@ -221,13 +324,16 @@ class WorldNode(Node):
             self.get_logger().info(f"step {k}: sensor of robot {entry['robot']} degraded, "
                                    f"trace(R) = {entry['trace_r']:.3f}")
         self.deadline = time.monotonic() + self.step_timeout_s
+        self.node_deadline = time.monotonic() + (self.node_timeout_s or 0.0)
 
     def _complete(self) -> bool:
         if self.current is None:
             return False
-        live = self.n - len(self.log.lost)
-        if len(self.estimates) < live or len(self.done) < live or self.base_done is None:
+        team = [i for i in range(self.n) if i not in self.log.lost]
+        if any(i not in self.estimates or i not in self.done for i in team):
             return False
+        if self.base_done is None:
+            return self.base_down is not None
         return self.base_done == self.epoch or self.base_done in self.waypoints
 
     def _try_advance(self, forced: bool = False) -> None:
@@ -237,7 +343,7 @@ class WorldNode(Node):
         if forced:
             late = [f'robot_{i}' for i in range(self.n)
                     if i not in self.log.lost and (i not in self.done or i not in self.estimates)]
-            if self.base_done is None:
+            if self.base_done is None and self.base_down is None:
                 late.append('base_station')
             self.get_logger().warn(f'step {ws.step}: deadline passed; late: {", ".join(late) or "nobody"}')
             self.late_steps.append({'step': int(ws.step), 'late': late})
@@ -287,6 +393,8 @@ class WorldNode(Node):
                                 late_steps=self.late_steps, lost_packets=self.lost_packets,
                                 lockstep=self.mode == 'lockstep',
                                 dropped_packets=self._dropped_packets(), losses=self.log.losses)
+        if self.base_outages:
+            summary['base_station_outages'] = self.base_outages
         text = json.dumps(summary, default=float)
         if self.summary_path:
             try:
@@ -328,6 +436,8 @@ class WorldNode(Node):
                 self._publish_step()
         elif self.current is not None and time.monotonic() > self.deadline:
             self._try_advance(forced=True)
+        elif self.current is not None:
+            self._check_liveness()
 
 
 def main(args=None) -> int:

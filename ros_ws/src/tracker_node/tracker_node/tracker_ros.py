@@ -10,8 +10,9 @@ Started in the robot's namespace (``/robot_<i>``), node name ``tracker``. Per st
    (:mod:`mtt_msgs_py.message_loss`, keyed by ``(seed, step, round, sender)``) decides which
    packets are dropped at the sender: the node does not publish its own dropped packets and,
    since every node evaluates the same rule, does not wait for a neighbour's. A robot lost by the
-   schedule (``losses``) is nobody's neighbour from its loss step on, and its own node takes no
-   scan from then (the orchestrator also stops it);
+   schedule (``losses``), or declared lost by the world's liveness rule (the latched
+   ``/world/losses``), is nobody's neighbour from its loss step on (a round waiting for it is
+   fused without it at once), and its own node takes no scan from then;
 3. publish ``estimate``, the sensor-quality report on ``/diagnostics`` and ``done``; the done
    marker counts the neighbour packets the step was fused without (``missed``: a timed-out round,
    or the rounds a real-time overrun cut short; not the dropped ones), so the world can tell a
@@ -19,7 +20,9 @@ Started in the robot's namespace (``/robot_<i>``), node name ``tracker``. Per st
 
 Configurations arrive on ``/base_station/configuration`` (latched); the node subscribes to a
 new neighbour's topic as soon as a configuration naming it arrives, and switches at the
-configuration's ``start_step``. Malformed messages are logged (throttled) and dropped.
+configuration's ``start_step``; a copy of an epoch already held (the world republishes the
+configuration in force when the base station goes down) is ignored. The done marker is published
+with AUTOMATIC DDS liveliness of lease ``liveliness_lease_s`` (the world's liveness rule). Malformed messages are logged (throttled) and dropped.
 
 The hot topics skip Python message objects: scans and neighbours' T-GC packets are taken as
 CDR bytes (``raw=True``) and decoded by :mod:`mtt_msgs_py.convert` straight from them, and the
@@ -35,7 +38,7 @@ import time
 from typing import Optional
 
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray, Header
+from std_msgs.msg import Float64MultiArray, Header, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
@@ -74,6 +77,8 @@ class TrackerNode(Node):
         self.seed = declare(self, 'seed', 0, "the run's seed: keys the message-loss rule",
                             integer_range=(0, 2 ** 31 - 1))
         losses = declare(self, 'losses', '[]', 'scheduled robot losses, JSON [[step, robot], ...]')
+        lease = declare(self, 'liveliness_lease_s', 5.0, "the done marker's DDS liveliness lease [s] "
+                        '(team.node_timeout_s; 0 = none)', floating_point_range=(0.0, 86400.0))
         #: robot -> the step it is lost from
         self.lost_from = losses_from_parameter(losses, self.n)
         #: Own T-GC packets dropped (not published) over the whole run.
@@ -104,11 +109,13 @@ class TrackerNode(Node):
         self.pub_tgc = self.create_publisher(Float64MultiArray, topics.tgc_topic(self.robot), qos.TGC)
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.LOCKSTEP)
-        self.pub_done = self.create_publisher(Header, topics.done_topic(self.robot), qos.LOCKSTEP)
+        self.pub_done = self.create_publisher(Header, topics.done_topic(self.robot),
+                                              qos.with_liveliness(qos.LOCKSTEP, lease) if lease > 0 else qos.LOCKSTEP)
         self.sub_meas = self.create_subscription(Float64MultiArray, topics.measurements_topic(self.robot),
                                                  self.on_measurements, qos.LOCKSTEP, raw=True)
         self.sub_config = self.create_subscription(Float64MultiArray, topics.CONFIGURATION, self.on_configuration,
                                                    qos.LATCHED)
+        self.sub_losses = self.create_subscription(String, topics.LOSSES, self.on_losses, qos.LATCHED)
         self.neighbour_subs: dict = {}
         # round timeouts and the barrier's graph checks: a tenth of the timeout is resolution enough
         period = min(0.25, max(0.05, self.round_timeout_s / 10))
@@ -121,15 +128,28 @@ class TrackerNode(Node):
     # -- configuration --------------------------------------------------------------------
 
     def on_configuration(self, msg: Float64MultiArray) -> None:
-        min_epoch = self.configs[-1].epoch + 1 if self.configs else 0
+        min_epoch = self.configs[-1].epoch if self.configs else 0
         config = decode_or_drop(self, 'config', 'configuration', convert.configuration_from_msg, msg, self.n, min_epoch=min_epoch)
-        if config is None:
+        if config is None or (self.configs and config.epoch == self.configs[-1].epoch):
             return
         self.configs.append(config)
         self._subscribe(config.neighbours(self.robot))
         if self.waiting_scan is not None:
             scan, self.waiting_scan = self.waiting_scan, None
             self.on_measurements(scan)
+
+    def on_losses(self, msg: String) -> None:
+        """Robots the world declared lost: nobody's neighbour from their loss step on."""
+        entries = decode_or_drop(self, 'losses', 'losses', convert.losses_from_msg, msg, self.n)
+        if entries is None:
+            return
+        new = [e for e in entries if e['robot'] not in self.lost_from]
+        for e in new:
+            self.lost_from[e['robot']] = e['step']
+            self.get_logger().info(f"robot {e['robot']} declared lost from step {e['step']} ({e['detected']})")
+        if new and self.step is not None:
+            self.needed = [j for j in self.needed if not self._lost(j, self.step)]
+            self._try_fuse()
 
     def _subscribe(self, neighbours: list) -> None:
         for j in neighbours:

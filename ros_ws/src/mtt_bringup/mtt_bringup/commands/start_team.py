@@ -121,11 +121,14 @@ def main(argv=None) -> int:
         parser.error(f'--record: expected a path ending in .mcap, got {args.record!r}')
     scenario = scenario_from_args(parser, args)
     out_dir = Path(args.out or f'out/team-{time.strftime("%Y%m%d-%H%M%S")}')
-    run = TeamRun(scenario=scenario, robots=args.robots, steps=args.steps, seed=args.seed, fusion=args.fusion,
-                  strategy=args.strategy, layout='in-process' if args.in_process else 'process-per-node',
-                  out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
-                  step_timeout_s=args.step_timeout, round_timeout_s=args.round_timeout, burn_in=args.burn_in,
-                  log_level='warn' if args.quiet and args.in_process else 'info', fuzz_rate_hz=args.fuzz)
+    try:
+        run = TeamRun(scenario=scenario, robots=args.robots, steps=args.steps, seed=args.seed, fusion=args.fusion,
+                      strategy=args.strategy, layout='in-process' if args.in_process else 'process-per-node',
+                      out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
+                      step_timeout_s=args.step_timeout, round_timeout_s=args.round_timeout, burn_in=args.burn_in,
+                      log_level='warn' if args.quiet and args.in_process else 'info', fuzz_rate_hz=args.fuzz)
+    except ValueError as exc:    # team.node_timeout_s against --step-timeout
+        parser.error(str(exc))
     problem = _unwritable([('--out', out_dir, 'folder'), ('--record', run.record, 'file'),
                            ('--summary', args.summary, 'replaced')])
     if problem:

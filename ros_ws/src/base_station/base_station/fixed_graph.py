@@ -50,6 +50,16 @@ candidate at a point where the new edge already carries weight
 (:meth:`FixedGraphSolver.probe_bounds`, no solve needed), which rules out far more single
 additions than the tangent at the current graph's optimum (``docs/DECISIONS.md``).
 
+The connectivity multiplier is scaled per graph. Any multipliers in their cones give a bound, so
+``(Z1, theta Z2, y)`` does for every ``theta`` in ``[0, 1]``: ``r_e`` grows by ``(1 - theta) c_e``,
+``c_e = b_e^T U Z2 U^T b_e >= 0``, and ``const`` falls by ``(1 - theta) K``, ``K = nu <Z2, U^T U>``.
+At an optimum where ``lambda_2 = nu`` binds, ``Z2`` prices the Fiedler direction, and a chord
+between the two ends of that direction gets a large negative ``r_e`` (with ``u_e = 1/2``), although
+a chord of weight about ``nu`` already lifts ``lambda_2`` off the bound: what relaxing the
+connectivity LMI can gain is at most about ``K``, which is what ``theta = 0`` charges for it. The
+bound of a graph is the largest over ``theta`` (:func:`scaled_connectivity_bound`, concave and
+piecewise linear in ``theta``, evaluated at its kinks on the added edges and at 0 and 1).
+
 Relaxations and outer approximations
 ------------------------------------
 ``solve(added, relax=S)`` is the continuous relaxation over a candidate set ``S``
@@ -111,6 +121,38 @@ ATTEMPTS = (('tree', {}), ('haar', {}), ('haar', {'equilibrate_enable': False}),
             ('haar', {'chordal_decomposition_enable': False}))
 _SETTING_NAMES = tuple(a for a in dir(clarabel.DefaultSettings()) if not a.startswith('_')
                        and not callable(getattr(clarabel.DefaultSettings(), a)))
+
+
+def scaled_connectivity_bound(const: np.ndarray, K: float, red: np.ndarray, conn: np.ndarray,
+                              kinks: int) -> np.ndarray:
+    """Dual bounds ``max_theta const - (1 - theta) K + LINK_BOUND sum_e min(0, red_e + (1 - theta) conn_e)``.
+
+    The Lagrangian bound of the module docstring with the connectivity multiplier scaled by
+    ``theta`` in ``[0, 1]`` (any ``theta`` gives a valid bound); the maximum is taken over
+    ``theta = 0, 1`` and the kinks ``1 + red_e / conn_e`` of the last ``kinks`` columns (the added
+    edges, whose reduced costs are the negative ones).
+
+    Parameters
+    ----------
+    const : ndarray (S,)
+        ``const`` of each graph's bound at ``theta = 1``.
+    K : float
+        ``nu <Z2, U^T U>`` (objective units).
+    red, conn : ndarray (S, E)
+        Reduced costs ``r_e`` at ``theta = 1`` and connectivity parts ``c_e >= 0`` of every edge of
+        each graph (the current graph's and the added ones).
+    kinks : int
+        How many trailing columns give candidate ``theta`` values.
+    """
+    S = red.shape[0]
+    th = [np.zeros((S, 1)), np.ones((S, 1))]
+    if kinks:
+        r, c = red[:, -kinks:], conn[:, -kinks:]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            th.append(np.clip(np.where(c > 0, 1.0 + r / c, 1.0), 0.0, 1.0))
+    s = 1.0 - np.concatenate(th, axis=1)  # (S, T): 1 - theta
+    terms = np.minimum(red[:, None, :] + s[:, :, None] * conn[:, None, :], 0.0).sum(axis=-1)
+    return (np.asarray(const, float).reshape(-1, 1) - s * K + LINK_BOUND * terms).max(axis=1)
 
 
 @functools.lru_cache(maxsize=16)
@@ -278,10 +320,20 @@ class GraphSolution:
         """
         if self.red is None:
             return np.full(pairs.shape[0], -np.inf)
-        r = np.minimum(self.red[pairs[..., 0], pairs[..., 1]], 0.0) * LINK_BOUND
-        return self.const + self.base_penalty + r.sum(axis=-1)
+        if self.conn is None:
+            r = np.minimum(self.red[pairs[..., 0], pairs[..., 1]], 0.0) * LINK_BOUND
+            return self.const + self.base_penalty + r.sum(axis=-1)
+        K, conn, be = self.conn
+        S, k = pairs.shape[0], pairs.shape[1] if pairs.ndim == 3 else 0
+        red = np.concatenate([np.broadcast_to(self.red[be[:, 0], be[:, 1]], (S, be.shape[0])),
+                              self.red[pairs[..., 0], pairs[..., 1]].reshape(S, k)], axis=1)
+        cn = np.concatenate([np.broadcast_to(conn[be[:, 0], be[:, 1]], (S, be.shape[0])),
+                             conn[pairs[..., 0], pairs[..., 1]].reshape(S, k)], axis=1)
+        return scaled_connectivity_bound(np.full(S, self.const), K, red, cn, red.shape[1] - be.shape[0])
 
     base_penalty: float = 0.0
+    #: ``(K, c, base edges)`` of :func:`scaled_connectivity_bound` (objective units), or None.
+    conn: Optional[tuple] = None
     x: Optional[np.ndarray] = None
     relax: tuple = ()
     lower: float = -np.inf
@@ -767,6 +819,13 @@ class FixedGraphSolver:
         sol.const = const * self.scale
         sol.red = red * self.scale
         sol.base_penalty = base_pen * self.scale
+        # c_e = b_e^T N b_e, N = U Z2 U^T: the connectivity multiplier's part of r_e (scaled_connectivity_bound)
+        N = U @ Z2 @ U.T
+        dN = np.diag(N)
+        conn = dN[:, None] + dN[None, :] - 2 * N
+        conn = np.maximum(0.5 * (conn + conn.T), 0.0)
+        np.fill_diagonal(conn, 0.0)
+        sol.conn = (self.nu * float(np.sum(Z2 * UtU)) * self.scale, conn * self.scale, be)
         if var == 'tcgmc':
             # The multipliers' part alone, for probe_bounds (another minorant, same multipliers).
             mred = dM[:, None] + dM[None, :] - 2 * M + y[:, None] + y[None, :]
@@ -818,17 +877,19 @@ class FixedGraphSolver:
             Ta = np.einsum('mkab,jkab->mj', Ha, Q)
             rows_T.append(Ta)
             rows_c0.append(2 * np.trace(Ga, axis1=-2, axis2=-1).sum(axis=1) - Ta[np.arange(m), a])
-        out = np.empty(m)
-        for t in range(m):
-            i, j = int(pi[t]), int(pj[t])
-            Tn = T.copy()
-            Tn[i], Tn[j] = rows_T[0][t], rows_T[1][t]
-            Q0 = (c0.sum() - c0[i] - c0[j] + rows_c0[0][t] + rows_c0[1][t]) / na
-            ea = np.concatenate([be[:, 0], [i]])
-            eb = np.concatenate([be[:, 1], [j]])
-            dT = np.diag(Tn)
-            qp = -((Tn[ea, eb] - dT[ea]) + (Tn[eb, ea] - dT[eb])) / na
-            out[t] = Q0 + const_m + LINK_BOUND * np.minimum(qp + mred[ea, eb], 0.0).sum()
+        # every graph's edges: the current graph's (and the fixed ones), then its pair
+        ea = np.concatenate([np.broadcast_to(be[:, 0], (m, be.shape[0])), pi[:, None]], axis=1)  # (m, E)
+        eb = np.concatenate([np.broadcast_to(be[:, 1], (m, be.shape[0])), pj[:, None]], axis=1)
+        t = np.arange(m)[:, None]
+
+        def tn(r: np.ndarray, c: np.ndarray) -> np.ndarray:
+            # T after the move: rows i and j replaced by rows_T
+            return np.where(r == pi[:, None], rows_T[0][t, c], np.where(r == pj[:, None], rows_T[1][t, c], T[r, c]))
+
+        qp = -((tn(ea, eb) - tn(ea, ea)) + (tn(eb, ea) - tn(eb, eb))) / na
+        Q0 = (c0.sum() - c0[pi] - c0[pj] + rows_c0[0] + rows_c0[1]) / na
+        K, conn, _ = sol.conn
+        out = scaled_connectivity_bound(Q0 + const_m, K / self.scale, qp + mred[ea, eb], conn[ea, eb] / self.scale, 1)
         return out * self.scale
 
     def probe_bounds_sets(self, sol: GraphSolution, sets: np.ndarray, delta: float) -> np.ndarray:
@@ -860,7 +921,10 @@ class FixedGraphSolver:
             eb = np.concatenate([be[:, 1], sets[t, :, 1]])
             dT = np.diag(Tn)
             qp = -((Tn[ea, eb] - dT[ea]) + (Tn[eb, ea] - dT[eb])) / na
-            out[t] = c0n.sum() / na + const_m + LINK_BOUND * np.minimum(qp + mred[ea, eb], 0.0).sum()
+            K, conn, _ = sol.conn
+            out[t] = scaled_connectivity_bound(np.array([c0n.sum() / na + const_m]), K / self.scale,
+                                               (qp + mred[ea, eb])[None], conn[ea, eb][None] / self.scale,
+                                               sets.shape[1])[0]
         return out * self.scale
 
 

@@ -106,6 +106,8 @@ class BaseStation:
         self.variant = variant_for(strategy, fusion)
         self.strategy, self.fusion = strategy, fusion
         self.reconfig, self.formation = reconfig, formation
+        # loaded with the station, not in its first decision: the compiled kernels take about 1.7 s to load
+        from . import formation as _formation  # noqa: F401
         pos = np.asarray(initial_positions, float)
         if pos.shape != (self.n, 3) or not np.all(np.isfinite(pos)):
             raise ValueError(f'initial_positions: expected finite shape ({self.n}, 3), got {pos.shape}')
@@ -278,7 +280,7 @@ class BaseStation:
         # the lost robots stay where they are; the formation places the team
         positions_out = pos.copy()
         try:
-            from .formation import synthesize_formation  # lazy: formation synthesis is a separate module
+            from .formation import synthesize_formation  # loaded by __init__
             fres = synthesize_formation(new_adj, centroid, self.formation, self._rng_formation, initial=pos[team])
             positions_out[team] = fres.positions
             waypoints = Waypoints(new.epoch, positions_out)

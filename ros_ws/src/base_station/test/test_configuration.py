@@ -546,3 +546,60 @@ def test_a_tree_basis_solve_short_of_full_accuracy_is_repeated_in_the_haar_basis
     monkeypatch.setattr(FixedGraphSolver, '_solve_clarabel', haar_fails)
     sol = solver.solve(((3, 8),))
     assert sol.ok and sol.inaccurate and sol.value == pytest.approx(exact, rel=1e-6)
+
+
+# (variant, n, seed, degraded scale, nu_max): instances whose current graph's optimum has the
+# connectivity LMI active (K > 0), so the scaled multiplier changes the bounds.
+SCALED_CASES = [('rcgmc', 6, 1, 20.0, 1e-3), ('rcamc', 8, 1, 20.0, 1e-3), ('tcamc', 6, 0, 20.0, 1e-3),
+                ('tcgmc', 6, 0, 1000.0, 1.0), ('tcgmc', 8, 2, 1000.0, 1.0)]
+
+
+@pytest.mark.parametrize('variant,n,seed,scale,nu_max', SCALED_CASES, ids=[f'{c[0]}-n{c[1]}' for c in SCALED_CASES])
+def test_scaled_connectivity_bounds_are_valid_and_tighter(variant, n, seed, scale, nu_max):
+    """The dual bounds with the connectivity multiplier scaled per graph (``theta`` in [0, 1]) stay
+    below the exact optimum of every graph within two additions (brute force), are never below the
+    unscaled bound (``theta = 1``), and are strictly above it for some chord."""
+    from base_station.fixed_graph import LINK_BOUND, FixedGraphSolver
+
+    rng = np.random.default_rng(seed)
+    degraded = int(rng.integers(n))
+    stack = stack_covariances(random_covariances(rng, n, 2, degraded, scale=scale), n)
+    adj = line_graph(n)
+    fast = FixedGraphSolver(variant, stack, adj, degraded, connectivity_margin(n, nu_max), 1e-3)
+    cands = non_edges(adj)
+    singles = np.array(cands, np.int64)
+    twos = list(itertools.combinations(cands, 2))
+    exact1 = np.array([fast.solve((c,)).value for c in cands])
+    exact2 = np.array([fast.solve(g).value for g in twos])
+    tol = 1e-7 * max(np.abs(exact1).max(), np.abs(exact2).max())
+    for solved in [()] + [(c,) for c in cands[:2]]:
+        sol = fast.solve(solved)
+        assert sol.ok and sol.conn[0] >= 0.0
+        new1 = sol.bound(singles[:, None, :])
+        new2 = sol.bound(np.array(twos, np.int64))
+        assert np.all(new1 <= exact1 + tol) and np.all(new2 <= exact2 + tol), solved
+        # theta = 1: the bound of the multipliers as they are
+        unscaled = sol.const + sol.base_penalty + np.minimum(sol.red[singles[:, 0], singles[:, 1]], 0.0) * LINK_BOUND
+        assert np.all(new1 >= unscaled - 1e-12 * max(1.0, np.abs(unscaled).max()))
+        if solved == ():
+            assert sol.conn[0] > 0 and np.max(new1 - unscaled) > 1e-4 * np.abs(exact1).max()
+        if variant == 'tcgmc':
+            for delta in (0.1, 0.25):
+                assert np.all(fast.probe_bounds(sol, singles, delta) <= exact1 + tol), (solved, delta)
+                assert np.all(fast.probe_bounds_sets(sol, np.array(twos, np.int64), delta) <= exact2 + tol)
+
+
+def test_scaled_connectivity_bound_is_the_maximum_over_theta():
+    """Concave and piecewise linear in theta, with kinks only where an edge's term changes sign:
+    with every column a kink column, a grid of 2001 thetas never beats it, and it is attained on it."""
+    from base_station.fixed_graph import LINK_BOUND, scaled_connectivity_bound
+
+    rng = np.random.default_rng(7)
+    r = rng.normal(size=(50, 6))
+    c = rng.uniform(0.0, 3.0, size=(50, 6))
+    const = rng.normal(size=50)
+    best = scaled_connectivity_bound(const, 0.7, r, c, 6)
+    grid = np.max([const - (1 - t) * 0.7 + LINK_BOUND * np.minimum(r + (1 - t) * c, 0.0).sum(axis=1)
+                   for t in np.linspace(0.0, 1.0, 2001)], axis=0)
+    assert np.all(best >= grid - 1e-12)
+    assert np.all(best <= grid + 0.01)

@@ -8,9 +8,10 @@ profiles and log times (:class:`~mtt_msgs_py.mcap_recorder.SimTimeReader`: a mes
 or step, else the latest ``/clock``). Per step ``k``, in the order the nodes publish:
 
 1. world: ``/clock``, the truth, the team's and each robot's pose, each robot's scan (naming
-   the configuration epoch in force);
+   the configuration epoch in force; none for a robot lost by the ``failures`` schedule);
 2. trackers: each round's T-GC packets (every robot's, round by round), then each robot's
-   estimate, sensor-quality report on ``/diagnostics`` and done marker (no packet is missed);
+   estimate, sensor-quality report on ``/diagnostics`` and done marker (no packet is missed;
+   a lost robot publishes none of them from its loss step);
 3. base station: the decision record, and with a new configuration (starting at ``k + 1``) the
    configuration and the waypoints; its done marker naming the epoch in force from ``k + 1``;
 4. world: ``/metrics`` and the markers on ``/visualization``.
@@ -33,7 +34,7 @@ from std_msgs.msg import String
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
 from mtt_msgs_py.mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader
-from mtt_msgs_py.types import Configuration, TGCPacket
+from mtt_msgs_py.types import Configuration, Estimate, GaussianMixture, TGCPacket
 from mtt_bringup.engine import HeadlessTeam, RunResult, StepRecord
 from mtt_bringup.scenario import Scenario
 
@@ -144,12 +145,14 @@ class RecordedTeam(HeadlessTeam):
         tape.publish(topics.ROBOT_POSES, convert.robot_poses_to_msg(k, ws.positions, self.period_ns))
         for i in range(self.n):
             tape.publish(topics.pose_topic(i), convert.pose_to_msg(k, ws.positions[i], self.period_ns))
+        lost = self.log.lost    # a lost robot gets no scan and publishes nothing, as in a ROS run
         for i, scan in enumerate(ws.measurements):
-            tape.publish(topics.measurements_topic(i), convert.measurements_to_cdr(scan, epoch=epoch))
+            if i not in lost:
+                tape.publish(topics.measurements_topic(i), convert.measurements_to_cdr(scan, epoch=epoch))
         # the trackers: consensus rounds, then each one's outputs
         for packet in self._packets:
             tape.publish(topics.tgc_topic(packet.sender), convert.tgc_packet_to_cdr(packet))
-        for i in range(self.n):
+        for i in (i for i in range(self.n) if i not in lost):
             tape.publish(topics.estimate_topic(i), convert.estimate_to_cdr(rec.estimates[i]))
             tape.publish(topics.DIAGNOSTICS, convert.sensor_quality_to_msg([rec.qualities[i]]))
             tape.publish(topics.done_topic(i), convert.done_to_msg(topics.robot_ns(i), k, missed=0))
@@ -168,9 +171,12 @@ class RecordedTeam(HeadlessTeam):
         # the world closes the step
         tape.publish(topics.METRICS, convert.metrics_to_msg(rec.evaluation, self.period_ns))
         sc = self.scenario
+        # the world node draws a lost robot without an estimate
+        estimates = [Estimate(i, k, epoch, 0.0, GaussianMixture.empty()) if i in lost else e
+                     for i, e in enumerate(rec.estimates)]
         # births: the corner areas, 2 sigma (86 % of births) around each corner, as the world node
         tape.publish(topics.VISUALIZATION, build_markers(
-            k, ws.positions, sc.sensor.fov_radius, truth=ws.truth, estimates=rec.estimates,
+            k, ws.positions, sc.sensor.fov_radius, truth=ws.truth, estimates=estimates,
             configuration=self._latest_config, degraded=self.world.degraded, birth_centres=sc.world.corners,
             birth_radius=2.0 * sc.targets.birth_spread, waypoints=self._waypoints.get(epoch),
             period_ns=self.period_ns))

@@ -330,9 +330,11 @@ class Configuration:
 
     @property
     def edge_density(self) -> float:
-        """Fraction of the ``n (n - 1) / 2`` robot pairs that are edges (0 for one robot)."""
-        n = self.n
-        return 0.0 if n < 2 else float(np.triu(self.adjacency, 1).sum() / (n * (n - 1) / 2))
+        """Fraction of the pairs of robots in the team that are edges: ``|E| / (m (m - 1) / 2)``
+        with ``m`` the robots that have an edge (a robot without one is out of the team, lost);
+        0 without edges."""
+        m = int(self.adjacency.any(axis=1).sum())
+        return 0.0 if m < 2 else float(np.triu(self.adjacency, 1).sum() / (m * (m - 1) / 2))
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,11 @@ def format_summary(summary: dict) -> str:
         gap_s = f'{gap:.3g}' if isinstance(gap, (int, float)) else str(gap)
         if r.get('proven') is False:
             gap_s += ' (not proven)'
-        lines.append(f"    step {r['step']}: robot {r['robot']} degraded -> {r.get('variant')} "
+        # a record without 'degraded' comes from a runner whose only trigger is a degradation
+        why = [f"robot {r['robot']} degraded"] if r.get('degraded', True) else []
+        if r.get('lost'):
+            why.append(f"robots {', '.join(str(i) for i in r['lost'])} lost")
+        lines.append(f"    step {r['step']}: {' and '.join(why) or 'decision'} -> {r.get('variant')} "
                      f"[{r.get('status', '?')}] added {added}; removed {removed}; objective {obj_s}, "
                      f"gap {gap_s}, {r.get('nodes')} nodes, {r.get('solve_s', 0.0):.2f} s, "
                      f"formation violation {r.get('formation_violation')}")

@@ -27,15 +27,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import signal
-import threading
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mtt_bringup.orchestration import TeamRun, run_team
+from mtt_bringup.orchestration import TeamRun
 from mtt_bringup.scenario import Scenario
 from sim_world.config import ConfigError, TeamConfig
 
@@ -45,71 +41,14 @@ VICTIM, KILL_AT = 2, 8
 NODE_TIMEOUT_S = 3.0
 
 
-def _progress(folder: Path) -> int:
-    try:
-        return int((folder / 'progress').read_text().strip() or 0)
-    except (OSError, ValueError):
-        return 0
-
-
-def kill_at(folder: Path, label: str, at: int, log: dict, stop: threading.Event) -> None:
-    """Once ``at`` steps are done, SIGKILL the node ``label`` (its pid from ``pids.json``)."""
-    while not stop.is_set() and _progress(folder) < at:
-        time.sleep(0.005)
-    if stop.is_set():
-        return
-    pid = json.loads((folder / 'pids.json').read_text())[label]
-    os.kill(pid, signal.SIGKILL)
-    log['killed'] = (time.monotonic(), _progress(folder), pid)
-
-
-def run_with_kill(run: TeamRun, label: str, at: int) -> tuple:
-    """Run the team while a thread kills ``label`` at ``at`` steps; ``(summary, log, wall)``."""
-    log: dict = {}
-    stop = threading.Event()
-    killer = threading.Thread(target=kill_at, args=(run.out_dir, label, at, log, stop), daemon=True)
-    killer.start()
-    start = time.monotonic()
-    try:
-        summary = run_team(run, timeout_s=TIMEOUT_S)
-    finally:
-        stop.set()
-        killer.join(timeout=5)
-    return summary, log, time.monotonic() - start
-
-
-def shm_in_use() -> set:
-    """Names of the /dev/shm files some live process maps or holds open."""
-    names = set()
-    for pid in filter(str.isdigit, os.listdir('/proc')):
-        try:
-            for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
-                if '/dev/shm/' in line:
-                    names.add(line.split('/dev/shm/', 1)[1].strip())
-            for fd in os.listdir(f'/proc/{pid}/fd'):
-                target = os.readlink(f'/proc/{pid}/fd/{fd}')
-                if target.startswith('/dev/shm/'):
-                    names.add(target[len('/dev/shm/'):])
-        except OSError:
-            continue
-    return names
-
-
-def leaked_shm(before: set) -> set:
-    """Fast DDS segments and ports created since ``before`` that no live process holds (the
-    semaphores a killed participant leaves are Fast DDS's to reuse)."""
-    new = {f for f in set(os.listdir('/dev/shm')) - before if 'fastrtps' in f and not f.startswith('sem.')}
-    return new - shm_in_use()
-
-
 def test_a_killed_tracker_is_declared_lost_and_the_team_goes_on_without_it(domain_id, make_scenario, tmp_path,
-                                                                           capfd):
+                                                                           capfd, run_with_kill, leaked_shm):
     sc = make_scenario([])
     sc = dataclasses.replace(sc, team=TeamConfig(node_timeout_s=NODE_TIMEOUT_S))
     run = TeamRun(scenario=sc, robots=N, steps=STEPS, seed=SEED, layout='process-per-node',
                   out_dir=tmp_path / 'run', domain_id=domain_id, step_timeout_s=60.0)
     shm_before = set(os.listdir('/dev/shm'))
-    summary, log, wall = run_with_kill(run, f'robot_{VICTIM}/tracker', KILL_AT)
+    summary, log, wall = run_with_kill(run, f'robot_{VICTIM}/tracker', KILL_AT, TIMEOUT_S)
     err = capfd.readouterr().err
     assert 'killed' in log, log
     k_kill = log['killed'][1]

@@ -16,12 +16,19 @@ them.
 A restarted station (``resume``: true) publishes no initial configuration: it waits for the
 configuration in force on ``/base_station/configuration`` (held there by the world once the
 dead station's writer lapsed), adopts it (``BaseStation.resume``: the next decision has the next
-epoch) and starts at the first step whose robot poses it receives.
+epoch). While it catches up it marks steps done without observing them: it jumps to the
+newest step it holds robot poses for, and for ``CATCH_UP_S`` (0.5 s) after its first done
+marker it observes nothing, since the world does not wait for a station it declared down
+and a decision for a step the world has passed would start in the past. Once the world hears a
+done marker it waits for the station again, so the queued steps drain within that time; from
+then on the station observes every step and decides as before (its first observed reports are
+the traces' baseline).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from typing import Optional
 
 import numpy as np
@@ -41,6 +48,11 @@ from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names
 from mtt_msgs_py.node_main import run_node
 from mtt_msgs_py.node_params import declare, declare_dataclass
 from tracker_node import fusion_rules
+
+
+#: How long a restarted station only marks steps done after its first done marker [s]: the
+#: messages queued before the world heard it take milliseconds to drain.
+CATCH_UP_S = 0.5
 
 
 class BaseStationNode(Node):
@@ -69,6 +81,7 @@ class BaseStationNode(Node):
                               'from /base_station/configuration instead of publishing epoch 0')
         self.resumed: Optional[Configuration] = None   # the configuration a restarted station took
         self.observed = False                            # a step observed: the configuration is ours
+        self.caught_up_at: Optional[float] = None   # when a restarted station marked its first step done
         self.reader_names = declare_reader_names(self)
         reconfig = declare_dataclass(self, ReconfigParams, 'reconfig')
         formation = declare_dataclass(self, FormationParams, 'formation')
@@ -144,8 +157,6 @@ class BaseStationNode(Node):
         if poses is None:
             return
         if poses.step > self.last_step:
-            if self.resume and self.last_step < 0 and not self.poses:
-                self.last_step = poses.step - 1     # a restarted station starts at the step it first sees
             self.poses[poses.step] = poses.positions
             self._try_observe()
 
@@ -153,9 +164,17 @@ class BaseStationNode(Node):
         if self.resume and self.resumed is None:
             return
         k = self.last_step + 1
+        if self.resume and self.poses and max(self.poses) > k:
+            self._catch_up(max(self.poses))
+            return
+        # a restarted station drains the steps queued before the world heard it
+        behind = self.resume and (self.caught_up_at is None or time.monotonic() - self.caught_up_at < CATCH_UP_S)
         est, qual = self.estimates.get(k, {}), self.qualities.get(k, {})
         lost = sorted(i for i, step in self.lost_from.items() if step <= k)
         team = [i for i in range(self.n) if i not in lost]
+        if k in self.poses and behind:
+            self._catch_up(k)
+            return
         if any(i not in est or i not in qual for i in team) or k not in self.poses:
             return
         decision = self.core.observe(k, [qual[i] for i in team], [est[i] for i in team], self.poses[k], lost=lost)
@@ -174,6 +193,22 @@ class BaseStationNode(Node):
             if decision.configuration.epoch > 0 and decision.configuration.start_step == k + 1:
                 self.pub_config.publish(convert.configuration_to_msg(decision.configuration))
                 self.pub_waypoints.publish(convert.waypoints_to_msg(decision.waypoints, k))
+        self._step_done(k)
+
+    def _catch_up(self, k: int) -> None:
+        """A restarted station behind the world: mark step ``k`` done without observing it.
+
+        The world steps on without a station it declared down, so steps before the newest one
+        are past, and a decision made at one would start in the past; the station decides again
+        from the step after the one its done marker brought the world back to waiting on.
+        """
+        self.get_logger().info(f'catching up: step {k} marked done without a decision (last observed '
+                               f'{self.last_step})')
+        if self.caught_up_at is None:
+            self.caught_up_at = time.monotonic()
+        self._step_done(k)
+
+    def _step_done(self, k: int) -> None:
         self.pub_done.publish(convert.done_to_msg(topics.BASE_STATION_NAME, k,
                                                   epoch=self.core.configuration.epoch))
         self.last_step, self.observed = k, True

@@ -41,7 +41,7 @@ def test_the_targets_cover_every_decoded_topic_and_their_samples_are_valid():
     per_robot = {f(i) for i in range(N) for f in (topics.tgc_topic, topics.measurements_topic,
                                                    topics.estimate_topic, topics.done_topic)}
     assert names == per_robot | {topics.CONFIGURATION, topics.BASE_STATION_DONE, topics.DIAGNOSTICS,
-                                 topics.ROBOT_POSES, topics.WAYPOINTS, topics.DECISION}
+                                 topics.ROBOT_POSES, topics.WAYPOINTS, topics.DECISION, topics.LOSSES}
     for t in targets:
         for sample in t.samples:
             assert isinstance(sample, t.msg_type)
@@ -146,11 +146,12 @@ def test_a_team_beside_the_fuzzer_equals_the_clean_run_and_counts_the_rejections
     assert summary['final_edges'] == clean['final_edges']
 
     rejected = summary['rejected_messages']
-    # every decoding subscriber saw garbage: each tracker on its scans, its neighbours' packets
-    # and the configuration; the station on estimates, reports and poses; the world on the rest
+    # every decoding subscriber saw garbage: each tracker on its scans, its neighbours' packets,
+    # the configuration and the losses; the station on estimates, reports, poses and losses;
+    # the world on the rest
     for i in range(N):
-        assert {'meas', 'tgc', 'config'} <= set(rejected[f'/robot_{i}/tracker']), rejected
-    assert {'est', 'diag', 'poses'} <= set(rejected['/base_station']), rejected
+        assert {'meas', 'tgc', 'config', 'losses'} <= set(rejected[f'/robot_{i}/tracker']), rejected
+    assert {'est', 'diag', 'poses', 'losses'} <= set(rejected['/base_station']), rejected
     # (the world's done markers are not reached while their readers ask for a liveliness lease)
     assert {'est', 'config', 'wp', 'decision'} <= set(rejected['/world']), rejected
     # no more rejections than garbage sent on the topics a subscription reads
@@ -159,6 +160,8 @@ def test_a_team_beside_the_fuzzer_equals_the_clean_run_and_counts_the_rejections
         assert got['meas'] <= sent[topics.measurements_topic(i)]
         assert got['tgc'] <= sum(sent[topics.tgc_topic(j)] for j in range(N) if j != i)
         assert got['config'] <= sent[topics.CONFIGURATION]
+        assert got['losses'] <= sent[topics.LOSSES]
+    assert rejected['/base_station']['losses'] <= sent[topics.LOSSES]
     world = rejected['/world']
     assert world['est'] <= sum(sent[topics.estimate_topic(i)] for i in range(N))
     assert world.get('done', 0) <= sum(sent[topics.done_topic(i)] for i in range(N)) + sent[topics.BASE_STATION_DONE]

@@ -3,7 +3,7 @@
 ``rate_hz`` times a second it publishes one malformed message on each topic of
 :func:`mtt_msgs_py.mutation.team_targets` (every robot's T-GC packets, scans, estimates and done
 markers; the configuration, the base station's done marker, the sensor-quality reports, the
-robot poses, the waypoints and the decision records), drawn by
+robot poses, the waypoints, the decision records and the world's losses), drawn by
 :class:`mtt_msgs_py.mutation.Garbage` from the seeded mutator of the decoder fuzz. Only
 mutations that every subscriber's decoder rejects are sent, so the team's results do not change:
 each one costs its receivers a throttled warning and a count (``Throttle.rejections``).

@@ -489,6 +489,10 @@ def team_targets(n: int, rounds: int, period_ns: int, rng: np.random.Generator) 
     out.append(FuzzTarget(topics.DECISION, String,
                           (cv.decision_to_msg({'step': 8, 'robot': 0, 'edges': [[0, 1]], 'objective': 1.5,
                                                'status': 'optimal'}),), (cv.decision_from_msg,)))
+    # the world's latched losses, read by every tracker and the base station
+    losses = ([], [{'step': 9, 'robot': n - 1, 'detected': cv.LOSS_DETECTIONS[0]}])
+    out.append(FuzzTarget(topics.LOSSES, String, tuple(cv.losses_to_msg(e) for e in losses),
+                          (lambda m: cv.losses_from_msg(m, n),)))
     return out
 
 

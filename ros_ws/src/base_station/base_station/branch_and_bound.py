@@ -36,7 +36,7 @@ from typing import Optional
 import numpy as np
 
 from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected, metropolis_hastings, non_edges
-from .fixed_graph import LINK_BOUND, FixedGraphSolver
+from .fixed_graph import LINK_BOUND, NEWTON_GAP, FixedGraphSolver
 from .objectives import VARIANTS, clean_weights, objective_value, stack_covariances
 from .params import ReconfigParams
 
@@ -218,16 +218,17 @@ class _SubsetSearch:
             else:
                 self.failed += 1
 
-    def evaluate(self, chosen: tuple, limited: bool = True):
+    def evaluate(self, chosen: tuple, limited: bool = True, start: Optional[np.ndarray] = None):
         """Exact SDP of "current + chosen" (candidate indices), cached; offered as incumbent.
 
         Solves stop at the deadline (Clarabel's own time limit, so one long solve cannot overrun it)
-        unless ``limited`` is False.
+        unless ``limited`` is False. ``start``: weights feasible for the graph (TCGMC's Newton start).
         """
         key = tuple(sorted(int(c) for c in chosen))
         if key in self.cache:
             return self.cache[key]
-        sol = self.solver.solve(tuple(self.cands[c] for c in key), time_limit_s=self.remaining() if limited else None)
+        sol = self.solver.solve(tuple(self.cands[c] for c in key), time_limit_s=self.remaining() if limited else None,
+                                start=start)
         self._record(sol)
         self.cache[key] = sol
         # a failed solve's multipliers still bound every graph (FixedGraphSolver.solve)
@@ -291,19 +292,30 @@ class _SubsetSearch:
         if key in self.cache:
             # a cached failure (solver error, time limit) has settled nothing
             return self._left(self.cache[key], bound)
+        start = None
         if self.oa:
             lower, sol = self._kelley(tuple(self.cands[c] for c in key), (), 0, bound)
             if sol is not None and sol.ok:
                 if lower >= self.inc_value - self.tol() or sol.value - lower <= self.rel_gap * abs(sol.value):
                     self.cache[key] = sol
                     return np.inf
+                start = sol.weights
             bound = max(bound, lower)
-        return self._left(self.evaluate(key), bound)
+        return self._left(self.evaluate(key, start=start), bound)
 
     def _left(self, sol, bound: float) -> float:
-        """``inf`` if ``sol`` settles its graph, else the graph's lower bound (``bound`` or the solve's own)."""
-        if sol.ok or sol.status == 'infeasible':
+        """``inf`` if ``sol`` settles its graph, else the graph's lower bound (``bound`` or the solve's own).
+
+        An exact solve settles its graph when its own lower bound (below its value for a TCGMC
+        Newton solve, :meth:`~base_station.fixed_graph.FixedGraphSolver._solve_newton`) is within
+        the tolerance of its value or of the incumbent.
+        """
+        if sol.status == 'infeasible':
             return np.inf
+        if sol.ok:
+            if sol.lower >= min(sol.value, self.inc_value) - self.tol():
+                return np.inf
+            return max(bound, float(sol.lower))
         return max(bound, float(sol.lower))
 
     def offer(self, sol, chosen: tuple) -> None:
@@ -599,12 +611,14 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
                             'no_tgcs' if covs.shape[1] == 0 else 'optimal')
     nu = connectivity_margin(n, params.nu)
     limit = params.time_limit_s if time_limit_s is None else float(time_limit_s)
+    # a TCGMC Newton solve counts as exact within half the search's gap (0: Schur-complement SDPs only)
+    newton_gap = min(NEWTON_GAP, 0.5 * params.rel_gap) if params.rel_gap >= 2e-9 else 0.0
     try:
-        solver = FixedGraphSolver(variant, covs, adj, int(degraded), nu, params.eps_diag)
+        solver = FixedGraphSolver(variant, covs, adj, int(degraded), nu, params.eps_diag, newton_gap)
         candidates = non_edges(adj) if int(params.edge_budget) > 0 else []
 
         def make_solver(graph: np.ndarray) -> FixedGraphSolver:
-            return FixedGraphSolver(variant, covs, graph, int(degraded), nu, params.eps_diag)
+            return FixedGraphSolver(variant, covs, graph, int(degraded), nu, params.eps_diag, newton_gap)
 
         S = _SubsetSearch(solver, candidates, int(params.edge_budget), params.rel_gap, t0 + limit, t0,
                           int(degraded), make_solver)
@@ -633,7 +647,8 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         added.append([i, j])
     weights = clean_weights(S.inc_sol.weights, new_adj)
     obj = objective_value(variant, weights, covs, int(degraded))
-    bound = min(bound, obj)
+    # an exact incumbent's own lower bound (a Newton solve's certificate) bounds the optimum too
+    bound = min(bound, obj, float(S.inc_sol.lower) if S.inc_sol.exact else obj)
     gap = _gap(obj, bound)
     return ConfigResult(new_adj, weights, obj, bound, gap, S.nodes, solve_s, status, sorted(added), S.inc_time,
                         S.inaccurate, S.retried, S.failed)

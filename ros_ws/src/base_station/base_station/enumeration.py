@@ -80,10 +80,16 @@ class FixedGraphModel:
             raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
         self.problem = cp.Problem(cp.Minimize(obj), cons)
 
-    def solve(self, pi: np.ndarray, time_limit_s: Optional[float] = None) -> tuple:
-        """``(status, value, A)`` for the graph ``pi`` (bool, zero diagonal); Clarabel stops at ``time_limit_s``."""
+    def solve(self, pi: np.ndarray, time_limit_s: Optional[float] = None, tol: Optional[float] = None) -> tuple:
+        """``(status, value, A)`` for the graph ``pi`` (bool, zero diagonal); Clarabel stops at ``time_limit_s``.
+
+        ``tol``: Clarabel's gap and feasibility tolerances (default its own, 1e-8; at that, an ``A``
+        that is PSD only to -7e-9 can score 2e-7 below the optimum on badly scaled instances).
+        """
         self.pi.value = np.asarray(pi, float)
         opts = {} if time_limit_s is None else {'time_limit': max(float(time_limit_s), 1e-3)}
+        if tol is not None:
+            opts.update(tol_gap_abs=float(tol), tol_gap_rel=float(tol), tol_feas=float(tol))
         try:
             with warnings.catch_warnings():  # the status says it; the core does not warn
                 warnings.simplefilter('ignore', UserWarning)

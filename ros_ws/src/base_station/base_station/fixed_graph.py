@@ -104,12 +104,22 @@ import scipy.sparse as sp
 
 from mtt_msgs_py.types import STATE_DIM
 
-from .graphs import check_adjacency, edges
+from .graphs import check_adjacency, edges, metropolis_hastings
 from .objectives import check_problem, clean_weights, covariance_scores, information_scores, objective_value
 
 SQRT2 = float(np.sqrt(2.0))
 #: Upper bound on any off-diagonal entry of a feasible ``A`` (valid inequality 1 of the module docstring).
 LINK_BOUND = 0.5
+#: TCGMC exact solves: Newton (SQP) iterations before the Schur-complement SDP is solved instead.
+NEWTON_ITERATIONS = 12
+#: TCGMC Newton solves: relative gap between the objective and its dual certificate at which the
+#: solve counts as exact (half of the search's default ``rel_gap``; ``lower`` keeps the certificate).
+NEWTON_GAP = 5e-8
+#: Clarabel settings of the Newton steps' QPs (tighter than the defaults, whose 1e-8 leaves the
+#: certificate at about that gap); a step that ends short of them is solved again at the defaults.
+NEWTON_SETTINGS = {'tol_gap_abs': 1e-10, 'tol_gap_rel': 1e-10, 'tol_feas': 1e-10}
+#: TCGMC Newton solves: relative gap of the last certificate below which steps are no longer damped.
+NEWTON_DAMPING = 1e-3
 #: Relative safety margin on bounds from solves Clarabel ends at its reduced tolerances.
 INACCURATE_MARGIN = 1e-5
 #: The attempts of a solve, in order, as (basis of the connectivity LMI, Clarabel settings): the
@@ -358,14 +368,18 @@ class FixedGraphSolver:
         ``iota`` (robot-centric variants).
     nu, eps_diag : float
         Connectivity margin and diagonal lower bound.
+    newton_gap : float
+        TCGMC: relative certificate gap at which a Newton solve counts as exact (:meth:`_solve_newton`);
+        0 solves every exact graph by the Schur-complement SDP.
     """
 
     def __init__(self, variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int, nu: float,
-                 eps_diag: float) -> None:
+                 eps_diag: float, newton_gap: float = NEWTON_GAP) -> None:
         adj = check_problem(variant, covs, adjacency, degraded)
         n = adj.shape[0]
         self.variant, self.n, self.alpha, self.degraded = variant, n, covs.shape[1], int(degraded)
         self.nu, self.eps = float(nu), float(eps_diag)
+        self.newton_gap = float(newton_gap)
         self.covs = covs
         self.adjacency = adj
         self.base_edges = edges(adj)
@@ -450,7 +464,7 @@ class FixedGraphSolver:
 
     def solve(self, added: tuple = (), relax: tuple = (), budget: int = 1,
               time_limit_s: Optional[float] = None, oa: bool = False,
-              cut_ids: Optional[list] = None) -> GraphSolution:
+              cut_ids: Optional[list] = None, start: Optional[np.ndarray] = None) -> GraphSolution:
         """Solve the graph "current + ``added``", or its relaxation over the candidate pairs ``relax``.
 
         With ``relax`` empty this is the exact fixed-graph SDP and the solution carries the dual
@@ -472,10 +486,18 @@ class FixedGraphSolver:
         the solution keeps the first failure's status and, for an exact graph, ``lower`` and
         ``const``/``red`` from the best failed iterate's multipliers (valid by weak duality whatever
         the iterate, see the module docstring): the caller can still bound the graph and branch.
+
+        An exact TCGMC graph is first solved by Newton's method (:meth:`_solve_newton`, from the
+        weights ``start`` if given), and by the ladder above only if that does not certify it.
         """
         t0 = time.perf_counter()
         deadline = None if time_limit_s is None else t0 + float(time_limit_s)
         exact = not relax and not oa
+        if exact and self.variant == 'tcgmc' and self.newton_gap > 0:
+            sol = self._solve_newton(added, start, deadline)
+            if sol is not None:
+                sol.solve_s = time.perf_counter() - t0
+                return sol
         failed: list = []
         inexact = None  # the tree basis' solve at reduced tolerances, kept if every retry fails
         sol = None
@@ -538,10 +560,90 @@ class FixedGraphSolver:
         sol.exact = True
         return sol
 
+    def _solve_newton(self, added: tuple, start: Optional[np.ndarray], deadline: Optional[float]):
+        """TCGMC on the graph "current + ``added``" by Newton's method (sequential quadratic programming).
+
+        Each step minimises the second-order expansion of ``f(w) = (1 / (n alpha)) sum_rk
+        Tr(Delta_rk(w)^-1)`` (``eqn: team GM MISDP obj``) at the iterate over the exact feasible set
+        (the constraints of the module docstring, linear and LMI): a QP with the PSD cones, as small
+        as the linear variants' solves, instead of the ``n alpha`` Schur-complement LMIs. A step that
+        does not decrease ``f`` is halved (the iterates are feasible, so is every point between).
+        The certificate is the dual bound of the step's multipliers with the tangent at the new
+        iterate (module docstring, valid whatever their accuracy); the solve is accepted once
+        ``value - lower <= newton_gap |value|``, with ``lower`` that bound. Returns None when it is
+        not within NEWTON_ITERATIONS steps, on any solver failure or at the deadline.
+        """
+        fixed = list(self.base_edges) + [tuple(int(v) for v in p) for p in added]
+        ei = np.array([e[0] for e in fixed], np.int64)
+        ej = np.array([e[1] for e in fixed], np.int64)
+        own = np.array(tuple(added), np.int64).reshape(1, -1, 2)
+        if start is None:
+            # the lazy Metropolis-Hastings weights (I + A_MH) / 2: PSD, an interior point
+            adj = self.adjacency.copy()
+            adj[ei, ej] = adj[ej, ei] = True
+            start = 0.5 * metropolis_hastings(adj)
+        w, feasible = np.maximum(np.asarray(start, float)[ei, ej], 0.0), start is not None
+        f, g, H = self._tcgmc_derivatives(ei, ej, w)
+        gap = np.inf
+        for it in range(NEWTON_ITERATIONS):
+            left = None if deadline is None else deadline - time.perf_counter()
+            if left is not None and left <= 0:
+                return None
+            for settings in (NEWTON_SETTINGS, {}):
+                sol = self._solve_clarabel(added, (), 1, left, False, None, settings, 'tree', quad=(H, g - H @ w))
+                if not sol.ok or not sol.inaccurate:
+                    break
+            if not sol.ok or sol.inaccurate:
+                return None
+            wn = np.maximum(sol.weights[ei, ej], 0.0)
+            fn, gn, Hn = self._tcgmc_derivatives(ei, ej, wn)
+            t = 1.0
+            # damped only far from the optimum: near it, f at two feasible-to-1e-8 iterates differs
+            # by rounding that a descent test would take for an increase
+            while feasible and gap > NEWTON_DAMPING and fn > f and t > 1e-3:
+                t *= 0.5
+                fn, gn, Hn = self._tcgmc_derivatives(ei, ej, w + t * (wn - w))
+            w, f, g, H, feasible = w + t * (wn - w), fn, gn, Hn, True
+            if t < 1.0:
+                continue  # a damped step: the multipliers are those of the full one, no certificate
+            sol.lower = float(sol.bound(own)[0])
+            sol.attempts = it + 1
+            gap = (sol.value - sol.lower) / max(abs(sol.value), 1e-12)
+            if gap <= self.newton_gap:
+                return sol
+        return None
+
+    def _tcgmc_derivatives(self, ei: np.ndarray, ej: np.ndarray, w: np.ndarray) -> tuple:
+        """TCGMC's ``f(w)`` in solver units, its gradient and Hessian in the edge weights ``w`` of the
+        edges ``(ei, ej)``: with ``D_re = Q_o - Q_r`` for an edge ``e = (r, o)`` at ``r``,
+        ``df/dw_e = -(1 / (n alpha)) sum_{r in e, k} <G_rk^2, D_rek>`` and
+        ``d2f/dw_e dw_f = (2 / (n alpha)) sum_{r in e and f, k} Tr(G D_re G D_rf G)``, ``G = Delta_rk^-1``."""
+        n, na, Q = self.n, self.n * self.alpha, self.info
+        W = np.zeros((n, n))
+        W[ei, ej] = w
+        W[ej, ei] = w
+        np.fill_diagonal(W, 1.0 - W.sum(axis=1))
+        G = np.linalg.inv(np.einsum('ij,jkab->ikab', W, Q))
+        G2 = G @ G
+        g = np.zeros(w.size)
+        H = np.zeros((w.size, w.size))
+        for r in range(n):
+            inc = np.flatnonzero((ei == r) | (ej == r))
+            if inc.size == 0:
+                continue
+            D = Q[np.where(ei[inc] == r, ej[inc], ei[inc])] - Q[r][None]  # (deg, alpha, 4, 4)
+            g[inc] -= np.einsum('kab,ekba->e', G2[r], D) / na
+            M = G[r][None] @ D  # G D
+            H[np.ix_(inc, inc)] += 2 * np.einsum('ekab,fkbc,kca->ef', M, M, G[r]) / na
+        return float(np.trace(G, axis1=-2, axis2=-1).sum() / na), g, 0.5 * (H + H.T)
+
     def _solve_clarabel(self, added: tuple, relax: tuple, budget: int, time_limit_s: Optional[float], oa: bool,
-                        cut_ids: Optional[list], overrides: dict, basis: str) -> GraphSolution:
+                        cut_ids: Optional[list], overrides: dict, basis: str,
+                        quad: Optional[tuple] = None) -> GraphSolution:
         """One Clarabel solve of :meth:`solve`'s problem, the connectivity LMI in ``basis`` ('tree' or
-        'haar', see :data:`ATTEMPTS`), with the settings ``overrides`` applied."""
+        'haar', see :data:`ATTEMPTS`), with the settings ``overrides`` applied. With ``quad = (H, c)``
+        (TCGMC, an exact graph) the objective is ``w^T H w / 2 + c^T w`` in the edge weights instead
+        (a step of :meth:`_solve_newton`); ``value`` is still TCGMC's objective at the solution."""
         t0 = time.perf_counter()
         n = self.n
         fixed = list(self.base_edges) + [tuple(int(v) for v in p) for p in added]
@@ -554,7 +656,7 @@ class FixedGraphSolver:
         nx = m
         ns = 1 if var == 'tcamc' else 0
         oa = bool(oa) and var == 'tcgmc' and bool(self.cut_c0)
-        nY = (n * self.alpha if oa else 10 * n * self.alpha) if var == 'tcgmc' else 0
+        nY = (n * self.alpha if oa else 10 * n * self.alpha) if var == 'tcgmc' and quad is None else 0
         nvar = k + nx + ns + nY
         xoff, soff, yoff = k, k + nx, k + nx + ns
         bld = _Builder()
@@ -622,6 +724,8 @@ class FixedGraphSolver:
             q0 = float(self.coef.sum() / n)  # the columns of A sum to one: a constant
         elif var == 'tcamc':
             q[soff] = 1.0
+        elif quad is not None:
+            q[:k] = quad[1]
         else:
             q[yoff:] = 1.0 / (n * self.alpha) if oa else self._add_tcgmc(bld, ei, ej, yoff)
         Amat, bvec = bld.matrix(nvar)
@@ -635,7 +739,8 @@ class FixedGraphSolver:
         settings.time_limit = float('inf') if time_limit_s is None else max(float(time_limit_s), 1e-3)
         key = tuple(added)
         try:
-            solver = clarabel.DefaultSolver(sp.csc_matrix((nvar, nvar)), q, Amat, bvec, bld.cones, settings)
+            P = sp.csc_matrix((nvar, nvar)) if quad is None else sp.csc_matrix(np.triu(quad[0]))
+            solver = clarabel.DefaultSolver(P, q, Amat, bvec, bld.cones, settings)
             res = solver.solve()
         except BaseException as exc:  # clarabel raises PanicException (a BaseException) on bad data
             if isinstance(exc, (KeyboardInterrupt, SystemExit)):

@@ -164,7 +164,8 @@ def test_solver_failure_is_reported_not_raised(monkeypatch):
     from base_station.fixed_graph import GraphSolution
 
     monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve',
-                        lambda self, added=(), relax=(), budget=1, time_limit_s=None: GraphSolution('solver_error: boom'))
+                        lambda self, added=(), relax=(), budget=1, time_limit_s=None, start=None:
+                        GraphSolution('solver_error: boom'))
     rng = np.random.default_rng(8)
     res = generate_configuration('rcgmc', random_covariances(rng, 4, 1, 0), line_graph(4), 0, ReconfigParams())
     assert not res.ok and res.status.startswith('solver_error')
@@ -373,10 +374,11 @@ def test_a_failed_solve_of_the_optimum_is_never_reported_optimal(variant, monkey
             continue
         bad = tuple(added[0])
 
-        def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None, _bad=bad):
+        def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None, start=None,
+                  _bad=bad):
             if not relax and tuple(tuple(int(v) for v in p) for p in added) == (_bad,):
                 return fixed_graph.GraphSolution('solver_error: injected', tuple(added))
-            return orig(self, added, relax, budget, time_limit_s, oa, cut_ids)
+            return orig(self, added, relax, budget, time_limit_s, oa, cut_ids, start)
 
         monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve', solve)
         res = generate_configuration(variant, covs, line_graph(n), deg, params)
@@ -496,10 +498,10 @@ def test_failed_relaxations_are_branched_on_and_the_search_still_proves_optimali
 
     orig = fixed_graph.FixedGraphSolver.solve
 
-    def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None):
+    def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None, start=None):
         if relax:
             return fixed_graph.GraphSolution('solver_error: injected', tuple(added))
-        return orig(self, added, relax, budget, time_limit_s, oa, cut_ids)
+        return orig(self, added, relax, budget, time_limit_s, oa, cut_ids, start)
 
     n = 8
     rng = np.random.default_rng(2)
@@ -565,7 +567,9 @@ def test_scaled_connectivity_bounds_are_valid_and_tighter(variant, n, seed, scal
     degraded = int(rng.integers(n))
     stack = stack_covariances(random_covariances(rng, n, 2, degraded, scale=scale), n)
     adj = line_graph(n)
-    fast = FixedGraphSolver(variant, stack, adj, degraded, connectivity_margin(n, nu_max), 1e-3)
+    # TCGMC through its Schur-complement SDP: the multipliers of Newton's last QP may leave the
+    # connectivity LMI unpriced at a degenerate optimum (K about 0), which tests nothing here
+    fast = FixedGraphSolver(variant, stack, adj, degraded, connectivity_margin(n, nu_max), 1e-3, newton_gap=0.0)
     cands = non_edges(adj)
     singles = np.array(cands, np.int64)
     twos = list(itertools.combinations(cands, 2))
@@ -603,3 +607,50 @@ def test_scaled_connectivity_bound_is_the_maximum_over_theta():
                    for t in np.linspace(0.0, 1.0, 2001)], axis=0)
     assert np.all(best >= grid - 1e-12)
     assert np.all(best <= grid + 0.01)
+
+
+NEWTON_CASES = [(5, 0, 20.0), (8, 2, 20.0), (6, 0, 1000.0)]
+
+
+@pytest.mark.parametrize('n,seed,scale', NEWTON_CASES, ids=[f'n{c[0]}-s{c[1]}-x{c[2]:g}' for c in NEWTON_CASES])
+def test_tcgmc_newton_solves_match_the_oracle_with_a_valid_certificate(n, seed, scale, monkeypatch):
+    """TCGMC's exact graphs by Newton's method against the cvxpy model (Tr(Delta^-1) directly) on
+    the current graph and every single addition: the value above the oracle's optimum (at
+    tolerance 1e-10), the certificate below it and within ``newton_gap``, the weights feasible; with too few
+    iterations to certify, the Schur-complement SDP solves the graph. (With the degraded robot's
+    covariances 1000x larger, the Schur-complement SDP's optimum is up to 3e-3 above the oracle's,
+    which Newton's matches; the fallback is compared on the others.)"""
+    from base_station import fixed_graph
+    from base_station.fixed_graph import NEWTON_GAP, FixedGraphSolver
+
+    rng = np.random.default_rng(seed)
+    degraded = int(rng.integers(n))
+    stack = stack_covariances(random_covariances(rng, n, 3, degraded, scale=scale), n)
+    adj = line_graph(n)
+    nu = connectivity_margin(n, 1e-3)
+    ref = FixedGraphModel('tcgmc', stack, degraded, nu, 1e-3)
+    fast = FixedGraphSolver('tcgmc', stack, adj, degraded, nu, 1e-3)
+    calls = []
+    real = fast._solve_newton
+    monkeypatch.setattr(fast, '_solve_newton', lambda *a: calls.append(1) or real(*a))
+    for g in [()] + [(c,) for c in non_edges(adj)]:
+        st, val, _ = ref.solve(with_edges(adj, list(g)), tol=1e-10)
+        sol = fast.solve(g)
+        assert st == 'optimal' and sol.ok and sol.exact
+        # a feasible point's value is above the optimum and the certificate below it (each to the
+        # oracle's accuracy), and they are within NEWTON_GAP of each other
+        assert sol.value >= val - 2e-8 * abs(val) and sol.lower <= val + 2e-8 * abs(val), g
+        assert 0 <= sol.value - sol.lower <= NEWTON_GAP * abs(sol.value), g
+        A = sol.weights
+        assert np.linalg.eigvalsh(A).min() >= -1e-8 and np.diag(A).min() >= 1e-3 - 1e-8
+        L = np.eye(n) - A
+        assert np.sort(np.linalg.eigvalsh(L))[1] >= nu - 1e-8
+        assert 1 <= sol.attempts <= fixed_graph.NEWTON_ITERATIONS
+    assert len(calls) == n * (n - 1) // 2 - (n - 1) + 1  # every exact graph went through Newton
+    monkeypatch.setattr(fixed_graph, 'NEWTON_ITERATIONS', 1)
+    fresh = FixedGraphSolver('tcgmc', stack, adj, degraded, nu, 1e-3)
+    st, val, _ = ref.solve(adj, tol=1e-10)
+    sol = fresh.solve(())
+    assert sol.ok and sol.lower == sol.value  # the Schur SDP's
+    if scale < 1000:
+        assert sol.value == pytest.approx(val, rel=1e-7)

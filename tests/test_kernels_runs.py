@@ -3,8 +3,8 @@
 * Recorded: short paper-preset runs (n = 5, numpy kernel, GMF and AMF) record every call of the
   local update, of the reductions (local and fusion rounds), of the T-GC assignment and of the
   fusion rules; each is replayed with both kernels and must agree to 1e-9 (the assignment
-  exactly). A 30-robot run (compiled kernel) records its fusion rounds, a sample of which is
-  replayed the same way.
+  exactly). A 30-robot run (compiled kernel) records the tracker's state before a sample of its
+  consensus rounds; each is replayed with both kernels the same way.
 * Whole runs: a merge or gate decision that flips on the last bit may make two runs drift
   apart, so the runs are compared statistically: the mean OSPA over 8 seeds must agree between
   the kernels within the spread of the seeds.
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import itertools
 
 import numpy as np
 import pytest
@@ -95,16 +96,21 @@ def recorded():
 
 @pytest.fixture(scope='module')
 def recorded_30():
-    """Inputs of every fusion round of a 30-robot paper-preset run (compiled kernels, 12 steps)."""
-    calls = []
-    fuse = association.FusionRule.fuse
+    """Every 7th consensus round of a 30-robot paper-preset run (compiled kernels, 12 steps).
 
-    def rec_fuse(rule, own, own_weight, neighbours, gate, kernel='numpy'):
-        calls.append((rule, own, own_weight, neighbours, gate))
-        return fuse(rule, own, own_weight, neighbours, gate, kernel)
+    30 robots and L = 15 rounds make 450 rounds a step; the numpy reference is too slow for all.
+    """
+    calls = []
+    count = itertools.count()
+    tracker_round = tracker.Tracker.fuse
+
+    def rec_round(self, weights, packets):
+        if next(count) % 7 == 0:
+            calls.append((copy.deepcopy(self), dict(weights), dict(packets)))
+        return tracker_round(self, weights, packets)
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(association.FusionRule, 'fuse', rec_fuse)
+        mp.setattr(tracker.Tracker, 'fuse', rec_round)
         HeadlessTeam(_paper('compiled'), 30, 13, fusion='gmf', strategy='none').run(12)
     return calls
 
@@ -154,10 +160,13 @@ def _replay_fusions(calls) -> int:
     return fused
 
 
-def test_recorded_consensus_rounds_replay_equal(recorded):
-    # the whole Tracker.fuse (fusion, reduction, rescaling, T-GC selection) from the same state
-    changed = 0
-    for state, weights, packets in recorded['round']:
+def _replay_rounds(rounds) -> tuple:
+    """Replay whole :meth:`Tracker.fuse` rounds with both kernels from the recorded state.
+
+    Returns the number of rounds that changed the PHD's size and of those that had neighbour
+    T-GCs to fuse."""
+    changed = fused = 0
+    for state, weights, packets in rounds:
         out = {}
         for kernel in ('numpy', 'compiled'):
             t = copy.deepcopy(state)
@@ -170,7 +179,14 @@ def test_recorded_consensus_rounds_replay_equal(recorded):
         np.testing.assert_array_equal(got._tgc_idx, ref._tgc_idx)
         assert got.cardinality == pytest.approx(ref.cardinality, rel=1e-12)
         changed += len(ref.intensity) != len(state.intensity)
-    assert len(recorded['round']) == 400 and changed >= 50
+        fused += any(len(p.tgcs) for p in packets.values())
+    return changed, fused
+
+
+def test_recorded_consensus_rounds_replay_equal(recorded):
+    # the whole Tracker.fuse (fusion, reduction, rescaling, T-GC selection) from the same state
+    assert len(recorded['round']) == 400
+    assert _replay_rounds(recorded['round'])[0] >= 50
 
 
 def test_recorded_fusion_rounds_replay_equal(recorded):
@@ -179,11 +195,11 @@ def test_recorded_fusion_rounds_replay_equal(recorded):
     assert _replay_fusions(recorded['fuse']) >= 100
 
 
-def test_recorded_fusion_rounds_at_30_robots_replay_equal(recorded_30):
-    # 30 robots, L = 15 rounds: 450 rounds a step; every 7th is replayed (the numpy reference is slow)
-    calls = recorded_30[::7]
-    assert max(len(own) for _, own, *_ in calls) >= 8
-    assert _replay_fusions(calls) >= 0.5 * len(calls)
+def test_recorded_consensus_rounds_at_30_robots_replay_equal(recorded_30):
+    assert len(recorded_30) >= 700
+    assert max(len(state.tgcs) for state, *_ in recorded_30) >= 8
+    changed, fused = _replay_rounds(recorded_30)
+    assert changed >= 50 and fused >= 0.8 * len(recorded_30)
 
 
 def test_mean_ospa_over_seeds_agrees_between_kernels():

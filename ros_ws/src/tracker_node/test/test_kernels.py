@@ -18,6 +18,7 @@ from mtt_msgs_py.types import GaussianMixture, Measurements
 from tracker_node import association, coverage, fusion_rules, gmphd, kernels
 from tracker_node.assignment import min_cost_assignment
 from tracker_node.params import FilterParams
+from tracker_node.tracker import Tracker
 
 H = np.hstack([np.eye(2), np.zeros((2, 2))])
 RTOL = 1e-9
@@ -369,6 +370,49 @@ def test_fusion_kernel_edge_cases(name):
     ]
     for own_c, w, nb in cases:
         assert_mixture_close(rule.fuse(own_c, w, nb, 16.0, 'compiled'), rule.fuse(own_c, w, nb, 16.0, 'numpy'))
+
+
+def _trackers_after_local_updates(kernel, fusion, rng_seed=21):
+    """Three trackers of one scene (shared targets, shifted FOVs) after fifteen local steps."""
+    rng = np.random.default_rng(rng_seed)
+    truth = np.array([[5.0, 3.0], [-8.0, 2.0], [0.0, -12.0], [12.0, 9.0]])
+    births = tuple((float(x), float(y), 0.0, 0.0) for x, y in truth)   # born where the targets are
+    trackers = [Tracker(i, FilterParams(kernel=kernel, birth_means=births), fusion) for i in range(3)]
+    for k in range(15):
+        for i, t in enumerate(trackers):
+            z = np.vstack([truth + rng.normal(0, 0.7, truth.shape), rng.uniform(-20, 20, (2, 2))])
+            t.local_update(Measurements(i, k, z, H, 0.5 * np.eye(2), np.array([2.0 * i, 0.0, 20.0]), 20.0))
+    return trackers
+
+
+@pytest.mark.parametrize('fusion', ['gmf', 'amf'])
+def test_a_compiled_round_is_one_fusion_round_call_equal_to_the_numpy_round(fusion, monkeypatch):
+    calls = []
+    round_kernel = kernels.fusion_round
+
+    def counted(*args):
+        calls.append(args[0])
+        return round_kernel(*args)
+
+    monkeypatch.setattr(kernels, 'fusion_round', counted)
+    out = {}
+    for kernel in ('numpy', 'compiled'):
+        trackers = _trackers_after_local_updates(kernel, fusion)
+        packets = {j: trackers[j].packet(15, 0, 0) for j in (0, 2)}
+        trackers[1].fuse({0: 0.3, 1: 0.4, 2: 0.3}, packets)
+        out[kernel] = trackers[1]
+    assert calls == [kernels.ROUND_RULES[fusion_rules.rule(fusion).rule.compiled_kernel]]
+    assert_mixture_close(out['compiled'].intensity, out['numpy'].intensity)
+    np.testing.assert_array_equal(out['compiled']._tgc_idx, out['numpy']._tgc_idx)
+    assert len(out['numpy'].tgcs) >= 3
+
+
+def test_fusion_round_refuses_an_unknown_rule_code():
+    e1, e2, e3 = np.zeros(0), np.zeros((0, 4)), np.zeros((0, 4, 4))
+    with pytest.raises(ValueError, match='rule'):
+        kernels.fusion_round(7, np.ones(1), np.zeros((1, 4)), np.eye(4)[None].copy(), np.ones(1, dtype=bool),
+                             np.zeros(1, dtype=np.intp), e1, e2, e3, np.zeros(2, dtype=np.intp), np.ones(1), 0.5,
+                             16.0, 1e-5, 4.0, 100, 1.0)
 
 
 def test_kernel_signatures_are_frozen():

@@ -7,7 +7,9 @@ Each kernel computes what its numpy reference computes (:func:`tracker_node.gmph
 with the same component order and tie-breaking, as plain loops over components: the numpy
 versions spend most of their time in the per-call overhead of numpy on arrays of a few dozen
 4x4 matrices. ``FilterParams.kernel`` selects between the two; the tests hold every kernel to
-its reference within 1e-9.
+its reference within 1e-9. A tracker's consensus round is one call, :func:`fusion_round` (the
+rule's fusion, the reduction, the rescaling and the rank rule), so the Python around it is a
+few array conversions.
 
 Numerical conventions
 ---------------------
@@ -218,6 +220,46 @@ def _cholesky(a, L):
 
 
 @_jit
+def _cholesky4(a):
+    """The lower Cholesky factor of a symmetric 4 x 4 ``a`` as ten scalars, and whether it exists.
+
+    The operations and their order are :func:`_cholesky`'s, written out for the paper's 4-dimensional
+    states: the general loops over a run-time size do not unroll (``docs/DECISIONS.md``).
+    """
+    l00 = l10 = l20 = l30 = l11 = l21 = l31 = l22 = l32 = l33 = 0.0
+    ok = False
+    t = a[0, 0]
+    if t > 0.0:
+        l00 = np.sqrt(t)
+        l10 = a[1, 0] / l00
+        l20 = a[2, 0] / l00
+        l30 = a[3, 0] / l00
+        t = a[1, 1] - l10 * l10
+        if t > 0.0:
+            l11 = np.sqrt(t)
+            l21 = (a[2, 1] - l20 * l10) / l11
+            l31 = (a[3, 1] - l30 * l10) / l11
+            t = a[2, 2] - l20 * l20 - l21 * l21
+            if t > 0.0:
+                l22 = np.sqrt(t)
+                l32 = (a[3, 2] - l30 * l20 - l31 * l21) / l22
+                t = a[3, 3] - l30 * l30 - l31 * l31 - l32 * l32
+                if t > 0.0:
+                    l33 = np.sqrt(t)
+                    ok = True
+    return ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33
+
+
+@_jit
+def _log_diag4(l00, l11, l22, l33):
+    """``ln(l00 l11 l22 l33)``: one logarithm of the product unless it leaves the normal range."""
+    prod = l00 * l11 * l22 * l33
+    if 1e-280 < prod < 1e280:
+        return np.log(prod)
+    return np.log(l00) + np.log(l11) + np.log(l22) + np.log(l33)
+
+
+@_jit
 def _spd_inverse(a, L, Li, out, lu, piv, col, e):
     """``out = A^{-1}`` (exactly symmetric) for the SPD matrix ``a``; returns ``ln |A|``.
 
@@ -226,6 +268,31 @@ def _spd_inverse(a, L, Li, out, lu, piv, col, e):
     route of :func:`_sym_inverse`, as ``numpy.linalg.inv`` would.
     """
     n = a.shape[0]
+    if n == 4:
+        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _cholesky4(a)
+        if ok:
+            # L^{-1}, lower triangular, column by column as the loops below
+            i00 = 1.0 / l00
+            i11 = 1.0 / l11
+            i22 = 1.0 / l22
+            i33 = 1.0 / l33
+            i10 = -(l10 * i00) / l11
+            i20 = (-(l20 * i00) - l21 * i10) / l22
+            i30 = ((-(l30 * i00) - l31 * i10) - l32 * i20) / l33
+            i21 = -(l21 * i11) / l22
+            i31 = (-(l31 * i11) - l32 * i21) / l33
+            i32 = -(l32 * i22) / l33
+            out[0, 0] = i00 * i00 + i10 * i10 + i20 * i20 + i30 * i30
+            out[0, 1] = out[1, 0] = i10 * i11 + i20 * i21 + i30 * i31
+            out[0, 2] = out[2, 0] = i20 * i22 + i30 * i32
+            out[0, 3] = out[3, 0] = i30 * i33
+            out[1, 1] = i11 * i11 + i21 * i21 + i31 * i31
+            out[1, 2] = out[2, 1] = i21 * i22 + i31 * i32
+            out[1, 3] = out[3, 1] = i31 * i33
+            out[2, 2] = i22 * i22 + i32 * i32
+            out[2, 3] = out[3, 2] = i32 * i33
+            out[3, 3] = i33 * i33
+            return 2.0 * _log_diag4(l00, l11, l22, l33)
     if not _cholesky(a, L):
         _sym_inverse(a, lu, piv, col, e, out)
         return _lu_logabsdet(lu)
@@ -249,9 +316,34 @@ def _spd_inverse(a, L, Li, out, lu, piv, col, e):
 
 
 @_jit
+def _spd_logdet(a, L, lu, piv):
+    """``ln |A|`` of the symmetric ``a`` by Cholesky (LU if not numerically positive definite)."""
+    n = a.shape[0]
+    if n == 4:
+        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _cholesky4(a)
+        if ok:
+            return 2.0 * _log_diag4(l00, l11, l22, l33)
+    if _cholesky(a, L):
+        logdet = 0.0
+        for k in range(n):
+            logdet += 2.0 * np.log(L[k, k])
+        return logdet
+    _lu_factor(a, lu, piv)
+    return _lu_logabsdet(lu)
+
+
+@_jit
 def _spd_quadratic(S, x, L, y, lu, piv):
     """``(x^T S^{-1} x, ln |S|)`` for the SPD matrix ``S`` by Cholesky (LU if not positive definite)."""
     n = S.shape[0]
+    if n == 4:
+        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _cholesky4(S)
+        if ok:
+            y0 = x[0] / l00
+            y1 = (x[1] - l10 * y0) / l11
+            y2 = (x[2] - l20 * y0 - l21 * y1) / l22
+            y3 = (x[3] - l30 * y0 - l31 * y1 - l32 * y2) / l33
+            return y0 * y0 + y1 * y1 + y2 * y2 + y3 * y3, 2.0 * _log_diag4(l00, l11, l22, l33)
     if _cholesky(S, L):
         q = 0.0
         logdet = 0.0
@@ -600,9 +692,18 @@ def _merge(w, mu, P, threshold):
                 n2 += diff[c] * diff[c]
             if n2 > threshold * (lam[a] + lam[b]) * (1.0 + _BOUND_REL) + _BOUND_ABS:
                 continue
-            # the marginal distance of the first coordinate is a lower bound of d^2 too
+            # the marginal distance of the first coordinate is a lower bound of d^2 too, and so is
+            # that of the first two (the position block of the paper's states)
             if diff[0] * diff[0] > threshold * (P[a, 0, 0] + P[b, 0, 0]) * (1.0 + _BOUND_REL) + _BOUND_ABS:
                 continue
+            if d >= 2:
+                s00 = P[a, 0, 0] + P[b, 0, 0]
+                s11 = P[a, 1, 1] + P[b, 1, 1]
+                s01 = P[a, 0, 1] + P[b, 0, 1]
+                det2 = s00 * s11 - s01 * s01
+                if det2 > 0.0 and (s11 * diff[0] * diff[0] - 2.0 * s01 * diff[0] * diff[1] + s00 * diff[1] * diff[1]
+                                   > (threshold * (1.0 + _BOUND_REL) + _BOUND_ABS) * det2):
+                    continue
             for r in range(d):
                 for c in range(d):
                     Ssum[r, c] = P[a, r, c] + P[b, r, c]
@@ -782,18 +883,29 @@ def augment_all_rows(cost):
 def _augment(cost):
     """:func:`augment_all_rows` without the shape check (``r <= c``)."""
     nr, nc = cost.shape
-    u = np.zeros(nr)
-    v = np.zeros(nc)
-    col4row = np.full(nr, -1, dtype=np.intp)
-    row4col = np.full(nc, -1, dtype=np.intp)
-    shortest = np.empty(nc)
-    path = np.empty(nc, dtype=np.intp)
-    col_done = np.empty(nc, dtype=np.bool_)
-    rows_seen = np.empty(nr + 1, dtype=np.intp)
+    col4row = np.empty(nr, dtype=np.intp)
+    _augment_into(cost, nr, nc, np.empty(nr), np.empty(nc), col4row, np.empty(nc, dtype=np.intp),
+                  np.empty(nc), np.empty(nc, dtype=np.intp), np.empty(nc, dtype=np.bool_),
+                  np.empty(nr + 1, dtype=np.intp))
+    return col4row
+
+
+@_jit
+def _augment_into(cost, nr, nc, u, v, col4row, row4col, shortest, path, col_done, rows_seen):
+    """:func:`_augment` on the block ``cost[:nr, :nc]``, in caller-owned work arrays.
+
+    ``col4row[:nr]`` receives the column of each row; the other arrays are scratch of at least
+    ``nr`` (``u``), ``nc`` (``v``, ``row4col``, ``shortest``, ``path``, ``col_done``) and
+    ``nr + 1`` (``rows_seen``) entries, so a caller solving many small blocks allocates once.
+    """
+    u[:nr] = 0.0
+    v[:nc] = 0.0
+    col4row[:nr] = -1
+    row4col[:nc] = -1
     for start in range(nr):
-        shortest[:] = np.inf
-        path[:] = -1
-        col_done[:] = False
+        shortest[:nc] = np.inf
+        path[:nc] = -1
+        col_done[:nc] = False
         rows_seen[0] = start
         n_seen = 1
         i = start
@@ -980,6 +1092,17 @@ def _gated_pairs(mean_a, cov_a, na, mean_b, cov_b, gate, ia, ib):
     col_of = np.full(nr, -1, dtype=np.intp)
     rr = np.empty(nr, dtype=np.intp)
     cc = np.empty(nc, dtype=np.intp)
+    # one workspace for every component's assignment (a block is at most max(nr, nc) square)
+    big_n = max(nr, nc)
+    sub = np.empty((big_n, big_n))
+    w_u = np.empty(big_n)
+    w_v = np.empty(big_n)
+    w_c4r = np.empty(big_n, dtype=np.intp)
+    w_r4c = np.empty(big_n, dtype=np.intp)
+    w_short = np.empty(big_n)
+    w_path = np.empty(big_n, dtype=np.intp)
+    w_done = np.empty(big_n, dtype=np.bool_)
+    w_seen = np.empty(big_n + 1, dtype=np.intp)
     for k in range(n_comp):
         kr = 0
         for r in range(nr):
@@ -995,23 +1118,21 @@ def _gated_pairs(mean_a, cov_a, na, mean_b, cov_b, gate, ia, ib):
             col_of[rr[0]] = cc[0]
             continue
         if kr <= kc:
-            sub = np.empty((kr, kc))
             for i in range(kr):
                 for j in range(kc):
                     sub[i, j] = nll[rr[i], cc[j]]
-            col4row = _augment(sub)
+            _augment_into(sub, kr, kc, w_u, w_v, w_c4r, w_r4c, w_short, w_path, w_done, w_seen)
             for i in range(kr):
-                r, c = rr[i], cc[col4row[i]]
+                r, c = rr[i], cc[w_c4r[i]]
                 if d2[rows[r], cols[c]] <= gate:
                     col_of[r] = c
         else:
-            sub = np.empty((kc, kr))
             for j in range(kc):
                 for i in range(kr):
                     sub[j, i] = nll[rr[i], cc[j]]
-            row4col = _augment(sub)
+            _augment_into(sub, kc, kr, w_u, w_v, w_c4r, w_r4c, w_short, w_path, w_done, w_seen)
             for j in range(kc):
-                r, c = rr[row4col[j]], cc[j]
+                r, c = rr[w_c4r[j]], cc[j]
                 if d2[rows[r], cols[c]] <= gate:
                     col_of[r] = c
     for r in range(nr):
@@ -1091,6 +1212,12 @@ def gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
     ``Omega = Lambda / acc`` (``eqn: GMF covariance rule``, ``eqn: GMF state rule``,
     ``eqn: GMF coeff rule``). Returns one component per group: own first, then new groups in order.
     """
+    return _gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate)
+
+
+@_jit
+def _gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
+    """:func:`gmf_fusion` (the body, callable from other kernels)."""
     total, d = mu.shape
     m = offset[1]
     active = _active_sources(offset, weights)
@@ -1189,14 +1316,7 @@ def gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
             for b in range(d):
                 s += omega[a, b] * (g_mean[g, b] - ref[g, b])
             quad += (g_mean[g, a] - ref[g, a]) * s
-        if _cholesky(omega, L):
-            logdet = 0.0
-            for a in range(d):
-                logdet += 2.0 * np.log(L[a, a])
-        else:
-            _lu_factor(omega, lu, piv)
-            logdet = _lu_logabsdet(lu)
-        g_alpha[g] = np.exp(c[g] / acc[g] - 0.5 * logdet + 0.5 * quad)
+        g_alpha[g] = np.exp(c[g] / acc[g] - 0.5 * _spd_logdet(omega, L, lu, piv) + 0.5 * quad)
     return g_alpha[:size].copy(), g_mean[:size].copy(), g_cov[:size].copy()
 
 
@@ -1225,6 +1345,12 @@ def amf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
     :func:`tracker_node.amf.amf_reduce` (``eqn: AMF weight rule``, ``eqn: AMF state rule``,
     ``eqn: AMF covariance rule``).
     """
+    return _amf_fusion(alpha, mu, P, own_weight, offset, weights, gate)
+
+
+@_jit
+def _amf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
+    """:func:`amf_fusion` (the body, callable from other kernels)."""
     total, d = mu.shape
     m = offset[1]
     active = _active_sources(offset, weights)
@@ -1315,6 +1441,14 @@ def fusion_reduce(w, mu, P, detected, tgc, fw, fmu, fP, prune_threshold, merge_t
     T-GCs re-selected by the rank rule on the detected part. Returns the new weights, means,
     covariances, detected flags and T-GC indices.
     """
+    return _fusion_reduce(w, mu, P, detected, tgc, fw, fmu, fP, prune_threshold, merge_threshold,
+                          max_components, cardinality)
+
+
+@_jit
+def _fusion_reduce(w, mu, P, detected, tgc, fw, fmu, fP, prune_threshold, merge_threshold, max_components,
+                   cardinality):
+    """:func:`fusion_reduce` (the body, callable from other kernels)."""
     m, d = mu.shape
     is_tgc = np.zeros(m, dtype=np.bool_)
     for k in range(tgc.shape[0]):
@@ -1360,6 +1494,50 @@ def fusion_reduce(w, mu, P, detected, tgc, fw, fmu, fP, prune_threshold, merge_t
             rw[i] *= scale
     return rw, rmu, rP, flags, _rank_rule(rw, flags)
 
+
+#: Codes of the rules :func:`fusion_round` runs, by the name of their kernel (``FusionRule.compiled_kernel``).
+ROUND_RULES = {'gmf_fusion': 0, 'amf_fusion': 1}
+
+
+@_kernel(f'Tuple(({_F1}, {_F2}, {_F3}, boolean[::1], intp[::1]))(intp, {_F1}, {_F2}, {_F3}, boolean[::1], '
+         f'intp[::1], {_F1}, {_F2}, {_F3}, intp[::1], {_F1}, float64, float64, float64, float64, intp, float64)')
+def fusion_round(rule, w, mu, P, detected, tgc, nw, nmu, nP, n_offset, weights, own_weight, gate,
+                 prune_threshold, merge_threshold, max_components, cardinality):
+    """Steps 2, 4 and 5 of a consensus round (:meth:`tracker_node.tracker.Tracker.fuse`) in one call.
+
+    The own T-GCs are rows ``tgc`` of the PHD ``(w, mu, P)``; the neighbours' T-GCs are stacked
+    in ``(nw, nmu, nP)``, neighbour ``j``'s in rows ``n_offset[j]:n_offset[j + 1]`` with fusion
+    weight ``weights[j]`` (ascending neighbour id). They are fused by the rule of code ``rule``
+    (:data:`ROUND_RULES`: :func:`gmf_fusion` or :func:`amf_fusion`), then the round ends as
+    :func:`fusion_reduce`. Returns what :func:`fusion_reduce` returns.
+    """
+    m_own = tgc.shape[0]
+    total = m_own + nw.shape[0]
+    d = mu.shape[1]
+    alpha = np.empty(total)
+    smu = np.empty((total, d))
+    sP = np.empty((total, d, d))
+    for k in range(m_own):
+        alpha[k] = w[tgc[k]]
+        smu[k] = mu[tgc[k]]
+        sP[k] = P[tgc[k]]
+    alpha[m_own:] = nw
+    smu[m_own:] = nmu
+    sP[m_own:] = nP
+    offset = np.empty(n_offset.shape[0] + 1, dtype=np.intp)
+    offset[0] = 0
+    for j in range(n_offset.shape[0]):
+        offset[j + 1] = m_own + n_offset[j]
+    if rule == 0:
+        fw, fmu, fP = _gmf_fusion(alpha, smu, sP, own_weight, offset, weights, gate)
+    elif rule == 1:
+        fw, fmu, fP = _amf_fusion(alpha, smu, sP, own_weight, offset, weights, gate)
+    else:
+        raise ValueError('rule: unknown fusion rule code')
+    return _fusion_reduce(w, mu, P, detected, tgc, fw, fmu, fP, prune_threshold, merge_threshold,
+                          max_components, cardinality)
+
+
 def _compile_all() -> None:
     """Compile every public kernel for its signature, or load it from the cache, then freeze it.
 
@@ -1382,5 +1560,5 @@ def as_f64(x: np.ndarray) -> np.ndarray:
 
 
 __all__ = ['gmphd_update', 'merge', 'cap', 'reduce_parts', 'augment_all_rows', 'gated_assignment',
-           'gmf_fusion', 'amf_fusion', 'fusion_reduce', 'disc_coverage', 'i0e',
+           'gmf_fusion', 'amf_fusion', 'fusion_reduce', 'fusion_round', 'ROUND_RULES', 'disc_coverage', 'i0e',
            'detection_probability', 'as_f64']

@@ -45,11 +45,18 @@ import numpy as np
 
 from mtt_msgs_py.types import Estimate, GaussianMixture, Measurements, SensorQuality, TGCPacket
 from tracker_node import fusion_rules
+from tracker_node.association import FusionRule
 from tracker_node.consensus import local_consensus, normalise_weights, rescale
 from tracker_node.gmphd import (GMPHDFilter, predict_partitioned, reduce_partitioned, reduce_parts,
                                update_partitioned)
 from tracker_node.params import FilterParams
 from tracker_node.tgc import select_tgc_indices
+
+
+def _kernels():
+    """:mod:`tracker_node.kernels`, imported on first use: only a tracker that runs compiled kernels loads numba."""
+    from tracker_node import kernels
+    return kernels
 
 
 class Tracker:
@@ -81,7 +88,12 @@ class Tracker:
         self.params = params
         self.fusion = fusion
         self._filter = GMPHDFilter(params)
+        #: the reduction after a fusion round merges with its own threshold
+        self._round_params = dataclasses.replace(params, merge_threshold=params.fusion_merge_threshold)
         self._rule = spec.rule
+        # the whole-round kernel stands for the rule's fuse, unless a subclass overrides fuse
+        overridden = type(spec.rule).fuse is not FusionRule.fuse
+        self._round_kernel: Optional[str] = None if overridden else spec.rule.compiled_kernel
         self._phd = GaussianMixture.empty()
         self._detected = np.zeros(0, dtype=bool)
         self._tgc_idx = np.zeros(0, dtype=np.intp)
@@ -166,6 +178,11 @@ class Tracker:
             self._cardinality = float(card)
             self._select()
             return
+        if self.params.kernel == 'compiled' and self._round_kernel is not None:
+            code = _kernels().ROUND_RULES.get(self._round_kernel)
+            if code is not None:
+                self._round_compiled(code, w[self.robot], neighbours, card)
+                return
         # neighbour T-GCs are matched with own T-GCs only (see the module docstring)
         fused = self._rule.fuse(self.tgcs, w[self.robot], neighbours, self.params.fusion_gate, self.params.kernel)
         if self.params.kernel == 'compiled':
@@ -175,23 +192,40 @@ class Tracker:
         rest[self._tgc_idx] = False
         others = self._phd.take(rest & self._detected)
         undetected = self._phd.take(~self._detected)
-        round_params = dataclasses.replace(self.params, merge_threshold=self.params.fusion_merge_threshold)
-        phd, det = reduce_parts(GaussianMixture.concatenate([others, fused]), undetected, round_params,
+        phd, det = reduce_parts(GaussianMixture.concatenate([others, fused]), undetected, self._round_params,
                                 reduce_undetected=False)
         self._phd, self._detected = rescale(phd, card), det
         self._cardinality = float(card)
         self._select()
 
-    def _reduce_compiled(self, fused: GaussianMixture, card: float) -> None:
-        """Step 4 and 5 of :meth:`fuse` in one call of :func:`tracker_node.kernels.fusion_reduce`."""
-        from tracker_node import kernels
+    def _round_compiled(self, code: int, own_weight: float, neighbours: list, card: float) -> None:
+        """Steps 2, 4 and 5 of :meth:`fuse` in one call of :func:`tracker_node.kernels.fusion_round`."""
         if not (np.isfinite(card) and card >= 0.0):
             raise ValueError(f'cardinality: must be finite and >= 0, got {card!r}')
-        p, f, as_f64 = self.params, fused, kernels.as_f64
+        k, p, phd = _kernels(), self.params, self._phd
+        sizes = [0] + [len(g) for _, g in neighbours]
+        w, mu, P, det, tgc = k.fusion_round(
+            code, k.as_f64(phd.weights), k.as_f64(phd.means), k.as_f64(phd.covs),
+            np.ascontiguousarray(self._detected, dtype=bool), np.ascontiguousarray(self._tgc_idx, dtype=np.intp),
+            k.as_f64(np.concatenate([g.weights for _, g in neighbours])),
+            k.as_f64(np.concatenate([g.means for _, g in neighbours])),
+            k.as_f64(np.concatenate([g.covs for _, g in neighbours])),
+            np.cumsum(sizes, dtype=np.intp), np.array([float(w_j) for w_j, _ in neighbours]), float(own_weight),
+            float(p.fusion_gate), float(p.prune_threshold), float(p.fusion_merge_threshold), int(p.max_components),
+            float(card))
+        self._phd, self._detected, self._tgc_idx = GaussianMixture.unchecked(w, mu, P), det, tgc
+        self._cardinality = float(card)
+
+    def _reduce_compiled(self, fused: GaussianMixture, card: float) -> None:
+        """Step 4 and 5 of :meth:`fuse` in one call of :func:`tracker_node.kernels.fusion_reduce`."""
+        if not (np.isfinite(card) and card >= 0.0):
+            raise ValueError(f'cardinality: must be finite and >= 0, got {card!r}')
+        k, p, f = _kernels(), self.params, fused
         phd = self._phd
-        w, mu, P, det, tgc = kernels.fusion_reduce(
-            as_f64(phd.weights), as_f64(phd.means), as_f64(phd.covs), np.ascontiguousarray(self._detected, dtype=bool),
-            np.ascontiguousarray(self._tgc_idx, dtype=np.intp), as_f64(f.weights), as_f64(f.means), as_f64(f.covs),
+        w, mu, P, det, tgc = k.fusion_reduce(
+            k.as_f64(phd.weights), k.as_f64(phd.means), k.as_f64(phd.covs),
+            np.ascontiguousarray(self._detected, dtype=bool), np.ascontiguousarray(self._tgc_idx, dtype=np.intp),
+            k.as_f64(f.weights), k.as_f64(f.means), k.as_f64(f.covs),
             float(p.prune_threshold), float(p.fusion_merge_threshold), int(p.max_components), float(card))
         self._phd, self._detected, self._tgc_idx = GaussianMixture.unchecked(w, mu, P), det, tgc
         self._cardinality = float(card)

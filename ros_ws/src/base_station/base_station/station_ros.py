@@ -83,6 +83,9 @@ class BaseStationNode(Node):
         self.observed = False                            # a step observed: the configuration is ours
         self.caught_up_at: Optional[float] = None   # when a restarted station marked its first step done
         self.reader_names = declare_reader_names(self)
+        # the world stamps the poses, and reads the done marker, with the scenario's step period
+        self.period_ns = declare(self, 'step_period_ns', convert.STEP_PERIOD_NS,
+                                 "sim-time length of one step [ns] (the scenario's world.dt)", integer_range=(1, 10 ** 12))
         reconfig = declare_dataclass(self, ReconfigParams, 'reconfig')
         formation = declare_dataclass(self, FormationParams, 'formation')
         self.core = BaseStation(self.n, reconfig, formation, strategy, fusion, int(seed),
@@ -153,7 +156,8 @@ class BaseStationNode(Node):
         self._try_observe()
 
     def on_poses(self, msg: PoseArray) -> None:
-        poses = decode_or_drop(self, 'poses', 'robot poses', convert.robot_poses_from_msg, msg, self.n)
+        poses = decode_or_drop(self, 'poses', 'robot poses', convert.robot_poses_from_msg, msg, self.n,
+                               self.period_ns)
         if poses is None:
             return
         if poses.step > self.last_step:
@@ -209,7 +213,7 @@ class BaseStationNode(Node):
         self._step_done(k)
 
     def _step_done(self, k: int) -> None:
-        self.pub_done.publish(convert.done_to_msg(topics.BASE_STATION_NAME, k,
+        self.pub_done.publish(convert.done_to_msg(topics.BASE_STATION_NAME, k, self.period_ns,
                                                   epoch=self.core.configuration.epoch))
         self.last_step, self.observed = k, True
         for table in (self.estimates, self.qualities, self.poses):

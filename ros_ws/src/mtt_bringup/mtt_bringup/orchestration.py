@@ -336,6 +336,7 @@ def write_files(run: TeamRun) -> Path:
                'filter': dataclass_to_parameters(sc.filter)}
     base = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
             'use_sim_time': True, 'losses': losses, 'liveliness_lease_s': lease,
+            'step_period_ns': int(round(sc.world.dt * 1e9)),
             'initial_positions': [float(v) for v in np.asarray(init, dtype=float).reshape(-1)],
             'reconfig': dataclass_to_parameters(sc.reconfig),
             'formation': dataclass_to_parameters(sc.formation)}

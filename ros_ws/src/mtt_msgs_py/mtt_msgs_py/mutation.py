@@ -441,9 +441,9 @@ def team_targets(n: int, rounds: int, period_ns: int, rng: np.random.Generator) 
     rounds : int
         Consensus rounds ``L`` (the trackers' ``max_round``).
     period_ns : int
-        The run's step period [ns], with which the world decodes the done markers (the base
-        station decodes reports and poses, and the world the waypoints, with the default
-        period :data:`mtt_msgs_py.convert.STEP_PERIOD_NS`, as their nodes do).
+        The run's step period [ns], with which the world decodes the done markers and the base
+        station the poses (the base station decodes the reports, and the world the waypoints,
+        with the default period :data:`mtt_msgs_py.convert.STEP_PERIOD_NS`, as their nodes do).
     rng : numpy.random.Generator
         Draws the samples' values.
     """
@@ -482,8 +482,8 @@ def team_targets(n: int, rounds: int, period_ns: int, rng: np.random.Generator) 
                           (cv.sensor_quality_to_msg(qualities, default, degraded=[0]),),
                           (lambda m: cv.sensor_quality_from_msg(m, n, default),)))
     positions = rng.normal(size=(n, 3)) * 20.0
-    out.append(FuzzTarget(topics.ROBOT_POSES, PoseArray, (cv.robot_poses_to_msg(8, positions, default),),
-                          (lambda m: cv.robot_poses_from_msg(m, n, default),)))
+    out.append(FuzzTarget(topics.ROBOT_POSES, PoseArray, (cv.robot_poses_to_msg(8, positions, period_ns),),
+                          (lambda m: cv.robot_poses_from_msg(m, n, period_ns),)))
     out.append(FuzzTarget(topics.WAYPOINTS, PoseArray, (cv.waypoints_to_msg(Waypoints(1, positions), 8, default),),
                           (lambda m: cv.waypoints_from_msg(m, n, period_ns=default),)))
     out.append(FuzzTarget(topics.DECISION, String,

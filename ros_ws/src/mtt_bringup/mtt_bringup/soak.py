@@ -230,8 +230,9 @@ def format_table(doc: dict) -> str:
                      f"{g['max_kib'] / 1024:9.1f} {100 * g['growth']:6.2f}%")
         verdict = 'reported' if p['pass'] is None else ('pass' if p['pass'] else 'FAIL')
         rows.append(f'{label:<20} {cells}  {verdict}')
-    rows.append(f"{'PASS' if doc['pass'] else 'FAIL'}: every tracker and the recorder below "
-                f"{100 * doc['bound']:.0f} % growth after step {warm}" if doc['processes'] else 'FAIL: no sample')
+    judged = "the team's process" if doc['options']['layout'] == 'in-process' else 'every tracker and the recorder'
+    rows.append(f"{'PASS' if doc['pass'] else 'FAIL'}: {judged} below {100 * doc['bound']:.0f} % growth after "
+                f"step {warm}" if doc['processes'] else 'FAIL: no sample')
     return '\n'.join(rows)
 
 

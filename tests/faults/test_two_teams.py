@@ -7,10 +7,11 @@ that crossed from one domain to the other would change a result. "Alone" is the 
 engine: a ROS run alone equals it to 1e-9 (``tests/test_ros_team.py``), so only the two
 concurrent ROS runs are started here.
 
-Team A is held at its first step until team B has finished a step, then it trails team B by at
-most one step, so the two lockstep teams step at the same time (checked: a third of A's steps
-at least were done while B was between its first and last step). Both start discovery, create shared-memory
-segments and run Fast DDS's clean-up (team B, before and after) while the other is alive.
+Team A is held before its ready barrier until every node of team B is started, then at each
+step until team B has done as many: it trails team B by at most one step, so the two lockstep
+teams step at the same time (checked: a third of A's steps at least were done while B was
+between its first and last step). Both start discovery, create shared-memory segments and run
+Fast DDS's clean-up (team B, before and after) while the other is alive.
 
 Checked for each team: its summary equals its headless run, key by key, to 1e-9 (the per-step
 OSPA and cardinality, each decision with its status, edges, weights and epochs, the final
@@ -36,7 +37,9 @@ TEAMS = {'A': ('in-process', 4, (6, 0)), 'B': ('process-per-node', 6, (8, 2))}
 #: Fields that are not the run's result: wall times, and what only a ROS run reports.
 WALL_TIME_KEYS = {'wall_s', 'solve_s', 'formation_s', 'incumbent_s'}
 ROS_ONLY_KEYS = {'runner', 'rejected_messages', 'rejected_total'}
-#: Longest hold of team A at its first step while team B starts [s] (below the step timeout).
+#: Longest hold of team A before its ready barrier while team B starts [s] (below its start timeout).
+START_HOLD_S = 100.0
+#: Longest hold of team A at a step while team B catches up [s] (below the step timeout).
 HOLD_S = 50.0
 
 
@@ -88,7 +91,7 @@ def test_two_teams_on_two_domains_at_once_give_the_summaries_they_give_alone(dom
     for (name, (layout, seed, event)), domain in zip(TEAMS.items(), (domain_id, other)):
         runs[name] = TeamRun(scenario=make_scenario([event]), robots=N, steps=STEPS, seed=seed, strategy='greedy',
                              layout=layout, out_dir=tmp_path / name, domain_id=domain, log_level='error',
-                             start_timeout_s=120.0)
+                             start_timeout_s=START_HOLD_S + 60.0)
     b_dir = runs['B'].out_dir
     b_steps: list = []          # (time, steps done) as team B's orchestrator reports them
     b_out: dict = {}
@@ -108,7 +111,12 @@ def test_two_teams_on_two_domains_at_once_give_the_summaries_they_give_alone(dom
     a_steps: list = []          # (steps done by A, steps done by B at that moment)
 
     def trail_b(done: int, total: int) -> None:
-        """Hold team A (its spin) until team B has done at least ``done`` steps."""
+        """Hold team A (its spin): before its barrier until team B's nodes are all started
+        (``pids.json``), then at each step until team B has done at least as many."""
+        if done == 0:
+            end = time.monotonic() + START_HOLD_S
+            while not (b_dir / 'pids.json').exists() and thread_b.is_alive() and time.monotonic() < end:
+                time.sleep(0.01)
         end = time.monotonic() + HOLD_S
         while done >= 1 and _progress(b_dir) < done and thread_b.is_alive() and time.monotonic() < end:
             time.sleep(0.002)

@@ -26,8 +26,6 @@ import threading
 import time
 from pathlib import Path
 
-import pytest
-
 from mtt_bringup.engine import HeadlessTeam
 from mtt_bringup.orchestration import InProcessTeam, TeamRun, run_team
 

@@ -14,7 +14,11 @@ solve. Each relaxation's largest ``x`` is settled exactly (incumbent heuristic) 
 split by relaxed mass (SOS1, one addition left) or on that candidate. TCGMC settles graphs and
 bounds nodes first with outer approximations (tangent cuts of ``Tr(Delta^-1)``, Kelley iterations
 on linear-objective SDPs, started from "probe" tangents where the new edge carries weight); only a
-graph they can neither prune nor close gets the exact Schur-complement SDP. Its ``e = 1`` search
+graph they can neither prune nor close gets an exact solve: Newton steps from the outer
+approximation's weights, each certifying a lower bound, stopped as soon as they prune or certify
+the optimum (:meth:`~base_station.fixed_graph.FixedGraphSolver.solve`; the Schur-complement SDP when
+they do not), so an exact graph is settled when its own lower bound is within the tolerance of its
+value or of the incumbent. Its ``e = 1`` search
 settles the candidates one by one (no relaxations): the probe bounds of the current graph's
 multipliers (:meth:`~base_station.fixed_graph.FixedGraphSolver.probe_bounds`) leave few. With
 ``e >= 2`` a greedy incumbent (``e`` successive exact ``e = 1`` searches) comes first. A solve
@@ -218,17 +222,19 @@ class _SubsetSearch:
             else:
                 self.failed += 1
 
-    def evaluate(self, chosen: tuple, limited: bool = True, start: Optional[np.ndarray] = None):
+    def evaluate(self, chosen: tuple, limited: bool = True, start: Optional[np.ndarray] = None,
+                 prune_above: Optional[float] = None):
         """Exact SDP of "current + chosen" (candidate indices), cached; offered as incumbent.
 
         Solves stop at the deadline (Clarabel's own time limit, so one long solve cannot overrun it)
-        unless ``limited`` is False. ``start``: weights feasible for the graph (TCGMC's Newton start).
+        unless ``limited`` is False. ``start``: weights feasible for the graph (TCGMC's Newton start);
+        ``prune_above``: TCGMC's Newton solve may stop once its lower bound reaches it.
         """
         key = tuple(sorted(int(c) for c in chosen))
         if key in self.cache:
             return self.cache[key]
         sol = self.solver.solve(tuple(self.cands[c] for c in key), time_limit_s=self.remaining() if limited else None,
-                                start=start)
+                                start=start, prune_above=prune_above)
         self._record(sol)
         self.cache[key] = sol
         # a failed solve's multipliers still bound every graph (FixedGraphSolver.solve)
@@ -292,16 +298,17 @@ class _SubsetSearch:
         if key in self.cache:
             # a cached failure (solver error, time limit) has settled nothing
             return self._left(self.cache[key], bound)
-        start = None
+        start = prune = None
         if self.oa:
             lower, sol = self._kelley(tuple(self.cands[c] for c in key), (), 0, bound)
             if sol is not None and sol.ok:
                 if lower >= self.inc_value - self.tol() or sol.value - lower <= self.rel_gap * abs(sol.value):
                     self.cache[key] = sol
                     return np.inf
-                start = sol.weights
+                # Newton from the outer approximation's weights, stopped as soon as it prunes
+                start, prune = sol.weights, self.inc_value - self.tol()
             bound = max(bound, lower)
-        return self._left(self.evaluate(key, start=start), bound)
+        return self._left(self.evaluate(key, start=start, prune_above=prune), bound)
 
     def _left(self, sol, bound: float) -> float:
         """``inf`` if ``sol`` settles its graph, else the graph's lower bound (``bound`` or the solve's own).

@@ -81,6 +81,16 @@ oa=True)`` (TCGMC) replaces the ``n alpha`` Schur-complement LMIs by tangent cut
 feasible ``A`` whose true objective is an upper bound), linear rows that solve about ten times
 faster than the LMIs.
 
+TCGMC's exact graphs
+--------------------
+The Schur-complement SDP of a fixed graph has ``n alpha`` LMIs of size 8 and ``10 n alpha``
+auxiliary variables; its optimum is found instead by Newton's method in the edge weights
+(:meth:`FixedGraphSolver._solve_newton`): each step is a QP over the exact constraints (two PSD
+cones, as small as a linear variant's solve), and the dual bound of that QP's multipliers with the
+tangent at the new iterate certifies it. A graph is exact once the certificate is within
+``newton_gap`` of the objective (``lower`` keeps the certificate); the Schur-complement SDP stays
+as the fallback.
+
 Numerical failures
 ------------------
 :meth:`FixedGraphSolver.solve` retries a solve that ends with a numerical status (not a time limit)
@@ -350,6 +360,8 @@ class GraphSolution:
     exact: bool = False
     mult: Optional[tuple] = None
     attempts: int = 1
+    #: TCGMC: the Newton steps of an exact solve (0: none, the Schur-complement SDP's solve).
+    newton_steps: int = 0
 
 
 class FixedGraphSolver:
@@ -464,7 +476,8 @@ class FixedGraphSolver:
 
     def solve(self, added: tuple = (), relax: tuple = (), budget: int = 1,
               time_limit_s: Optional[float] = None, oa: bool = False,
-              cut_ids: Optional[list] = None, start: Optional[np.ndarray] = None) -> GraphSolution:
+              cut_ids: Optional[list] = None, start: Optional[np.ndarray] = None,
+              prune_above: Optional[float] = None) -> GraphSolution:
         """Solve the graph "current + ``added``", or its relaxation over the candidate pairs ``relax``.
 
         With ``relax`` empty this is the exact fixed-graph SDP and the solution carries the dual
@@ -488,13 +501,14 @@ class FixedGraphSolver:
         the iterate, see the module docstring): the caller can still bound the graph and branch.
 
         An exact TCGMC graph is first solved by Newton's method (:meth:`_solve_newton`, from the
-        weights ``start`` if given), and by the ladder above only if that does not certify it.
+        weights ``start`` if given, stopping early once its certificate reaches ``prune_above``),
+        and by the ladder above only if that does not certify it.
         """
         t0 = time.perf_counter()
         deadline = None if time_limit_s is None else t0 + float(time_limit_s)
         exact = not relax and not oa
         if exact and self.variant == 'tcgmc' and self.newton_gap > 0:
-            sol = self._solve_newton(added, start, deadline)
+            sol = self._solve_newton(added, start, deadline, prune_above)
             if sol is not None:
                 sol.solve_s = time.perf_counter() - t0
                 return sol
@@ -560,7 +574,8 @@ class FixedGraphSolver:
         sol.exact = True
         return sol
 
-    def _solve_newton(self, added: tuple, start: Optional[np.ndarray], deadline: Optional[float]):
+    def _solve_newton(self, added: tuple, start: Optional[np.ndarray], deadline: Optional[float],
+                      prune_above: Optional[float] = None):
         """TCGMC on the graph "current + ``added``" by Newton's method (sequential quadratic programming).
 
         Each step minimises the second-order expansion of ``f(w) = (1 / (n alpha)) sum_rk
@@ -570,8 +585,10 @@ class FixedGraphSolver:
         does not decrease ``f`` is halved (the iterates are feasible, so is every point between).
         The certificate is the dual bound of the step's multipliers with the tangent at the new
         iterate (module docstring, valid whatever their accuracy); the solve is accepted once
-        ``value - lower <= newton_gap |value|``, with ``lower`` that bound. Returns None when it is
-        not within NEWTON_ITERATIONS steps, on any solver failure or at the deadline.
+        ``value - lower <= newton_gap |value|``, with ``lower`` that bound, or as soon as ``lower >=
+        prune_above`` (the graph cannot beat the caller's incumbent; ``value`` is then only the
+        objective of a feasible point). Returns None when neither happens within NEWTON_ITERATIONS
+        steps, on any solver failure or at the deadline.
         """
         fixed = list(self.base_edges) + [tuple(int(v) for v in p) for p in added]
         ei = np.array([e[0] for e in fixed], np.int64)
@@ -607,9 +624,9 @@ class FixedGraphSolver:
             if t < 1.0:
                 continue  # a damped step: the multipliers are those of the full one, no certificate
             sol.lower = float(sol.bound(own)[0])
-            sol.attempts = it + 1
+            sol.newton_steps = it + 1
             gap = (sol.value - sol.lower) / max(abs(sol.value), 1e-12)
-            if gap <= self.newton_gap:
+            if gap <= self.newton_gap or (prune_above is not None and sol.lower >= prune_above):
                 return sol
         return None
 

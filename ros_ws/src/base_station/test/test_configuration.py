@@ -164,7 +164,7 @@ def test_solver_failure_is_reported_not_raised(monkeypatch):
     from base_station.fixed_graph import GraphSolution
 
     monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve',
-                        lambda self, added=(), relax=(), budget=1, time_limit_s=None, start=None:
+                        lambda self, added=(), relax=(), budget=1, time_limit_s=None, **kw:
                         GraphSolution('solver_error: boom'))
     rng = np.random.default_rng(8)
     res = generate_configuration('rcgmc', random_covariances(rng, 4, 1, 0), line_graph(4), 0, ReconfigParams())
@@ -374,11 +374,10 @@ def test_a_failed_solve_of_the_optimum_is_never_reported_optimal(variant, monkey
             continue
         bad = tuple(added[0])
 
-        def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None, start=None,
-                  _bad=bad):
+        def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None, _bad=bad, **kw):
             if not relax and tuple(tuple(int(v) for v in p) for p in added) == (_bad,):
                 return fixed_graph.GraphSolution('solver_error: injected', tuple(added))
-            return orig(self, added, relax, budget, time_limit_s, oa, cut_ids, start)
+            return orig(self, added, relax, budget, time_limit_s, oa, cut_ids, **kw)
 
         monkeypatch.setattr(fixed_graph.FixedGraphSolver, 'solve', solve)
         res = generate_configuration(variant, covs, line_graph(n), deg, params)
@@ -498,10 +497,10 @@ def test_failed_relaxations_are_branched_on_and_the_search_still_proves_optimali
 
     orig = fixed_graph.FixedGraphSolver.solve
 
-    def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None, start=None):
+    def solve(self, added=(), relax=(), budget=1, time_limit_s=None, oa=False, cut_ids=None, **kw):
         if relax:
             return fixed_graph.GraphSolution('solver_error: injected', tuple(added))
-        return orig(self, added, relax, budget, time_limit_s, oa, cut_ids, start)
+        return orig(self, added, relax, budget, time_limit_s, oa, cut_ids, **kw)
 
     n = 8
     rng = np.random.default_rng(2)
@@ -645,12 +644,12 @@ def test_tcgmc_newton_solves_match_the_oracle_with_a_valid_certificate(n, seed, 
         assert np.linalg.eigvalsh(A).min() >= -1e-8 and np.diag(A).min() >= 1e-3 - 1e-8
         L = np.eye(n) - A
         assert np.sort(np.linalg.eigvalsh(L))[1] >= nu - 1e-8
-        assert 1 <= sol.attempts <= fixed_graph.NEWTON_ITERATIONS
+        assert sol.attempts == 1 and 1 <= sol.newton_steps <= fixed_graph.NEWTON_ITERATIONS
     assert len(calls) == n * (n - 1) // 2 - (n - 1) + 1  # every exact graph went through Newton
     monkeypatch.setattr(fixed_graph, 'NEWTON_ITERATIONS', 1)
     fresh = FixedGraphSolver('tcgmc', stack, adj, degraded, nu, 1e-3)
     st, val, _ = ref.solve(adj, tol=1e-10)
     sol = fresh.solve(())
-    assert sol.ok and sol.lower == sol.value  # the Schur SDP's
+    assert sol.ok and sol.lower == sol.value and sol.newton_steps == 0  # the Schur SDP's
     if scale < 1000:
         assert sol.value == pytest.approx(val, rel=1e-7)

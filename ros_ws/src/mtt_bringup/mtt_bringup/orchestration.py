@@ -332,7 +332,7 @@ def write_files(run: TeamRun) -> Path:
     tracker = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'use_sim_time': True,
                'round_timeout_s': float(run.round_timeout_s),
                'drop_rate': float(sc.faults.drop_rate), 'seed': run.seed, 'losses': losses,
-               'liveliness_lease_s': lease,
+               'liveliness_lease_s': lease, 'step_period_ns': int(round(sc.world.dt * 1e9)),
                'filter': dataclass_to_parameters(sc.filter)}
     base = {**barrier, 'n_robots': run.robots, 'fusion': run.fusion, 'strategy': run.strategy, 'seed': run.seed,
             'use_sim_time': True, 'losses': losses, 'liveliness_lease_s': lease,

@@ -74,6 +74,9 @@ class TrackerNode(Node):
         self.drop_rate = declare(self, 'drop_rate', 0.0,
                                  'probability that a T-GC packet is dropped at the sender (faults.drop_rate)',
                                  floating_point_range=(0.0, 1.0))
+        # the world reads the done marker's stamp with the scenario's step period
+        self.period_ns = declare(self, 'step_period_ns', convert.STEP_PERIOD_NS,
+                                 "sim-time length of one step [ns] (the scenario's world.dt)", integer_range=(1, 10 ** 12))
         self.seed = declare(self, 'seed', 0, "the run's seed: keys the message-loss rule",
                             integer_range=(0, 2 ** 31 - 1))
         losses = declare(self, 'losses', '[]', 'scheduled robot losses, JSON [[step, robot], ...]')
@@ -263,7 +266,7 @@ class TrackerNode(Node):
         k, epoch = self.step, self.config.epoch
         self.pub_est.publish(convert.estimate_to_cdr(self.core.estimate(k, epoch)))
         self.pub_diag.publish(convert.sensor_quality_to_msg([self.core.quality(k)]))
-        self.pub_done.publish(convert.done_to_msg(self.name, k, missed=self.missed))
+        self.pub_done.publish(convert.done_to_msg(self.name, k, self.period_ns, missed=self.missed))
         self.missed_total += self.missed
         self.last_step, self.step, self.missed = k, None, 0
         for key in [key for key in self.inbox if key[0] <= k]:

@@ -201,6 +201,16 @@ def _check_done(d: cv.DoneMarker) -> None:
         assert v is None or v >= 0
 
 
+def _check_losses(losses: list) -> None:
+    assert isinstance(losses, list) and len(losses) <= N
+    robots = [e['robot'] for e in losses]
+    assert len(set(robots)) == len(robots)
+    for e in losses:
+        assert set(e) == {'step', 'robot', 'detected'} and e['detected'] in cv.LOSS_DETECTIONS
+        _count(e['step'])
+        _count(e['robot'], 0, N)
+
+
 def _check_metrics(m: cv.StepMetrics) -> None:
     _count(m.step)
     _count(m.truth_count)
@@ -286,6 +296,10 @@ def _cases() -> List[Case]:
              [cv.done_to_msg('robot_2', 4, missed=1), cv.done_to_msg('base_station', 3, epoch=2),
               cv.done_to_msg('world', 0)], _check_done,
              lambda r: cv.done_to_msg(r.sender, r.step, epoch=r.epoch, missed=r.missed)),
+        Case('losses_from_msg', lambda m: cv.losses_from_msg(m, N),
+             [cv.losses_to_msg([]), cv.losses_to_msg([{'step': 8, 'robot': 2, 'detected': 'timeout'},
+                                                    {'step': 30, 'robot': 0, 'detected': 'timeout'}])],
+             _check_losses, cv.losses_to_msg),
         Case('decision_from_msg', cv.decision_from_msg,
              [cv.decision_to_msg({'step': 4, 'robot': 1, 'edges': [[0, 1], [2, 3]], 'objective': 1.25,
                                   'status': 'optimal', 'nested': {'a': [1.5, None, True]}})],
@@ -452,6 +466,10 @@ def test_garbage_through_the_node_callbacks_is_counted_and_the_node_goes_on(cont
         (tracker, tracker.on_measurements, 'meas', 'measurements_with_epoch_from_msg',
          lambda m: cv.measurements_with_epoch_from_msg(m, N), cv.measurements_to_cdr(scan),
          lambda: tracker.step == 0 or tracker.last_step == 0),
+        (tracker, tracker.on_losses, 'losses', 'losses_from_msg', lambda m: cv.losses_from_msg(m, N),
+         cv.losses_to_msg([{'step': 3, 'robot': 4, 'detected': 'timeout'}]), lambda: tracker.lost_from == {4: 3}),
+        (station, station.on_losses, 'losses', 'losses_from_msg', lambda m: cv.losses_from_msg(m, N),
+         cv.losses_to_msg([{'step': 3, 'robot': 4, 'detected': 'timeout'}]), lambda: station.lost_from.get(4) == 3),
         (station, station.on_estimate, 'est', 'estimate_from_msg', lambda m: cv.estimate_from_msg(m, N),
          cv.estimate_to_cdr(estimate), lambda: 1 in station.estimates.get(0, {})),
         (station, station.on_diagnostics, 'diag', 'sensor_quality_from_msg',

@@ -251,11 +251,15 @@ def _median(values: list) -> Optional[float]:
 
 
 def summarise_decisions(rows: list, base: Optional[list] = None) -> dict:
-    """Medians of solve, formation and total time per variant and over all; proven counts; with
+    """Medians of solve, formation and total time over all, per strategy (``tc``, ``rc``) and per
+    variant; proven counts; with
     ``base`` (the same decisions on another revision) its medians, the medians of the per-decision
     ratios and the decisions whose chosen edges differ."""
     out: dict = {}
     groups = {'all': rows}
+    # per strategy (the variant's MISDP family, RECORD_STRATEGIES), then per variant
+    for strategy in dict.fromkeys(r['variant'][:2] for r in rows):
+        groups[strategy] = [r for r in rows if r['variant'][:2] == strategy]
     for v in dict.fromkeys(r['variant'] for r in rows):
         groups[v] = [r for r in rows if r['variant'] == v]
     for name, grp in groups.items():
@@ -300,8 +304,9 @@ def format_decisions(summary: dict) -> str:
     for name, e in summary.items():
         line = (f"{name:6s}: {e['decisions']} decisions, {e['proven']} proven, median solve "
                 f"{e['median_solve_s']:.3f} s + formation {e['median_formation_s'] or 0:.3f} s, median total "
-                f"{e['median_total_s']:.3f} s (max {e['max_total_s']:.2f} s); CPU: formation "
-                f"{e['median_formation_cpu_s'] or 0:.3f} s, total {e['median_total_cpu_s'] or 0:.3f} s")
+                f"{e['median_total_s']:.3f} s (max {e['max_total_s']:.2f} s); CPU: solve "
+                f"{e['median_solve_cpu_s'] or 0:.3f} s, formation {e['median_formation_cpu_s'] or 0:.3f} s, total "
+                f"{e['median_total_cpu_s'] or 0:.3f} s")
         if 'baseline_median_total_s' in e:
             line += (f"; baseline {e['baseline_median_solve_s']:.3f} + {e['baseline_median_formation_s'] or 0:.3f}, "
                      f"total {e['baseline_median_total_s']:.3f} s, {e['baseline_proven']} proven; median ratio "

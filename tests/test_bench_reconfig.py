@@ -71,4 +71,8 @@ def test_recorded_decisions_reproduce_the_runs_choices(tmp_path, capsys):
     assert summary['all']['decisions'] == len(decs) and summary['all']['proven'] == sum(r['proven'] for r in rows)
     assert summary['all']['median_total_ratio'] == 1.0 and summary['all']['different_edges'] == []
     assert summary['all']['max_formation_objective_rel_diff'] == 0.0
+    # the strategies' groups partition the decisions
+    strategies = [k for k in summary if k in ('tc', 'rc')]
+    assert strategies and sum(summary[k]['decisions'] for k in strategies) == len(decs)
+    assert all(summary[k]['decisions'] == sum(d['variant'][:2] == k for d in decs) for k in strategies)
     assert all(r['total_cpu_s'] >= r['solve_cpu_s'] >= 0.0 for r in rows)

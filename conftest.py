@@ -78,6 +78,7 @@ def write_synthetic_run(path, seed=0, with_summary=True, with_metrics=True):
             written.setdefault(topic, []).append(msg)
 
         put(topics.CONFIGURATION, cv.configuration_to_msg(config0), 0)
+        put(topics.LOSSES, cv.losses_to_msg([]), 0)
         put(topics.WAYPOINTS, cv.waypoints_to_msg(Waypoints(0, start), 0), 0)
         for k in range(N_STEPS):
             # The robots fly to the new formation over three steps after the reconfiguration.

@@ -2,7 +2,8 @@
 
 Process per node, n = 4, ``TeamRun.restart_base_station``. A degradation at step 4 gives
 configuration epoch 1; the station is killed once ``KILL_AT`` steps are done; degradations
-follow every 6 steps. The rule (``team.node_timeout_s`` = T): the world waits T for the
+follow at every step up to step 16 (an outage lasts at least the node timeout, so it holds some),
+then every 6 steps. The rule (``team.node_timeout_s`` = T): the world waits T for the
 station's done marker, then, its done writer's liveliness having lapsed, declares it down and
 stops waiting for it; it republishes the configuration in force (a latched sample dies with its
 writer). The orchestrator starts a new station with ``resume``; it takes that configuration and
@@ -35,7 +36,8 @@ TIMEOUT_S = 240
 N, STEPS, SEED = 4, 120, 5
 KILL_AT = 8
 NODE_TIMEOUT_S = 3.0
-DEGRADATIONS = [(4, 1)] + [(k, k // 6 % N) for k in range(16, STEPS, 6)]
+# one degradation a step from just after the kill, so any outage holds some, then every 6 steps
+DEGRADATIONS = [(4, 1)] + [(k, k % N) for k in range(KILL_AT + 1, 17)] + [(k, k // 6 % N) for k in range(22, STEPS, 6)]
 
 
 def test_a_killed_base_station_is_restarted_and_resumes_from_the_configuration_in_force(
@@ -72,8 +74,10 @@ def test_a_killed_base_station_is_restarted_and_resumes_from_the_configuration_i
     station_log = (run.out_dir / 'log' / 'base_station.restart1.log').read_text(errors='replace')
     assert 'resumed from configuration epoch 1' in station_log, station_log[-2000:]
     after = [d for d in decisions if d['step'] >= up]
-    assert after, (decisions, outage, degraded)
-    assert (after[0]['previous_epoch'], after[0]['epoch']) == (1, 2)
+    assert all(d['previous_epoch'] >= 1 for d in after), after
+    changed = [d for d in after if d['epoch'] != d['previous_epoch']]   # a decision may keep the graph
+    assert changed, (decisions, outage, degraded)
+    assert (changed[0]['previous_epoch'], changed[0]['epoch']) == (1, 2)
     epochs = [d['epoch'] for d in decisions if d['epoch'] != d['previous_epoch']]
     assert epochs == list(range(1, len(epochs) + 1))     # no epoch published twice
     # nothing left behind

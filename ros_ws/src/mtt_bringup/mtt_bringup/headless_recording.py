@@ -116,6 +116,8 @@ class RecordedTeam(HeadlessTeam):
         self._latest_config: Configuration = self.station.configuration
         self._waypoints: Dict[int, np.ndarray] = {}
         self.tape.publish(topics.CONFIGURATION, convert.configuration_to_msg(self._latest_config))
+        # the world's latched /world/losses: empty (a headless run detects no loss by timeout)
+        self.tape.publish(topics.LOSSES, convert.losses_to_msg([]))
 
     def step(self) -> StepRecord:
         """One step of the engine, then every message the team publishes for it."""

@@ -441,6 +441,7 @@ class InProcessTeam:
         self.losses = run_losses(run)
         #: Robots whose tracker node was destroyed by a scheduled loss.
         self.stopped: set = set()
+        self._lost_rejections: dict = {}   # fully qualified name -> rejections of a destroyed tracker
 
     def __enter__(self) -> 'InProcessTeam':
         import rclpy
@@ -489,6 +490,8 @@ class InProcessTeam:
     def stop_tracker(self, robot: int) -> None:
         """Destroy robot ``robot``'s tracker node (a scheduled loss); it stays in :attr:`trackers`."""
         node = self.trackers[robot]
+        # its rejection counts outlive the node (a destroyed node has no name to ask for)
+        self._lost_rejections[node.get_fully_qualified_name()] = node.throttle.rejections
         self.executor.remove_node(node)
         self.nodes.remove(node)
         node.destroy_node()
@@ -534,10 +537,12 @@ class InProcessTeam:
         finally:
             stop.restore()
             spinner.close()
+        live = [self.base_station, self.world] + [t for i, t in enumerate(self.trackers) if i not in self.stopped]
         return with_rejections(world.summary, {
-            node.get_fully_qualified_name(): node.throttle.rejections
-            for node in [self.base_station, self.world, *self.trackers] + ([self.recorder] if self.recorder else [])
-            if getattr(node, 'throttle', None) is not None})
+            **self._lost_rejections,
+            **{node.get_fully_qualified_name(): node.throttle.rejections
+               for node in live + ([self.recorder] if self.recorder else [])
+               if getattr(node, 'throttle', None) is not None}})
 
     def __exit__(self, *exc) -> None:
         import rclpy

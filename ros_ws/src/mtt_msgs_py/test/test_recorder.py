@@ -284,7 +284,7 @@ def test_recorder_process_records_and_finishes_file_on_sigint(tmp_path, monkeypa
 def test_sim_time_reader_reads_each_message_own_time(synthetic_run):
     path, written = synthetic_run
     reader = mr.SimTimeReader(mr.DefinitionSource(), cv.STEP_PERIOD_NS)
-    no_own_time = {topics.CONFIGURATION, topics.DECISION, topics.SUMMARY}
+    no_own_time = {topics.CONFIGURATION, topics.DECISION, topics.SUMMARY, topics.LOSSES}
     checked = 0
     with open(path, 'rb') as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):

@@ -149,6 +149,7 @@ class WorldNode(Node):
         self.pub_metrics = self.create_publisher(JointState, topics.METRICS, qos.METRICS)
         self.pub_summary = self.create_publisher(String, topics.SUMMARY, qos.LATCHED)
         self.pub_losses = self.create_publisher(String, topics.LOSSES, qos.LATCHED)
+        self.pub_losses.publish(convert.losses_to_msg([]))   # latched: a late joiner learns there is none yet
         done_qos = qos.LOCKSTEP if self.node_timeout_s is None else qos.with_liveliness(qos.LOCKSTEP, self.node_timeout_s)
 
         def events(robot):

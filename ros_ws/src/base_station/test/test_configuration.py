@@ -558,8 +558,9 @@ SCALED_CASES = [('rcgmc', 6, 1, 20.0, 1e-3), ('rcamc', 8, 1, 20.0, 1e-3), ('tcam
 @pytest.mark.parametrize('variant,n,seed,scale,nu_max', SCALED_CASES, ids=[f'{c[0]}-n{c[1]}' for c in SCALED_CASES])
 def test_scaled_connectivity_bounds_are_valid_and_tighter(variant, n, seed, scale, nu_max):
     """The dual bounds with the connectivity multiplier scaled per graph (``theta`` in [0, 1]) stay
-    below the exact optimum of every graph within two additions (brute force), are never below the
-    unscaled bound (``theta = 1``), and are strictly above it for some chord."""
+    below the exact optimum of every graph of one addition and of (up to 60 sampled) graphs of two
+    additions (brute force), are never below the unscaled bound (``theta = 1``), and are strictly
+    above it for some chord."""
     from base_station.fixed_graph import LINK_BOUND, FixedGraphSolver
 
     rng = np.random.default_rng(seed)
@@ -572,6 +573,8 @@ def test_scaled_connectivity_bounds_are_valid_and_tighter(variant, n, seed, scal
     cands = non_edges(adj)
     singles = np.array(cands, np.int64)
     twos = list(itertools.combinations(cands, 2))
+    if len(twos) > 60:   # a seeded sample of the pairs: each exact solve of TCGMC costs ~0.15 s
+        twos = [twos[i] for i in sorted(rng.choice(len(twos), 60, replace=False))]
     exact1 = np.array([fast.solve((c,)).value for c in cands])
     exact2 = np.array([fast.solve(g).value for g in twos])
     tol = 1e-7 * max(np.abs(exact1).max(), np.abs(exact2).max())

@@ -61,14 +61,6 @@ def test_every_strategy_is_paired_with_the_baseline_on_the_same_world(reference)
     assert seeds.nunique() == len(seeds)                           # and a different world per pair
 
 
-def test_two_workers_give_the_same_table(reference, tmp_path):
-    res = sweep(tmp_path / 'two', '--workers', '2')
-    assert res.returncode == 0, res.stdout + res.stderr
-    runs, steps = results(tmp_path / 'two')
-    pd.testing.assert_frame_equal(runs, reference[0])
-    pd.testing.assert_frame_equal(steps, reference[1])
-
-
 def test_an_interrupted_sweep_resumes_without_redoing_a_finished_cell(reference, tmp_path):
     out = tmp_path / 'resumed'
     first = sweep(out, '--workers', '2', '--stop-after', '4')

@@ -37,7 +37,9 @@ def line_instance(seed: int, n: int, degraded: int) -> tuple:
     return stack, line_graph(n), connectivity_margin(n, 1e-3)
 
 
-CASES = [(n, e, seed) for n in range(2, 7) for e in (1, 2) for seed in ((0, 1) if n <= 4 else (2, 3))]
+# two seeds a size, one at n = 6 (its e = 2 enumeration takes about 14 s)
+CASES = [(n, e, seed) for n in range(2, 7) for e in (1, 2)
+         for seed in ((0, 1) if n <= 4 else (2, 3) if n == 5 else (2,))]
 
 
 @pytest.mark.parametrize('n,e,seed', CASES, ids=[f'n{n}-e{e}-s{s}' for n, e, s in CASES])

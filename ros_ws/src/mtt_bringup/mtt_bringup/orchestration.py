@@ -617,8 +617,18 @@ def _tail(path: Path, lines: int = 15) -> str:
 def stop_children(children: list, grace_s: float = 30.0) -> None:
     """SIGINT every live child, wait ``grace_s``, then SIGTERM, then SIGKILL the stragglers.
 
-    A child that needs more than SIGINT is named on stderr (its log may say why it hung).
+    SIGINT is repeated every second of the grace: a node that is still starting (a forked
+    tracker before its handler is installed, its SIGINT ignored like the fork server's) loses the
+    first one, and a node that is already stopping ignores the repeats. A child that needs more
+    than SIGINT is named on stderr (its log may say why it hung).
     """
+    def send(live: list, sig: int) -> None:
+        for c in live:
+            try:
+                c.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+
     for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
         live = [c for c in children if c.proc.poll() is None]
         if not live:
@@ -626,14 +636,14 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
         if sig != signal.SIGINT:
             print(f"team: {', '.join(c.name for c in live)} still running; sending {signal.Signals(sig).name}",
                   file=sys.stderr)
-        for c in live:
-            try:
-                c.proc.send_signal(sig)
-            except ProcessLookupError:
-                pass
+        send(live, sig)
         end = time.monotonic() + wait
+        again = time.monotonic() + 1.0
         while time.monotonic() < end and any(c.proc.poll() is None for c in live):
             time.sleep(0.05)
+            if sig == signal.SIGINT and time.monotonic() >= again:
+                send([c for c in live if c.proc.poll() is None], sig)
+                again += 1.0
 
 
 #: Base-station restarts a run allows (``TeamRun.restart_base_station``).

@@ -55,6 +55,10 @@ from tracker_node.consensus import fusion_row
 from tracker_node.tracker import Tracker
 
 
+#: Rounds :attr:`TrackerNode.fusion_log` keeps (about 200 bytes each).
+FUSION_LOG_ROUNDS = 2000
+
+
 class TrackerNode(Node):
     """One robot's distributed GM-PHD tracker on ROS topics."""
 
@@ -106,8 +110,9 @@ class TrackerNode(Node):
         #: Neighbour packets fused without over the whole run.
         self.missed_total = 0
         self.last_step = -1
-        #: (step, round, epoch, senders fused) of every round, for inspection and tests
-        self.fusion_log: deque = deque(maxlen=100_000)
+        #: (step, round, epoch, senders fused) of the last rounds, for inspection and tests; bounded
+        #: so that a long run's memory does not grow with it
+        self.fusion_log: deque = deque(maxlen=FUSION_LOG_ROUNDS)
 
         self.pub_tgc = self.create_publisher(Float64MultiArray, topics.tgc_topic(self.robot), qos.TGC)
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)

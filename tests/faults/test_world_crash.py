@@ -52,24 +52,8 @@ def _processes_naming(marker: str) -> list:
     return out
 
 
-def _shm_in_use() -> set:
-    """Names of the /dev/shm files some live process maps or holds open."""
-    names = set()
-    for pid in filter(str.isdigit, os.listdir('/proc')):
-        try:
-            for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
-                if '/dev/shm/' in line:
-                    names.add(line.split('/dev/shm/', 1)[1].strip())
-            for fd in os.listdir(f'/proc/{pid}/fd'):
-                target = os.readlink(f'/proc/{pid}/fd/{fd}')
-                if target.startswith('/dev/shm/'):
-                    names.add(target[len('/dev/shm/'):])
-        except OSError:
-            continue
-    return names
-
-
-def test_a_killed_world_ends_the_run_with_a_finished_recording_and_nothing_left(domain_id, make_scenario, tmp_path):
+def test_a_killed_world_ends_the_run_with_a_finished_recording_and_nothing_left(domain_id, make_scenario, tmp_path,
+                                                                               leaked_shm):
     import yaml
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -104,8 +88,7 @@ def test_a_killed_world_ends_the_run_with_a_finished_recording_and_nothing_left(
     assert not (out / 'summary.json').exists()
     # nothing of the run is left: no process, no Fast DDS segment nobody holds
     assert _processes_naming(str(out)) == []
-    new = {f for f in set(os.listdir('/dev/shm')) - shm_before if 'fastrtps' in f and not f.startswith('sem.')}
-    leaked = new - _shm_in_use()
+    leaked = leaked_shm(shm_before)
     assert not leaked, leaked
     # the recording is finished: read as it is, with its summary, every message decoded
     counts: dict = {}

@@ -14,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / 'scripts' / 'sweep.py'
 #: Columns that measure time, not results.
-TIMING = ['wall_s', 'median_solve_s', 'traceback']
+TIMING = ['wall_s', 'cpu_s', 'median_solve_s', 'traceback']
 
 
 def sweep(out: Path, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -92,6 +92,31 @@ def test_a_failing_cell_is_recorded_and_the_sweep_goes_on(reference, tmp_path):
     found = len(reference[0]) - 1
     assert again.returncode == 0 and f'1 run now, {found} found' in again.stdout, again.stdout + again.stderr
     pd.testing.assert_frame_equal(results(tmp_path / 'bad')[0], reference[0])
+
+
+def test_a_worker_that_dies_in_a_cell_is_replaced_and_its_cell_rerun(reference, tmp_path):
+    key = 'n03-s000-tc-gmf'
+    res = sweep(tmp_path / 'dies', '--workers', '2', '--kill-worker-in-cell', key)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert 'killed worker pid' in (tmp_path / 'dies' / f'.killed-{key}').read_text()   # the worker did die
+    runs, steps = results(tmp_path / 'dies')
+    pd.testing.assert_frame_equal(runs, reference[0])
+    pd.testing.assert_frame_equal(steps, reference[1])
+
+
+def test_a_cell_that_kills_more_workers_than_allowed_is_recorded_and_retried(reference, tmp_path):
+    key = 'n04-s001-tc-gmf'
+    env = dict(os.environ, DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES='0')     # the first death is final
+    res = subprocess.run([sys.executable, str(SCRIPT), '--grid', 'smoke', '--out', str(tmp_path / 'k'), '--no-progress',
+                          '--workers', '2', '--kill-worker-in-cell', key], capture_output=True, text=True, timeout=300,
+                         cwd=str(ROOT), env=env)
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert f'failed: {key}: KilledWorker' in res.stdout
+    runs = pd.read_parquet(tmp_path / 'k' / 'runs.parquet')
+    assert list(runs.loc[runs['status'] != 'ok', 'key']) == [key]
+    again = sweep(tmp_path / 'k', '--workers', '1', '--retry-failed')
+    assert again.returncode == 0, again.stdout + again.stderr
+    pd.testing.assert_frame_equal(results(tmp_path / 'k')[0], reference[0])
 
 
 def test_an_external_scheduler_with_two_workers_gives_the_same_table(reference, tmp_path):

@@ -197,6 +197,20 @@ def connectivity_margin(n: int, nu_max: float, fraction: float = 0.25) -> float:
     return float(min(nu_max, fraction * path_spectral_gap(n)))
 
 
+def consensus_gap(weights: np.ndarray) -> float:
+    """The spectral gap the connectivity constraint bounds: ``1 - lambda_max(W - (1/n) 1 1^T)``.
+
+    ``eqn:cons:connectivity`` asks ``(1/n) 1 1^T + (1 - nu) I - W >= 0``, i.e. this gap at least
+    ``nu``. A gap at ``nu`` mixes consensus no faster than a robot hanging on by a weight of about
+    ``nu``.
+    """
+    w = np.asarray(weights, float)
+    n = w.shape[0]
+    if n < 2:
+        return 1.0
+    return float(1.0 - np.linalg.eigvalsh(0.5 * (w + w.T) - np.full((n, n), 1.0 / n))[-1])
+
+
 __all__ = ['SUPPORT_TOL', 'is_connected', 'check_adjacency', 'line_graph', 'metropolis_hastings', 'edges',
            'non_edges', 'with_edges', 'edge_changes', 'components', 'reconnecting_edges', 'support',
-           'is_doubly_stochastic', 'path_spectral_gap', 'connectivity_margin']
+           'is_doubly_stochastic', 'path_spectral_gap', 'connectivity_margin', 'consensus_gap']

@@ -44,6 +44,11 @@ Behaviour
   (``record['team']``; ``covariances`` and ``padded`` are listed in that order). The formation
   places the remaining robots; a lost robot's waypoint is its current position. Without a
   degradation the formation's target centroid is the remaining robots' ground centroid.
+* **A configuration at the connectivity margin.** Every new configuration's record gives
+  ``consensus_gap`` (:func:`~base_station.graphs.consensus_gap` of the team's weights) and the
+  ``connectivity_margin`` ``nu`` it is bounded by; ``near_isolating`` is True when the gap is
+  within :data:`NEAR_MARGIN` times ``nu``. Such a graph is adopted (it is the MISDP's optimum),
+  but a robot then hangs on by a weight of about ``nu`` and barely takes part in consensus.
 * Deterministic for a seed: the random baseline and the formation search use generators spawned
   from ``numpy.random.SeedSequence(seed)``.
 """
@@ -58,9 +63,13 @@ import numpy as np
 from mtt_msgs_py.types import Configuration, Estimate, Waypoints
 
 from .branch_and_bound import ConfigResult
-from .graphs import edge_changes, line_graph, metropolis_hastings, reconnecting_edges, with_edges
+from .graphs import connectivity_margin, consensus_gap, edge_changes, line_graph, metropolis_hastings, reconnecting_edges, with_edges
 from .params import FormationParams, ReconfigParams
 from .strategies import STRATEGIES, Problem, variant_for
+
+#: A consensus gap at most this many times ``nu`` counts as the connectivity constraint binding
+#: (solver tolerances put a binding gap within 1e-6 of ``nu``; 5 % leaves room for rounding of weights).
+NEAR_MARGIN = 1.05
 
 
 def _num(v: float) -> Optional[float]:
@@ -274,8 +283,10 @@ class BaseStation:
             centroid = by_robot[degraded].tgcs.means[:, :2].mean(axis=0)
         else:
             centroid = pos[team, :2].mean(axis=0)
+        gap, margin = consensus_gap(new_w), connectivity_margin(len(team), self.reconfig.nu)
         record.update({'added': added, 'removed': removed, 'weights': new.weights.tolist(),
                        'epoch': int(new.epoch), 'edge_density': new.edge_density,
+                       'consensus_gap': gap, 'connectivity_margin': margin, 'near_isolating': bool(gap <= NEAR_MARGIN * margin),
                        'target_centroid': centroid.tolist()})
         # the lost robots stay where they are; the formation places the team
         positions_out = pos.copy()
@@ -295,4 +306,4 @@ class BaseStation:
         return Decision(new, waypoints, record)
 
 
-__all__ = ['BaseStation', 'Decision']
+__all__ = ['BaseStation', 'Decision', 'NEAR_MARGIN']

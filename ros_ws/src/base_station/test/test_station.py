@@ -8,9 +8,9 @@ import pytest
 
 from base_station import strategies
 from base_station.branch_and_bound import ConfigResult
-from base_station.graphs import is_connected, line_graph, metropolis_hastings
+from base_station.graphs import connectivity_margin, consensus_gap, is_connected, line_graph, metropolis_hastings
 from base_station.params import FormationParams, ReconfigParams
-from base_station.station import BaseStation
+from base_station.station import NEAR_MARGIN, BaseStation
 from base_station.strategies import variant_for
 from mtt_msgs_py.types import Estimate, GaussianMixture, SensorQuality
 from tracker_node.fusion_rules import RULES
@@ -65,6 +65,39 @@ def test_decision_is_valid_and_record_complete(strategy, fusion):
     np.testing.assert_allclose(np.array(rec['weights']), cfg.weights)
     assert rec['previous_adjacency'] == line_graph(N).astype(int).tolist()
     assert d.waypoints.positions.shape == (N, 3)
+    # the gap from the spectrum: 1 is W's largest eigenvalue, simple on a connected graph
+    gap = 1.0 - np.linalg.eigvalsh(cfg.weights)[-2]
+    assert rec['consensus_gap'] == pytest.approx(gap, abs=1e-12)
+    assert rec['connectivity_margin'] == connectivity_margin(N, ReconfigParams().nu)
+    if strategy in ('rc', 'tc'):                                   # eqn:cons:connectivity holds
+        assert gap >= rec['connectivity_margin'] * (1 - 1e-6)
+    assert rec['near_isolating'] is bool(gap <= NEAR_MARGIN * rec['connectivity_margin'])
+
+
+def test_consensus_gap_closed_forms():
+    n = 6
+    J = np.full((n, n), 1.0 / n)
+    for t in (0.0, 1e-3, 0.4, 1.0):                                # (1 - t) I + t J/n has 1 - t on 1^perp
+        assert consensus_gap((1 - t) * np.eye(n) + t * J) == pytest.approx(t, abs=1e-12)
+    # the path's Metropolis weights 1/3 (end nodes 2/3): eigenvalues (1 + 2 cos(pi k / n)) / 3
+    W = metropolis_hastings(line_graph(n))
+    assert consensus_gap(W) == pytest.approx((2 - 2 * np.cos(np.pi / n)) / 3, abs=1e-12)
+    assert consensus_gap(np.eye(1)) == 1.0
+
+
+def test_a_configuration_at_the_connectivity_margin_is_adopted_and_flagged(monkeypatch):
+    adj = line_graph(N)
+    adj[0, 2] = adj[2, 0] = True
+    mh = metropolis_hastings(adj)
+    margin = connectivity_margin(N, ReconfigParams().nu)
+    for scale, flagged in ((1.0, True), (3.0, False)):
+        t = scale * margin / consensus_gap(mh)                    # (1 - t) I + t W scales the gap by t
+        weights = (1 - t) * np.eye(N) + t * mh
+        res = ConfigResult(adj, weights, 1.0, 1.0, 0.0, 1, 0.1, 'optimal', [[0, 2]])
+        monkeypatch.setattr(strategies, 'generate_configuration', lambda *a, **k: res)
+        bs, d = run('tc')
+        assert d.configuration.epoch == 1 and d.record['near_isolating'] is flagged
+        assert d.record['consensus_gap'] == pytest.approx(scale * margin, rel=1e-9)
 
 
 def test_deterministic_for_a_seed():
@@ -182,7 +215,7 @@ def test_decisions_of_every_strategy_run_without_importing_cvxpy():
 import sys
 import numpy as np
 from base_station.params import FormationParams, ReconfigParams
-from base_station.station import BaseStation
+from base_station.station import NEAR_MARGIN, BaseStation
 from base_station.strategies import STRATEGIES
 from mtt_msgs_py.types import Estimate, GaussianMixture, SensorQuality
 assert 'cvxpy' not in sys.modules, 'imported by the station'

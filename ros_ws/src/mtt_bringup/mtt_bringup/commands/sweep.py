@@ -60,9 +60,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--dashboard', action='store_true', help="serve the local cluster's dashboard on 127.0.0.1")
     p.add_argument('--retry-failed', action='store_true', help='run the cells recorded as failed again')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
-    # test hooks: an interruption after k new cells, and a cell that fails
+    # test hooks: an interruption after k new cells, a cell that fails, a cell that kills its worker once
     p.add_argument('--stop-after', type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument('--fail-cell', action='append', default=[], help=argparse.SUPPRESS)
+    p.add_argument('--kill-worker-in-cell', action='append', default=[], help=argparse.SUPPRESS)
     return p
 
 
@@ -102,9 +103,10 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f'sweep: {exc}', file=sys.stderr)
         return 2
     cells = grid.cells()
-    unknown = sorted(set(args.fail_cell) - {c.key for c in cells})
-    if unknown:
-        parser.error(f'--fail-cell: no cell {unknown[0]!r} in this grid')
+    for flag, keys in (('--fail-cell', args.fail_cell), ('--kill-worker-in-cell', args.kill_worker_in_cell)):
+        unknown = sorted(set(keys) - {c.key for c in cells})
+        if unknown:
+            parser.error(f'{flag}: no cell {unknown[0]!r} in this grid')
     if args.retry_failed:
         for c in store.done(cells):
             if store.read(c)['run']['status'] != 'ok':
@@ -131,7 +133,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         if cluster is not None and args.dashboard:
             print(f'sweep: dashboard at {cluster.dashboard_link}', file=sys.stderr)
         report = run_sweep(client, grid, store, progress, stop_after=args.stop_after,
-                           fail_keys=frozenset(args.fail_cell))
+                           fail_keys=frozenset(args.fail_cell), kill_keys=frozenset(args.kill_worker_in_cell))
     except KeyboardInterrupt:
         if bar is not None:
             bar.close()

@@ -216,8 +216,10 @@ def format_report(result: Dict[str, object], runs) -> str:
                          f"[{r['ci_low']:+.3f}, {r['ci_high']:+.3f}] | {r['p']:.3g} | {r['p_holm']:.3g} | "
                          f"{r['verdict']} |")
         lines.append('')
-    lines += ['## Decisions that kept the configuration', '', '| strategy | decisions | kept | reasons |',
-              '|---|---|---|---|']
+    lines += ['## Decisions that kept the configuration', '',
+              'A near-isolating decision changed the configuration to a graph whose consensus gap is at the '
+              "connectivity margin nu (`base_station.station.NEAR_MARGIN`): a robot barely takes part in consensus.", '',
+              '| strategy | decisions | kept | reasons | near-isolating |', '|---|---|---|---|---|']
     ok = runs[(runs['status'] == 'ok') & (runs['strategy'] != 'centralised')]    # it makes no decisions
     for s, g in ok.groupby('strategy'):
         reasons: Dict[str, int] = {}
@@ -226,7 +228,8 @@ def format_report(result: Dict[str, object], runs) -> str:
                 k, v = item.rsplit(':', 1)
                 reasons[k] = reasons.get(k, 0) + int(v)
         lines.append(f"| {s} | {int(g['decisions'].sum())} | {int(g['kept'].sum())} | "
-                     + ', '.join(f'{k} {v}' for k, v in sorted(reasons.items())) + ' |')
+                     + ', '.join(f'{k} {v}' for k, v in sorted(reasons.items()))
+                     + f" | {int(g['near_isolating'].fillna(0).sum()) if 'near_isolating' in g else 0} |")
     lines += ['']
     gap = reference_gap(runs)
     if gap is None:

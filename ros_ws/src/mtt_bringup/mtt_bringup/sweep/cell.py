@@ -7,6 +7,7 @@ with ``status = 'error'``, the error and its traceback, so the sweep goes on.
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 import traceback
 from typing import Any, Dict, List, Optional
@@ -19,7 +20,7 @@ from mtt_bringup.sweep.grid import CENTRALISED, Cell, Grid, run_seed
 #: Columns of the runs table, in order (what one cell gives).
 RUN_COLUMNS = ('key', 'n', 'sequence', 'seed', 'strategy', 'fusion', 'variant', 'steps', 'mean_ospa',
                'mean_ospa_after_burn_in', 'nmse', 'initial_edge_density', 'final_edge_density', 'max_edge_density', 'reconfigurations',
-               'decisions', 'kept', 'kept_reasons', 'degradations', 'median_solve_s', 'wall_s', 'status', 'error',
+               'decisions', 'kept', 'kept_reasons', 'near_isolating', 'degradations', 'median_solve_s', 'wall_s', 'cpu_s', 'status', 'error',
                'traceback')
 #: Columns of the per-step table.
 STEP_COLUMNS = ('key', 'n', 'sequence', 'strategy', 'fusion', 'step', 'team_ospa', 'cardinality_error',
@@ -66,7 +67,23 @@ def run_centralised(grid: Grid, cell: Cell, seed: int) -> dict:
     return summary
 
 
-def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False) -> Dict[str, Any]:
+def _blank_row(grid: Grid, cell: Cell) -> Dict[str, Any]:
+    row: Dict[str, Any] = {c: None for c in RUN_COLUMNS}
+    row.update(key=cell.key, n=cell.n, sequence=cell.sequence, seed=run_seed(grid.base_seed, cell.n, cell.sequence),
+               strategy=cell.strategy, fusion=cell.fusion, steps=grid.steps, status='ok', error='', traceback='')
+    return row
+
+
+def failed_result(grid: Grid, cell: Cell, exc: BaseException) -> Dict[str, Any]:
+    """The result of a cell whose task never returned (its worker died too often, its result was lost)."""
+    row = _blank_row(grid, cell)
+    row.update(status='error', error=f'{type(exc).__name__}: {exc}'[:500],
+               traceback=''.join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+    return {'run': row, 'steps': []}
+
+
+def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False,
+             die_marker: Optional[str] = None) -> Dict[str, Any]:
     """Run one cell headless and return ``{'run': row, 'steps': [rows]}``.
 
     Parameters
@@ -77,15 +94,21 @@ def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False) -> Dict[
         The run.
     fail : bool
         Raise inside the run (the sweep's test hook for a failing cell).
+    die_marker : str, optional
+        The test hook for a dying worker: when this file does not exist yet, create it and end
+        the worker's process at once (``os._exit``), so the attempt that runs after it finds the
+        file and runs the cell.
     """
+    if die_marker is not None and not os.path.exists(die_marker):
+        with open(die_marker, 'w', encoding='utf-8') as fh:
+            fh.write(f'{cell.key} killed worker pid {os.getpid()}\n')
+        os._exit(70)
     from mtt_bringup.engine import HeadlessTeam
     from mtt_bringup.sweep.grid import grid_from_dict
     grid = grid_from_dict({'grid': 'smoke', **grid_dict})
-    seed = run_seed(grid.base_seed, cell.n, cell.sequence)
-    row: Dict[str, Any] = {c: None for c in RUN_COLUMNS}
-    row.update(key=cell.key, n=cell.n, sequence=cell.sequence, seed=seed, strategy=cell.strategy,
-               fusion=cell.fusion, steps=grid.steps, status='ok', error='', traceback='')
-    t0 = time.perf_counter()
+    row = _blank_row(grid, cell)
+    seed = row['seed']
+    t0, c0 = time.perf_counter(), time.process_time()
     steps: List[dict] = []
     try:
         if fail:
@@ -107,6 +130,7 @@ def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False) -> Dict[
                    max_edge_density=None if initial is None else max([initial] + densities), reconfigurations=len(records) - len(reasons),
                    decisions=len(records), kept=len(reasons),
                    kept_reasons=','.join(f'{r}:{reasons.count(r)}' for r in sorted(set(reasons))),
+                   near_isolating=sum(1 for rec in records if rec.get('near_isolating')),
                    degradations=','.join(f"{d['step']}:{d['robot']}" for d in summary['degradations']),
                    median_solve_s=float(np.median(solve)) if solve else None)
         for e in summary['per_step']:
@@ -118,8 +142,8 @@ def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False) -> Dict[
     except Exception as exc:   # the sweep records it and goes on
         row.update(status='error', error=f'{type(exc).__name__}: {exc}'[:500], traceback=traceback.format_exc())
         steps = []
-    row['wall_s'] = time.perf_counter() - t0
+    row['wall_s'], row['cpu_s'] = time.perf_counter() - t0, time.process_time() - c0
     return {'run': row, 'steps': steps}
 
 
-__all__ = ['RUN_COLUMNS', 'STEP_COLUMNS', 'cell_scenario', 'run_cell']
+__all__ = ['RUN_COLUMNS', 'STEP_COLUMNS', 'cell_scenario', 'failed_result', 'run_cell']

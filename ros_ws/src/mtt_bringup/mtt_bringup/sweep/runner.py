@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, List, Optional
 
-from mtt_bringup.sweep.cell import run_cell
+from mtt_bringup.sweep.cell import failed_result, run_cell
 from mtt_bringup.sweep.grid import Cell, Grid
 from mtt_bringup.sweep.store import ResultStore
 
@@ -21,12 +21,16 @@ class SweepReport:
 
 
 def run_sweep(client, grid: Grid, store: ResultStore, progress: Optional[Callable[[int, int, int], None]] = None,
-              stop_after: Optional[int] = None, fail_keys: frozenset = frozenset()) -> SweepReport:
+              stop_after: Optional[int] = None, fail_keys: frozenset = frozenset(),
+              kill_keys: frozenset = frozenset()) -> SweepReport:
     """Run every cell of ``grid`` that ``store`` lacks, one Dask task per cell.
 
     Each result is written by this process as soon as its task finishes, so a sweep that is
     stopped (Ctrl-C, a kill, a lost client) keeps every finished cell, and the same call later
-    runs only the rest. A task whose worker dies is rescheduled by the scheduler.
+    runs only the rest. A task whose worker dies is rescheduled by the scheduler; one that has
+    killed more workers than the scheduler allows (``distributed.scheduler.allowed-failures``,
+    ``KilledWorker``), or whose result cannot be fetched, is recorded as a failed cell and the
+    sweep goes on.
 
     Parameters
     ----------
@@ -40,6 +44,9 @@ def run_sweep(client, grid: Grid, store: ResultStore, progress: Optional[Callabl
         Stop after this many new cells (cancelling the rest): the tests' interruption.
     fail_keys : set of str
         Cells that raise inside the run (the tests' failing cell).
+    kill_keys : set of str
+        Cells whose first attempt ends its worker's process (the tests' dying worker; the
+        marker files ``.killed-KEY`` in the results folder record the deaths).
     """
     from distributed import as_completed
 
@@ -53,14 +60,18 @@ def run_sweep(client, grid: Grid, store: ResultStore, progress: Optional[Callabl
     if not todo:
         return report
     grid_dict = grid.to_dict()
-    futures = {client.submit(run_cell, grid_dict, c, c.key in fail_keys, key=f'cell-{grid.fingerprint()}-{c.key}',
-                             pure=False): c for c in todo}
+    markers = {k: str(store.folder / f'.killed-{k}') for k in kill_keys}
+    futures = {client.submit(run_cell, grid_dict, c, c.key in fail_keys, markers.get(c.key),
+                             key=f'cell-{grid.fingerprint()}-{c.key}', pure=False): c for c in todo}
     finished = 0
     pending = as_completed(list(futures))
     try:
         for fut in pending:
             cell = futures[fut]
-            result = fut.result()
+            try:
+                result = fut.result()
+            except Exception as exc:     # the task never returned: a killed worker, a lost result
+                result = failed_result(grid, cell, exc)
             store.write(cell, result)
             report.ran.append(cell.key)
             if result['run']['status'] != 'ok':

@@ -24,7 +24,7 @@ import yaml
 from mtt_bringup.sweep.cell import RUN_COLUMNS, STEP_COLUMNS
 
 #: Integer columns of the runs table.
-INT_RUN_COLUMNS = ('n', 'sequence', 'seed', 'steps', 'reconfigurations', 'decisions', 'kept')
+INT_RUN_COLUMNS = ('n', 'sequence', 'seed', 'steps', 'reconfigurations', 'decisions', 'kept', 'near_isolating')
 from mtt_bringup.sweep.grid import Cell, Grid
 
 

@@ -71,3 +71,33 @@ def make_scenario():
 def script():
     """:func:`run_script` as a fixture."""
     return run_script
+
+
+def shm_in_use() -> set:
+    """Names of the /dev/shm files some live process maps or holds open."""
+    names = set()
+    for pid in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
+                if '/dev/shm/' in line:
+                    names.add(line.split('/dev/shm/', 1)[1].strip())
+            for fd in os.listdir(f'/proc/{pid}/fd'):
+                target = os.readlink(f'/proc/{pid}/fd/{fd}')
+                if target.startswith('/dev/shm/'):
+                    names.add(target[len('/dev/shm/'):])
+        except OSError:
+            continue
+    return names
+
+
+def _leaked_shm(before: set) -> set:
+    """Fast DDS segments and ports created since ``before`` that no live process holds (the
+    semaphores a killed participant leaves are Fast DDS's to reuse)."""
+    new = {f for f in set(os.listdir('/dev/shm')) - before if 'fastrtps' in f and not f.startswith('sem.')}
+    return new - shm_in_use()
+
+
+@pytest.fixture
+def leaked_shm():
+    """``leaked_shm(before)``: the Fast DDS files created since ``before`` that no live process holds."""
+    return _leaked_shm

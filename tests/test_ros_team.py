@@ -57,32 +57,6 @@ def _ros_processes(marker: str) -> list:
     return out
 
 
-def _mapped_shm() -> set:
-    """Names of /dev/shm files some live process has mapped or open."""
-    names = set()
-    for pid in os.listdir('/proc'):
-        if not pid.isdigit():
-            continue
-        try:
-            for line in Path(f'/proc/{pid}/maps').read_text().splitlines():
-                if '/dev/shm/' in line:
-                    names.add(line.split('/dev/shm/', 1)[1].strip())
-            for fd in os.listdir(f'/proc/{pid}/fd'):
-                target = os.readlink(f'/proc/{pid}/fd/{fd}')
-                if target.startswith('/dev/shm/'):
-                    names.add(target[len('/dev/shm/'):])
-        except OSError:
-            continue
-    return names
-
-
-def _leaked_shm(before: set) -> set:
-    """Fast DDS segments created since ``before`` that no live process uses (other runs on the
-    machine may own new segments too; those are still mapped)."""
-    new = {f for f in set(os.listdir('/dev/shm')) - before if 'fastrtps' in f and not f.startswith('sem.')}
-    return new - _mapped_shm()
-
-
 def _garbage_messages() -> list:
     """Malformed arrays: wrong labels, truncated data, NaN covariance."""
     bad_label = Float64MultiArray()
@@ -237,7 +211,7 @@ def test_start_team_exits_3_when_a_lockstep_run_breaks_lockstep(domain_id, scrip
     assert written['lockstep_kept'] is False and written['late_steps']
 
 
-def test_start_team_process_per_node_end_to_end(domain_id, make_scenario, script, tmp_path):
+def test_start_team_process_per_node_end_to_end(domain_id, make_scenario, script, tmp_path, leaked_shm):
     """As a user would: start_team.py records an MCAP, exits 0, leaves nothing running, and
     reproduces simulate.py's numbers; the MCAP decodes with three independent readers."""
     import yaml
@@ -253,7 +227,7 @@ def test_start_team_process_per_node_end_to_end(domain_id, make_scenario, script
     assert res.returncode == 0, res.stdout + res.stderr
     assert 'mean OSPA' in res.stdout
     assert _ros_processes(str(out)) == []
-    leaked = _leaked_shm(shm_before)
+    leaked = leaked_shm(shm_before)
     assert not leaked, leaked
     for log in (out / 'log').iterdir():  # the SIGINT at the end stops every node in order
         text = log.read_text(errors='replace')
@@ -397,7 +371,7 @@ def test_steps_advanced_at_their_deadline_are_in_the_summary(domain_id, make_sce
 
 @pytest.mark.parametrize('layout, sig', [('in-process', 'SIGINT'), ('in-process', 'SIGTERM'),
                                          ('process-per-node', 'SIGTERM')])
-def test_a_signal_stops_a_running_team_cleanly(domain_id, tmp_path, layout, sig):
+def test_a_signal_stops_a_running_team_cleanly(domain_id, tmp_path, layout, sig, leaked_shm):
     """Ctrl-C (SIGINT) or `kill` (SIGTERM) mid-run: exit 130 / 143 with a one-line message, no
     FATAL log or traceback from inside a node's callback, no node left running, no shared
     memory left behind, and a finished MCAP."""
@@ -446,7 +420,7 @@ def test_a_signal_stops_a_running_team_cleanly(domain_id, tmp_path, layout, sig)
     assert ('interrupted' if sig == 'SIGINT' else 'terminated') + '; every node was stopped' in text
     assert 'FATAL' not in text and 'Traceback' not in text, text
     assert _ros_processes(str(out)) == []
-    leaked = _leaked_shm(shm_before)
+    leaked = leaked_shm(shm_before)
     assert not leaked, leaked
     if layout == 'process-per-node':
         for log in (out / 'log').iterdir():

@@ -13,7 +13,6 @@ best configuration found, not proven. Once in an in-process ROS team, which equa
 
 from __future__ import annotations
 
-import dataclasses
 import types
 
 import numpy as np

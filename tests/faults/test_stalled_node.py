@@ -27,8 +27,6 @@ import threading
 import time
 from pathlib import Path
 
-import pytest
-
 from mtt_bringup.orchestration import TeamRun, run_team
 
 TIMEOUT_S = 240

@@ -89,3 +89,31 @@ def test_the_world_mode_is_one_of_its_values(context):
     assert MODES == ('lockstep', 'rate')
     with pytest.raises(ValueError, match=r"^mode: expected one of 'lockstep', 'rate', got 'fast'$"):
         WorldNode(context=context, parameter_overrides=[Parameter('mode', value='fast')])
+
+
+#: Topics rcl itself creates on every node, with rclpy's default profiles.
+RCL_TOPICS = {'/parameter_events', '/rosout'}
+
+
+def test_every_endpoint_of_every_team_node_uses_its_topics_profile(context, tmp_path):
+    # a subscriber asking transient_local does not match a volatile publisher: one table must hold
+    from mtt_msgs_py import qos
+    nodes = _team_nodes(context, tmp_path)
+    try:
+        seen, wrong = 0, []
+        for node in nodes:
+            for ep in list(node.publishers) + list(node.subscriptions):
+                topic = getattr(ep, 'topic_name', None) or ep.topic
+                if topic in RCL_TOPICS:
+                    continue
+                want, got = qos.qos_for_topic(topic), ep.qos_profile
+                if want is qos.TGC and node.get_name() == 'recorder':
+                    want = qos.LOCKSTEP            # a recording takes the live T-GCs, not a replayed history
+                if (got.reliability, got.durability, got.history, got.depth) != \
+                        (want.reliability, want.durability, want.history, want.depth):
+                    wrong.append((node.get_fully_qualified_name(), topic, got.durability.name, got.depth))
+                seen += 1
+        assert wrong == [] and seen > 20, (wrong, seen)
+    finally:
+        for node in nodes:
+            node.destroy_node()

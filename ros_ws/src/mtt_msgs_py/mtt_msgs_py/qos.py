@@ -2,8 +2,8 @@
 
 Lockstep data (measurements, T-GC packets, estimates, done markers, sensor quality) must never
 be lost: reliable, volatile, keep-last with a depth far above what a step can queue. The base
-station's configuration and waypoints are latched (reliable + transient_local) so a late joiner
-gets the one in force. ``/clock`` is published reliable so the recorder sees every tick; rclpy's
+station's configuration, waypoints and decision records are latched (reliable + transient_local)
+so a late joiner gets the one in force (and the last decisions). ``/clock`` is published reliable so the recorder sees every tick; rclpy's
 own time source subscribes best-effort, which is compatible.
 
 This module only holds data (``rclpy.qos`` needs no ``rclpy.init``).
@@ -39,7 +39,8 @@ METRICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOCKSTEP_DEPTH,
 TEAM_READY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-_LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY, topics.RECORDER_READY, topics.LOSSES)
+_LATCHED_TOPICS = (topics.CONFIGURATION, topics.WAYPOINTS, topics.DECISION, topics.SUMMARY, topics.RECORDER_READY,
+                   topics.LOSSES)
 
 
 #: T-GC packets: lockstep, but transient_local with a history of a few steps, so a tracker that

@@ -40,7 +40,7 @@ def test_profiles_per_topic():
     for name, _ in topics.all_topics(3):
         p = qos.qos_for_topic(name)
         assert p.reliability == ReliabilityPolicy.RELIABLE
-    for name in (topics.CONFIGURATION, topics.WAYPOINTS, topics.SUMMARY):
+    for name in (topics.CONFIGURATION, topics.WAYPOINTS, topics.DECISION, topics.SUMMARY, topics.LOSSES):
         assert qos.qos_for_topic(name).durability == DurabilityPolicy.TRANSIENT_LOCAL
     for name in (topics.measurements_topic(0), topics.done_topic(1), topics.DIAGNOSTICS):
         p = qos.qos_for_topic(name)

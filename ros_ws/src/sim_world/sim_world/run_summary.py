@@ -100,6 +100,8 @@ def format_summary(summary: dict) -> str:
         gap_s = f'{gap:.3g}' if isinstance(gap, (int, float)) else str(gap)
         if r.get('proven') is False:
             gap_s += ' (not proven)'
+        if r.get('near_isolating'):
+            gap_s += ', near-isolating (consensus gap at the connectivity margin)'
         # a record without 'degraded' comes from a runner whose only trigger is a degradation
         why = [f"robot {r['robot']} degraded"] if r.get('degraded', True) else []
         if r.get('lost'):
@@ -113,6 +115,9 @@ def format_summary(summary: dict) -> str:
                      f"(faults.drop_rate {(summary.get('scenario') or {}).get('faults', {}).get('drop_rate')})")
     for loss in summary.get('losses') or []:
         lines.append(f"  robot {loss['robot']} lost from step {loss['step']} ({loss['detected']})")
+    for out in summary.get('base_station_outages') or []:
+        back = f"back at step {out['to_step']}" if out.get('to_step') is not None else 'not back by the end of the run'
+        lines.append(f"  base station down from step {out['from_step']}, {back} (the configuration in force was kept)")
     rejected = summary.get('rejected_messages') or {}
     if rejected:
         per_node = '; '.join(f"{node.lstrip('/')}: " + ', '.join(f'{k} {v}' for k, v in counts.items())

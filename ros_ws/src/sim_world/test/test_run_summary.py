@@ -30,3 +30,20 @@ def test_the_printed_summary_says_not_proven_for_a_decision_with_a_gap():
     flagged = [line for line in lines if 'not proven' in line and 'step' in line]
     assert len(flagged) == 1 and 'step 19' in flagged[0] and 'gap 0.137 (not proven)' in flagged[0]
     assert 'not proven' not in format_summary(dict(summary, reconfigurations=[recs[0], recs[2]]))
+
+
+def test_the_printed_summary_names_base_station_outages_and_near_isolating_decisions():
+    recs = [{'step': 9, 'robot': 2, 'status': 'optimal', 'epoch': 1, 'previous_epoch': 0, 'added': [[0, 2]],
+             'gap': 0.0, 'proven': True, 'near_isolating': True},
+            {'step': 19, 'robot': 1, 'status': 'optimal', 'epoch': 2, 'previous_epoch': 1, 'added': [[1, 3]],
+             'gap': 0.0, 'proven': True, 'near_isolating': False}]
+    summary = {'robots': 4, 'steps': 30, 'seed': 0, 'fusion': 'gmf', 'strategy': 'tc', 'mean_ospa': 1.0,
+               'burn_in': 4, 'mean_ospa_after_burn_in': 1.0, 'nmse': 0.1, 'degradations': [{}, {}],
+               'reconfigurations': recs, 'wall_s': 2.0,
+               'base_station_outages': [{'from_step': 12, 'to_step': 15}, {'from_step': 25, 'to_step': None}]}
+    lines = format_summary(summary).splitlines()
+    flagged = [line for line in lines if 'near-isolating' in line]
+    assert len(flagged) == 1 and 'step 9' in flagged[0]
+    assert '  base station down from step 12, back at step 15 (the configuration in force was kept)' in lines
+    assert any(line.startswith('  base station down from step 25, not back') for line in lines)
+    assert 'base station down' not in format_summary(dict(summary, base_station_outages=[]))

@@ -233,10 +233,17 @@ class ForkServer:
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         with self._cond:
-            if not self._cond.wait_for(lambda: self._ready is not None or self._lost, self.timeout_s):
-                raise RuntimeError(f'the fork server did not start within {self.timeout_s} s')
+            started = self._cond.wait_for(lambda: self._ready is not None or self._lost, self.timeout_s)
+        if not started:
+            self._kill()          # it ignores SIGINT and SIGTERM; a server that never started owns no child
+            raise RuntimeError(f'the fork server did not start within {self.timeout_s} s')
         if self._ready is None:
             raise RuntimeError(f'the fork server exited with code {self.proc.wait()} while starting')
+
+    def _kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait()
+        self._reader.join(timeout=5.0)
 
     def _read(self) -> None:
         for line in self.proc.stdout:

@@ -181,3 +181,24 @@ def test_a_port_file_nobody_maps_is_removed_and_a_mapped_one_is_kept():
         for name in (stale, live, other):
             if os.path.exists(f'/dev/shm/{name}'):
                 os.unlink(f'/dev/shm/{name}')
+
+
+def test_a_server_that_does_not_start_in_time_is_killed(tmp_path):
+    # a preload that outlasts the start timeout; the server ignores SIGINT and SIGTERM
+    (tmp_path / 'slow_import.py').write_text('import time\ntime.sleep(60)\n')
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]))
+    before = time.monotonic()
+    with pytest.raises(RuntimeError, match='did not start within 1.0 s'):
+        ForkServer(env, str(tmp_path), ['slow_import'], timeout_s=1.0)
+    assert time.monotonic() - before < 10
+    servers = [p for p in os.listdir('/proc') if p.isdigit() and _cmdline(p).count(str(tmp_path))
+               and 'mtt_bringup.fork_server' in _cmdline(p)]
+    assert servers == []
+
+
+def _cmdline(pid: str) -> str:
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as fh:
+            return fh.read().replace(b'\0', b' ').decode(errors='replace')
+    except OSError:
+        return ''

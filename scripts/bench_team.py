@@ -8,6 +8,8 @@ on one executor) and process-per-node (``--layouts``, default all three), each i
 process, and reports:
 
 * ``steps_per_s``: steps / wall time from the first step to the last (start-up excluded);
+* ``startup_s`` (ROS layouts): from the orchestrator's start to the world's first step [s]
+  (imports, DDS discovery, the ready barrier); ``None`` headless;
 * ``pss_mib_per_robot``: proportional set size per robot [MiB] -- for process-per-node the
   largest PSS of a tracker process seen while all n trackers run (every 0.5 s), otherwise the PSS of the whole
   process divided by n;
@@ -115,7 +117,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
         cpu = time.process_time()
         summary = team.run(steps).summary
         cpu = time.process_time() - cpu
-        return (_rates(summary, steps) | {'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n,
+        return (_rates(summary, steps) | {'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n, 'startup_s': None,
                                           'cpu_steps_per_s': steps / cpu if cpu > 0 else None} | info)
     out = Path(tempfile.mkdtemp(prefix=f'bench-{layout}-{n}-'))
     run = TeamRun(scenario=sc, robots=n, steps=steps, seed=seed, strategy='tc', layout=layout, out_dir=out,
@@ -138,6 +140,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
+    launched = time.time()
     try:
         summary = run_team(run, timeout_s=timeout_s)
     finally:
@@ -148,7 +151,9 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
                          f"deadline (first {summary['late_steps'][:1]}), {summary['lost_packets']} packets lost "
                          f"(first {summary['lost_packet_steps'][:1]}); run folder {out}")
     per_robot = peak['kib'] / 1024 if layout == 'process-per-node' else peak['kib'] / 1024 / n
-    return _rates(summary, steps) | {'pss_mib_per_robot': per_robot} | info
+    first = summary.get('first_step_unix')
+    return (_rates(summary, steps) | {'pss_mib_per_robot': per_robot,
+                                      'startup_s': first - launched if first is not None else None} | info)
 
 
 def _rates(summary: dict, steps: int) -> dict:
@@ -236,7 +241,9 @@ def main(argv=None) -> int:
                 print(f"{layout:>17} n={n:>2} {res['kernel']:>8}: {res['steps_per_s']:7.2f} steps/s ({vs_headless}"
                       f"{res['steps_per_s_without_reconfiguration'] or float('nan'):.2f} without the "
                       f"{res['reconfiguration_s']:.1f} s of reconfiguration{vs_numpy}), "
-                      f"{res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s with start-up", flush=True)
+                      f"{res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s in all"
+                      + (f", first step after {res['startup_s']:.1f} s" if res.get('startup_s') is not None else ''),
+                      flush=True)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     with open(args.json, 'w', encoding='utf-8') as fh:
         json.dump({'results': results}, fh, indent=1)

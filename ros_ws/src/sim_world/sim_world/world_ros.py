@@ -128,6 +128,7 @@ class WorldNode(Node):
         self.deadline = 0.0
         self.decisions: list = []
         self.t_start = 0.0
+        self.first_step_unix: Optional[float] = None   # wall clock of the first step (start-up ends)
         self.created = time.monotonic()
         self.config_latest = None
         self.summary: Optional[dict] = None
@@ -396,6 +397,7 @@ class WorldNode(Node):
                                 dropped_packets=self._dropped_packets(), losses=self.log.losses)
         if self.base_outages:
             summary['base_station_outages'] = self.base_outages
+        summary['first_step_unix'] = self.first_step_unix
         text = json.dumps(summary, default=float)
         if self.summary_path:
             try:
@@ -425,7 +427,7 @@ class WorldNode(Node):
         if not self.started:
             if self.barrier.passed and time.monotonic() - self.barrier.passed_at >= self.settle_s:
                 self.started = True
-                self.t_start = time.perf_counter()
+                self.t_start, self.first_step_unix = time.perf_counter(), time.time()
                 self.get_logger().info(f'ready barrier passed ({len(self.barrier.announced)} nodes); '
                                        f'starting {self.steps} steps')
                 self._publish_step()

@@ -19,6 +19,7 @@ import numpy as np
 
 from mtt_msgs_py.types import STATE_DIM
 
+from .fixed_graph import CHORDAL_MERGE_METHOD
 from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected
 from .objectives import VARIANTS, clean_weights, covariance_scores, information_scores, objective_value, stack_covariances
 from .params import ReconfigParams
@@ -87,7 +88,9 @@ class FixedGraphModel:
         that is PSD only to -7e-9 can score 2e-7 below the optimum on badly scaled instances).
         """
         self.pi.value = np.asarray(pi, float)
-        opts = {} if time_limit_s is None else {'time_limit': max(float(time_limit_s), 1e-3)}
+        opts = {'chordal_decomposition_merge_method': CHORDAL_MERGE_METHOD}
+        if time_limit_s is not None:
+            opts['time_limit'] = max(float(time_limit_s), 1e-3)
         if tol is not None:
             opts.update(tol_gap_abs=float(tol), tol_gap_rel=float(tol), tol_feas=float(tol))
         try:

@@ -141,6 +141,18 @@ ATTEMPTS = (('tree', {}), ('haar', {}), ('haar', {'equilibrate_enable': False}),
             ('haar', {'chordal_decomposition_enable': False}))
 _SETTING_NAMES = tuple(a for a in dir(clarabel.DefaultSettings()) if not a.startswith('_')
                        and not callable(getattr(clarabel.DefaultSettings(), a)))
+#: Clarabel's merge of the chordal decomposition's cliques. Its default, ``'clique_graph'``, never
+#: returns on some 30-robot graphs (Clarabel 0.11.1), before its first iteration and holding the
+#: GIL, so no time limit or thread can stop it; ``'none'`` keeps the decomposition unmerged.
+CHORDAL_MERGE_METHOD = 'none'
+
+
+def solver_settings() -> 'clarabel.DefaultSettings':
+    """Clarabel's settings of every fixed-graph SDP: its defaults, quiet, cliques not merged (:data:`CHORDAL_MERGE_METHOD`)."""
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.chordal_decomposition_merge_method = CHORDAL_MERGE_METHOD
+    return settings
 
 
 def scaled_connectivity_bound(const: np.ndarray, K: float, red: np.ndarray, conn: np.ndarray,
@@ -412,8 +424,7 @@ class FixedGraphSolver:
             self.scale = float(np.abs(coef).max())
             self.coef = coef / self.scale
             self.info = None
-        self.settings = clarabel.DefaultSettings()
-        self.settings.verbose = False
+        self.settings = solver_settings()
         self.cut_c0: list = []
         self.cut_T: list = []
 
@@ -1050,4 +1061,4 @@ class FixedGraphSolver:
         return out * self.scale
 
 
-__all__ = ['ATTEMPTS', 'FixedGraphSolver', 'GraphSolution', 'dfs_order', 'haar_basis', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']
+__all__ = ['ATTEMPTS', 'CHORDAL_MERGE_METHOD', 'FixedGraphSolver', 'solver_settings', 'GraphSolution', 'dfs_order', 'haar_basis', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']

@@ -554,7 +554,7 @@ def test_a_tree_basis_solve_short_of_full_accuracy_is_repeated_in_the_haar_basis
 # (variant, n, seed, degraded scale, nu_max): instances whose current graph's optimum has the
 # connectivity LMI active (K > 0), so the scaled multiplier changes the bounds.
 SCALED_CASES = [('rcgmc', 6, 1, 20.0, 1e-3), ('rcamc', 8, 1, 20.0, 1e-3), ('tcamc', 6, 0, 20.0, 1e-3),
-                ('tcgmc', 6, 0, 1000.0, 1.0), ('tcgmc', 8, 2, 1000.0, 1.0)]
+                ('tcgmc', 6, 2, 1000.0, 1.0), ('tcgmc', 8, 2, 1000.0, 1.0)]
 
 
 @pytest.mark.parametrize('variant,n,seed,scale,nu_max', SCALED_CASES, ids=[f'{c[0]}-n{c[1]}' for c in SCALED_CASES])

@@ -2,8 +2,8 @@ fingerprint: 2b6ddd23b64b
 grid:
   sizes:
   - 5
-  - 7
-  - 10
+  - 15
+  - 30
   sequences: 10
   strategies:
   - none

@@ -199,8 +199,9 @@ def format_report(result: Dict[str, object], runs) -> str:
     """``report.md``: the claims, one table of comparisons each, and the kept decisions per strategy."""
     lines = ['# Sweep report', '',
              f"{len(runs)} runs ({int((runs['status'] != 'ok').sum())} failed); sizes "
-             f"{sorted(set(runs['n']))}, {runs['sequence'].nunique()} sequences, strategies "
-             f"{sorted(set(runs['strategy']))}, fusions {sorted(set(runs['fusion']))}.",
+             f"{sorted(int(n) for n in set(runs['n']))}, {runs['sequence'].nunique()} sequences, strategies "
+             f"{sorted(set(runs['strategy']))}, fusions "
+             f"{sorted(set(runs.loc[runs['strategy'] != 'centralised', 'fusion']))}.",
              '', f"Paired Wilcoxon signed-rank tests, Holm-corrected per claim, at {result['alpha']:.0%}; "
              'bootstrap 95 % intervals of the mean paired difference (normalisation: '
              '`mtt_bringup.sweep.analysis`).', '']

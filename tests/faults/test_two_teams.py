@@ -34,7 +34,7 @@ N, STEPS, TIMEOUT_S = 3, 15, 180
 TEAMS = {'A': ('in-process', 4, (6, 0)), 'B': ('process-per-node', 6, (8, 2))}
 #: Fields that are not the run's result: wall times, and what only a ROS run reports.
 WALL_TIME_KEYS = {'wall_s', 'solve_s', 'formation_s', 'incumbent_s'}
-ROS_ONLY_KEYS = {'runner', 'rejected_messages', 'rejected_total'}
+ROS_ONLY_KEYS = {'runner', 'rejected_messages', 'rejected_total', 'first_step_unix'}
 #: Longest hold of team A before its ready barrier while team B starts [s] (below its start timeout).
 START_HOLD_S = 100.0
 #: Longest hold of team A at a step while team B catches up [s] (below the step timeout).

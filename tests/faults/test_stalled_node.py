@@ -14,8 +14,10 @@ the stalled robot finishes it and the robot rejoins at the step it was stopped i
   stalled robot's packets (``lost_packet_steps``), at no step outside the stall;
 * the robot rejoined: no loss is declared, no step advanced at its deadline, and every robot
   has an estimate of every step (no null OSPA entry);
-* through ``start_team.py`` the same fault gives the summary and exit code 3 (lockstep broken:
-  the run does not equal the headless engine), never a hang or a traceback.
+* through ``start_team.py`` the same fault gives the summary and exit code 3 when a round lost
+  the stalled robot's packets (lockstep broken: the run does not equal the headless engine), 0
+  when the stall fell after its last packet of a step (the world only waited), never a hang or a
+  traceback.
 """
 
 from __future__ import annotations
@@ -125,8 +127,14 @@ def test_start_team_with_a_stalled_tracker_writes_the_summary_and_exits_3(domain
         stop.set()
         watcher.join(timeout=STALL_S + 5)
     assert 'stopped' in log and 'continued' in log, log
-    assert res.returncode == 3, res.stdout + res.stderr
-    assert 'start_team: lockstep broken: 0 steps advanced at their deadline' in res.stderr
     assert 'Traceback' not in res.stderr
     summary = json.loads(summary_path.read_text())
-    assert len(summary['per_step']) == STEPS and summary['losses'] == [] and summary['lost_packets'] > 0
+    assert len(summary['per_step']) == STEPS and summary['losses'] == [] and summary['late_steps'] == []
+    # a stall inside a round loses the neighbours' packets of it (exit 3); one that lands after the
+    # stalled robot's last packet of a step only holds its done marker, and the world waits
+    if summary['lost_packets'] > 0:
+        assert res.returncode == 3, res.stdout + res.stderr
+        assert 'start_team: lockstep broken: 0 steps advanced at their deadline' in res.stderr
+    else:
+        assert res.returncode == 0 and summary['lockstep_kept'], res.stdout + res.stderr
+        assert summary['wall_s'] >= STALL_S

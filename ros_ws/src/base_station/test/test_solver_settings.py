@@ -21,7 +21,7 @@ s.time_limit = 20.0
 if sys.argv[2] == 'dense':
     s.chordal_decomposition_enable = False
 r = clarabel.DefaultSolver(sp.csc_matrix((A.shape[1], A.shape[1])), d['q'], A, d['b'], cones, s).solve()
-print(json.dumps({'status': str(r.status), 'obj': r.obj_val, 'x': list(r.x)}))
+print(json.dumps({'status': str(r.status), 'obj': r.obj_val}))
 '''
 
 

@@ -215,7 +215,7 @@ def test_decisions_of_every_strategy_run_without_importing_cvxpy():
 import sys
 import numpy as np
 from base_station.params import FormationParams, ReconfigParams
-from base_station.station import NEAR_MARGIN, BaseStation
+from base_station.station import BaseStation
 from base_station.strategies import STRATEGIES
 from mtt_msgs_py.types import Estimate, GaussianMixture, SensorQuality
 assert 'cvxpy' not in sys.modules, 'imported by the station'

@@ -290,8 +290,8 @@ class ForkServer:
         try:
             self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+            self._kill()
+            return
         self._reader.join(timeout=5.0)
 
 

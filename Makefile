@@ -34,8 +34,12 @@ run: $(STAMP)
 	$(PY) scripts/start_team.py --robots 5 --steps 60 --fault-every 20 --strategy tc --fusion gmf \
 		--record out/run.mcap --summary out/summary.json --out out/team
 
+# The suite runs on TEST_WORKERS pytest-xdist workers; the tests that start DDS participants
+# form one group that runs on one worker, one test at a time (conftest.py). TEST_WORKERS=0: one process.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -r requirements-bench.txt -c constraints.txt

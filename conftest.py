@@ -11,6 +11,34 @@ from mtt_bringup import blas_threads
 
 blas_threads.pin()
 
+# --- test groups for parallel runs (pytest-xdist, ``--dist loadgroup``) ----------------------
+
+import pytest  # noqa: E402
+
+#: The fixtures that give a test a DDS domain (tests/conftest.py).
+DDS_FIXTURES = frozenset({'domain_id', 'context'})
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Give every test that needs one exactly one ``xdist_group``.
+
+    - ``dds``: the tests that start DDS participants (marked ``dds``, or taking a domain): they
+      run one after another on one worker, so no test sees another's Fast DDS files in
+      /dev/shm or its processes, and a test's timing shares the machine with one other test at
+      most;
+    - the module's name: the tests of a module with a module-scoped fixture, which is then
+      built once.
+    """
+    for item in items:
+        if item.get_closest_marker('dds') is not None or DDS_FIXTURES & set(item.fixturenames):
+            group = 'dds'
+        elif any(d.scope in ('module', 'class') for defs in item._fixtureinfo.name2fixturedefs.values() for d in defs):
+            group = item.nodeid.split('::', 1)[0]
+        else:
+            continue
+        item.add_marker(pytest.mark.xdist_group(group))
+
 # --- a synthetic recorded run ------------------------------------------------------------
 
 import json

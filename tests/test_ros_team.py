@@ -445,21 +445,26 @@ def test_the_barrier_lines_of_the_logs_name_each_waiting_node(tmp_path):
 
 def test_a_process_per_node_team_that_never_steps_is_stopped_with_what_it_waits_for(domain_id, tmp_path, make_scenario,
                                                                                   monkeypatch):
-    # a base station that never publishes the configuration: no tracker passes its barrier; 36 s
-    # leaves the trackers time to start and log what they wait for (after 20 s)
+    # a base station that never publishes the configuration: no tracker passes its barrier; 12 s
+    # leaves the trackers time to start and log what they wait for (after 2 s)
+    # (it initialises rcl, as a station would, so the trackers start without the start-up wait)
     (tmp_path / 'silent_station.py').write_text(
         'import signal, sys, time\n'
+        'import rclpy\n'
+        'rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)\n'
         'stop = []\n'
         'signal.signal(signal.SIGINT, lambda *a: stop.append(1))\n'
         'while not stop:\n'
-        '    time.sleep(0.05)\n')
+        '    time.sleep(0.05)\n'
+        'rclpy.shutdown()\n')
     monkeypatch.setitem(orchestration.NODE_MODULES, 'base_station', 'silent_station')
     env = {'PYTHONPATH': os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')])}
     run = orchestration.TeamRun(scenario=make_scenario([]), robots=2, steps=5, seed=0, fusion='gmf', strategy='none',
                                 layout='process-per-node', out_dir=tmp_path / 'run', domain_id=domain_id,
-                                start_timeout_s=36.0, step_timeout_s=0.01, extra_env=env)
+                                start_timeout_s=12.0, step_timeout_s=0.01, barrier_log_after_s=2.0,
+                                extra_env=env)
     shm_before = {f for f in os.listdir('/dev/shm') if 'fastrtps' in f}
-    with pytest.raises(orchestration.TeamError, match='no step finished within 36 s of the start; the ready barrier '
+    with pytest.raises(orchestration.TeamError, match='no step finished within 12 s of the start; the ready barrier '
                                                       'waits: .*robot_0.tracker: /base_station/configuration'):
         orchestration.run_process_per_node(run, timeout_s=TIMEOUT_S)
     pids = json.loads((tmp_path / 'run' / 'pids.json').read_text())

@@ -106,6 +106,9 @@ class TeamRun:
     #: A tracker's wait for a neighbour's packet before it fuses a round without it [s].
     round_timeout_s: float = 10.0
     start_timeout_s: float = 60.0
+    #: How long a ready-barrier item stays missing before a node logs it [s] (None: the nodes'
+    #: default, ``mtt_msgs_py.ready_barrier.BARRIER_LOG_AFTER_S``).
+    barrier_log_after_s: Optional[float] = None
     burn_in: Optional[int] = None
     extra_env: dict = field(default_factory=dict)
     #: Severity threshold of the nodes' ROS logs ('debug', 'info', 'warn', 'error', 'fatal').
@@ -129,6 +132,8 @@ class TeamRun:
         if self.fuzz_rate_hz is not None and not 0.0 < self.fuzz_rate_hz <= MAX_FUZZ_RATE_HZ:
             raise ValueError(f'fuzz_rate_hz: expected a rate in (0, {MAX_FUZZ_RATE_HZ:g}] messages/s, '
                              f'got {self.fuzz_rate_hz!r}')
+        if self.barrier_log_after_s is not None and not 0.0 < self.barrier_log_after_s <= 3600.0:
+            raise ValueError(f'barrier_log_after_s: expected a time in (0, 3600] s, got {self.barrier_log_after_s!r}')
         self.out_dir = Path(self.out_dir)
         self.node_timeout_s  # ValueError naming team.node_timeout_s if it is not shorter than step_timeout_s
         if self.restart_base_station and self.layout != 'process-per-node':
@@ -315,7 +320,8 @@ def write_files(run: TeamRun) -> Path:
     sc = run.scenario
     init = initial_positions(run.robots, sc)
     losses = losses_parameter(run_losses(run))
-    barrier = {'expect_recorder': run.record is not None}   # every node's ready barrier
+    log_after = {} if run.barrier_log_after_s is None else {'barrier_log_after_s': float(run.barrier_log_after_s)}
+    barrier = {'expect_recorder': run.record is not None, **log_after}   # every node's ready barrier
     world = {**barrier,
         'scenario_file': str(scenario_file), 'n_robots': run.robots, 'seed': run.seed, 'steps': run.steps,
         'fusion': run.fusion, 'strategy': run.strategy, 'layout': run.layout,
@@ -350,7 +356,7 @@ def write_files(run: TeamRun) -> Path:
             'n_robots': run.robots, 'consensus_rounds': int(sc.filter.rounds(run.robots)),
             'rate_hz': float(run.fuzz_rate_hz), 'seed': run.seed, 'step_period_ns': int(round(sc.world.dt * 1e9))}}
     if run.record is not None:
-        params['/recorder'] = {'ros__parameters': {
+        params['/recorder'] = {'ros__parameters': {**log_after,
             'output': str(Path(run.record).resolve()), 'team_size': run.robots, 'use_sim_time': True,
             'step_period_ns': int(round(sc.world.dt * 1e9))}}
     path = params_path(run)

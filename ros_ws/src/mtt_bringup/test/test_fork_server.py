@@ -12,6 +12,8 @@ import pytest
 from mtt_bringup.fork_server import ForkServer
 from mtt_bringup.orchestration import TRACKER_PRELOAD
 
+pytestmark = pytest.mark.dds   # the nodes start DDS participants
+
 _NODE = '''
 import os, signal, sys, time
 

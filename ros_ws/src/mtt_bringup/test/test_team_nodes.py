@@ -14,6 +14,8 @@ from mtt_bringup import orchestration
 from mtt_bringup.orchestration import LAUNCH_ARGUMENTS, TeamRun, launch_run, team_nodes, write_files
 from mtt_bringup.scenario import load_scenario
 
+pytestmark = pytest.mark.dds   # the nodes start DDS participants
+
 SRC = Path(__file__).resolve().parents[2]
 LAUNCH_FILE = SRC / 'mtt_bringup' / 'launch' / 'team.launch.py'
 HAVE_LAUNCH = all(importlib.util.find_spec(m) is not None for m in ('launch', 'launch_ros'))

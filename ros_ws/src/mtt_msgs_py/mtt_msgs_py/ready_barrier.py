@@ -215,8 +215,9 @@ class ReadyBarrier:
         Default: never.
     period_s : float
         Tick period [s], ``> 0``.
-    log_after_s : float
-        Grace before a missing item is logged [s] (:class:`BarrierLog`).
+    log_after_s : float, optional
+        Grace before a missing item is logged [s] (:class:`BarrierLog`). Default: the node's
+        ``barrier_log_after_s`` parameter (declared here; default :data:`BARRIER_LOG_AFTER_S`).
 
     Attributes
     ----------
@@ -238,10 +239,15 @@ class ReadyBarrier:
     def __init__(self, node, outputs: Outputs = (), inputs: Inputs = (), announce: bool = True,
                  wait_for_nodes: Iterable[str] = (), needs: Optional[Callable[[], list]] = None,
                  started: Optional[Callable[[], bool]] = None, period_s: float = 0.05,
-                 log_after_s: float = BARRIER_LOG_AFTER_S) -> None:
+                 log_after_s: Optional[float] = None) -> None:
         from mtt_msgs_py.spinning import steady_clock
         if not period_s > 0.0:
             raise ValueError(f'period_s: must be > 0, got {period_s!r}')
+        if log_after_s is None:
+            from mtt_msgs_py.node_params import declare
+            log_after_s = declare(node, 'barrier_log_after_s', BARRIER_LOG_AFTER_S,
+                                  'how long a ready-barrier item stays missing before it is logged [s]',
+                                  floating_point_range=(0.0, 3600.0))
         self.node = node
         self.wait_for_nodes = frozenset(wait_for_nodes)
         self.announced: set = set()

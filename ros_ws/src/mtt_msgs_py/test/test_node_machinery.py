@@ -5,6 +5,8 @@ import time
 
 import pytest
 
+pytestmark = pytest.mark.dds   # the nodes start DDS participants
+
 
 @pytest.fixture
 def context(monkeypatch):

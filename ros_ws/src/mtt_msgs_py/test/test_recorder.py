@@ -21,6 +21,8 @@ from mtt_msgs_py import mcap_recorder as mr
 from mtt_msgs_py import qos, topics
 from mtt_msgs_py.recorder_ros import message_class
 
+pytestmark = pytest.mark.dds   # the nodes start DDS participants
+
 PYTHON = sys.executable
 
 

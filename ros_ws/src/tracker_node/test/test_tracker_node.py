@@ -7,6 +7,10 @@ import random
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.dds   # the nodes start DDS participants
+
 
 def test_an_unknown_fusion_rule_ends_the_node_as_a_bad_parameter_naming_the_table(tmp_path):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_LOG_DIR=str(tmp_path),

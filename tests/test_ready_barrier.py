@@ -128,3 +128,30 @@ def test_the_reader_names_come_from_parameters(context, world_node):
             assert spinner.spin_until(lambda: tracker.pub_done.get_subscription_count() >= 1, timeout_s=20.0)
             spinner.spin_until(lambda: False, timeout_s=0.5)
             assert tracker.barrier.waiting() == ['/robot_0/estimate: /world', '/robot_0/done: /world']
+
+
+def test_the_barrier_log_delay_is_a_node_parameter_and_a_team_run_setting(context, tmp_path):
+    from mtt_bringup.orchestration import TeamRun, write_files
+    from mtt_bringup.scenario import load_scenario
+    from tracker_node.tracker_ros import TrackerNode
+
+    tracker = TrackerNode(context=context, namespace='/robot_0',
+                          parameter_overrides=[Parameter('n_robots', value=1), Parameter('barrier_log_after_s', value=0.5)])
+    try:
+        assert tracker.get_parameter('barrier_log_after_s').value == 0.5
+        assert tracker.barrier._log.after_s == 0.5
+    finally:
+        tracker.destroy_node()
+    with pytest.raises(ValueError, match='barrier_log_after_s'):
+        TrackerNode(context=context, namespace='/robot_1',
+                    parameter_overrides=[Parameter('n_robots', value=2), Parameter('barrier_log_after_s', value=-1.0)])
+    sc = load_scenario(None)
+    with pytest.raises(ValueError, match='barrier_log_after_s: expected a time in'):
+        TeamRun(scenario=sc, robots=2, steps=1, barrier_log_after_s=0.0)
+    import yaml
+    params = yaml.safe_load(write_files(TeamRun(scenario=sc, robots=2, steps=1, out_dir=tmp_path, record=tmp_path / 'r.mcap',
+                                                barrier_log_after_s=3.0)).read_text())
+    assert {name: p['ros__parameters']['barrier_log_after_s'] for name, p in params.items()} == \
+        {'/world': 3.0, '/base_station': 3.0, '/**/tracker': 3.0, '/recorder': 3.0}
+    default = yaml.safe_load(write_files(TeamRun(scenario=sc, robots=2, steps=1, out_dir=tmp_path / 'd')).read_text())
+    assert not any('barrier_log_after_s' in p['ros__parameters'] for p in default.values())

@@ -117,3 +117,30 @@ def test_every_endpoint_of_every_team_node_uses_its_topics_profile(context, tmp_
     finally:
         for node in nodes:
             node.destroy_node()
+
+
+def test_a_tracker_has_no_parameter_services_and_the_other_nodes_keep_theirs(context, tmp_path):
+    # 30 trackers' services would be 30 x 14 endpoints every participant of the team discovers
+    import time
+
+    import rclpy
+    nodes = _team_nodes(context, tmp_path)
+    observer = rclpy.create_node('observer', context=context)
+    try:
+        def services(node):
+            return {name for name, _ in observer.get_service_names_and_types_by_node(node.get_name(),
+                                                                                      node.get_namespace())}
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and not all(services(n) for n in nodes[1:]):
+            time.sleep(0.1)
+        tracker, *others = nodes
+        assert services(tracker) == set()
+        assert not tracker.has_parameter('start_type_description_service') or \
+            tracker.get_parameter('start_type_description_service').value is False
+        for node in others:
+            name = node.get_fully_qualified_name()
+            assert {f'{name}/set_parameters', f'{name}/get_parameters', f'{name}/get_type_description'} <= services(node)
+    finally:
+        observer.destroy_node()
+        for node in nodes:
+            node.destroy_node()

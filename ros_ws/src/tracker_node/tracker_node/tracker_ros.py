@@ -38,6 +38,7 @@ import time
 from typing import Optional
 
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, Header, String
 from diagnostic_msgs.msg import DiagnosticArray
 
@@ -63,7 +64,13 @@ class TrackerNode(Node):
     """One robot's distributed GM-PHD tracker on ROS topics."""
 
     def __init__(self, **kwargs) -> None:
-        super().__init__('tracker', **kwargs)
+        # no parameter or type-description services: they are 14 endpoints per tracker that every
+        # participant of the team discovers, and the parameters are read-only, in the run's file
+        kwargs.setdefault('start_parameter_services', False)
+        overrides = list(kwargs.pop('parameter_overrides', None) or [])
+        if not any(p.name == 'start_type_description_service' for p in overrides):
+            overrides.append(Parameter('start_type_description_service', value=False))
+        super().__init__('tracker', parameter_overrides=overrides, **kwargs)
         self.n = declare(self, 'n_robots', 5, 'team size n', integer_range=(1, 64))
         robot = declare(self, 'robot_id', -1, 'robot index; -1 = from the namespace /robot_<i>',
                         integer_range=(-1, 63))

@@ -321,7 +321,12 @@ class Configuration:
 
     def neighbours(self, robot: int) -> list:
         """Indices of ``robot``'s neighbours, ascending."""
-        return [int(j) for j in np.flatnonzero(self.adjacency[robot])]
+        # every consensus round asks for every robot's neighbours: the rows are read once
+        rows = self.__dict__.get('_neighbour_rows')
+        if rows is None:
+            rows = tuple(tuple(int(j) for j in np.flatnonzero(row)) for row in self.adjacency)
+            object.__setattr__(self, '_neighbour_rows', rows)
+        return list(rows[robot])
 
     def edges(self) -> list:
         """The undirected edges ``(i, j)`` with ``i < j``, lexicographic."""

@@ -647,9 +647,9 @@ def _heaviest_first(w):
 def _merge(w, mu, P, threshold):
     """Vo & Ma Table II with the symmetric criterion: :func:`tracker_node.gmphd.merge`.
 
-    Candidate pairs come from a sweep along the first coordinate and the bound
-    ``|m_a - m_b|^2 <= U (tr P_a + tr P_b)`` (the trace bounds the largest eigenvalue), then the
-    first coordinate's marginal distance (also a lower bound of the exact one); the exact
+    Candidate pairs come from a sweep along the first coordinate, its marginal distance, and the
+    bound ``|m_a - m_b|^2 <= U (tr P_a + tr P_b)`` (the trace bounds the largest eigenvalue), all
+    lower bounds of the exact distance; the exact
     ``(m_a - m_b)^T (P_a + P_b)^{-1} (m_a - m_b) <= U`` (Cholesky) decides. The greedy pass takes
     leaders heaviest first (ties by index); groups are moment matched in component order;
     singletons and groups of total weight 0 keep their leader bit for bit. Output in leader order.
@@ -686,15 +686,16 @@ def _merge(w, mu, P, threshold):
             b = by_x[t]
             if mu[b, 0] - mu[a, 0] > radius:
                 break
+            # the marginal distance of the first coordinate is a lower bound of d^2 (checked first:
+            # one subtraction), and so is that of the first two (the position block of the paper's states)
+            dx = mu[a, 0] - mu[b, 0]
+            if dx * dx > threshold * (P[a, 0, 0] + P[b, 0, 0]) * (1.0 + _BOUND_REL) + _BOUND_ABS:
+                continue
             n2 = 0.0
             for c in range(d):
                 diff[c] = mu[a, c] - mu[b, c]
                 n2 += diff[c] * diff[c]
             if n2 > threshold * (lam[a] + lam[b]) * (1.0 + _BOUND_REL) + _BOUND_ABS:
-                continue
-            # the marginal distance of the first coordinate is a lower bound of d^2 too, and so is
-            # that of the first two (the position block of the paper's states)
-            if diff[0] * diff[0] > threshold * (P[a, 0, 0] + P[b, 0, 0]) * (1.0 + _BOUND_REL) + _BOUND_ABS:
                 continue
             if d >= 2:
                 s00 = P[a, 0, 0] + P[b, 0, 0]
@@ -980,18 +981,32 @@ def _gated_pairs(mean_a, cov_a, na, mean_b, cov_b, gate, ia, ib):
     sol = np.empty(d)
     L = np.empty((d, d))
     limit = _GATE_SLACK * gate
+    # lower bounds of d^2 first, so that far pairs need no factorisation: any coordinate
+    # block's marginal distance x_B^T S_BB^{-1} x_B (a Schur-complement argument), the first
+    # coordinate's alone first (one subtraction), and |x|^2 / tr(S) <= |x|^2 / lambda_max(S)
+    trace_a = np.empty(na)
+    for a in range(na):
+        t = 0.0
+        for r in range(d):
+            t += cov_a[a, r, r]
+        trace_a[a] = t
+    trace_b = np.empty(nb)
+    for b in range(nb):
+        t = 0.0
+        for r in range(d):
+            t += cov_b[b, r, r]
+        trace_b[b] = t
     for a in range(na):
         for b in range(nb):
+            dx = mean_a[a, 0] - mean_b[b, 0]
+            if dx * dx > limit * (cov_a[a, 0, 0] + cov_b[b, 0, 0]):
+                d2[a, b] = np.inf
+                continue
             norm2 = 0.0
-            trace = 0.0
             for r in range(d):
                 diff[r] = mean_a[a, r] - mean_b[b, r]
                 norm2 += diff[r] * diff[r]
-                trace += cov_a[a, r, r] + cov_b[b, r, r]
-            # lower bounds of d^2 first, so that far pairs need no factorisation:
-            # |x|^2 / tr(S) <= |x|^2 / lambda_max(S), and any coordinate block's marginal
-            # distance x_B^T S_BB^{-1} x_B (a Schur-complement argument)
-            if norm2 > limit * trace:
+            if norm2 > limit * (trace_a[a] + trace_b[b]):
                 d2[a, b] = np.inf
                 continue
             far = False

@@ -39,6 +39,7 @@ runs on the whole PHD (``v_U`` included), as the paper's.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from typing import Mapping, Optional
 
 import numpy as np
@@ -53,10 +54,16 @@ from tracker_node.params import FilterParams
 from tracker_node.tgc import select_tgc_indices
 
 
+_KERNELS = None
+
+
 def _kernels():
     """:mod:`tracker_node.kernels`, imported on first use: only a tracker that runs compiled kernels loads numba."""
-    from tracker_node import kernels
-    return kernels
+    global _KERNELS
+    if _KERNELS is None:
+        from tracker_node import kernels
+        _KERNELS = kernels
+    return _KERNELS
 
 
 class Tracker:
@@ -203,14 +210,15 @@ class Tracker:
         if not (np.isfinite(card) and card >= 0.0):
             raise ValueError(f'cardinality: must be finite and >= 0, got {card!r}')
         k, p, phd = _kernels(), self.params, self._phd
-        sizes = [0] + [len(g) for _, g in neighbours]
+        offsets = np.fromiter(itertools.accumulate([len(g) for _, g in neighbours], initial=0), dtype=np.intp,
+                              count=len(neighbours) + 1)
         w, mu, P, det, tgc = k.fusion_round(
             code, k.as_f64(phd.weights), k.as_f64(phd.means), k.as_f64(phd.covs),
             np.ascontiguousarray(self._detected, dtype=bool), np.ascontiguousarray(self._tgc_idx, dtype=np.intp),
             k.as_f64(np.concatenate([g.weights for _, g in neighbours])),
             k.as_f64(np.concatenate([g.means for _, g in neighbours])),
             k.as_f64(np.concatenate([g.covs for _, g in neighbours])),
-            np.cumsum(sizes, dtype=np.intp), np.array([float(w_j) for w_j, _ in neighbours]), float(own_weight),
+            offsets, np.array([float(w_j) for w_j, _ in neighbours]), float(own_weight),
             float(p.fusion_gate), float(p.prune_threshold), float(p.fusion_merge_threshold), int(p.max_components),
             float(card))
         self._phd, self._detected, self._tgc_idx = GaussianMixture.unchecked(w, mu, P), det, tgc

@@ -27,7 +27,10 @@ process, and reports:
   synthesis (the summary's ``solve_s + formation_s``, summed over reconfigurations);
 * ``steps_per_s_without_reconfiguration``: steps / (wall time - ``reconfiguration_s``), the
   streaming rate of the filter, the L rounds and the recorder alone. In lockstep the team waits
-  for the base station, so one reconfiguration (seconds at n = 30) weighs on a short run.
+  for the base station, so one reconfiguration (seconds at n = 30) weighs on a short run;
+* ``threads`` (headless only, ``--threads T [T ...]``, one row each): the threads the trackers
+  run on (:class:`mtt_bringup.engine.HeadlessTeam`); ``None`` for the ROS layouts, whose
+  ``ratio_vs_headless`` is against the first count.
 
 A ROS run that breaks lockstep (a step advanced at its deadline, a packet fused without) or
 does not finish within ``--run-timeout`` gives no row: the benchmark stops with exit code 1
@@ -89,11 +92,11 @@ RUN_TIMEOUT_S = 300.0
 
 def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
             timeout_s: float = RUN_TIMEOUT_S, preset: str = 'default', kernel: Optional[str] = None,
-            warmup: int = 0) -> dict:
+            warmup: int = 0, threads: int = 1) -> dict:
     """One measurement in this process (called in a fresh child by :func:`main`).
 
-    ``kernel`` None keeps the preset's ``filter.kernel``; ``warmup`` steps (headless only) run
-    before the timed ``steps``.
+    ``kernel`` None keeps the preset's ``filter.kernel``; ``warmup`` steps and ``threads``
+    (headless only) run before the timed ``steps`` and drive the trackers.
     """
     import dataclasses
 
@@ -109,9 +112,10 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
                                                                     events=events))
     if kernel is not None:
         sc = dataclasses.replace(sc, filter=dataclasses.replace(sc.filter, kernel=kernel))
-    info = {'preset': preset, 'kernel': sc.filter.kernel, 'warmup_steps': warmup}
+    info = {'preset': preset, 'kernel': sc.filter.kernel, 'warmup_steps': warmup,
+            'threads': threads if layout == 'headless' else None}
     if layout == 'headless':
-        team = HeadlessTeam(sc, n, seed, fusion='gmf', strategy='tc')
+        team = HeadlessTeam(sc, n, seed, fusion='gmf', strategy='tc', threads=threads)
         for _ in range(warmup):
             team.step()
         cpu = time.process_time()
@@ -184,6 +188,9 @@ def main(argv=None) -> int:
                         help='layouts to run (default all three)')
     parser.add_argument('--warmup', type=int, default=0,
                         help='headless only: untimed steps before the timed ones (default 0)')
+    parser.add_argument('--threads', type=int, nargs='+', default=[1], metavar='T',
+                        help='headless only: one row per thread count of the trackers (default 1; the ROS '
+                             "layouts' ratio is against the first)")
     parser.add_argument('--one', nargs=2, metavar=('LAYOUT', 'N'), help=argparse.SUPPRESS)
     parser.add_argument('--kernel', choices=KERNELS, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -191,11 +198,13 @@ def main(argv=None) -> int:
         parser.error('--steps must be >= 2 and --sizes within 1..30')
     if args.warmup < 0:
         parser.error(f'--warmup: expected >= 0, got {args.warmup!r}')
+    if any(not 1 <= t <= 64 for t in args.threads):
+        parser.error(f'--threads: expected counts in 1..64, got {args.threads!r}')
     if not 10.0 <= args.run_timeout <= 3600.0:
         parser.error(f'--run-timeout: expected 10..3600 s, got {args.run_timeout!r}')
     if args.one:
         print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.seed, not args.no_faults,
-                                 args.run_timeout, args.preset, args.kernel, args.warmup)))
+                                 args.run_timeout, args.preset, args.kernel, args.warmup, args.threads[0])))
         return 0
     results = []
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -205,11 +214,12 @@ def main(argv=None) -> int:
         numpy_rate, numpy_cpu_rate = {}, {}
         for kernel in kernels:
             base = None
-            for layout in layouts:
+            runs = [(layout, t) for layout in layouts for t in (args.threads if layout == 'headless' else [1])]
+            for layout, threads in runs:
                 t0 = time.perf_counter()
                 cmd = [sys.executable, __file__, '--json', '-', '--steps', str(args.steps), '--seed', str(args.seed),
                        '--run-timeout', str(args.run_timeout), '--preset', args.preset,
-                       '--warmup', str(args.warmup), '--one', layout, str(n)]
+                       '--warmup', str(args.warmup), '--threads', str(threads), '--one', layout, str(n)]
                 cmd += (['--kernel', kernel] if kernel else []) + (['--no-faults'] if args.no_faults else [])
                 # the child's own limit plus its start-up, the headless run's import time and warm-up
                 limit = args.run_timeout + 60.0 + (30.0 * args.warmup if layout == 'headless' else 0.0)
@@ -224,21 +234,22 @@ def main(argv=None) -> int:
                 res = json.loads(proc.stdout.strip().splitlines()[-1])
                 res.update(layout=layout, n=n, steps=args.steps, faults=not args.no_faults,
                            total_s=time.perf_counter() - t0)
-                if layout == 'headless':
+                if layout == 'headless' and base is None:
                     base = res['steps_per_s']
                 res['ratio_vs_headless'] = res['steps_per_s'] / base if base else None
                 if res['kernel'] == 'numpy':
-                    numpy_rate[layout] = res['steps_per_s']
-                    numpy_cpu_rate[layout] = res.get('cpu_steps_per_s')
-                res['ratio_vs_numpy'] = (res['steps_per_s'] / numpy_rate[layout]
-                                         if len(kernels) > 1 and layout in numpy_rate else None)
-                cpu_base = numpy_cpu_rate.get(layout) if len(kernels) > 1 else None
+                    numpy_rate[layout, threads] = res['steps_per_s']
+                    numpy_cpu_rate[layout, threads] = res.get('cpu_steps_per_s')
+                res['ratio_vs_numpy'] = (res['steps_per_s'] / numpy_rate[layout, threads]
+                                         if len(kernels) > 1 and (layout, threads) in numpy_rate else None)
+                cpu_base = numpy_cpu_rate.get((layout, threads)) if len(kernels) > 1 else None
                 res['cpu_ratio_vs_numpy'] = (res['cpu_steps_per_s'] / cpu_base
                                              if cpu_base and res.get('cpu_steps_per_s') else None)
                 results.append(res)
                 vs_numpy = f", {res['ratio_vs_numpy']:.2f}x numpy" if res['ratio_vs_numpy'] else ''
                 vs_headless = f"{res['ratio_vs_headless']:.2f}x headless; " if res['ratio_vs_headless'] else ''
-                print(f"{layout:>17} n={n:>2} {res['kernel']:>8}: {res['steps_per_s']:7.2f} steps/s ({vs_headless}"
+                name = f'{layout} x{threads}' if layout == 'headless' and len(args.threads) > 1 else layout
+                print(f"{name:>17} n={n:>2} {res['kernel']:>8}: {res['steps_per_s']:7.2f} steps/s ({vs_headless}"
                       f"{res['steps_per_s_without_reconfiguration'] or float('nan'):.2f} without the "
                       f"{res['reconfiguration_s']:.1f} s of reconfiguration{vs_numpy}), "
                       f"{res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s in all"

@@ -88,6 +88,8 @@ def test_simulate_cli_writes_summary(script, tmp_path):
     (['--robots', '31'], 'at most 30'),
     (['--config', '/no/such/file.yaml'], '--config'),
     (['--bogus'], 'unrecognized'),
+    (['--threads', '0'], '--threads'),
+    (['--threads', 'two'], '--threads'),
 ])
 def test_simulate_cli_rejects_bad_flags_with_usage(script, args, needle):
     res = script('simulate.py', *args)
@@ -201,3 +203,30 @@ def test_a_strategy_added_to_the_table_runs_in_the_engine_and_the_cli(monkeypatc
     with pytest.raises(ValueError, match=r"strategy: expected one of \['tc', 'rc', 'greedy', 'random', 'none', "
                                          r"'far'\], got 'best'"):
         HeadlessTeam(make_scenario([]), 3, 0, strategy='best')
+
+
+def test_a_run_on_three_threads_equals_the_run_on_one_to_the_bit(make_scenario):
+    # the trackers of a phase read only their own state and the round's packets: no order matters
+    import numpy as np
+    sc = make_scenario([(6, 2)], preset='paper')
+    runs = []
+    for threads in (1, 3):
+        team = HeadlessTeam(sc, 7, 4, fusion='gmf', strategy='tc', threads=threads)
+        runs.append(team.run(14, keep_steps=True))
+    (one, three) = runs
+    assert one.summary['reconfigurations'] and one.summary['reconfigurations'][0]['added']
+    drop = {'wall_s', 'reconfigurations'}
+    assert {k: v for k, v in one.summary.items() if k not in drop} == {k: v for k, v in three.summary.items() if k not in drop}
+    for r, q in zip(one.summary['reconfigurations'], three.summary['reconfigurations'], strict=True):
+        assert (r['added'], r['removed'], r['weights']) == (q['added'], q['removed'], q['weights'])
+    for a, b in zip(one.steps, three.steps):
+        for ea, eb in zip(a.estimates, b.estimates):
+            assert ea.cardinality == eb.cardinality
+            np.testing.assert_array_equal(ea.tgcs.means, eb.tgcs.means)
+            np.testing.assert_array_equal(ea.tgcs.weights, eb.tgcs.weights)
+
+
+def test_a_bad_thread_count_is_refused_naming_it(make_scenario):
+    for bad in (0, -1, 65, 2.0, True):
+        with pytest.raises(ValueError, match='threads: expected an integer in 1..64'):
+            HeadlessTeam(make_scenario([]), 3, 0, threads=bad)

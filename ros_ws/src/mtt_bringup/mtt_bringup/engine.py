@@ -22,6 +22,7 @@ metrics leave it out.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -38,6 +39,10 @@ from sim_world.world import World, WorldStep
 from tracker_node import fusion_rules
 from tracker_node.consensus import fusion_row
 from tracker_node.tracker import Tracker
+
+
+#: Most threads a headless team runs its trackers on.
+MAX_THREADS = 64
 
 
 @dataclass
@@ -82,14 +87,29 @@ class HeadlessTeam:
         Called with each consensus round's packets once they are built, before any tracker
         fuses them (the recording of a headless run): one per robot in robot order, without
         the packets the message-loss rule dropped (a ROS sender does not publish those).
+    threads : int
+        Threads that run the trackers' local updates and fusions (default 1, ``1..64``). The
+        compiled kernels release the GIL, so on several cores the rounds take less wall time.
+        The run is the same to the bit: within a step's phase every tracker reads only its own
+        state and the packets built before the round.
+
+    Raises
+    ------
+    ValueError
+        On an unknown fusion rule or strategy, ``n_robots < 1`` or a bad ``threads``.
     """
 
     def __init__(self, scenario: Scenario, n_robots: int, seed: int, fusion: str = 'gmf',
-                 strategy: str = 'none', on_packets: Optional[Callable[[list], None]] = None) -> None:
+                 strategy: str = 'none', on_packets: Optional[Callable[[list], None]] = None,
+                 threads: int = 1) -> None:
         fusion_rules.rule(fusion)  # ValueErrors naming the known rules and strategies
         strategies.strategy(strategy)
         if n_robots < 1:
             raise ValueError(f'n_robots: must be >= 1, got {n_robots!r}')
+        if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
+            raise ValueError(f'threads: expected an integer in 1..{MAX_THREADS}, got {threads!r}')
+        self.threads = threads
+        self._pool: Optional[ThreadPoolExecutor] = None
         self.scenario = scenario
         self.n = int(n_robots)
         self.seed = int(seed)
@@ -122,8 +142,7 @@ class HeadlessTeam:
         config = self.configuration
         self.log.robots_lost(k, [r for step, r in self.loss_schedule if step == k])
         live = [i for i in range(self.n) if i not in self.log.lost]
-        for i in live:
-            self.trackers[i].local_update(ws.measurements[i])
+        self._each(live, lambda i: self.trackers[i].local_update(ws.measurements[i]))
         rows = {i: fusion_row(config, i) for i in live}
         for rnd in range(self.rounds):
             dropped = set(dropped_senders(self.seed, k, rnd, live, self.drop_rate))
@@ -131,8 +150,8 @@ class HeadlessTeam:
             packets = {i: self.trackers[i].packet(k, rnd, config.epoch) for i in live if i not in dropped}
             if self.on_packets is not None:
                 self.on_packets(list(packets.values()))
-            for i in live:
-                self.trackers[i].fuse(rows[i], {j: packets[j] for j in config.neighbours(i) if j in packets})
+            self._each(live, lambda i: self.trackers[i].fuse(
+                rows[i], {j: packets[j] for j in config.neighbours(i) if j in packets}))
         for i in live:
             t = self.trackers[i]
             self._last_reports[i] = (t.estimate(k, config.epoch), t.quality(k))
@@ -148,6 +167,24 @@ class HeadlessTeam:
         evaluation = self.log.evaluate(ws.truth, ws.positions, estimates)
         return StepRecord(ws, config, estimates, qualities, evaluation, decision)
 
+    def _each(self, robots: list, work: Callable[[int], None]) -> None:
+        """``work(i)`` for every robot of ``robots``; on :attr:`threads` threads, one block of robots each."""
+        if self.threads == 1 or len(robots) < 2:
+            for i in robots:
+                work(i)
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix='trackers')
+        blocks = [robots[b::self.threads] for b in range(self.threads)]
+        # list() re-raises the first exception of a block here
+        list(self._pool.map(lambda block: [work(i) for i in block], [b for b in blocks if b]))
+
+    def close(self) -> None:
+        """Stop the threads of :attr:`threads` (:meth:`run` does at its end; a later step starts them again)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
     def run(self, steps: int, keep_steps: bool = False, burn_in: Optional[int] = None,
             progress: Optional[Callable[[int, int], None]] = None) -> RunResult:
         """Run ``steps`` steps and return the summary (see :func:`build_summary`)."""
@@ -155,13 +192,16 @@ class HeadlessTeam:
             raise ValueError(f'steps: must be >= 1, got {steps!r}')
         t0 = time.perf_counter()
         evaluations, kept = [], []
-        for k in range(steps):
-            rec = self.step()
-            evaluations.append(rec.evaluation)
-            if keep_steps:
-                kept.append(rec)
-            if progress is not None:
-                progress(k + 1, steps)
+        try:
+            for k in range(steps):
+                rec = self.step()
+                evaluations.append(rec.evaluation)
+                if keep_steps:
+                    kept.append(rec)
+                if progress is not None:
+                    progress(k + 1, steps)
+        finally:
+            self.close()
         wall = time.perf_counter() - t0
         sc = self.scenario
         summary = build_summary(sc, sc.to_dict(), self.n, steps, self.seed, self.fusion, self.strategy,

@@ -106,10 +106,10 @@ class RecordedTeam(HeadlessTeam):
     """
 
     def __init__(self, output: Union[str, Path], scenario: Scenario, n_robots: int, seed: int,
-                 fusion: str = 'gmf', strategy: str = 'none', compression: str = 'zstd') -> None:
+                 fusion: str = 'gmf', strategy: str = 'none', compression: str = 'zstd', threads: int = 1) -> None:
         self._packets: List[TGCPacket] = []
         super().__init__(scenario, n_robots, seed, fusion=fusion, strategy=strategy,
-                         on_packets=self._packets.extend)
+                         on_packets=self._packets.extend, threads=threads)
         #: The world node's step period: ``dt`` in nanoseconds.
         self.period_ns = int(round(scenario.world.dt * 1e9))
         self.tape = Tape(output, self.n, self.period_ns, compression)

@@ -22,8 +22,19 @@ import sys
 
 from mtt_bringup.cli import ProgressBar, add_run_arguments, scenario_from_args, write_summary
 from sim_world.run_summary import format_summary
-from mtt_bringup.engine import HeadlessTeam
+from mtt_bringup.engine import MAX_THREADS, HeadlessTeam
 from mtt_bringup.headless_recording import RecordedTeam
+
+
+def _threads(text: str) -> int:
+    """argparse type of ``--threads``: an integer in ``1..MAX_THREADS``."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= MAX_THREADS:
+        raise argparse.ArgumentTypeError(f'expected an integer in 1..{MAX_THREADS}, got {text!r}')
+    return value
 
 
 def main(argv=None) -> int:
@@ -33,16 +44,20 @@ def main(argv=None) -> int:
     parser.add_argument('--record', metavar='PATH.mcap', default=None,
                         help='write the recording a ROS run makes (every topic) to this MCAP file')
     parser.add_argument('--quiet', action='store_true', help='do not print the summary')
+    parser.add_argument('--threads', type=_threads, default=1, metavar='T',
+                        help=f'threads for the trackers (1..{MAX_THREADS}, default 1; the same results, less wall '
+                             'time on several cores)')
     args = parser.parse_args(argv)
     if args.record is not None and not args.record.endswith('.mcap'):
         parser.error(f'--record: expected a path ending in .mcap, got {args.record!r}')
     scenario = scenario_from_args(parser, args)
     if args.record is None:
-        team = HeadlessTeam(scenario, args.robots, args.seed, fusion=args.fusion, strategy=args.strategy)
+        team = HeadlessTeam(scenario, args.robots, args.seed, fusion=args.fusion, strategy=args.strategy,
+                            threads=args.threads)
     else:
         try:
             team = RecordedTeam(args.record, scenario, args.robots, args.seed, fusion=args.fusion,
-                                strategy=args.strategy)
+                                strategy=args.strategy, threads=args.threads)
         except OSError as exc:
             print(f'simulate: --record: cannot write {args.record!r}: {exc.strerror or exc}', file=sys.stderr)
             return 2

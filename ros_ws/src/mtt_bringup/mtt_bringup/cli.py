@@ -22,17 +22,23 @@ from tracker_node import fusion_rules
 MAX_ROBOTS = 30
 
 
-def _int_at_least(lowest: int, what: str):
-    """An argparse type: an integer >= ``lowest``, else a usage error naming the value."""
+def _int_at_least(lowest: int, what: str, highest: Optional[int] = None):
+    """An argparse type: an integer >= ``lowest`` (and <= ``highest``), else a usage error naming the value."""
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             value = None
-        if value is None or value < lowest:
-            raise argparse.ArgumentTypeError(f'expected a {what} integer, got {text!r}')
+        if value is None or value < lowest or (highest is not None and value > highest):
+            raise argparse.ArgumentTypeError(f'expected {what}, got {text!r}' if highest is not None
+                                             else f'expected a {what} integer, got {text!r}')
         return value
     return parse
+
+
+def int_in_range(lowest: int, highest: int):
+    """An argparse type: an integer in ``lowest..highest``, else a usage error naming the value."""
+    return _int_at_least(lowest, f'an integer in {lowest}..{highest}', highest)
 
 
 _positive_int = _int_at_least(1, 'positive')

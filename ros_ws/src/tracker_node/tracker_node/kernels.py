@@ -644,6 +644,18 @@ def _heaviest_first(w):
 
 
 @_jit
+def _traces(P):
+    """``tr P_i`` of every matrix of the stack ``P`` (the bound of its largest eigenvalue)."""
+    out = np.empty(P.shape[0])
+    for i in range(P.shape[0]):
+        t = 0.0
+        for r in range(P.shape[1]):
+            t += P[i, r, r]
+        out[i] = t
+    return out
+
+
+@_jit
 def _merge(w, mu, P, threshold):
     """Vo & Ma Table II with the symmetric criterion: :func:`tracker_node.gmphd.merge`.
 
@@ -658,15 +670,11 @@ def _merge(w, mu, P, threshold):
     if m <= 1:
         return w.copy(), mu.copy(), P.copy()
     order = _heaviest_first(w)
-    lam = np.empty(m)
+    lam = _traces(P)
     lam_max = 0.0
     for i in range(m):
-        t = 0.0
-        for a in range(d):
-            t += P[i, a, a]
-        lam[i] = t
-        if t > lam_max:
-            lam_max = t
+        if lam[i] > lam_max:
+            lam_max = lam[i]
     radius = np.sqrt(2.0 * threshold * lam_max) * (1.0 + _BOUND_REL) + _BOUND_ABS
     by_x = _argsort(mu[:, 0].copy())
     # close pairs, both directions, grown by doubling
@@ -984,18 +992,8 @@ def _gated_pairs(mean_a, cov_a, na, mean_b, cov_b, gate, ia, ib):
     # lower bounds of d^2 first, so that far pairs need no factorisation: any coordinate
     # block's marginal distance x_B^T S_BB^{-1} x_B (a Schur-complement argument), the first
     # coordinate's alone first (one subtraction), and |x|^2 / tr(S) <= |x|^2 / lambda_max(S)
-    trace_a = np.empty(na)
-    for a in range(na):
-        t = 0.0
-        for r in range(d):
-            t += cov_a[a, r, r]
-        trace_a[a] = t
-    trace_b = np.empty(nb)
-    for b in range(nb):
-        t = 0.0
-        for r in range(d):
-            t += cov_b[b, r, r]
-        trace_b[b] = t
+    trace_a = _traces(cov_a)
+    trace_b = _traces(cov_b)
     for a in range(na):
         for b in range(nb):
             dx = mean_a[a, 0] - mean_b[b, 0]

@@ -20,21 +20,10 @@ blas_threads.pin()  # before numpy loads: the same BLAS threading in every layou
 import argparse
 import sys
 
-from mtt_bringup.cli import ProgressBar, add_run_arguments, scenario_from_args, write_summary
+from mtt_bringup.cli import ProgressBar, add_run_arguments, int_in_range, scenario_from_args, write_summary
 from sim_world.run_summary import format_summary
 from mtt_bringup.engine import MAX_THREADS, HeadlessTeam
 from mtt_bringup.headless_recording import RecordedTeam
-
-
-def _threads(text: str) -> int:
-    """argparse type of ``--threads``: an integer in ``1..MAX_THREADS``."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not 1 <= value <= MAX_THREADS:
-        raise argparse.ArgumentTypeError(f'expected an integer in 1..{MAX_THREADS}, got {text!r}')
-    return value
 
 
 def main(argv=None) -> int:
@@ -44,7 +33,7 @@ def main(argv=None) -> int:
     parser.add_argument('--record', metavar='PATH.mcap', default=None,
                         help='write the recording a ROS run makes (every topic) to this MCAP file')
     parser.add_argument('--quiet', action='store_true', help='do not print the summary')
-    parser.add_argument('--threads', type=_threads, default=1, metavar='T',
+    parser.add_argument('--threads', type=int_in_range(1, MAX_THREADS), default=1, metavar='T',
                         help=f'threads for the trackers (1..{MAX_THREADS}, default 1; the same results, less wall '
                              'time on several cores)')
     args = parser.parse_args(argv)

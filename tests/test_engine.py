@@ -230,3 +230,48 @@ def test_a_bad_thread_count_is_refused_naming_it(make_scenario):
     for bad in (0, -1, 65, 2.0, True):
         with pytest.raises(ValueError, match='threads: expected an integer in 1..64'):
             HeadlessTeam(make_scenario([]), 3, 0, threads=bad)
+
+
+@pytest.mark.parametrize('fusion, drop', [('gmf', 0.1), ('amf', 0.0)])
+def test_the_whole_team_rounds_equal_the_trackers_fuse_calls_to_the_bit(make_scenario, monkeypatch, fusion, drop):
+    # the same run through TeamRounds (one kernel call per round) and through every tracker's
+    # fuse: dropped packets, a lost robot whose neighbours renormalise, a reconfiguration
+    import dataclasses
+
+    import numpy as np
+
+    from tracker_node import kernels
+    sc = make_scenario([(6, 2)], preset='paper')
+    sc = dataclasses.replace(sc, faults=dataclasses.replace(sc.faults, drop_rate=drop),
+                             failures=dataclasses.replace(sc.failures, mode='list', events=((9, 4),)))
+    calls = {'n': 0}
+    real = kernels.team_round
+
+    def counting(*args):
+        calls['n'] += 1
+        return real(*args)
+
+    monkeypatch.setattr(kernels, 'team_round', counting)
+    runs = []
+    for batched in (True, False):
+        before = calls['n']
+        team = HeadlessTeam(sc, 7, 4, fusion=fusion, strategy='tc', team_rounds=batched)
+        runs.append((team.run(16, keep_steps=True), team))
+        assert (calls['n'] > before) == batched
+    (one, a), (each, b) = runs
+    assert one.summary['reconfigurations'] and a.dropped_packets == b.dropped_packets
+    assert (a.dropped_packets > 0) == (drop > 0)
+    drop_keys = {'wall_s', 'reconfigurations'}   # these hold solve times
+    assert {k: v for k, v in one.summary.items() if k not in drop_keys} == \
+        {k: v for k, v in each.summary.items() if k not in drop_keys}
+    for r, q in zip(one.summary['reconfigurations'], each.summary['reconfigurations'], strict=True):
+        assert (r['added'], r['removed'], r['weights']) == (q['added'], q['removed'], q['weights'])
+    for x, y in zip(a.trackers, b.trackers):
+        (px, dx, tx, cx), (py, dy, ty, cy) = x.round_state(), y.round_state()
+        for u, v in ((px.weights, py.weights), (px.means, py.means), (px.covs, py.covs), (dx, dy), (tx, ty)):
+            np.testing.assert_array_equal(u, v)
+        assert cx == cy
+    for s, t in zip(one.steps, each.steps):
+        for ea, eb in zip(s.estimates, t.estimates):
+            assert ea.cardinality == eb.cardinality
+            np.testing.assert_array_equal(ea.tgcs.covs, eb.tgcs.covs)

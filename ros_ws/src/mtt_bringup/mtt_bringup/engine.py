@@ -8,7 +8,9 @@ engine of large experiment sweeps. One step follows docs/ARCHITECTURE.md:
 3. ``L`` synchronous consensus rounds: every tracker's packet of round ``l`` is built before
    any tracker fuses, then each fuses its neighbours' packets with its row of ``A``; a packet
    the message-loss rule drops (``faults.drop_rate``, :mod:`mtt_msgs_py.message_loss`) reaches
-   nobody, and its receivers fuse the round without it (renormalising their row);
+   nobody, and its receivers fuse the round without it (renormalising their row); with the
+   compiled kernel a round is one call for the whole team (:mod:`tracker_node.team_rounds`),
+   the same to the bit;
 4. estimates and sensor-quality reports;
 5. ``station.observe``: a decision holds from step ``k + 1`` (configuration and waypoints).
 
@@ -37,7 +39,8 @@ from sim_world.evaluation import RunLog, StepEvaluation
 from sim_world.run_summary import build_summary
 from sim_world.world import World, WorldStep
 from tracker_node import fusion_rules
-from tracker_node.consensus import fusion_row
+from tracker_node.consensus import fusion_row, normalise_weights
+from tracker_node.team_rounds import TeamRounds
 from tracker_node.tracker import Tracker
 
 
@@ -92,6 +95,11 @@ class HeadlessTeam:
         compiled kernels release the GIL, so on several cores the rounds take less wall time.
         The run is the same to the bit: within a step's phase every tracker reads only its own
         state and the packets built before the round.
+    team_rounds : bool
+        Run each step's consensus rounds as :class:`~tracker_node.team_rounds.TeamRounds` (one
+        compiled call per round and thread) when the trackers support it and no ``on_packets``
+        needs the packets (default True); False calls every tracker's ``fuse``. Both give the
+        same run to the bit.
 
     Raises
     ------
@@ -101,7 +109,7 @@ class HeadlessTeam:
 
     def __init__(self, scenario: Scenario, n_robots: int, seed: int, fusion: str = 'gmf',
                  strategy: str = 'none', on_packets: Optional[Callable[[list], None]] = None,
-                 threads: int = 1) -> None:
+                 threads: int = 1, team_rounds: bool = True) -> None:
         fusion_rules.rule(fusion)  # ValueErrors naming the known rules and strategies
         strategies.strategy(strategy)
         if n_robots < 1:
@@ -109,6 +117,7 @@ class HeadlessTeam:
         if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
             raise ValueError(f'threads: expected an integer in 1..{MAX_THREADS}, got {threads!r}')
         self.threads = threads
+        self.team_rounds = bool(team_rounds)
         self._pool: Optional[ThreadPoolExecutor] = None
         self.scenario = scenario
         self.n = int(n_robots)
@@ -144,15 +153,19 @@ class HeadlessTeam:
         live = [i for i in range(self.n) if i not in self.log.lost]
         self._each(live, lambda i: self.trackers[i].local_update(ws.measurements[i]))
         rows = {i: fusion_row(config, i) for i in live}
-        for rnd in range(self.rounds):
-            dropped = set(dropped_senders(self.seed, k, rnd, live, self.drop_rate))
-            self.dropped_packets += len(dropped)
-            packets = {i: self.trackers[i].packet(k, rnd, config.epoch) for i in live if i not in dropped}
-            if self.on_packets is not None:
-                self.on_packets(list(packets.values()))
-            last = rnd == self.rounds - 1
-            self._each(live, lambda i: self.trackers[i].fuse(
-                rows[i], {j: packets[j] for j in config.neighbours(i) if j in packets}, last=last))
+        team = [self.trackers[i] for i in live]
+        if self.team_rounds and self.on_packets is None and TeamRounds.supported(team):
+            self._team_rounds(k, live, rows, team)
+        else:
+            for rnd in range(self.rounds):
+                dropped = set(dropped_senders(self.seed, k, rnd, live, self.drop_rate))
+                self.dropped_packets += len(dropped)
+                packets = {i: self.trackers[i].packet(k, rnd, config.epoch) for i in live if i not in dropped}
+                if self.on_packets is not None:
+                    self.on_packets(list(packets.values()))
+                last = rnd == self.rounds - 1
+                self._each(live, lambda i: self.trackers[i].fuse(
+                    rows[i], {j: packets[j] for j in config.neighbours(i) if j in packets}, last=last))
         for i in live:
             t = self.trackers[i]
             self._last_reports[i] = (t.estimate(k, config.epoch), t.quality(k))
@@ -167,6 +180,38 @@ class HeadlessTeam:
                 self.world.set_waypoints(decision.waypoints)
         evaluation = self.log.evaluate(ws.truth, ws.positions, estimates)
         return StepRecord(ws, config, estimates, qualities, evaluation, decision)
+
+    def _team_rounds(self, k: int, live: list, rows: dict, team: list) -> None:
+        """The step's rounds as :class:`~tracker_node.team_rounds.TeamRounds` (what the per-robot
+        :meth:`Tracker.fuse` calls give, to the bit, without building the packets).
+
+        A robot's row in a round is its row of A over itself and the live neighbours whose packet
+        the message-loss rule kept, renormalised, as :meth:`Tracker.fuse` renormalises it.
+        """
+        rounds = TeamRounds(team, blocks=self.threads)
+        alive = set(live)
+        full = [normalise_weights({j: v for j, v in rows[i].items() if j == i or j in alive}) for i in live]
+        for rnd in range(self.rounds):
+            dropped = set(dropped_senders(self.seed, k, rnd, live, self.drop_rate))
+            self.dropped_packets += len(dropped)
+            if dropped:
+                heard = [full[s] if not dropped.intersection(rows[i]) else normalise_weights(
+                    {j: v for j, v in rows[i].items() if j == i or (j in alive and j not in dropped)})
+                    for s, i in enumerate(live)]
+            else:
+                heard = full
+            rounds.run_round(heard, self._blocks)
+        rounds.finish()
+
+    def _blocks(self, work: Callable, blocks: list) -> None:
+        """``work(block)`` for every block, on :attr:`threads` threads."""
+        if self.threads == 1 or len(blocks) < 2:
+            for block in blocks:
+                work(block)
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix='trackers')
+        list(self._pool.map(work, blocks))
 
     def _each(self, robots: list, work: Callable[[int], None]) -> None:
         """``work(i)`` for every robot of ``robots``; on :attr:`threads` threads, one block of robots each."""

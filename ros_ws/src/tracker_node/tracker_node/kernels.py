@@ -100,6 +100,7 @@ _GATE_SLACK = 1.0 + 1e-9
 _F1 = 'float64[::1]'
 _F2 = 'float64[:, ::1]'
 _F3 = 'float64[:, :, ::1]'
+_F4 = 'float64[:, :, :, ::1]'
 _MIXTURE = f'Tuple(({_F1}, {_F2}, {_F3}))'
 
 
@@ -1690,6 +1691,14 @@ def fusion_round(rule, w, mu, P, detected, tgc, nw, nmu, nP, n_offset, weights, 
     (:data:`ROUND_RULES`: :func:`gmf_fusion` or :func:`amf_fusion`), then the round ends as
     :func:`fusion_reduce`. Returns what :func:`fusion_reduce` returns.
     """
+    return _fusion_round(rule, w, mu, P, detected, tgc, nw, nmu, nP, n_offset, weights, own_weight, gate,
+                         prune_threshold, merge_threshold, max_components, cardinality)
+
+
+@_jit
+def _fusion_round(rule, w, mu, P, detected, tgc, nw, nmu, nP, n_offset, weights, own_weight, gate,
+                  prune_threshold, merge_threshold, max_components, cardinality):
+    """:func:`fusion_round` (the body, callable from other kernels)."""
     m_own = tgc.shape[0]
     total = m_own + nw.shape[0]
     d = mu.shape[1]
@@ -1717,6 +1726,120 @@ def fusion_round(rule, w, mu, P, detected, tgc, nw, nmu, nP, n_offset, weights, 
                           max_components, cardinality)
 
 
+@_jit
+def _rescale_select(w, detected, cardinality):
+    """:func:`rescale_select` (the body, callable from other kernels)."""
+    if not (np.isfinite(cardinality) and cardinality >= 0.0):
+        raise ValueError('cardinality: must be finite and >= 0')
+    out = w.copy()
+    total = 0.0
+    for i in range(w.shape[0]):
+        total += w[i]
+    if total > 0.0:
+        scale = cardinality / total
+        for i in range(out.shape[0]):
+            out[i] *= scale
+    return out, _rank_rule(out, detected)
+
+
+@_kernel(f'Tuple(({_F1}, intp[::1]))({_F1}, boolean[::1], float64)')
+def rescale_select(w, detected, cardinality):
+    """A consensus round without neighbour T-GCs: the rescaling and the rank rule.
+
+    The weights ``w`` become ``w_i c / sum w`` (``c = cardinality``; unchanged if the total is
+    0), as :func:`tracker_node.consensus.rescale`, and the T-GCs are re-selected on the detected
+    part, as :func:`fusion_reduce`. Returns the new weights and T-GC indices.
+    """
+    return _rescale_select(w, detected, cardinality)
+
+
+@_kernel(f'void(intp, intp[::1], {_F2}, {_F3}, {_F4}, boolean[:, ::1], intp[::1], intp[:, ::1], intp[::1], {_F1}, '
+         f'intp[::1], intp[::1], {_F1}, float64, float64, float64, intp, '
+         f'{_F2}, {_F3}, {_F4}, boolean[:, ::1], intp[::1], intp[:, ::1], intp[::1], {_F1})')
+def team_round(rule, robots, W, MU, P, DET, CNT, TGC, TCNT, CARD, row_ptr, row_idx, row_w,
+               gate, prune_threshold, merge_threshold, max_components,
+               oW, oMU, oP, oDET, oCNT, oTGC, oTCNT, oCARD):
+    r"""One consensus round of the robots ``robots`` of a team, each as :func:`fusion_round`.
+
+    The team's state is stacked by slot ``s`` (robots in ascending id): slot ``s`` holds
+    ``CNT[s]`` components ``W[s, :CNT[s]]``, ``MU[s, :CNT[s]]``, ``P[s, :CNT[s]]`` with detected
+    flags ``DET[s, :CNT[s]]``, T-GC indices ``TGC[s, :TCNT[s]]`` and cardinality ``CARD[s]``.
+    Slot ``s``'s row of the fusion weights, restricted to itself and the neighbours heard this
+    round and renormalised, is ``row_w[row_ptr[s]:row_ptr[s + 1]]`` over the slots
+    ``row_idx[row_ptr[s]:row_ptr[s + 1]]`` (ascending). A slot's round reads the state before
+    the round only and writes its own row of the outputs ``o*``, so blocks of slots can run on
+    threads at once. Each slot's new cardinality is
+    :math:`c_s = \sum_j A_{sj} c_j` (``eqn: consnss crdinlty updte``, summed in row order as
+    :func:`tracker_node.consensus.local_consensus`); its neighbours' T-GCs, stacked in row
+    order, go to :func:`fusion_round`, or, if there are none, the round is
+    :func:`rescale_select`.
+    """
+    d = MU.shape[2]
+    cap = oW.shape[1]
+    for q in range(robots.shape[0]):
+        s = robots[q]
+        lo = row_ptr[s]
+        hi = row_ptr[s + 1]
+        card = 0.0
+        own_weight = 0.0
+        n_nb = 0
+        n_tgc = 0
+        for k in range(lo, hi):
+            j = row_idx[k]
+            card += row_w[k] * CARD[j]
+            if j == s:
+                own_weight = row_w[k]
+            else:
+                n_nb += 1
+                n_tgc += TCNT[j]
+        m = CNT[s]
+        w = W[s, :m].copy()
+        mu = MU[s, :m].copy()
+        Ps = P[s, :m].copy()
+        det = DET[s, :m].copy()
+        if n_tgc == 0:
+            rw, rt = _rescale_select(w, det, card)
+            rmu, rP, rdet = mu, Ps, det
+        else:
+            if not (np.isfinite(card) and card >= 0.0):
+                raise ValueError('cardinality: must be finite and >= 0')
+            nw = np.empty(n_tgc)
+            nmu = np.empty((n_tgc, d))
+            nP = np.empty((n_tgc, d, d))
+            n_offset = np.empty(n_nb + 1, dtype=np.intp)
+            weights = np.empty(n_nb)
+            n_offset[0] = 0
+            b = 0
+            r = 0
+            for k in range(lo, hi):
+                j = row_idx[k]
+                if j == s:
+                    continue
+                weights[b] = row_w[k]
+                for t in range(TCNT[j]):
+                    c = TGC[j, t]
+                    nw[r] = W[j, c]
+                    nmu[r] = MU[j, c]
+                    nP[r] = P[j, c]
+                    r += 1
+                b += 1
+                n_offset[b] = r
+            rw, rmu, rP, rdet, rt = _fusion_round(rule, w, mu, Ps, det, TGC[s, :TCNT[s]].copy(), nw, nmu, nP,
+                                                  n_offset, weights, own_weight, gate, prune_threshold,
+                                                  merge_threshold, max_components, card)
+        n = rw.shape[0]
+        if n > cap or rt.shape[0] > cap:
+            raise ValueError('team_round: more components than the outputs hold')
+        oW[s, :n] = rw
+        oMU[s, :n] = rmu
+        oP[s, :n] = rP
+        oDET[s, :n] = rdet
+        oCNT[s] = n
+        oTGC[s, :rt.shape[0]] = rt
+        oTCNT[s] = rt.shape[0]
+        oCARD[s] = card
+
+
 def _compile_all() -> None:
     """Compile every public kernel for its signature, or load it from the cache, then freeze it.
 
@@ -1739,5 +1862,6 @@ def as_f64(x: np.ndarray) -> np.ndarray:
 
 
 __all__ = ['gmphd_update', 'merge', 'cap', 'reduce_parts', 'update_reduce', 'augment_all_rows', 'gated_assignment',
-           'gmf_fusion', 'amf_fusion', 'fusion_reduce', 'fusion_round', 'ROUND_RULES', 'disc_coverage', 'i0e',
+           'gmf_fusion', 'amf_fusion', 'fusion_reduce', 'fusion_round', 'rescale_select',
+           'team_round', 'ROUND_RULES', 'disc_coverage', 'i0e',
            'detection_probability', 'as_f64']

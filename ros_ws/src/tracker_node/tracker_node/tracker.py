@@ -295,9 +295,17 @@ class Tracker:
         if all(len(g) == 0 for _, g in neighbours):
             # no neighbour T-GC: the round is the cardinality consensus and the rescaling alone
             # (the PHD was reduced when it was last changed; there is nothing to merge into it)
-            self._phd = rescale(self._phd, card)
+            if self.params.kernel == 'compiled':
+                if not (np.isfinite(card) and card >= 0.0):
+                    raise ValueError(f'cardinality: must be finite and >= 0, got {card!r}')
+                k = _kernels()
+                w, self._tgc_idx = k.rescale_select(k.as_f64(self._phd.weights),
+                                                    np.ascontiguousarray(self._detected, dtype=bool), float(card))
+                self._phd = GaussianMixture.unchecked(w, self._phd.means, self._phd.covs)
+            else:
+                self._phd = rescale(self._phd, card)
+                self._select()
             self._cardinality = float(card)
-            self._select()
             return
         if self.params.kernel == 'compiled' and self._round_kernel is not None:
             code = _kernels().ROUND_RULES.get(self._round_kernel)
@@ -352,6 +360,48 @@ class Tracker:
         self._phd, self._detected, self._tgc_idx = GaussianMixture.unchecked(w, mu, P), det, tgc
         self._cardinality = float(card)
 
+    # -- whole-team rounds (tracker_node.team_rounds) -------------------------------------------
+    @property
+    def round_kernel(self) -> Optional[int]:
+        """Code of the compiled round kernel this tracker's :meth:`fuse` amounts to, or None.
+
+        Set when the kernel is compiled, the rule fuses every round (not a relaying rule) with a
+        kernel of :data:`tracker_node.kernels.ROUND_RULES`, and nothing replaces :meth:`fuse`
+        (a subclass, an instance attribute, a patched class attribute: a probe that wraps it
+        must see every call): then
+        :class:`~tracker_node.team_rounds.TeamRounds` may run this tracker's rounds.
+        """
+        if (self.params.kernel != 'compiled' or self._relay or self._round_kernel is None
+                or 'fuse' in vars(self) or type(self).fuse is not _PLAIN_FUSE):
+            return None
+        return _kernels().ROUND_RULES.get(self._round_kernel)
+
+    def round_state(self) -> Tuple[GaussianMixture, np.ndarray, np.ndarray, float]:
+        """What a consensus round reads and writes: the PHD, its detected flags, the T-GC indices
+        and the cardinality (the tracker's own arrays, not copies: read them only)."""
+        return self._phd, self._detected, self._tgc_idx, self._cardinality
+
+    def set_round_state(self, phd: GaussianMixture, detected: np.ndarray, tgc_idx: np.ndarray,
+                        cardinality: float) -> None:
+        """Take the state :meth:`round_state` describes, as rounds run elsewhere left it.
+
+        Raises
+        ------
+        ValueError
+            If the flags or the T-GC indices do not fit the PHD, or the cardinality is not
+            finite and >= 0.
+        """
+        detected = np.asarray(detected, dtype=bool)
+        tgc_idx = np.asarray(tgc_idx, dtype=np.intp)
+        if detected.shape != (len(phd),):
+            raise ValueError(f'detected: expected shape ({len(phd)},), got {detected.shape}')
+        if tgc_idx.ndim != 1 or (tgc_idx.size and not (0 <= tgc_idx.min() and tgc_idx.max() < len(phd))):
+            raise ValueError(f'tgc_idx: expected indices into {len(phd)} components, got {tgc_idx!r}')
+        if not (np.isfinite(cardinality) and cardinality >= 0.0):
+            raise ValueError(f'cardinality: must be finite and >= 0, got {cardinality!r}')
+        self._phd, self._detected, self._tgc_idx = phd, detected, tgc_idx
+        self._cardinality = float(cardinality)
+
     def _select(self) -> None:
         """T-GCs: the rank rule on the detected part of the PHD (see the module docstring)."""
         self._tgc_idx = select_tgc_indices(self._phd, self._detected)
@@ -380,5 +430,8 @@ class Tracker:
         return GaussianMixture.unchecked(self._phd.weights.copy(), self._phd.means.copy(),
                                          self._phd.covs.copy())
 
+
+#: :meth:`Tracker.fuse` as defined here (a probe may replace the class attribute).
+_PLAIN_FUSE = Tracker.fuse
 
 __all__ = ['Tracker']

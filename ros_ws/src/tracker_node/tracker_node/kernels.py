@@ -225,34 +225,72 @@ def _cholesky(a, L):
 
 
 @_jit
-def _cholesky4(a):
-    """The lower Cholesky factor of a symmetric 4 x 4 ``a`` as ten scalars, and whether it exists.
+def _chol4(a00, a10, a11, a20, a21, a22, a30, a31, a32, a33):
+    """The lower Cholesky factor of a symmetric 4 x 4 matrix (its lower triangle as scalars), as
+    ten scalars, the reciprocals of its diagonal, and whether it exists.
 
-    The operations and their order are :func:`_cholesky`'s, written out for the paper's 4-dimensional
-    states: the general loops over a run-time size do not unroll (``docs/DECISIONS.md``).
+    :func:`_cholesky`'s operations written out for the paper's 4-dimensional states (the general
+    loops over a run-time size do not unroll), with each division by a pivot a product with its
+    reciprocal: a division's latency is several products', and the factor's entries depend on
+    one another in a chain. Returns ``ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0,
+    r1, r2, r3`` with ``r_j = 1 / l_jj``.
     """
     l00 = l10 = l20 = l30 = l11 = l21 = l31 = l22 = l32 = l33 = 0.0
+    r0 = r1 = r2 = r3 = 0.0
     ok = False
-    t = a[0, 0]
+    t = a00
     if t > 0.0:
         l00 = np.sqrt(t)
-        l10 = a[1, 0] / l00
-        l20 = a[2, 0] / l00
-        l30 = a[3, 0] / l00
-        t = a[1, 1] - l10 * l10
+        r0 = 1.0 / l00
+        l10 = a10 * r0
+        l20 = a20 * r0
+        l30 = a30 * r0
+        t = a11 - l10 * l10
         if t > 0.0:
             l11 = np.sqrt(t)
-            l21 = (a[2, 1] - l20 * l10) / l11
-            l31 = (a[3, 1] - l30 * l10) / l11
-            t = a[2, 2] - l20 * l20 - l21 * l21
+            r1 = 1.0 / l11
+            l21 = (a21 - l20 * l10) * r1
+            l31 = (a31 - l30 * l10) * r1
+            t = a22 - l20 * l20 - l21 * l21
             if t > 0.0:
                 l22 = np.sqrt(t)
-                l32 = (a[3, 2] - l30 * l20 - l31 * l21) / l22
-                t = a[3, 3] - l30 * l30 - l31 * l31 - l32 * l32
+                r2 = 1.0 / l22
+                l32 = (a32 - l30 * l20 - l31 * l21) * r2
+                t = a33 - l30 * l30 - l31 * l31 - l32 * l32
                 if t > 0.0:
                     l33 = np.sqrt(t)
+                    r3 = 1.0 / l33
                     ok = True
-    return ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33
+    return ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0, r1, r2, r3
+
+
+@_jit
+def _cholesky4(a):
+    """:func:`_chol4` of the 4 x 4 matrix ``a``."""
+    return _chol4(a[0, 0], a[1, 0], a[1, 1], a[2, 0], a[2, 1], a[2, 2], a[3, 0], a[3, 1], a[3, 2], a[3, 3])
+
+
+@_jit
+def _cholesky4_at(A, g):
+    """:func:`_chol4` of ``A[g]``, read in place (a view per call costs more than the factorisation)."""
+    return _chol4(A[g, 0, 0], A[g, 1, 0], A[g, 1, 1], A[g, 2, 0], A[g, 2, 1], A[g, 2, 2], A[g, 3, 0], A[g, 3, 1],
+                  A[g, 3, 2], A[g, 3, 3])
+
+
+@_jit
+def _inverse4(l10, l20, l30, l21, l31, l32, i00, i11, i22, i33):
+    """The ten distinct entries ``o00, o01, o02, o03, o11, o12, o13, o22, o23, o33`` of
+    ``L^{-T} L^{-1}`` from :func:`_chol4`'s factor (``i_jj = 1 / l_jj``)."""
+    # L^{-1}, lower triangular, column by column
+    i10 = -(l10 * i00) * i11
+    i20 = (-(l20 * i00) - l21 * i10) * i22
+    i30 = ((-(l30 * i00) - l31 * i10) - l32 * i20) * i33
+    i21 = -(l21 * i11) * i22
+    i31 = (-(l31 * i11) - l32 * i21) * i33
+    i32 = -(l32 * i22) * i33
+    return (i00 * i00 + i10 * i10 + i20 * i20 + i30 * i30, i10 * i11 + i20 * i21 + i30 * i31, i20 * i22 + i30 * i32,
+            i30 * i33, i11 * i11 + i21 * i21 + i31 * i31, i21 * i22 + i31 * i32, i31 * i33, i22 * i22 + i32 * i32,
+            i32 * i33, i33 * i33)
 
 
 @_jit
@@ -274,29 +312,19 @@ def _spd_inverse(a, L, Li, out, lu, piv, col, e):
     """
     n = a.shape[0]
     if n == 4:
-        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _cholesky4(a)
+        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0, r1, r2, r3 = _cholesky4(a)
         if ok:
-            # L^{-1}, lower triangular, column by column as the loops below
-            i00 = 1.0 / l00
-            i11 = 1.0 / l11
-            i22 = 1.0 / l22
-            i33 = 1.0 / l33
-            i10 = -(l10 * i00) / l11
-            i20 = (-(l20 * i00) - l21 * i10) / l22
-            i30 = ((-(l30 * i00) - l31 * i10) - l32 * i20) / l33
-            i21 = -(l21 * i11) / l22
-            i31 = (-(l31 * i11) - l32 * i21) / l33
-            i32 = -(l32 * i22) / l33
-            out[0, 0] = i00 * i00 + i10 * i10 + i20 * i20 + i30 * i30
-            out[0, 1] = out[1, 0] = i10 * i11 + i20 * i21 + i30 * i31
-            out[0, 2] = out[2, 0] = i20 * i22 + i30 * i32
-            out[0, 3] = out[3, 0] = i30 * i33
-            out[1, 1] = i11 * i11 + i21 * i21 + i31 * i31
-            out[1, 2] = out[2, 1] = i21 * i22 + i31 * i32
-            out[1, 3] = out[3, 1] = i31 * i33
-            out[2, 2] = i22 * i22 + i32 * i32
-            out[2, 3] = out[3, 2] = i32 * i33
-            out[3, 3] = i33 * i33
+            o00, o01, o02, o03, o11, o12, o13, o22, o23, o33 = _inverse4(l10, l20, l30, l21, l31, l32, r0, r1, r2, r3)
+            out[0, 0] = o00
+            out[0, 1] = out[1, 0] = o01
+            out[0, 2] = out[2, 0] = o02
+            out[0, 3] = out[3, 0] = o03
+            out[1, 1] = o11
+            out[1, 2] = out[2, 1] = o12
+            out[1, 3] = out[3, 1] = o13
+            out[2, 2] = o22
+            out[2, 3] = out[3, 2] = o23
+            out[3, 3] = o33
             return 2.0 * _log_diag4(l00, l11, l22, l33)
     if not _cholesky(a, L):
         _sym_inverse(a, lu, piv, col, e, out)
@@ -321,11 +349,38 @@ def _spd_inverse(a, L, Li, out, lu, piv, col, e):
 
 
 @_jit
+def _spd_inverse_at(A, g, out, h):
+    """``out[h] = A[g]^{-1}`` (:func:`_spd_inverse`) for stacks, reading and writing in place; returns ``ln |A[g]|``.
+
+    Two array arguments only: every array a call passes costs about as much as a 4 x 4 entry's
+    arithmetic, so the work arrays of the general route are made only when it is taken.
+    """
+    d = A.shape[1]
+    if d == 4:
+        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0, r1, r2, r3 = _cholesky4_at(A, g)
+        if ok:
+            o00, o01, o02, o03, o11, o12, o13, o22, o23, o33 = _inverse4(l10, l20, l30, l21, l31, l32, r0, r1, r2, r3)
+            out[h, 0, 0] = o00
+            out[h, 0, 1] = out[h, 1, 0] = o01
+            out[h, 0, 2] = out[h, 2, 0] = o02
+            out[h, 0, 3] = out[h, 3, 0] = o03
+            out[h, 1, 1] = o11
+            out[h, 1, 2] = out[h, 2, 1] = o12
+            out[h, 1, 3] = out[h, 3, 1] = o13
+            out[h, 2, 2] = o22
+            out[h, 2, 3] = out[h, 3, 2] = o23
+            out[h, 3, 3] = o33
+            return 2.0 * _log_diag4(l00, l11, l22, l33)
+    return _spd_inverse(A[g], np.empty((d, d)), np.empty((d, d)), out[h], np.empty((d, d)), np.empty(d, dtype=np.intp),
+                        np.empty(d), np.empty(d))
+
+
+@_jit
 def _spd_logdet(a, L, lu, piv):
     """``ln |A|`` of the symmetric ``a`` by Cholesky (LU if not numerically positive definite)."""
     n = a.shape[0]
     if n == 4:
-        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _cholesky4(a)
+        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0, r1, r2, r3 = _cholesky4(a)
         if ok:
             return 2.0 * _log_diag4(l00, l11, l22, l33)
     if _cholesky(a, L):
@@ -342,12 +397,12 @@ def _spd_quadratic(S, x, L, y, lu, piv):
     """``(x^T S^{-1} x, ln |S|)`` for the SPD matrix ``S`` by Cholesky (LU if not positive definite)."""
     n = S.shape[0]
     if n == 4:
-        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33 = _cholesky4(S)
+        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0, r1, r2, r3 = _cholesky4(S)
         if ok:
-            y0 = x[0] / l00
-            y1 = (x[1] - l10 * y0) / l11
-            y2 = (x[2] - l20 * y0 - l21 * y1) / l22
-            y3 = (x[3] - l30 * y0 - l31 * y1 - l32 * y2) / l33
+            y0 = x[0] * r0
+            y1 = (x[1] - l10 * y0) * r1
+            y2 = (x[2] - l20 * y0 - l21 * y1) * r2
+            y3 = (x[3] - l30 * y0 - l31 * y1 - l32 * y2) * r3
             return y0 * y0 + y1 * y1 + y2 * y2 + y3 * y3, 2.0 * _log_diag4(l00, l11, l22, l33)
     if _cholesky(S, L):
         q = 0.0
@@ -366,6 +421,23 @@ def _spd_quadratic(S, x, L, y, lu, piv):
     for i in range(n):
         q += x[i] * y[i]
     return q, _lu_logabsdet(lu)
+
+
+@_jit
+def _quad4_pair(A, a, B, b, x0, x1, x2, x3):
+    """``(ok, x^T S^{-1} x, ln |S|)`` for ``S = A[a] + B[b]`` (4 x 4, read in place) by :func:`_chol4`;
+    ``ok`` False when ``S`` is not numerically positive definite (the caller takes the general route)."""
+    ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0, r1, r2, r3 = _chol4(
+        A[a, 0, 0] + B[b, 0, 0], A[a, 1, 0] + B[b, 1, 0], A[a, 1, 1] + B[b, 1, 1], A[a, 2, 0] + B[b, 2, 0],
+        A[a, 2, 1] + B[b, 2, 1], A[a, 2, 2] + B[b, 2, 2], A[a, 3, 0] + B[b, 3, 0], A[a, 3, 1] + B[b, 3, 1],
+        A[a, 3, 2] + B[b, 3, 2], A[a, 3, 3] + B[b, 3, 3])
+    if not ok:
+        return False, 0.0, 0.0
+    y0 = x0 * r0
+    y1 = (x1 - l10 * y0) * r1
+    y2 = (x2 - l20 * y0 - l21 * y1) * r2
+    y3 = (x3 - l30 * y0 - l31 * y1 - l32 * y2) * r3
+    return True, y0 * y0 + y1 * y1 + y2 * y2 + y3 * y3, 2.0 * _log_diag4(l00, l11, l22, l33)
 
 
 # -- FOV coverage (tracker_node.coverage) ---------------------------------------------------------
@@ -603,6 +675,18 @@ def _take(w, mu, P, index):
     return w2, mu2, P2
 
 
+@numba.njit(inline='always', **_OPTIONS)
+def _put(w, mu, P, i, w2, mu2, P2, k):
+    """Component ``i`` of ``(w, mu, P)`` into slot ``k`` of ``(w2, mu2, P2)``, entry by entry (no
+    views: building one costs more than copying a component)."""
+    d = mu.shape[1]
+    w2[k] = w[i]
+    for a in range(d):
+        mu2[k, a] = mu[i, a]
+        for b in range(d):
+            P2[k, a, b] = P[i, a, b]
+
+
 @_jit
 def _prune(w, mu, P, threshold):
     """The components with weight ``> threshold``, in order (copies)."""
@@ -728,10 +812,15 @@ def _merge(w, mu, P, threshold):
                 if det2 > 0.0 and (s11 * diff[0] * diff[0] - 2.0 * s01 * diff[0] * diff[1] + s00 * diff[1] * diff[1]
                                    > (threshold * (1.0 + _BOUND_REL) + _BOUND_ABS) * det2):
                     continue
-            for r in range(d):
-                for c in range(d):
-                    Ssum[r, c] = P[a, r, c] + P[b, r, c]
-            d2 = _spd_quadratic(Ssum, diff, L, sol, lu, piv)[0]
+            ok = False
+            d2 = 0.0
+            if d == 4:
+                ok, d2, _ = _quad4_pair(P, a, P, b, diff[0], diff[1], diff[2], diff[3])
+            if not ok:
+                for r in range(d):
+                    for c in range(d):
+                        Ssum[r, c] = P[a, r, c] + P[b, r, c]
+                d2 = _spd_quadratic(Ssum, diff, L, sol, lu, piv)[0]
             if d2 <= threshold:
                 if npairs + 2 > room:
                     room *= 2
@@ -924,14 +1013,10 @@ def update_reduce(w, mu, P, detected, z, H, R, position, fov_radius, p_detect, c
     b = 0
     for i in range(total):
         if i >= m or detected[i]:
-            dw[a] = uw[i]
-            dmu[a] = umu[i]
-            dP[a] = uP[i]
+            _put(uw, umu, uP, i, dw, dmu, dP, a)
             a += 1
         else:
-            uw2[b] = uw[i]
-            umu2[b] = umu[i]
-            uP2[b] = uP[i]
+            _put(uw, umu, uP, i, uw2, umu2, uP2, b)
             b += 1
     return _reduce_parts(dw, dmu, dP, uw2, umu2, uP2, prune_threshold, merge_threshold, max_components,
                          reduce_undetected)
@@ -1105,6 +1190,11 @@ def _gate_distances4(mean_a, cov_a, na, mean_b, cov_b, limit, d2, logdet, S, L, 
             if (e2 * e2 > limit * (cov_a[a, 2, 2] + cov_b[b, 2, 2])
                     or e3 * e3 > limit * (cov_a[a, 3, 3] + cov_b[b, 3, 3])):
                 d2[a, b] = np.inf
+                continue
+            ok, q, ld = _quad4_pair(cov_a, a, cov_b, b, d0, d1, e2, e3)
+            if ok:
+                d2[a, b] = q
+                logdet[a, b] = ld
                 continue
             for r in range(4):
                 for c in range(4):
@@ -1362,18 +1452,18 @@ def _unmatched(ib, count, size):
 
 
 @_jit
-def _gmf_refresh(rows_end, dirty, lam, acc, ref, eta, mean, cov, L, Li, lu, piv, col, e, inv):
+def _gmf_refresh(rows_end, dirty, lam, acc, ref, eta, mean, cov, inv):
     """Mean and covariance of the stale groups below ``rows_end`` (:meth:`GMFRule.current`)."""
     d = mean.shape[1]
     for g in range(rows_end):
         if not dirty[g]:
             continue
-        _spd_inverse(lam[g], L, Li, inv, lu, piv, col, e)
+        _spd_inverse_at(lam, g, inv, 0)
         for a in range(d):
             s = 0.0
             for b in range(d):
-                cov[g, a, b] = acc[g] * inv[a, b]
-                s += inv[a, b] * eta[g, b]
+                cov[g, a, b] = acc[g] * inv[0, a, b]
+                s += inv[0, a, b] * eta[g, b]
             mean[g, a] = ref[g, a] + s
         dirty[g] = False
 
@@ -1403,9 +1493,7 @@ def _gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
     active = _active_sources(offset, weights)
     lu = np.empty((d, d))
     piv = np.empty(d, dtype=np.intp)
-    col = np.empty(d)
-    e = np.empty(d)
-    inv = np.empty((d, d))
+    inv = np.empty((1, d, d))
     # per component: P^{-1} and its share of c per unit weight, ln alpha - 1/2 ln |P|
     src_lam = np.empty((total, d, d))
     src_base = np.empty(total)
@@ -1414,10 +1502,9 @@ def _gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
     for k in range(active.shape[0]):
         used[offset[active[k] + 1]:offset[active[k] + 2]] = True
     L = np.empty((d, d))
-    Li = np.empty((d, d))
     for g in range(total):
         if used[g]:
-            src_base[g] = np.log(alpha[g]) - 0.5 * _spd_inverse(P[g], L, Li, src_lam[g], lu, piv, col, e)
+            src_base[g] = np.log(alpha[g]) - 0.5 * _spd_inverse_at(P, g, src_lam, g)
     g_alpha = np.empty(total)
     g_mean = np.empty((total, d))
     g_cov = np.empty((total, d, d))
@@ -1447,7 +1534,7 @@ def _gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
         j = active[k]
         w = weights[j]
         lo, hi = offset[j + 1], offset[j + 2]
-        _gmf_refresh(size, dirty, lam, acc, ref, eta, g_mean, g_cov, L, Li, lu, piv, col, e, inv)
+        _gmf_refresh(size, dirty, lam, acc, ref, eta, g_mean, g_cov, inv)
         nm = _gated_pairs(g_mean, g_cov, size, mu[lo:hi], P[lo:hi], gate, ia, ib)
         for t in range(nm):
             row = ia[t]
@@ -1482,7 +1569,7 @@ def _gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
                     g_cov[size, a, b] = P[g, a, b]
                     lam[size, a, b] = src_lam[g, a, b] * w
             size += 1
-    _gmf_refresh(size, dirty, lam, acc, ref, eta, g_mean, g_cov, L, Li, lu, piv, col, e, inv)
+    _gmf_refresh(size, dirty, lam, acc, ref, eta, g_mean, g_cov, inv)
     omega = np.empty((d, d))
     for g in range(size):
         if count[g] < 2:
@@ -1496,7 +1583,14 @@ def _gmf_fusion(alpha, mu, P, own_weight, offset, weights, gate):
             for b in range(d):
                 s += omega[a, b] * (g_mean[g, b] - ref[g, b])
             quad += (g_mean[g, a] - ref[g, a]) * s
-        g_alpha[g] = np.exp(c[g] / acc[g] - 0.5 * _spd_logdet(omega, L, lu, piv) + 0.5 * quad)
+        ok = False
+        ld = 0.0
+        if d == 4:
+            ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0, r1, r2, r3 = _cholesky4(omega)
+            ld = 2.0 * _log_diag4(l00, l11, l22, l33)
+        if not ok:
+            ld = _spd_logdet(omega, L, lu, piv)
+        g_alpha[g] = np.exp(c[g] / acc[g] - 0.5 * ld + 0.5 * quad)
     return g_alpha[:size].copy(), g_mean[:size].copy(), g_cov[:size].copy()
 
 
@@ -1651,18 +1745,13 @@ def _fusion_reduce(w, mu, P, detected, tgc, fw, fmu, fP, prune_threshold, merge_
     ku = 0
     for i in range(m):
         if not detected[i]:
-            uw[ku] = w[i]
-            umu[ku] = mu[i]
-            uP[ku] = P[i]
+            _put(w, mu, P, i, uw, umu, uP, ku)
             ku += 1
         elif not is_tgc[i]:
-            dw[ko] = w[i]
-            dmu[ko] = mu[i]
-            dP[ko] = P[i]
+            _put(w, mu, P, i, dw, dmu, dP, ko)
             ko += 1
-    dw[n_other:] = fw
-    dmu[n_other:] = fmu
-    dP[n_other:] = fP
+    for k in range(nf):
+        _put(fw, fmu, fP, k, dw, dmu, dP, n_other + k)
     rw, rmu, rP, flags = reduce_parts(dw, dmu, dP, uw, umu, uP, prune_threshold, merge_threshold,
                                       max_components, False)
     total = 0.0
@@ -1706,12 +1795,9 @@ def _fusion_round(rule, w, mu, P, detected, tgc, nw, nmu, nP, n_offset, weights,
     smu = np.empty((total, d))
     sP = np.empty((total, d, d))
     for k in range(m_own):
-        alpha[k] = w[tgc[k]]
-        smu[k] = mu[tgc[k]]
-        sP[k] = P[tgc[k]]
-    alpha[m_own:] = nw
-    smu[m_own:] = nmu
-    sP[m_own:] = nP
+        _put(w, mu, P, tgc[k], alpha, smu, sP, k)
+    for k in range(nw.shape[0]):
+        _put(nw, nmu, nP, k, alpha, smu, sP, m_own + k)
     offset = np.empty(n_offset.shape[0] + 1, dtype=np.intp)
     offset[0] = 0
     for j in range(n_offset.shape[0]):
@@ -1819,8 +1905,10 @@ def team_round(rule, robots, W, MU, P, DET, CNT, TGC, TCNT, CARD, row_ptr, row_i
                 for t in range(TCNT[j]):
                     c = TGC[j, t]
                     nw[r] = W[j, c]
-                    nmu[r] = MU[j, c]
-                    nP[r] = P[j, c]
+                    for a in range(d):
+                        nmu[r, a] = MU[j, c, a]
+                        for e in range(d):
+                            nP[r, a, e] = P[j, c, a, e]
                     r += 1
                 b += 1
                 n_offset[b] = r

@@ -701,36 +701,8 @@ def _prune(w, mu, P, threshold):
 
 @_jit
 def _argsort(key):
-    """Indices that sort ``key`` ascending, ties by index (bottom-up merge sort)."""
-    n = key.shape[0]
-    idx = np.arange(n)
-    buf = np.empty(n, dtype=np.intp)
-    width = 1
-    while width < n:
-        for lo in range(0, n, 2 * width):
-            mid = min(lo + width, n)
-            hi = min(lo + 2 * width, n)
-            a, b, k = lo, mid, lo
-            while a < mid and b < hi:
-                # ``<=`` takes the left run first on ties: stable
-                if key[idx[a]] <= key[idx[b]]:
-                    buf[k] = idx[a]
-                    a += 1
-                else:
-                    buf[k] = idx[b]
-                    b += 1
-                k += 1
-            while a < mid:
-                buf[k] = idx[a]
-                a += 1
-                k += 1
-            while b < hi:
-                buf[k] = idx[b]
-                b += 1
-                k += 1
-        idx, buf = buf, idx
-        width *= 2
-    return idx
+    """Indices that sort ``key`` ascending, ties by index (numba's merge sort: stable)."""
+    return np.argsort(key, kind='mergesort')
 
 
 @_jit
@@ -758,7 +730,8 @@ def _traces(P):
 def _merge(w, mu, P, threshold):
     """Vo & Ma Table II with the symmetric criterion: :func:`tracker_node.gmphd.merge`.
 
-    Candidate pairs come from a sweep along the first coordinate, its marginal distance, and the
+    Candidate pairs come from a sweep along the first coordinate (a component's partners lie
+    within ``sqrt(U (P_a,00 + max_b P_b,00))`` of it), its marginal distance, and the
     bound ``|m_a - m_b|^2 <= U (tr P_a + tr P_b)`` (the trace bounds the largest eigenvalue), all
     lower bounds of the exact distance; the exact
     ``(m_a - m_b)^T (P_a + P_b)^{-1} (m_a - m_b) <= U`` (Cholesky) decides. The greedy pass takes
@@ -770,11 +743,10 @@ def _merge(w, mu, P, threshold):
         return w.copy(), mu.copy(), P.copy()
     order = _heaviest_first(w)
     lam = _traces(P)
-    lam_max = 0.0
+    p00_max = 0.0
     for i in range(m):
-        if lam[i] > lam_max:
-            lam_max = lam[i]
-    radius = np.sqrt(2.0 * threshold * lam_max) * (1.0 + _BOUND_REL) + _BOUND_ABS
+        if P[i, 0, 0] > p00_max:
+            p00_max = P[i, 0, 0]
     by_x = _argsort(mu[:, 0].copy())
     # close pairs, both directions, grown by doubling
     room = 4 * m
@@ -789,6 +761,8 @@ def _merge(w, mu, P, threshold):
     sol = np.empty(d)
     for s in range(m):
         a = by_x[s]
+        # beyond this x-distance the first coordinate's bound (below) rejects every partner
+        radius = np.sqrt(threshold * (P[a, 0, 0] + p00_max) * (1.0 + _BOUND_REL) + _BOUND_ABS) * (1.0 + _BOUND_REL)
         for t in range(s + 1, m):
             b = by_x[t]
             if mu[b, 0] - mu[a, 0] > radius:

@@ -467,3 +467,31 @@ def test_scipy_imports_after_the_kernels():
             'import scipy.special; print(scipy.special.i0e(1.0))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_the_in_place_4x4_algebra_equals_numpy_and_falls_back_off_positive_definite():
+    # _chol4 and the helpers built on it against numpy's Cholesky, inverse and log-determinant;
+    # a matrix that is not positive definite takes the general (LU) route, as numpy.linalg.inv does
+    rng = np.random.default_rng(8)
+    A = rng.normal(size=(6, 4, 4))
+    spd = np.einsum('nij,nkj->nik', A, A) + 0.5 * np.eye(4)
+    indefinite = np.array([np.diag([2.0, -1.0, 3.0, 0.5]), np.diag([1.0, 1.0, 1.0, -1e-3])])
+    for stack in (spd, indefinite):
+        out = np.zeros_like(stack)
+        for g in range(len(stack)):
+            logdet = kernels._spd_inverse_at(stack, g, out, g)
+            np.testing.assert_allclose(out[g], np.linalg.inv(stack[g]), rtol=1e-10, atol=1e-12)
+            assert logdet == pytest.approx(np.linalg.slogdet(stack[g])[1], rel=1e-12, abs=1e-12)
+    for P in spd:
+        ok, l00, l10, l20, l30, l11, l21, l31, l22, l32, l33, r0, r1, r2, r3 = kernels._cholesky4(P)
+        L = np.array([[l00, 0, 0, 0], [l10, l11, 0, 0], [l20, l21, l22, 0], [l30, l31, l32, l33]])
+        assert ok
+        np.testing.assert_allclose(L, np.linalg.cholesky(P), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose([r0, r1, r2, r3], 1.0 / np.diag(L), rtol=1e-15)
+    x = rng.normal(size=4)
+    for a in range(3):
+        ok, q, logdet = kernels._quad4_pair(spd, a, spd, a + 1, *x)
+        S = spd[a] + spd[a + 1]
+        assert ok and q == pytest.approx(x @ np.linalg.solve(S, x), rel=1e-12)
+        assert logdet == pytest.approx(np.linalg.slogdet(S)[1], rel=1e-12)
+    assert not kernels._quad4_pair(indefinite, 0, indefinite, 0, *x)[0]

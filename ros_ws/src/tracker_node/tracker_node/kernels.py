@@ -9,7 +9,8 @@ versions spend most of their time in the per-call overhead of numpy on arrays of
 4x4 matrices. ``FilterParams.kernel`` selects between the two; the tests hold every kernel to
 its reference within 1e-9. A tracker's consensus round is one call, :func:`fusion_round` (the
 rule's fusion, the reduction, the rescaling and the rank rule), so the Python around it is a
-few array conversions.
+few array conversions; :func:`team_round` runs the same body for a block of a team's robots
+at once (:mod:`tracker_node.team_rounds`).
 
 Numerical conventions
 ---------------------
@@ -21,6 +22,9 @@ Numerical conventions
   :func:`_spd_quadratic`), with LU where a matrix is not numerically positive definite.
 * No ``fastmath``: the kernels keep IEEE semantics, so comparisons with thresholds decide as
   the reference does except where two roundings straddle the threshold.
+* Hot loops read and write stacks in place (``P[g, i, j]``) and pass few arrays to helpers:
+  building a view, or passing an array argument, costs about as much as a 4 x 4 entry's
+  arithmetic.
 * Every kernel has one explicit signature (float64 C-contiguous arrays, writable), compiled
   when this module is imported and cached on disk (``cache=True``, next to this file in
   ``__pycache__``): a process that imports it after ``make setup`` loads machine code instead

@@ -146,3 +146,20 @@ def test_a_patched_class_fuse_turns_the_team_rounds_off(monkeypatch):
     plain = Tracker.fuse
     monkeypatch.setattr(Tracker, 'fuse', lambda self, *a, **k: plain(self, *a, **k))
     assert not TeamRounds.supported([Tracker(i, PARAMS, 'gmf') for i in range(3)])
+
+
+def test_a_row_without_its_own_robot_or_with_a_stranger_is_refused_naming_it():
+    team = [Tracker(i, PARAMS, 'gmf') for i in range(3)]
+    for t, m in zip(team, _scans(1, 1)[0]):
+        t.local_update(m)
+    tr = TeamRounds(team)
+    with pytest.raises(ValueError, match=r'rows\[1\]: must hold its own robot 1'):
+        tr.run_round([{0: 1.0}, {0: 1.0}, {2: 1.0}])
+    with pytest.raises(ValueError, match=r'rows\[2\]: robot 7 is not in the team \[0, 1, 2\]'):
+        tr.run_round([{0: 1.0}, {1: 1.0}, {2: 0.5, 7: 0.5}])
+    with pytest.raises(ValueError, match='rows: expected 3 rows, got 2'):
+        tr.run_round([{0: 1.0}, {1: 1.0}])
+    # the refused rounds left the state as it was: a valid round still runs
+    tr.run_round([{0: 0.5, 1: 0.5}, {0: 0.25, 1: 0.5, 2: 0.25}, {1: 0.5, 2: 0.5}])
+    tr.finish()
+    assert all(np.isfinite(t.cardinality) for t in team)

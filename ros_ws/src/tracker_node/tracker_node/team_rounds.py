@@ -110,7 +110,12 @@ class TeamRounds:
             idx: List[int] = []
             wts: List[float] = []
             for s, row in enumerate(rows):
+                own = self.trackers[s].robot
+                if own not in row:
+                    raise ValueError(f'rows[{s}]: must hold its own robot {own}, got keys {sorted(row)}')
                 for r in sorted(row):
+                    if int(r) not in self.slot:
+                        raise ValueError(f'rows[{s}]: robot {r} is not in the team {sorted(self.slot)}')
                     idx.append(self.slot[int(r)])
                     wts.append(float(row[r]))
                 ptr[s + 1] = len(idx)

@@ -211,19 +211,13 @@ class HeadlessTeam:
             return
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix='trackers')
+        # list() re-raises the first exception of a block here
         list(self._pool.map(work, blocks))
 
     def _each(self, robots: list, work: Callable[[int], None]) -> None:
         """``work(i)`` for every robot of ``robots``; on :attr:`threads` threads, one block of robots each."""
-        if self.threads == 1 or len(robots) < 2:
-            for i in robots:
-                work(i)
-            return
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix='trackers')
         blocks = [robots[b::self.threads] for b in range(self.threads)]
-        # list() re-raises the first exception of a block here
-        list(self._pool.map(lambda block: [work(i) for i in block], [b for b in blocks if b]))
+        self._blocks(lambda block: [work(i) for i in block], [b for b in blocks if b])
 
     def close(self) -> None:
         """Stop the threads of :attr:`threads` (:meth:`run` does at its end; a later step starts them again)."""

@@ -39,7 +39,7 @@ from sim_world.evaluation import RunLog, StepEvaluation
 from sim_world.run_summary import build_summary
 from sim_world.world import World, WorldStep
 from tracker_node import fusion_rules
-from tracker_node.consensus import fusion_row, normalise_weights
+from tracker_node.consensus import fusion_row, heard_weights
 from tracker_node.team_rounds import TeamRounds
 from tracker_node.tracker import Tracker
 
@@ -190,16 +190,14 @@ class HeadlessTeam:
         """
         rounds = TeamRounds(team, blocks=self.threads)
         alive = set(live)
-        full = [normalise_weights({j: v for j, v in rows[i].items() if j == i or j in alive}) for i in live]
+        full = [heard_weights(rows[i], i, alive) for i in live]
         for rnd in range(self.rounds):
             dropped = set(dropped_senders(self.seed, k, rnd, live, self.drop_rate))
             self.dropped_packets += len(dropped)
-            if dropped:
-                heard = [full[s] if not dropped.intersection(rows[i]) else normalise_weights(
-                    {j: v for j, v in rows[i].items() if j == i or (j in alive and j not in dropped)})
-                    for s, i in enumerate(live)]
-            else:
-                heard = full
+            sent = alive - dropped
+            # a row changes only where a neighbour's packet is missing
+            heard = [full[s] if dropped.isdisjoint(set(rows[i]) - {i}) else heard_weights(rows[i], i, sent)
+                     for s, i in enumerate(live)]
             rounds.run_round(heard, self._blocks)
         rounds.finish()
 

@@ -81,3 +81,15 @@ def test_fusion_row_is_the_robots_row_of_a_on_its_closed_neighbourhood():
         assert all(row[j] == A[i, j] for j in row)
         assert sum(row.values()) == pytest.approx(1.0, abs=1e-12)
         assert local_consensus(row, dict(enumerate(x))) == pytest.approx((A @ x)[i], rel=1e-12)
+
+
+def test_heard_weights_keep_the_own_robot_and_renormalise_over_the_heard():
+    from tracker_node.consensus import check_cardinality, heard_weights
+    row = {0: 0.25, 1: 0.5, 3: 0.25}
+    assert heard_weights(row, 1, {3}) == {1: 0.5 / 0.75, 3: 0.25 / 0.75}
+    assert heard_weights(row, 1, set()) == {1: 1.0}
+    assert heard_weights(row, 1, {0, 3, 9}) == row
+    assert check_cardinality(2) == 2.0
+    for bad in (float('nan'), -1.0, float('inf')):
+        with pytest.raises(ValueError, match='cardinality: must be finite and >= 0'):
+            check_cardinality(bad)

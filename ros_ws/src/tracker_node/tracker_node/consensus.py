@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from typing import Container, Mapping
 
 import numpy as np
 
@@ -61,6 +61,15 @@ def normalise_weights(weights: Mapping[int, float]) -> dict:
     return {k: v / tot for k, v in zip(keys, vals)}
 
 
+def heard_weights(weights: Mapping[int, float], robot: int, heard: Container[int]) -> dict:
+    """``weights`` restricted to ``robot`` and the robots in ``heard``, renormalised (:func:`normalise_weights`).
+
+    A robot's row of A in a round where some neighbours' packets are missing: the missing ones
+    drop out and the rest share their weight (:meth:`tracker_node.tracker.Tracker.fuse`).
+    """
+    return normalise_weights({int(k): float(v) for k, v in weights.items() if int(k) == robot or int(k) in heard})
+
+
 def fusion_row(config: Configuration, robot: int) -> dict:
     """Robot ``robot``'s row of the fusion weights ``A`` on itself and its neighbours, ascending ids.
 
@@ -85,17 +94,24 @@ def local_consensus(weights: Mapping[int, float], values: Mapping[int, float]) -
     return total
 
 
+def check_cardinality(cardinality: float) -> float:
+    """``cardinality`` as a float, or a ValueError naming it unless it is finite and >= 0."""
+    if not (np.isfinite(cardinality) and cardinality >= 0.0):
+        raise ValueError(f'cardinality: must be finite and >= 0, got {cardinality!r}')
+    return float(cardinality)
+
+
 def rescale(mixture: GaussianMixture, cardinality: float) -> GaussianMixture:
     """Rescale the weights so they sum to ``cardinality``: ``alpha_i <- alpha_i c / sum alpha``.
 
     A mixture with zero total weight is returned unchanged (nothing to scale).
     """
-    if not (np.isfinite(cardinality) and cardinality >= 0.0):
-        raise ValueError(f'cardinality: must be finite and >= 0, got {cardinality!r}')
+    check_cardinality(cardinality)
     tot = mixture.total_weight
     if tot <= 0.0:
         return mixture
     return GaussianMixture.unchecked(mixture.weights * (cardinality / tot), mixture.means, mixture.covs)
 
 
-__all__ = ['consensus_round', 'consensus_iterate', 'normalise_weights', 'fusion_row', 'local_consensus', 'rescale']
+__all__ = ['consensus_round', 'consensus_iterate', 'normalise_weights', 'heard_weights', 'fusion_row',
+           'local_consensus', 'check_cardinality', 'rescale']

@@ -69,7 +69,7 @@ import numpy as np
 from mtt_msgs_py.types import Estimate, GaussianMixture, Measurements, RelayedSet, SensorQuality, TGCPacket
 from tracker_node import fusion_rules
 from tracker_node.association import FusionRule
-from tracker_node.consensus import local_consensus, normalise_weights, rescale
+from tracker_node.consensus import check_cardinality, heard_weights, local_consensus, rescale
 from tracker_node.gmphd import (GMPHDFilter, predict_partitioned, reduce_parts, update_partitioned,
                                update_reduce_partitioned)
 from tracker_node.params import FilterParams
@@ -221,8 +221,7 @@ class Tracker:
             if int(p.sender) != k:
                 raise ValueError(f'packets[{k}].sender: expected {k}, got {p.sender!r}')
         pk = {int(k): p for k, p in packets.items()}
-        present = {int(k): float(v) for k, v in weights.items() if int(k) == self.robot or int(k) in pk}
-        w = normalise_weights(present)
+        w = heard_weights(weights, self.robot, pk)
         if self._relay:
             self._learn(pk)
             if last:
@@ -296,11 +295,10 @@ class Tracker:
             # no neighbour T-GC: the round is the cardinality consensus and the rescaling alone
             # (the PHD was reduced when it was last changed; there is nothing to merge into it)
             if self.params.kernel == 'compiled':
-                if not (np.isfinite(card) and card >= 0.0):
-                    raise ValueError(f'cardinality: must be finite and >= 0, got {card!r}')
                 k = _kernels()
                 w, self._tgc_idx = k.rescale_select(k.as_f64(self._phd.weights),
-                                                    np.ascontiguousarray(self._detected, dtype=bool), float(card))
+                                                    np.ascontiguousarray(self._detected, dtype=bool),
+                                                    check_cardinality(card))
                 self._phd = GaussianMixture.unchecked(w, self._phd.means, self._phd.covs)
             else:
                 self._phd = rescale(self._phd, card)
@@ -329,8 +327,7 @@ class Tracker:
 
     def _round_compiled(self, code: int, own_weight: float, neighbours: list, card: float) -> None:
         """Steps 2, 4 and 5 of :meth:`fuse` in one call of :func:`tracker_node.kernels.fusion_round`."""
-        if not (np.isfinite(card) and card >= 0.0):
-            raise ValueError(f'cardinality: must be finite and >= 0, got {card!r}')
+        check_cardinality(card)
         k, p, phd = _kernels(), self.params, self._phd
         offsets = np.fromiter(itertools.accumulate([len(g) for _, g in neighbours], initial=0), dtype=np.intp,
                               count=len(neighbours) + 1)
@@ -348,8 +345,7 @@ class Tracker:
 
     def _reduce_compiled(self, fused: GaussianMixture, card: float) -> None:
         """Step 4 and 5 of :meth:`fuse` in one call of :func:`tracker_node.kernels.fusion_reduce`."""
-        if not (np.isfinite(card) and card >= 0.0):
-            raise ValueError(f'cardinality: must be finite and >= 0, got {card!r}')
+        check_cardinality(card)
         k, p, f = _kernels(), self.params, fused
         phd = self._phd
         w, mu, P, det, tgc = k.fusion_reduce(
@@ -397,10 +393,8 @@ class Tracker:
             raise ValueError(f'detected: expected shape ({len(phd)},), got {detected.shape}')
         if tgc_idx.ndim != 1 or (tgc_idx.size and not (0 <= tgc_idx.min() and tgc_idx.max() < len(phd))):
             raise ValueError(f'tgc_idx: expected indices into {len(phd)} components, got {tgc_idx!r}')
-        if not (np.isfinite(cardinality) and cardinality >= 0.0):
-            raise ValueError(f'cardinality: must be finite and >= 0, got {cardinality!r}')
+        self._cardinality = check_cardinality(cardinality)
         self._phd, self._detected, self._tgc_idx = phd, detected, tgc_idx
-        self._cardinality = float(cardinality)
 
     def _select(self) -> None:
         """T-GCs: the rank rule on the detected part of the PHD (see the module docstring)."""

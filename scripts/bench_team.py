@@ -88,6 +88,10 @@ def tracker_pids(run_dir: Path) -> list:
     return [int(pid) for name, pid in pids.items() if name.endswith('/tracker')]
 
 
+#: Seconds between PSS samples: reading smaps_rollup walks every page table of the process, CPU
+#: taken from the team being measured.
+PSS_PERIOD_S = 2.0
+
 #: Default limit of one ROS run, start-up and shutdown included [s].
 RUN_TIMEOUT_S = 300.0
 
@@ -143,7 +147,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
                     peak['kib'] = max(peak['kib'], *sizes)
             else:
                 peak['kib'] = max(peak['kib'], pss_kib(os.getpid()))
-            stop.wait(0.5)
+            stop.wait(PSS_PERIOD_S)
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()

@@ -58,6 +58,9 @@ def _scipy_linalg_hidden() -> Iterator[None]:
 
 with _scipy_linalg_hidden():
     import numba
+# numba's typeof of an ndarray reads numpy.ma, which numpy imports on first use (about 0.1 s):
+# imported with the kernels, so that it is not paid inside a node's first step
+import numpy.ma  # noqa: E402,F401
 
 _OPTIONS = dict(cache=True, nogil=True, error_model='numpy')
 _jit = numba.njit(**_OPTIONS)

@@ -39,6 +39,10 @@ class SliceSpinner:
     idle), and the caller can check its own conditions (run finished, deadlines, progress)
     between slices.
 
+    The helper is one thread per spinner, started with the first slice and parked between
+    slices: starting a thread per slice costs the caller a wait for the new thread to be
+    scheduled, which thirty busy processes on two cores make long and frequent.
+
     The slice is not ended by a ROS timer: the EventsExecutor queues a timer's callback behind
     every pending event, and a timer that is reset while that queue is longer than its period
     is dispatched once more per reset, so a reset-per-slice timer floods the queue (the slice
@@ -70,20 +74,19 @@ class SliceSpinner:
         self._node = node
         #: Number of slices spun so far (for diagnostics and tests).
         self.slices = 0
+        self._ender: Optional[_SliceEnder] = None
 
     def spin_slice(self) -> None:
         """Process events for about one slice."""
-        import threading
-
         from rclpy.task import Future
+        if self._ender is None or not self._ender.alive():
+            self._ender = _SliceEnder()
         future = Future()
-        ender = threading.Timer(self.slice_s, future.set_result, (True,))
-        ender.daemon = True
-        ender.start()
+        self._ender.arm(future, time.monotonic() + self.slice_s)
         try:
             self.executor.spin_until_future_complete(future, timeout_sec=2.0 * self.slice_s)
         finally:
-            ender.cancel()
+            self._ender.disarm()
         self.slices += 1
 
     def spin_until(self, done: Callable[[], bool], timeout_s: Optional[float] = None) -> bool:
@@ -96,4 +99,63 @@ class SliceSpinner:
         return True
 
     def close(self) -> None:
-        """Release the spinner: a no-op kept for callers, as it holds no ROS entity."""
+        """Stop the helper thread (a later slice starts a new one); the spinner holds no ROS entity."""
+        if self._ender is not None:
+            self._ender.stop()
+            self._ender = None
+
+
+class _SliceEnder:
+    """A parked daemon thread that completes the armed future at its deadline.
+
+    :meth:`arm` replaces any armed future, :meth:`disarm` drops it; a future completed after
+    its slice ended is harmless (nothing waits on it any more).
+    """
+
+    def __init__(self) -> None:
+        import os
+        import threading
+        self._cond = threading.Condition()
+        self._armed: Optional[tuple] = None  # (deadline, future)
+        self._stopped = False
+        self._pid = os.getpid()
+        self._thread = threading.Thread(target=self._run, name='slice-ender', daemon=True)
+        self._thread.start()
+
+    def alive(self) -> bool:
+        """Whether the thread runs in this process (a forked child has no copy of it)."""
+        import os
+        return self._pid == os.getpid() and self._thread.is_alive()
+
+    def arm(self, future, deadline: float) -> None:
+        with self._cond:
+            self._armed = (deadline, future)
+            self._cond.notify()
+
+    def disarm(self) -> None:
+        with self._cond:
+            self._armed = None
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stopped = True
+            self._armed = None
+            self._cond.notify()
+        self._thread.join(timeout=1.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._stopped:
+                    if self._armed is None:
+                        self._cond.wait()
+                        continue
+                    left = self._armed[0] - time.monotonic()
+                    if left <= 0.0:
+                        break
+                    self._cond.wait(left)
+                if self._stopped:
+                    return
+                future, self._armed = self._armed[1], None
+            # outside the lock: the future's done callbacks wake the executor
+            future.set_result(True)

@@ -203,6 +203,36 @@ def test_a_node_stuck_in_a_callback_yields_to_sigterm_after_sigint(tmp_path):
     assert proc.returncode == 0
 
 
+def test_slices_reuse_one_helper_thread_until_closed(context):
+    import threading
+
+    import rclpy
+
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+
+    def enders():
+        return [t for t in threading.enumerate() if t.name == 'slice-ender']
+
+    node = rclpy.create_node('reused', context=context)
+    executor = make_executor(context=context)
+    executor.add_node(node)
+    before = len(enders())
+    spinner = SliceSpinner(executor, node, 0.02)
+    t0 = time.monotonic()
+    for _ in range(10):
+        spinner.spin_slice()
+    took = time.monotonic() - t0
+    assert len(enders()) == before + 1     # one thread for every slice, not one per slice
+    assert 10 * 0.02 <= took < 10 * 0.04 + 1.0
+    spinner.close()
+    assert len(enders()) == before         # closing stops it
+    spinner.spin_slice()                   # and a later slice starts a new one
+    assert len(enders()) == before + 1
+    spinner.close()
+    executor.shutdown()
+    node.destroy_node()
+
+
 def test_missing_readers_wants_every_named_reader_not_just_a_count(context):
     # a recorder's subscription must not stand in for a missing neighbour's
     import rclpy

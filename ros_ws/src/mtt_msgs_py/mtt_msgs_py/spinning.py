@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Callable, Optional
 
@@ -80,7 +81,10 @@ class SliceSpinner:
         """Process events for about one slice."""
         from rclpy.task import Future
         if self._ender is None or not self._ender.alive():
+            import weakref
             self._ender = _SliceEnder()
+            # a spinner dropped without close() must not leave its thread parked for ever
+            weakref.finalize(self, self._ender.stop, False)
         future = Future()
         self._ender.arm(future, time.monotonic() + self.slice_s)
         try:
@@ -114,7 +118,6 @@ class _SliceEnder:
 
     def __init__(self) -> None:
         import os
-        import threading
         self._cond = threading.Condition()
         self._armed: Optional[tuple] = None  # (deadline, future)
         self._stopped = False
@@ -136,12 +139,13 @@ class _SliceEnder:
         with self._cond:
             self._armed = None
 
-    def stop(self) -> None:
+    def stop(self, join: bool = True) -> None:
         with self._cond:
             self._stopped = True
             self._armed = None
             self._cond.notify()
-        self._thread.join(timeout=1.0)
+        if join and self._thread is not threading.current_thread():
+            self._thread.join(timeout=1.0)
 
     def _run(self) -> None:
         while True:

@@ -204,6 +204,7 @@ def test_a_node_stuck_in_a_callback_yields_to_sigterm_after_sigint(tmp_path):
 
 
 def test_slices_reuse_one_helper_thread_until_closed(context):
+    import gc
     import threading
 
     import rclpy
@@ -228,7 +229,12 @@ def test_slices_reuse_one_helper_thread_until_closed(context):
     assert len(enders()) == before         # closing stops it
     spinner.spin_slice()                   # and a later slice starts a new one
     assert len(enders()) == before + 1
-    spinner.close()
+    del spinner                            # dropped without close(): its thread ends too
+    gc.collect()
+    deadline = time.monotonic() + 2.0
+    while len(enders()) > before and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert len(enders()) == before
     executor.shutdown()
     node.destroy_node()
 

@@ -461,6 +461,22 @@ def test_a_compiled_tracker_does_not_import_scipy():
     assert out.returncode == 0, out.stdout + out.stderr
 
 
+def test_a_trackers_first_step_imports_nothing():
+    # whatever the kernels' dispatch needs (numba's typeof reads numpy.ma) is imported with the
+    # module, not inside a node's first step, where thirty trackers would each pay it
+    code = ('import sys, numpy as np, tracker_node.tracker_ros; '
+            'from tracker_node.tracker import Tracker; from tracker_node.params import FilterParams; '
+            'from mtt_msgs_py.types import Measurements; '
+            't = Tracker(0, FilterParams(kernel="compiled")); '
+            'H = np.hstack([np.eye(2), np.zeros((2, 2))]); '
+            'before = set(sys.modules); '
+            't.local_update(Measurements(0, 0, np.array([[1.0, 2.0]]), H, np.eye(2), np.zeros(3), 20.0)); '
+            't.fuse({0: 1.0}, {}); '
+            'new = sorted(set(sys.modules) - before); print(new); sys.exit(1 if new else 0)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
 def test_scipy_imports_after_the_kernels():
     # hiding scipy from numba's optional imports must not hide it from the rest of the process
     code = ('import sys, tracker_node.kernels; assert "scipy" not in sys.modules; '

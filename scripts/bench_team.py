@@ -11,8 +11,8 @@ process, and reports:
 * ``startup_s`` (ROS layouts): from the orchestrator's start to the world's first step [s]
   (imports, DDS discovery, the ready barrier); ``None`` headless;
 * ``pss_mib_per_robot``: proportional set size per robot [MiB] -- for process-per-node the
-  largest PSS of a tracker process seen while all n trackers run (every 0.5 s), otherwise the PSS of the whole
-  process divided by n;
+  largest PSS of a tracker process seen while all n trackers run (sampled every ``PSS_PERIOD_S``),
+  otherwise the PSS of the whole process divided by n;
 * ``ratio_vs_headless``: steps_per_s / the headless engine's in the same run (same n and kernel;
   ``None`` when the headless layout is not run);
 * ``preset``, ``kernel`` (``FilterParams.kernel``: ``numpy`` or ``compiled``) and
@@ -23,6 +23,11 @@ process, and reports:
 * ``cpu_steps_per_s`` (headless only): steps / the process's CPU time over the timed steps, which
   other load on the machine changes less than the wall time; ``cpu_ratio_vs_numpy`` is its ratio
   to the numpy kernel's, as ``ratio_vs_numpy``;
+* ``cpu_s_per_step``: CPU seconds (user + system, every core) the run's processes spent per timed
+  step: headless the process itself; in-process the process; process per node every node's
+  process and the orchestrator's, from ``/proc/<pid>/stat`` sampled every ``CPU_PERIOD_S`` and
+  interpolated to the first and last step. ``cpu_share`` is that CPU over the timed wall time and
+  the machine's cores (1.0: every core busy the whole time);
 * ``reconfiguration_s``: base-station time spent in configuration generation and formation
   synthesis (the summary's ``solve_s + formation_s``, summed over reconfigurations);
 * ``steps_per_s_without_reconfiguration``: steps / (wall time - ``reconfiguration_s``), the
@@ -79,6 +84,55 @@ def pss_kib(pid: int) -> int:
     return 0
 
 
+def process_cpu_s(pid: int) -> Optional[float]:
+    """User + system CPU time of process ``pid``, every thread [s]; None if it is gone."""
+    try:
+        text = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return None
+    # the command name (field 2) may hold spaces: the fields after it follow the last ')'
+    fields = text[text.rindex(')') + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+class CpuMeter:
+    """The CPU time a set of processes has spent, sampled in time (:meth:`sample`).
+
+    Each process counts with its last value seen, so one that exits keeps what it spent.
+    """
+
+    def __init__(self) -> None:
+        self._last: dict = {}
+        #: (unix time, total CPU [s]) per sample, in time order
+        self.samples: list = []
+
+    def sample(self, pids) -> None:
+        now = time.time()
+        for pid in pids:
+            cpu = process_cpu_s(pid)
+            if cpu is not None:
+                self._last[pid] = cpu
+        self.samples.append((now, sum(self._last.values())))
+
+    def between(self, t0: float, t1: float) -> Optional[float]:
+        """CPU spent from unix time ``t0`` to ``t1``, interpolated between samples; None if the
+        samples do not cover both."""
+        if len(self.samples) < 2 or not self.samples[0][0] <= t0 <= t1 <= self.samples[-1][0]:
+            return None
+        times = [t for t, _ in self.samples]
+        values = [v for _, v in self.samples]
+        import numpy as np
+        return float(np.interp(t1, times, values) - np.interp(t0, times, values))
+
+
+def all_pids(run_dir: Path) -> list:
+    """PIDs of every node process of the run in ``run_dir`` (its ``pids.json``; empty before)."""
+    try:
+        return [int(pid) for pid in json.loads((run_dir / 'pids.json').read_text()).values()]
+    except (OSError, ValueError):
+        return []
+
+
 def tracker_pids(run_dir: Path) -> list:
     """PIDs of the tracker processes of the run in ``run_dir`` (its ``pids.json``; empty before)."""
     try:
@@ -91,6 +145,9 @@ def tracker_pids(run_dir: Path) -> list:
 #: Seconds between PSS samples: reading smaps_rollup walks every page table of the process, CPU
 #: taken from the team being measured.
 PSS_PERIOD_S = 2.0
+
+#: Seconds between CPU samples of the run's processes (``/proc/<pid>/stat`` is cheap to read).
+CPU_PERIOD_S = 0.25
 
 #: Default limit of one ROS run, start-up and shutdown included [s].
 RUN_TIMEOUT_S = 300.0
@@ -129,12 +186,21 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
         summary = team.run(steps).summary
         cpu = time.process_time() - cpu
         return (_rates(summary, steps) | {'pss_mib_per_robot': pss_kib(os.getpid()) / 1024 / n, 'startup_s': None,
-                                          'cpu_steps_per_s': steps / cpu if cpu > 0 else None} | info)
+                                          'cpu_steps_per_s': steps / cpu if cpu > 0 else None,
+                                          'cpu_s_per_step': cpu / steps,
+                                          'cpu_share': cpu / float(summary['wall_s']) / (os.cpu_count() or 1)}
+                | info)
     out = Path(tempfile.mkdtemp(prefix=f'bench-{layout}-{n}-'))
     run = TeamRun(scenario=sc, robots=n, steps=steps, seed=seed, fusion=fusion, strategy='tc', layout=layout,
                   out_dir=out, record=out / 'run.mcap', start_timeout_s=min(120.0, timeout_s), step_timeout_s=120.0)
     peak = {'kib': 0}
     stop = threading.Event()
+    meter = CpuMeter()
+
+    def sample_cpu() -> None:
+        while not stop.is_set():
+            meter.sample([os.getpid()] + (all_pids(out) if layout == 'process-per-node' else []))
+            stop.wait(CPU_PERIOD_S)
 
     def sample() -> None:
         while not stop.is_set():
@@ -149,22 +215,29 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
                 peak['kib'] = max(peak['kib'], pss_kib(os.getpid()))
             stop.wait(PSS_PERIOD_S)
 
-    sampler = threading.Thread(target=sample, daemon=True)
-    sampler.start()
+    samplers = [threading.Thread(target=sample, daemon=True), threading.Thread(target=sample_cpu, daemon=True)]
+    for t in samplers:
+        t.start()
     launched = time.time()
     try:
         summary = run_team(run, timeout_s=timeout_s)
     finally:
         stop.set()
-        sampler.join()
+        for t in samplers:
+            t.join()
     if not summary['lockstep_kept']:
         raise SystemExit(f"{layout} n={n} broke lockstep: {len(summary['late_steps'])} steps advanced at their "
                          f"deadline (first {summary['late_steps'][:1]}), {summary['lost_packets']} packets lost "
                          f"(first {summary['lost_packet_steps'][:1]}); run folder {out}")
     per_robot = peak['kib'] / 1024 if layout == 'process-per-node' else peak['kib'] / 1024 / n
     first = summary.get('first_step_unix')
+    wall = float(summary['wall_s'])
+    cpu = meter.between(first, first + wall) if first is not None else None
     return (_rates(summary, steps) | {'pss_mib_per_robot': per_robot,
-                                      'startup_s': first - launched if first is not None else None} | info)
+                                      'startup_s': first - launched if first is not None else None,
+                                      'cpu_s_per_step': cpu / steps if cpu is not None else None,
+                                      'cpu_share': cpu / wall / (os.cpu_count() or 1) if cpu is not None and wall > 0
+                                      else None} | info)
 
 
 def _rates(summary: dict, steps: int) -> dict:
@@ -264,6 +337,8 @@ def main(argv=None) -> int:
                       f"{res['steps_per_s_without_reconfiguration'] or float('nan'):.2f} without the "
                       f"{res['reconfiguration_s']:.1f} s of reconfiguration{vs_numpy}), "
                       f"{res['pss_mib_per_robot']:6.1f} MiB PSS/robot, {res['total_s']:.0f} s in all"
+                      + (f", {res['cpu_s_per_step'] * 1e3:.0f} ms CPU/step ({res['cpu_share']:.0%} of the cores)"
+                         if res.get('cpu_s_per_step') is not None and res.get('cpu_share') is not None else '')
                       + (f", first step after {res['startup_s']:.1f} s" if res.get('startup_s') is not None else ''),
                       flush=True)
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)

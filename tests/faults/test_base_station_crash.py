@@ -2,8 +2,8 @@
 
 Process per node, n = 4, ``TeamRun.restart_base_station``. A degradation at step 4 gives
 configuration epoch 1; the station is killed once ``KILL_AT`` steps are done; degradations
-follow at every step up to step 16 (an outage lasts at least the node timeout, so it holds some),
-then every 6 steps. The rule (``team.node_timeout_s`` = T): the world waits T for the
+follow at every step from ``KILL_AT`` up to step 16 (so the step an outage is declared at holds
+one), then every 6 steps. The rule (``team.node_timeout_s`` = T): the world waits T for the
 station's done marker, then, its done writer's liveliness having lapsed, declares it down and
 stops waiting for it; it republishes the configuration in force (a latched sample dies with its
 writer). The orchestrator starts a new station with ``resume``; it takes that configuration and
@@ -12,10 +12,11 @@ the world waits for it again from its first done marker. Checked:
 * the run ends normally (every step, no step forced at the step deadline, no robot lost) and
   the orchestrator says it restarted the station;
 * one outage, from the step in progress at the kill (or the next) to a later step;
-* while the station is down the team keeps epoch 1: the degradations of those steps give no
+* while the station is down the team keeps the epoch in force: the degradations of those steps give no
   decision;
-* the restarted station resumed from epoch 1 (its log), and a decision after the restart has
-  ``previous_epoch`` 1 and epoch 2, never a second epoch 0 or 1;
+* the restarted station resumed from the epoch in force at the kill (its log: epoch 1, or a later
+  one if the station decided a step from ``KILL_AT`` on before the kill reached it), and a
+  decision after the restart has that ``previous_epoch`` and the next epoch, never an epoch twice;
 * no process of the run and no Fast DDS segment nobody holds is left.
 """
 
@@ -36,8 +37,8 @@ TIMEOUT_S = 240
 N, STEPS, SEED = 4, 120, 5
 KILL_AT = 8
 NODE_TIMEOUT_S = 3.0
-# one degradation a step from just after the kill, so any outage holds some, then every 6 steps
-DEGRADATIONS = [(4, 1)] + [(k, k % N) for k in range(KILL_AT + 1, 17)] + [(k, k // 6 % N) for k in range(22, STEPS, 6)]
+# one degradation a step from the kill, so the step an outage is declared at holds one, then every 6 steps
+DEGRADATIONS = [(4, 1)] + [(k, k % N) for k in range(KILL_AT, 17)] + [(k, k // 6 % N) for k in range(22, STEPS, 6)]
 
 
 def test_a_killed_base_station_is_restarted_and_resumes_from_the_configuration_in_force(
@@ -61,23 +62,26 @@ def test_a_killed_base_station_is_restarted_and_resumes_from_the_configuration_i
     assert k_kill <= down <= k_kill + 1 and up is not None and up > down, (k_kill, outage)
     world_log = (run.out_dir / 'log' / 'world.log').read_text(errors='replace')
     assert f'step {down}: the base station is down' in world_log
-    assert 'holding configuration epoch 1' in world_log
-    # before the crash: the degradation at step 4 gave epoch 1
+    # before the crash: the degradation at step 4 gave epoch 1; the station decided no step it
+    # had not finished before the kill (the kill lands a step or two after KILL_AT on a fast team)
     decisions = summary['reconfigurations']
     before = [d for d in decisions if d['step'] < down]
-    assert [(d['step'], d['epoch']) for d in before] == [(4, 1)]
-    # while down, the team kept epoch 1: degradations in the outage, and no decision for them
+    assert [(d['step'], d['epoch']) for d in before if d['step'] < KILL_AT] == [(4, 1)]
+    assert all(d['step'] < k_kill for d in before), (before, k_kill)
+    in_force = max(d['epoch'] for d in before)
+    assert f'holding configuration epoch {in_force}' in world_log
+    # while down, the team kept that epoch: degradations in the outage, and no decision for them
     degraded = [g['step'] for g in summary['degradations']]
     assert any(down <= k < up for k in degraded), (degraded, outage)
     assert not [d for d in decisions if down <= d['step'] < up]
-    # the restarted station resumed from epoch 1 and decided with the next epoch
+    # the restarted station resumed from the epoch in force and decided with the next epoch
     station_log = (run.out_dir / 'log' / 'base_station.restart1.log').read_text(errors='replace')
-    assert 'resumed from configuration epoch 1' in station_log, station_log[-2000:]
+    assert f'resumed from configuration epoch {in_force}' in station_log, station_log[-2000:]
     after = [d for d in decisions if d['step'] >= up]
-    assert all(d['previous_epoch'] >= 1 for d in after), after
+    assert all(d['previous_epoch'] >= in_force for d in after), after
     changed = [d for d in after if d['epoch'] != d['previous_epoch']]   # a decision may keep the graph
     assert changed, (decisions, outage, degraded)
-    assert (changed[0]['previous_epoch'], changed[0]['epoch']) == (1, 2)
+    assert (changed[0]['previous_epoch'], changed[0]['epoch']) == (in_force, in_force + 1)
     epochs = [d['epoch'] for d in decisions if d['epoch'] != d['previous_epoch']]
     assert epochs == list(range(1, len(epochs) + 1))     # no epoch published twice
     # nothing left behind

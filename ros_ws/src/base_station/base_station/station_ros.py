@@ -20,9 +20,12 @@ epoch). While it catches up it marks steps done without observing them: it jumps
 newest step it holds robot poses for, and for ``CATCH_UP_S`` (0.5 s) after its first done
 marker it observes nothing, since the world does not wait for a station it declared down
 and a decision for a step the world has passed would start in the past. Once the world hears a
-done marker it waits for the station again, so the queued steps drain within that time; from
-then on the station observes every step and decides as before (its first observed reports are
-the traces' baseline).
+done marker it waits for the station again, so the queued steps drain within that time. It also
+goes on marking steps done until every input of the team's live robots (their estimates and
+sensor-quality reports, the poses) has matched its publishers and ``CATCH_UP_S`` has passed
+since: a report published before its reader matched is lost to it (volatile), and the step
+would wait for it for ever. From then on the station observes every step and decides as before
+(its first observed reports are the traces' baseline).
 """
 
 from __future__ import annotations
@@ -82,6 +85,7 @@ class BaseStationNode(Node):
         self.resumed: Optional[Configuration] = None   # the configuration a restarted station took
         self.observed = False                            # a step observed: the configuration is ours
         self.caught_up_at: Optional[float] = None   # when a restarted station marked its first step done
+        self.inputs_matched_at: Optional[float] = None   # when a restarted station's inputs had all matched
         self.reader_names = declare_reader_names(self)
         # the world stamps the poses, and reads the done marker, with the scenario's step period
         self.period_ns = declare(self, 'step_period_ns', convert.STEP_PERIOD_NS,
@@ -171,11 +175,12 @@ class BaseStationNode(Node):
         if self.resume and self.poses and max(self.poses) > k:
             self._catch_up(max(self.poses))
             return
-        # a restarted station drains the steps queued before the world heard it
-        behind = self.resume and (self.caught_up_at is None or time.monotonic() - self.caught_up_at < CATCH_UP_S)
         est, qual = self.estimates.get(k, {}), self.qualities.get(k, {})
         lost = sorted(i for i, step in self.lost_from.items() if step <= k)
         team = [i for i in range(self.n) if i not in lost]
+        # a restarted station drains the steps queued before the world heard it, and observes
+        # nothing before it hears every input of the team
+        behind = self.resume and self._behind(team)
         if k in self.poses and behind:
             self._catch_up(k)
             return
@@ -198,6 +203,24 @@ class BaseStationNode(Node):
                 self.pub_config.publish(convert.configuration_to_msg(decision.configuration))
                 self.pub_waypoints.publish(convert.waypoints_to_msg(decision.waypoints, k))
         self._step_done(k)
+
+    def _behind(self, team: list) -> bool:
+        """A restarted station: whether it still only marks steps done (module docstring)."""
+        now = time.monotonic()
+        if self.caught_up_at is None or now - self.caught_up_at < CATCH_UP_S:
+            return True
+        if self.inputs_matched_at is None:
+            if not self._inputs_matched(team):
+                return True
+            self.inputs_matched_at = now
+        return now - self.inputs_matched_at < CATCH_UP_S
+
+    def _inputs_matched(self, team: list) -> bool:
+        """Every input of ``team`` has matched a publisher: each robot's estimate, a sensor-quality
+        report writer per robot, the poses."""
+        estimates, diagnostics, poses = self.subs[:self.n], self.subs[self.n], self.subs[self.n + 1]
+        return (all(estimates[i].get_publisher_count() >= 1 for i in team)
+                and diagnostics.get_publisher_count() >= len(team) and poses.get_publisher_count() >= 1)
 
     def _catch_up(self, k: int) -> None:
         """A restarted station behind the world: mark step ``k`` done without observing it.

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
+import weakref
 from typing import Callable, Optional
 
 
@@ -81,7 +83,6 @@ class SliceSpinner:
         """Process events for about one slice."""
         from rclpy.task import Future
         if self._ender is None or not self._ender.alive():
-            import weakref
             self._ender = _SliceEnder()
             # a spinner dropped without close() must not leave its thread parked for ever
             weakref.finalize(self, self._ender.stop, False)
@@ -117,7 +118,6 @@ class _SliceEnder:
     """
 
     def __init__(self) -> None:
-        import os
         self._cond = threading.Condition()
         self._armed: Optional[tuple] = None  # (deadline, future)
         self._stopped = False
@@ -127,19 +127,21 @@ class _SliceEnder:
 
     def alive(self) -> bool:
         """Whether the thread runs in this process (a forked child has no copy of it)."""
-        import os
         return self._pid == os.getpid() and self._thread.is_alive()
 
     def arm(self, future, deadline: float) -> None:
+        """Complete ``future`` at ``deadline`` (``time.monotonic()`` seconds)."""
         with self._cond:
             self._armed = (deadline, future)
             self._cond.notify()
 
     def disarm(self) -> None:
+        """Forget the armed future, if it is still pending."""
         with self._cond:
             self._armed = None
 
     def stop(self, join: bool = True) -> None:
+        """End the thread; ``join`` waits for it (at most 1 s)."""
         with self._cond:
             self._stopped = True
             self._armed = None

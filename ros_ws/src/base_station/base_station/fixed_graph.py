@@ -533,7 +533,9 @@ class FixedGraphSolver:
                 break
             sol = self._solve_clarabel(added, relax, budget, left, oa, cut_ids, overrides, basis)
             runs += 1
-            if sol.ok and sol.inaccurate and basis == 'tree':
+            # an outer-approximation solve needs only its bound (with INACCURATE_MARGIN) and a
+            # feasible point, whose objective is evaluated exactly: reduced tolerances do
+            if sol.ok and sol.inaccurate and basis == 'tree' and not oa:
                 inexact = sol
                 continue
             # a retry that calls a graph infeasible after a numerical failure is not believed

@@ -61,6 +61,25 @@ def run_script(name: str, *args: str, timeout: float = 600, env=None):
                           timeout=timeout, env=env, cwd=str(ROOT))
 
 
+#: The repository's scripts folder (benchmarks and command-line tools).
+SCRIPTS = Path(__file__).resolve().parents[1] / 'scripts'
+
+
+def load_script_module(name: str):
+    """``scripts/<name>.py`` imported as a module (a fresh copy each call)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f'{name}.py')
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture
+def load_script():
+    """:func:`load_script_module` as a fixture: ``load_script('bench_team')``."""
+    return load_script_module
+
+
 @pytest.fixture
 def make_scenario():
     """:func:`scenario_with_events` as a fixture."""

@@ -2,26 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-SCRIPTS = Path(__file__).resolve().parents[1] / 'scripts'
 KEYS = {'scenario', 'n', 'rule', 'mean_ospa', 'nmse', 'ospa_ratio_to_centralised', 'ms_per_step'}
 
 
-def load_bench():
-    spec = importlib.util.spec_from_file_location('bench_quality', SCRIPTS / 'bench_quality.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_the_grid_is_nine_static_robots_on_a_3x3_lattice_that_covers_the_box():
-    bench = load_bench()
+def test_the_grid_is_nine_static_robots_on_a_3x3_lattice_that_covers_the_box(load_script):
+    bench = load_script('bench_quality')
     from sim_world.world import World
     sc = bench.scenario_of('grid3x3')
     world = World(sc, 9, 0)
@@ -36,12 +26,12 @@ def test_the_grid_is_nine_static_robots_on_a_3x3_lattice_that_covers_the_box():
         bench.scenario_of('grid4x4')
 
 
-def test_one_robot_teams_equal_the_centralised_filter_and_the_json_holds_every_rule(tmp_path, capsys):
+def test_one_robot_teams_equal_the_centralised_filter_and_the_json_holds_every_rule(load_script, tmp_path, capsys):
     """With one robot the centralised filter is that robot's local filter, so every rule scores the
     reference's per-seed OSPA up to the re-reduction of a lone robot's fusion round (its detected part
     is merged again, and merging twice can join what one pass left apart: 1e-3 here), far below the
     spread between seeds (0.04): the rows are paired on the same scans."""
-    bench = load_bench()
+    bench = load_script('bench_quality')
     out = tmp_path / 'q.json'
     assert bench.main(['--json', str(out), '--scenarios', 'paper', '--sizes', '1', '--seeds', '2',
                        '--steps', '25', '--burn-in', '5']) == 0
@@ -62,8 +52,8 @@ def test_one_robot_teams_equal_the_centralised_filter_and_the_json_holds_every_r
 
 @pytest.mark.parametrize('args, needle', [(['--seeds', '0'], '--seeds'), (['--steps', '10'], '--steps'),
                                           (['--sizes', '0'], '--sizes'), (['--rules', 'mean'], '--rules')])
-def test_bad_flags_are_named(tmp_path, args, needle, capsys):
-    bench = load_bench()
+def test_bad_flags_are_named(load_script, tmp_path, args, needle, capsys):
+    bench = load_script('bench_quality')
     with pytest.raises(SystemExit):
         bench.main(['--json', str(tmp_path / 'q.json'), *args])
     assert needle in capsys.readouterr().err

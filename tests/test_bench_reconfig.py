@@ -3,22 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
-from pathlib import Path
-
-SCRIPTS = Path(__file__).resolve().parents[1] / 'scripts'
 
 
-def load_bench():
-    spec = importlib.util.spec_from_file_location('bench_reconfig', SCRIPTS / 'bench_reconfig.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_unproven_rows_are_counted_listed_printed_and_fail_the_run(tmp_path, monkeypatch, capsys):
-    bench = load_bench()
+def test_unproven_rows_are_counted_listed_printed_and_fail_the_run(load_script, tmp_path, monkeypatch, capsys):
+    bench = load_script('bench_reconfig')
     real = bench.generate_configuration
 
     def generate(variant, *args, **kwargs):
@@ -47,13 +36,13 @@ def test_unproven_rows_are_counted_listed_printed_and_fail_the_run(tmp_path, mon
     assert rc == 0 and json.loads(out.read_text())['unproven'] == 0
 
 
-def test_seed_ranges():
-    assert load_bench().parse_ints('0-3,7') == [0, 1, 2, 3, 7]
+def test_seed_ranges(load_script):
+    assert load_script('bench_reconfig').parse_ints('0-3,7') == [0, 1, 2, 3, 7]
 
 
-def test_recorded_decisions_reproduce_the_runs_choices(tmp_path, capsys):
+def test_recorded_decisions_reproduce_the_runs_choices(load_script, tmp_path, capsys):
     """The recorded inputs are what the base station solved: re-solving them gives the run's own edges."""
-    bench = load_bench()
+    bench = load_script('bench_reconfig')
     path = tmp_path / 'dec.npz'
     data = bench.record_decisions(str(path), [3], steps=25, every=12, n=4)
     decs = data['decisions']

@@ -2,27 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
-SCRIPTS = Path(__file__).resolve().parents[1] / 'scripts'
 
-
-def load_bench():
-    spec = importlib.util.spec_from_file_location('bench_team', SCRIPTS / 'bench_team.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_the_cpu_meter_interpolates_and_keeps_what_an_exited_process_spent():
-    bench = load_bench()
+def test_the_cpu_meter_interpolates_and_keeps_what_an_exited_process_spent(load_script):
+    bench = load_script('bench_team')
     meter = bench.CpuMeter()
     meter.samples = [(10.0, 1.0), (12.0, 3.0), (14.0, 3.0)]
     assert meter.between(11.0, 13.0) == pytest.approx(1.0)   # half of 2 s, then nothing
@@ -47,8 +36,8 @@ def test_the_cpu_meter_interpolates_and_keeps_what_an_exited_process_spent():
     assert after == during
 
 
-def test_process_cpu_time_grows_with_the_work_of_every_thread():
-    bench = load_bench()
+def test_process_cpu_time_grows_with_the_work_of_every_thread(load_script):
+    bench = load_script('bench_team')
     before = bench.process_cpu_s(os.getpid())
     t = time.process_time()
     while time.process_time() - t < 0.3:

@@ -447,13 +447,17 @@ def test_kernel_signatures_are_frozen():
 
 # -- the process ------------------------------------------------------------------------------------
 
-def test_a_compiled_tracker_does_not_import_scipy():
-    code = ('import sys, numpy as np, tracker_node.tracker_ros; '
+#: A subprocess's compiled tracker (as a ROS tracker process imports it) and one scan ``scan``.
+_TRACKER = ('import sys, numpy as np, tracker_node.tracker_ros; '
             'from tracker_node.tracker import Tracker; from tracker_node.params import FilterParams; '
             'from mtt_msgs_py.types import Measurements; '
             't = Tracker(0, FilterParams(kernel="compiled")); '
             'H = np.hstack([np.eye(2), np.zeros((2, 2))]); '
-            't.local_update(Measurements(0, 0, np.array([[1.0, 2.0]]), H, np.eye(2), np.zeros(3), 20.0)); '
+            'scan = Measurements(0, 0, np.array([[1.0, 2.0]]), H, np.eye(2), np.zeros(3), 20.0); ')
+
+
+def test_a_compiled_tracker_does_not_import_scipy():
+    code = (_TRACKER + 't.local_update(scan); '
             'assert "tracker_node.kernels" in sys.modules and "numba" in sys.modules; '
             'bad = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy.")); '
             'print(bad); sys.exit(1 if bad else 0)')
@@ -464,14 +468,7 @@ def test_a_compiled_tracker_does_not_import_scipy():
 def test_a_trackers_first_step_imports_nothing():
     # whatever the kernels' dispatch needs (numba's typeof reads numpy.ma) is imported with the
     # module, not inside a node's first step, where thirty trackers would each pay it
-    code = ('import sys, numpy as np, tracker_node.tracker_ros; '
-            'from tracker_node.tracker import Tracker; from tracker_node.params import FilterParams; '
-            'from mtt_msgs_py.types import Measurements; '
-            't = Tracker(0, FilterParams(kernel="compiled")); '
-            'H = np.hstack([np.eye(2), np.zeros((2, 2))]); '
-            'before = set(sys.modules); '
-            't.local_update(Measurements(0, 0, np.array([[1.0, 2.0]]), H, np.eye(2), np.zeros(3), 20.0)); '
-            't.fuse({0: 1.0}, {}); '
+    code = (_TRACKER + 'before = set(sys.modules); t.local_update(scan); t.fuse({0: 1.0}, {}); '
             'new = sorted(set(sys.modules) - before); print(new); sys.exit(1 if new else 0)')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout + out.stderr

@@ -1,16 +1,17 @@
 """Two teams at once on one machine, each on its own ROS domain, give the summaries they give alone.
 
 Team A runs in-process (this process, main thread), team B process per node (its orchestrator
-in a thread); n = 3, 15 steps, one sensor degradation each, so each base station decides and
+in a thread); n = 3, 30 steps, one sensor degradation each, so each base station decides and
 changes the graph. The seeds and degradations differ, so the two runs differ, and a message
 that crossed from one domain to the other would change a result. "Alone" is the headless
 engine: a ROS run alone equals it to 1e-9 (``tests/test_ros_team.py``), so only the two
 concurrent ROS runs are started here.
 
 Team A is held before its ready barrier until every node of team B is started, then at each
-step until team B has done as many: it trails team B by at most one step, so the two lockstep
-teams step at the same time (checked: a third of A's steps at least were done while B was
-between its first and last step). Both start discovery, create shared-memory segments and run
+step it reports until team B has done as many: it trails team B, so the two lockstep teams
+step at the same time. Checked: at least three of A's progress reports found both teams
+between their first and last step. A reports its progress once a spin slice (50 ms), and a
+fast machine does several of these steps in one, so the reports are fewer than the steps. Both start discovery, create shared-memory segments and run
 Fast DDS's clean-up (team B, before and after) while the other is alive.
 
 Checked for each team: its summary equals its headless run, key by key, to 1e-9 (the per-step
@@ -29,7 +30,7 @@ from pathlib import Path
 from mtt_bringup.engine import HeadlessTeam
 from mtt_bringup.orchestration import InProcessTeam, TeamRun, run_team
 
-N, STEPS, TIMEOUT_S = 3, 15, 180
+N, STEPS, TIMEOUT_S = 3, 30, 180
 #: (layout, seed, degradation (step, robot)) of each team; each decision adds the edge 0-2.
 TEAMS = {'A': ('in-process', 4, (6, 0)), 'B': ('process-per-node', 6, (8, 2))}
 #: Fields that are not the run's result: wall times, and what only a ROS run reports.
@@ -132,7 +133,7 @@ def test_two_teams_on_two_domains_at_once_give_the_summaries_they_give_alone(dom
 
     # the teams stepped at the same time
     concurrent = [a for a, b in a_steps if 1 <= a < STEPS and 1 <= b < STEPS]
-    assert len(concurrent) >= STEPS // 3, (a_steps, b_steps)
+    assert len(concurrent) >= 3, (a_steps, b_steps)
     assert summary_a['runner'] == 'ros-in-process' and summary_b['runner'] == 'ros-process-per-node'
     for name, summary in (('A', summary_a), ('B', summary_b)):
         assert summary['lockstep_kept'], (name, summary['late_steps'], summary['lost_packet_steps'])

@@ -66,6 +66,8 @@ import time
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
+
 from tracker_node import fusion_rules
 
 LAYOUTS = ('headless', 'in-process', 'process-per-node')
@@ -119,27 +121,21 @@ class CpuMeter:
         samples do not cover both."""
         if len(self.samples) < 2 or not self.samples[0][0] <= t0 <= t1 <= self.samples[-1][0]:
             return None
-        times = [t for t, _ in self.samples]
-        values = [v for _, v in self.samples]
-        import numpy as np
+        times, values = zip(*self.samples)
         return float(np.interp(t1, times, values) - np.interp(t0, times, values))
 
 
-def all_pids(run_dir: Path) -> list:
-    """PIDs of every node process of the run in ``run_dir`` (its ``pids.json``; empty before)."""
+def run_pids(run_dir: Path) -> dict:
+    """``{node name: pid}`` of the run in ``run_dir`` (its ``pids.json``; empty before)."""
     try:
-        return [int(pid) for pid in json.loads((run_dir / 'pids.json').read_text()).values()]
+        return {name: int(pid) for name, pid in json.loads((run_dir / 'pids.json').read_text()).items()}
     except (OSError, ValueError):
-        return []
+        return {}
 
 
 def tracker_pids(run_dir: Path) -> list:
-    """PIDs of the tracker processes of the run in ``run_dir`` (its ``pids.json``; empty before)."""
-    try:
-        pids = json.loads((run_dir / 'pids.json').read_text())
-    except (OSError, ValueError):
-        return []
-    return [int(pid) for name, pid in pids.items() if name.endswith('/tracker')]
+    """PIDs of the tracker processes of the run in ``run_dir`` (empty before ``pids.json``)."""
+    return [pid for name, pid in run_pids(run_dir).items() if name.endswith('/tracker')]
 
 
 #: Seconds between PSS samples: reading smaps_rollup walks every page table of the process, CPU
@@ -199,7 +195,7 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
 
     def sample_cpu() -> None:
         while not stop.is_set():
-            meter.sample([os.getpid()] + (all_pids(out) if layout == 'process-per-node' else []))
+            meter.sample([os.getpid()] + (list(run_pids(out).values()) if layout == 'process-per-node' else []))
             stop.wait(CPU_PERIOD_S)
 
     def sample() -> None:

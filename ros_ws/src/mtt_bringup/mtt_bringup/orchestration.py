@@ -46,7 +46,7 @@ import yaml
 
 from mtt_msgs_py import topics
 from mtt_msgs_py.message_loss import losses_parameter
-from mtt_msgs_py.node_main import REJECTIONS_DIR_ENV
+from mtt_msgs_py.node_main import REJECTIONS_DIR_ENV, STACK_DUMP_SIGNAL
 from mtt_msgs_py.node_params import dataclass_to_parameters
 from mtt_bringup import blas_threads
 from mtt_bringup.scenario import Scenario
@@ -626,7 +626,9 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
     SIGINT is repeated every second of the grace: a node that is still starting (a forked
     tracker before its handler is installed, its SIGINT ignored like the fork server's) loses the
     first one, and a node that is already stopping ignores the repeats. A child that needs more
-    than SIGINT is named on stderr (its log may say why it hung).
+    than SIGINT is named on stderr with its threads' kernel states (:func:`thread_states`), and
+    told to write its Python stacks to its log (:data:`STACK_DUMP_SIGNAL`, if it handles it)
+    before it is sent SIGTERM: that is where it hung.
     """
     def send(live: list, sig: int) -> None:
         for c in live:
@@ -639,6 +641,14 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
         live = [c for c in children if c.proc.poll() is None]
         if not live:
             return
+        if sig == signal.SIGTERM:
+            for c in live:
+                print(f'team: {c.name} (pid {c.proc.pid}) did not stop on SIGINT; its threads: '
+                      f"{'; '.join(thread_states(c.proc.pid)) or 'unknown'}", file=sys.stderr)
+            dumping = [c for c in live if catches_signal(c.proc.pid, STACK_DUMP_SIGNAL)]
+            send(dumping, STACK_DUMP_SIGNAL)
+            if dumping:
+                time.sleep(STACK_DUMP_WAIT_S)
         if sig != signal.SIGINT:
             print(f"team: {', '.join(c.name for c in live)} still running; sending {signal.Signals(sig).name}",
                   file=sys.stderr)
@@ -650,6 +660,46 @@ def stop_children(children: list, grace_s: float = 30.0) -> None:
             if sig == signal.SIGINT and time.monotonic() >= again:
                 send([c for c in live if c.proc.poll() is None], sig)
                 again += 1.0
+
+
+#: Time a straggler is given to write its stacks to its log before it is sent SIGTERM [s].
+STACK_DUMP_WAIT_S = 0.5
+
+
+def thread_states(pid: int) -> List[str]:
+    """``'<thread name> <state> <kernel wait channel>'`` of every thread of ``pid`` (from /proc).
+
+    Empty if the process is gone or /proc is not readable. The state is the kernel's letter
+    (R running, S sleeping, D uninterruptible, T stopped); the wait channel names the kernel
+    function a sleeping thread waits in (``futex_wait_queue``: a lock or condition variable).
+    """
+    out = []
+    try:
+        tids = sorted(os.listdir(f'/proc/{pid}/task'), key=int)
+    except OSError:
+        return out
+    for tid in tids:
+        base = f'/proc/{pid}/task/{tid}'
+        try:
+            stat = Path(f'{base}/stat').read_text()
+            comm = stat[stat.index('(') + 1:stat.rindex(')')]
+            state = stat[stat.rindex(')') + 2:].split(' ', 1)[0]
+            wchan = Path(f'{base}/wchan').read_text().strip() or '-'
+        except (OSError, ValueError):
+            continue
+        out.append(f'{comm} {state} {wchan if wchan != "0" else "-"}')
+    return out
+
+
+def catches_signal(pid: int, signum: int) -> bool:
+    """Whether process ``pid`` has a handler for ``signum`` (``SigCgt`` of /proc/<pid>/status)."""
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('SigCgt:'):
+                return bool(int(line.split()[1], 16) >> (int(signum) - 1) & 1)
+    except (OSError, ValueError, IndexError):
+        pass
+    return False
 
 
 #: Base-station restarts a run allows (``TeamRun.restart_base_station``).

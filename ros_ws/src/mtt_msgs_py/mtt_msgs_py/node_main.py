@@ -27,6 +27,11 @@ class StopSignal:
     reported by its stack dump and ended by the orchestrator's SIGKILL.
     :meth:`restore` puts the previous handlers back. Outside the main thread (where Python
     allows no signal handlers) it installs nothing and never requests a stop.
+
+    :data:`STACK_DUMP_SIGNAL` makes the process write every thread's Python stack to its stderr
+    (the node's log) and go on: a C-level handler, so it answers while the main thread is stuck
+    inside the middleware and Python handlers cannot run (the orchestrator sends it to a node
+    that ignored its stop request before it escalates).
     """
 
     def __init__(self) -> None:
@@ -37,8 +42,10 @@ class StopSignal:
         self.requested_at: Optional[float] = None
         self.holding = False
         self._previous: dict = {}
+        self._dumps = False
         if threading.current_thread() is threading.main_thread():
             self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+            self._dumps = register_stack_dump()
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.holding:
@@ -71,10 +78,34 @@ class StopSignal:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous = {}
+        if self._dumps:
+            import faulthandler
+            faulthandler.unregister(STACK_DUMP_SIGNAL)
+            self._dumps = False
 
 
 #: A SIGTERM this long after the stop request interrupts a node that has not stopped [s].
 ESCALATE_AFTER_S = 1.0
+
+#: The signal on which a node writes all its threads' Python stacks to stderr and goes on.
+STACK_DUMP_SIGNAL = signal.SIGUSR1
+
+
+def register_stack_dump() -> bool:
+    """Make :data:`STACK_DUMP_SIGNAL` dump every thread's stack to the process's stderr (fd 2).
+
+    Returns False, registering nothing, when the process has no usable stderr.
+    """
+    import faulthandler
+    import sys
+    err = sys.__stderr__
+    if err is None:
+        return False
+    try:
+        faulthandler.register(STACK_DUMP_SIGNAL, file=err, all_threads=True, chain=False)
+    except (OSError, ValueError, RuntimeError):   # a stderr without a file descriptor
+        return False
+    return True
 
 
 def init_without_signal_handlers(args=None) -> StopSignal:

@@ -758,20 +758,31 @@ def _mapped_shm_files() -> Optional[set]:
     return mapped
 
 
-def remove_unmapped_ports(shm: Path = Path('/dev/shm')) -> list:
-    """Remove the Fast DDS port files (``fastrtps_port<N>``) that no process maps.
+#: A port mutex without its port is removed only once it is this old [s]: a participant opening
+#: a port takes the mutex first and creates the port file right after.
+ORPHAN_MUTEX_AGE_S = 60.0
 
-    A port's owner maps it for as long as it listens, so a port no process maps belongs to a
-    participant that is gone. ``fastdds shm clean`` judges by the port's lock file and leaves the
-    ports of a participant that died without one; a new participant given that port number then
-    fails to open it. The port's mutex and lock files are left to the tool (a live port's mutex
-    is not mapped, so it cannot be judged this way). Returns the names removed.
+
+def remove_unmapped_ports(shm: Path = Path('/dev/shm'), mutex_age_s: float = ORPHAN_MUTEX_AGE_S) -> list:
+    """Remove the Fast DDS port files that no process maps, and the mutexes of ports that are gone.
+
+    A port's owner maps it (``fastrtps_port<N>``) for as long as it listens, so a port no process
+    maps belongs to a participant that is gone. ``fastdds shm clean`` judges by the port's lock
+    file and leaves the ports of a participant that died without one; a new participant given
+    that port number then fails to open it.
+
+    A port's mutex (``sem.fastrtps_port<N>_mutex``) is opened only around each access, so a live
+    port's mutex is not mapped either: it is removed when neither its port nor the port's lock
+    file (``_el``, ``_sl``) exists, no process maps it, and it is ``mutex_age_s`` old. Fast DDS
+    itself and the tool leave such mutexes behind, one file per port number ever used.
+    Returns the names removed.
     """
     import re
     mapped = _mapped_shm_files()
     if mapped is None:
         return []
     port = re.compile(r'^fastrtps_port\d+$')
+    mutex = re.compile(r'^sem\.(fastrtps_port\d+)_mutex$')
     removed = []
     for path in shm.glob('*fastrtps_port*'):
         if port.match(path.name) and path.name not in mapped:
@@ -780,6 +791,21 @@ def remove_unmapped_ports(shm: Path = Path('/dev/shm')) -> list:
                 removed.append(path.name)
             except OSError:
                 continue
+    now = time.time()
+    for path in shm.glob('sem.fastrtps_port*_mutex'):
+        hit = mutex.match(path.name)
+        if hit is None or path.name in mapped:
+            continue
+        owner = hit.group(1)
+        if any((shm / f'{owner}{suffix}').exists() for suffix in ('', '_el', '_sl')):
+            continue
+        try:
+            if now - path.stat().st_mtime < mutex_age_s:
+                continue
+            path.unlink()
+            removed.append(path.name)
+        except OSError:
+            continue
     return sorted(removed)
 
 

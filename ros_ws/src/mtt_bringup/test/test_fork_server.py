@@ -185,6 +185,37 @@ def test_a_port_file_nobody_maps_is_removed_and_a_mapped_one_is_kept():
                 os.unlink(f'/dev/shm/{name}')
 
 
+def test_the_mutex_of_a_port_that_is_gone_is_removed_once_it_is_old():
+    import mmap
+    import random
+    import time
+
+    from mtt_bringup.orchestration import ORPHAN_MUTEX_AGE_S, remove_unmapped_ports
+    rng = random.SystemRandom()
+    base = rng.randint(60000, 65000)
+    gone, fresh, live, locked = (f'fastrtps_port{base}{k}' for k in '3456')
+    files = [f'sem.{p}_mutex' for p in (gone, fresh, live, locked)] + [live, f'{locked}_el']
+    for name in files:
+        with open(f'/dev/shm/{name}', 'wb') as fh:
+            fh.write(b'\0' * 4096)
+    old = time.time() - 2 * ORPHAN_MUTEX_AGE_S
+    for name in (f'sem.{gone}_mutex', f'sem.{live}_mutex', f'sem.{locked}_mutex', f'{locked}_el'):
+        os.utime(f'/dev/shm/{name}', (old, old))
+    with open(f'/dev/shm/{live}', 'r+b') as fh:
+        m = mmap.mmap(fh.fileno(), 4096)          # a listening port: its owner maps it
+    try:
+        removed = remove_unmapped_ports()
+        assert f'sem.{gone}_mutex' in removed                            # no port, no lock, old
+        assert not {f'sem.{fresh}_mutex', f'sem.{live}_mutex', f'sem.{locked}_mutex', live} & set(removed)
+        assert not os.path.exists(f'/dev/shm/sem.{gone}_mutex')
+        assert all(os.path.exists(f'/dev/shm/{n}') for n in files if n != f'sem.{gone}_mutex')
+    finally:
+        m.close()
+        for name in files:
+            if os.path.exists(f'/dev/shm/{name}'):
+                os.unlink(f'/dev/shm/{name}')
+
+
 def test_a_server_that_does_not_start_in_time_is_killed(tmp_path):
     # a preload that outlasts the start timeout; the server ignores SIGINT and SIGTERM
     (tmp_path / 'slow_import.py').write_text('import time\ntime.sleep(60)\n')

@@ -81,7 +81,7 @@ def test_a_process_without_the_dump_handler_is_not_sent_the_dump_signal(tmp_path
 def test_thread_states_of_a_live_and_a_finished_process():
     mine = [entry.rsplit(' ', 2) for entry in thread_states(os.getpid())]
     assert mine and all(len(entry) == 3 for entry in mine)
-    assert mine[0][1] == 'R'   # the main thread, reading its own state
+    assert 'R' in [state for _, state, _ in mine]   # the thread reading them is running
     proc = subprocess.Popen([sys.executable, '-c', 'pass'])
     proc.wait()
     assert thread_states(proc.pid) == []

@@ -426,6 +426,12 @@ def _read_progress(path: Path) -> int:
         return 0
 
 
+def world_finished(progress_file: Path, summary_file: Path, steps: int) -> bool:
+    """Whether the world ran all ``steps`` and wrote its summary (then how its process ended
+    afterwards, e.g. a teardown that ended itself, does not change the run's result)."""
+    return _read_progress(progress_file) >= steps and summary_file.is_file()
+
+
 # -- in-process layout ------------------------------------------------------------------------
 
 class InProcessTeam:
@@ -967,9 +973,12 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
                 progress(done, run.steps)
             time.sleep(0.05)
         if world.proc.returncode != 0:
-            raise TeamError(f'the world {_how_it_ended(world.proc.returncode)} {_when(progress_file, run.steps)}; '
-                            f'the run cannot go on without its clock; its log ({world.log}) ends with:\n'
-                            f'{_tail(world.log)}')
+            if not world_finished(progress_file, summary_file, run.steps):
+                raise TeamError(f'the world {_how_it_ended(world.proc.returncode)} {_when(progress_file, run.steps)}; '
+                                f'the run cannot go on without its clock; its log ({world.log}) ends with:\n'
+                                f'{_tail(world.log)}')
+            print(f'team: the world {_how_it_ended(world.proc.returncode)} after its last step and its summary '
+                  f'(its teardown; log {world.log})', file=sys.stderr)
         if progress is not None:
             progress(run.steps, run.steps)
         # the recorder first, with time to finish its MCAP while the other participants are still

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from mtt_bringup.orchestration import _Child, catches_signal, stop_children, thread_states
+from mtt_bringup.orchestration import _Child, catches_signal, stop_children, thread_states, world_finished
 from mtt_msgs_py.node_main import STACK_DUMP_SIGNAL
 
 #: A node stand-in whose main thread is stuck in a system call: a stop request (SIGINT) is
@@ -86,3 +86,14 @@ def test_thread_states_of_a_live_and_a_finished_process():
     proc.wait()
     assert thread_states(proc.pid) == []
     assert not catches_signal(proc.pid, STACK_DUMP_SIGNAL)
+
+
+def test_a_world_that_finished_its_steps_and_summary_counts_as_finished(tmp_path):
+    progress, summary = tmp_path / 'progress', tmp_path / 'summary.json'
+    assert not world_finished(progress, summary, 20)            # nothing yet
+    progress.write_text('20')
+    assert not world_finished(progress, summary, 20)            # no summary
+    summary.write_text('{}')
+    assert world_finished(progress, summary, 20)
+    progress.write_text('19')
+    assert not world_finished(progress, summary, 20)            # a step short

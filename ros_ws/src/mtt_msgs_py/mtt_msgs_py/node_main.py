@@ -23,8 +23,8 @@ class StopSignal:
     comes at least :data:`ESCALATE_AFTER_S` after the request (the orchestrator sends it after
     its grace period); an earlier one only repeats the request. Once :meth:`hold` is called (the
     node's teardown has begun) every signal is ignored: raised inside rclpy's teardown, a
-    ``KeyboardInterrupt`` aborts the process (``std::terminate``), and a teardown that hangs is
-    reported by its stack dump and ended by the orchestrator's SIGKILL.
+    ``KeyboardInterrupt`` aborts the process (``std::terminate``), and a teardown that hangs ends
+    itself after :data:`TEARDOWN_LIMIT_S` (:func:`shut_down_node`).
     :meth:`restore` puts the previous handlers back. Outside the main thread (where Python
     allows no signal handlers) it installs nothing and never requests a stop.
 
@@ -152,8 +152,41 @@ def write_rejections(node) -> None:
         print(f'{name}: cannot write its rejected-message counts to {folder!r}: {exc}', file=sys.stderr)
 
 
-#: Seconds a node's teardown may take before it dumps its threads' stacks into its log.
-TEARDOWN_REPORT_S = 5.0
+#: Seconds a node process may take to end after its ``close()`` before it dumps its threads'
+#: stacks into its log and exits with status 1 (:func:`shut_down_node`).
+TEARDOWN_LIMIT_S = 5.0
+
+
+def shut_down_node(node, executor, spinner: Optional[SliceSpinner] = None,
+                   limit_s: Optional[float] = None) -> None:
+    """Tear a node down before its context: ``close()`` if it has one, the executor, the node.
+
+    The EventsExecutor holds every entity it serves in use. A node destroyed while its executor
+    still holds them only marks them, and they are destroyed when the executor lets go, when it
+    is garbage collected after ``rclpy.shutdown``. Shutting the executor down first makes
+    ``destroy_node`` destroy them at once, while the context is alive.
+
+    With ``limit_s``, the process dumps every thread's stack to stderr and exits with status 1
+    if the teardown after ``close()`` (the node's last work, e.g. finishing a recording) has not
+    ended the process within ``limit_s``: deleting a Fast DDS 2.14 reader while remote
+    participants leave can deadlock for good, and the watchdog is faulthandler's C thread, which
+    fires even while the main thread holds the GIL. It stays armed until the process ends, so
+    pass it only in a node's own process. Any argument may be None (a node that failed to build).
+    """
+    if spinner is not None:
+        spinner.close()
+    if node is not None:
+        close = getattr(node, 'close', None)
+        if callable(close):
+            close()
+    if limit_s is not None:
+        import faulthandler
+        import sys
+        faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.__stderr__ or sys.stderr)
+    if executor is not None:
+        executor.shutdown()
+    if node is not None:
+        node.destroy_node()
 
 
 def run_node(factory: Callable[[], object], name: str, args=None,
@@ -173,7 +206,7 @@ def run_node(factory: Callable[[], object], name: str, args=None,
     from rclpy.executors import ExternalShutdownException
 
     stop = init_without_signal_handlers(args)
-    node, code = None, 0
+    node, executor, spinner, code = None, None, None, 0
     try:
         node = factory()
         executor = make_executor()
@@ -191,20 +224,9 @@ def run_node(factory: Callable[[], object], name: str, args=None,
         print(f'{name}: bad parameter: {exc}', file=sys.stderr)
         code = 2
     finally:
-        stop.hold()
+        stop.hold()   # signals stay ignored (not restored): the process ends here
         if node is not None:
             write_rejections(node)
-        import faulthandler
-        # a teardown that hangs (inside the middleware) says where, before it is killed
-        faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False, file=sys.stderr)
-        try:
-            if node is not None:
-                close = getattr(node, 'close', None)
-                if callable(close):
-                    close()
-                node.destroy_node()
-            rclpy.try_shutdown()
-        finally:
-            # signals stay ignored (not restored): the process ends here
-            faulthandler.cancel_dump_traceback_later()
+        shut_down_node(node, executor, spinner, limit_s=TEARDOWN_LIMIT_S)
+        rclpy.try_shutdown()
     return code

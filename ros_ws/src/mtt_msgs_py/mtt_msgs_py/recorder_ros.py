@@ -45,7 +45,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
 from . import qos, topics
-from .node_main import init_without_signal_handlers
+from .node_main import TEARDOWN_LIMIT_S, init_without_signal_handlers, shut_down_node
 from .spinning import SliceSpinner, make_executor, steady_clock
 from .convert import STEP_PERIOD_NS
 from .mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader, normalize_type
@@ -209,20 +209,19 @@ class RecorderNode(Node):
 def main(args: Optional[Sequence[str]] = None) -> None:
     """Console script ``recorder``: record until SIGINT/SIGTERM, then finish the file."""
     stop = init_without_signal_handlers(args)
-    node = None
+    node = executor = spinner = None
     try:
         node = RecorderNode()
         # Far less CPU than SingleThreadedExecutor for ~100 subscriptions (DESIGN.md)
         executor = make_executor()
         executor.add_node(node)
-        SliceSpinner(executor, node, 0.1).spin_until(lambda: stop.requested or not rclpy.ok())
+        spinner = SliceSpinner(executor, node, 0.1)
+        spinner.spin_until(lambda: stop.requested or not rclpy.ok())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         stop.hold()   # a signal raised inside rclpy's teardown would abort the process
-        if node is not None:
-            node.close()
-            node.destroy_node()
+        shut_down_node(node, executor, spinner, limit_s=TEARDOWN_LIMIT_S)
         rclpy.try_shutdown()   # signals stay ignored (StopSignal.hold): the process ends here
 
 

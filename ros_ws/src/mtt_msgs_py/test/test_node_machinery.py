@@ -471,3 +471,79 @@ def test_declared_parameters_are_read_only_and_an_enum_names_its_values(context)
         assert result.successful and node.get_parameter('live').value == 4.0
     finally:
         node.destroy_node()
+
+
+def test_shut_down_node_destroys_the_entities_while_the_context_is_alive(context):
+    # The EventsExecutor holds what it serves in use: destroy_node alone only marks the node's
+    # subscriptions, which then die when the executor lets go (at its garbage collection, after
+    # rclpy.shutdown in a node's main, where deleting a Fast DDS reader can hang).
+    from rclpy.node import Node
+    from std_msgs.msg import String
+
+    from mtt_msgs_py.node_main import shut_down_node
+    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+
+    def served_node(name):
+        node = Node(name, context=context)
+        sub = node.create_subscription(String, '/shutdown_probe', lambda msg: None, 10)
+        executor = make_executor(context=context)
+        executor.add_node(node)
+        spinner = SliceSpinner(executor, node, 0.05)
+        spinner.spin_slice()               # the executor takes the subscription in use
+        assert sub.handle.pointer != 0
+        return node, sub, executor, spinner
+
+    node, sub, executor, spinner = served_node('naive_order')
+    node.destroy_node()
+    assert sub.handle.pointer != 0         # still alive: the executor holds it
+    executor.shutdown()
+    spinner.close()
+    assert sub.handle.pointer == 0
+
+    closed = []
+    node, sub, executor, spinner = served_node('shut_down_node')
+    node.close = lambda: closed.append(sub.handle.pointer != 0)
+    shut_down_node(node, executor, spinner)
+    assert closed == [True]                # close() ran first, with the node intact
+    assert sub.handle.pointer == 0         # destroyed now, before any context shutdown
+    assert context.ok()
+    assert not spinner._ender              # and the spinner's helper thread is stopped
+
+
+_TEARDOWN = '''
+import sys, time
+from mtt_msgs_py.node_main import shut_down_node
+
+class Node:
+    def close(self):
+        print('closed', flush=True)
+
+    def destroy_node(self):
+        if sys.argv[1] == 'hang':
+            hang_in_the_middleware()
+
+def hang_in_the_middleware():
+    time.sleep(60)
+
+shut_down_node(Node(), None, None, limit_s=1.0)
+print('torn down', flush=True)
+sys.exit(0)
+'''
+
+
+@pytest.mark.parametrize('mode', ['hang', 'quick'])
+def test_a_teardown_that_hangs_ends_the_process_with_its_stacks(tmp_path, mode):
+    import subprocess
+    import sys
+    script = tmp_path / 'teardown.py'
+    script.write_text(_TEARDOWN)
+    start = time.monotonic()
+    res = subprocess.run([sys.executable, str(script), mode], capture_output=True, text=True, timeout=50)
+    took = time.monotonic() - start
+    assert res.stdout.startswith('closed')             # close() ran before the watchdog was armed
+    if mode == 'quick':
+        assert res.returncode == 0 and 'torn down' in res.stdout, res.stderr
+        return
+    assert res.returncode == 1 and 'torn down' not in res.stdout
+    assert took < 30                                    # the limit, not the 60 s hang
+    assert 'Timeout' in res.stderr and 'hang_in_the_middleware' in res.stderr, res.stderr

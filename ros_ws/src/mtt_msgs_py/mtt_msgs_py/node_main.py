@@ -97,12 +97,18 @@ def register_stack_dump() -> bool:
     Returns False, registering nothing, when the process has no usable stderr.
     """
     import faulthandler
+    return _with_stderr(lambda err: faulthandler.register(STACK_DUMP_SIGNAL, file=err, all_threads=True,
+                                                          chain=False))
+
+
+def _with_stderr(arm: Callable[[object], object]) -> bool:
+    """``arm(the process's stderr)`` for a faulthandler call; False, doing nothing, without one."""
     import sys
     err = sys.__stderr__
     if err is None:
         return False
     try:
-        faulthandler.register(STACK_DUMP_SIGNAL, file=err, all_threads=True, chain=False)
+        arm(err)
     except (OSError, ValueError, RuntimeError):   # a stderr without a file descriptor
         return False
     return True
@@ -181,8 +187,7 @@ def shut_down_node(node, executor, spinner: Optional[SliceSpinner] = None,
             close()
     if limit_s is not None:
         import faulthandler
-        import sys
-        faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.__stderr__ or sys.stderr)
+        _with_stderr(lambda err: faulthandler.dump_traceback_later(limit_s, exit=True, file=err))
     if executor is not None:
         executor.shutdown()
     if node is not None:

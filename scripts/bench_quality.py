@@ -46,7 +46,6 @@ from mtt_bringup import blas_threads
 blas_threads.pin()  # before numpy loads
 
 import argparse
-import dataclasses
 import json
 import sys
 import time

@@ -35,7 +35,10 @@ process, and reports:
   for the base station, so one reconfiguration (seconds at n = 30) weighs on a short run;
 * ``threads`` (headless only, ``--threads T [T ...]``, one row each): the threads the trackers
   run on (:class:`mtt_bringup.engine.HeadlessTeam`); ``None`` for the ROS layouts, whose
-  ``ratio_vs_headless`` is against the first count.
+  ``ratio_vs_headless`` is against the first count;
+* ``cpu_policy`` (process per node only, ``--cpu-policies P [P ...]``, one row each): the nodes'
+  CPU scheduling policy (``TeamRun.cpu_policy``: ``batch``, the default, or ``normal``);
+  ``None`` for the other layouts, which run in one process under the benchmark's own policy.
 
 A ROS run that breaks lockstep (a step advanced at its deadline, a packet fused without) or
 does not finish within ``--run-timeout`` gives no row: the benchmark stops with exit code 1
@@ -68,6 +71,7 @@ from typing import Optional
 
 import numpy as np
 
+from mtt_bringup.cpu_policy import POLICIES
 from tracker_node import fusion_rules
 
 LAYOUTS = ('headless', 'in-process', 'process-per-node')
@@ -151,12 +155,13 @@ RUN_TIMEOUT_S = 300.0
 
 def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
             timeout_s: float = RUN_TIMEOUT_S, preset: str = 'default', kernel: Optional[str] = None,
-            warmup: int = 0, threads: int = 1, fusion: str = 'gmf') -> dict:
+            warmup: int = 0, threads: int = 1, fusion: str = 'gmf', cpu_policy: str = 'batch') -> dict:
     """One measurement in this process (called in a fresh child by :func:`main`).
 
     ``kernel`` None keeps the preset's ``filter.kernel``; ``warmup`` steps and ``threads``
     (headless only) run before the timed ``steps`` and drive the trackers; ``fusion`` is the
-    team's rule (:data:`tracker_node.fusion_rules.RULES`).
+    team's rule (:data:`tracker_node.fusion_rules.RULES`); ``cpu_policy`` the process-per-node
+    nodes' scheduling policy (:data:`mtt_bringup.cpu_policy.POLICIES`).
     """
     import dataclasses
 
@@ -173,7 +178,8 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
     if kernel is not None:
         sc = dataclasses.replace(sc, filter=dataclasses.replace(sc.filter, kernel=kernel))
     info = {'preset': preset, 'kernel': sc.filter.kernel, 'warmup_steps': warmup, 'fusion': fusion,
-            'threads': threads if layout == 'headless' else None}
+            'threads': threads if layout == 'headless' else None,
+            'cpu_policy': cpu_policy if layout == 'process-per-node' else None}
     if layout == 'headless':
         team = HeadlessTeam(sc, n, seed, fusion=fusion, strategy='tc', threads=threads)
         for _ in range(warmup):
@@ -188,7 +194,8 @@ def run_one(layout: str, n: int, steps: int, seed: int, faults: bool = True,
                 | info)
     out = Path(tempfile.mkdtemp(prefix=f'bench-{layout}-{n}-'))
     run = TeamRun(scenario=sc, robots=n, steps=steps, seed=seed, fusion=fusion, strategy='tc', layout=layout,
-                  out_dir=out, record=out / 'run.mcap', start_timeout_s=min(120.0, timeout_s), step_timeout_s=120.0)
+                  out_dir=out, record=out / 'run.mcap', start_timeout_s=min(120.0, timeout_s), step_timeout_s=120.0,
+                  cpu_policy=cpu_policy)
     peak = {'kib': 0}
     stop = threading.Event()
     meter = CpuMeter()
@@ -269,6 +276,9 @@ def main(argv=None) -> int:
                              "layouts' ratio is against the first)")
     parser.add_argument('--fusion', choices=list(fusion_rules.RULES), default='gmf',
                         help='fusion rule of the teams (default gmf)')
+    parser.add_argument('--cpu-policies', nargs='+', choices=POLICIES, default=['batch'], metavar='P',
+                        help='process per node: one row per CPU scheduling policy of the nodes, '
+                             f"{' or '.join(POLICIES)} (default batch)")
     parser.add_argument('--one', nargs=2, metavar=('LAYOUT', 'N'), help=argparse.SUPPRESS)
     parser.add_argument('--kernel', choices=KERNELS, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -283,7 +293,7 @@ def main(argv=None) -> int:
     if args.one:
         print(json.dumps(run_one(args.one[0], int(args.one[1]), args.steps, args.seed, not args.no_faults,
                                  args.run_timeout, args.preset, args.kernel, args.warmup, args.threads[0],
-                                 args.fusion)))
+                                 args.fusion, args.cpu_policies[0])))
         return 0
     results = []
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -293,13 +303,14 @@ def main(argv=None) -> int:
         numpy_rate, numpy_cpu_rate = {}, {}
         for kernel in kernels:
             base = None
-            runs = [(layout, t) for layout in layouts for t in (args.threads if layout == 'headless' else [1])]
-            for layout, threads in runs:
+            runs = [(layout, t, p) for layout in layouts for t in (args.threads if layout == 'headless' else [1])
+                    for p in (args.cpu_policies if layout == 'process-per-node' else [args.cpu_policies[0]])]
+            for layout, threads, policy in runs:
                 t0 = time.perf_counter()
                 cmd = [sys.executable, __file__, '--json', '-', '--steps', str(args.steps), '--seed', str(args.seed),
                        '--run-timeout', str(args.run_timeout), '--preset', args.preset,
                        '--warmup', str(args.warmup), '--threads', str(threads), '--fusion', args.fusion,
-                       '--one', layout, str(n)]
+                       '--cpu-policies', policy, '--one', layout, str(n)]
                 cmd += (['--kernel', kernel] if kernel else []) + (['--no-faults'] if args.no_faults else [])
                 # the child's own limit plus its start-up, the headless run's import time and warm-up
                 limit = args.run_timeout + 60.0 + (30.0 * args.warmup if layout == 'headless' else 0.0)
@@ -329,6 +340,7 @@ def main(argv=None) -> int:
                 vs_numpy = f", {res['ratio_vs_numpy']:.2f}x numpy" if res['ratio_vs_numpy'] else ''
                 vs_headless = f"{res['ratio_vs_headless']:.2f}x headless; " if res['ratio_vs_headless'] else ''
                 name = f'{layout} x{threads}' if layout == 'headless' and len(args.threads) > 1 else layout
+                name += f' {policy}' if layout == 'process-per-node' and len(args.cpu_policies) > 1 else ''
                 print(f"{name:>17} n={n:>2} {res['kernel']:>8}: {res['steps_per_s']:7.2f} steps/s ({vs_headless}"
                       f"{res['steps_per_s_without_reconfiguration'] or float('nan'):.2f} without the "
                       f"{res['reconfiguration_s']:.1f} s of reconfiguration{vs_numpy}), "

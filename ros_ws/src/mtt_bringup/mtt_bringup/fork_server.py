@@ -211,6 +211,9 @@ class ForkServer:
         Modules the server imports before forking.
     timeout_s : float
         Longest wait for the server to start and for each fork [s].
+    cpu_policy : str, optional
+        CPU scheduling policy of the server, which its children inherit
+        (:data:`mtt_bringup.cpu_policy.POLICIES`; None: the caller's).
 
     Raises
     ------
@@ -218,18 +221,22 @@ class ForkServer:
         If the server does not start or does not answer a request in time.
     """
 
-    def __init__(self, env: dict, run_dir: str, preload: list, timeout_s: float = 60.0) -> None:
+    def __init__(self, env: dict, run_dir: str, preload: list, timeout_s: float = 60.0,
+                 cpu_policy: Optional[str] = None) -> None:
         import subprocess
         import threading
+
+        from mtt_bringup.cpu_policy import spawning_under
         self.timeout_s = float(timeout_s)
         self.exit_codes: dict = {}
         self._forked: dict = {}
         self._cond = threading.Condition()
         self._ready: Optional[int] = None
         self._lost = False
-        self.proc = subprocess.Popen([sys.executable, '-m', 'mtt_bringup.fork_server', '--run-dir', str(run_dir),
-                                      '--preload', *preload], env=env, stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=None, start_new_session=False)
+        with spawning_under(cpu_policy):
+            self.proc = subprocess.Popen([sys.executable, '-m', 'mtt_bringup.fork_server', '--run-dir',
+                                          str(run_dir), '--preload', *preload], env=env, stdin=subprocess.PIPE,
+                                         stdout=subprocess.PIPE, stderr=None, start_new_session=False)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         with self._cond:

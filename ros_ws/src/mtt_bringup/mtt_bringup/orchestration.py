@@ -49,6 +49,7 @@ from mtt_msgs_py.message_loss import losses_parameter
 from mtt_msgs_py.node_main import REJECTIONS_DIR_ENV, STACK_DUMP_SIGNAL
 from mtt_msgs_py.node_params import dataclass_to_parameters
 from mtt_bringup import blas_threads
+from mtt_bringup.cpu_policy import check_policy, spawning_under
 from mtt_bringup.scenario import Scenario
 from sim_world.robots import initial_positions
 
@@ -118,6 +119,10 @@ class TeamRun:
     fuzz_rate_hz: Optional[float] = None
     #: Process per node: start a base station that died again, resuming from the configuration in force.
     restart_base_station: bool = False
+    #: Process per node: the CPU scheduling policy of the nodes' processes
+    #: (:data:`mtt_bringup.cpu_policy.POLICIES`; ``batch``: no wake-up preemption). The
+    #: in-process layout runs in the caller's process and keeps its policy.
+    cpu_policy: str = 'batch'
 
     @property
     def node_timeout_s(self) -> Optional[float]:
@@ -138,6 +143,7 @@ class TeamRun:
         self.node_timeout_s  # ValueError naming team.node_timeout_s if it is not shorter than step_timeout_s
         if self.restart_base_station and self.layout != 'process-per-node':
             raise ValueError(f'restart_base_station: needs layout process-per-node, got {self.layout!r}')
+        check_policy(self.cpu_policy)
 
 
 def profile_path() -> str:
@@ -593,12 +599,13 @@ class _Child:
 
 
 def _spawn(name: str, module: str, params: Path, env: dict, log_dir: Path, extra: tuple = (),
-           log_level: str = 'info', log_name: Optional[str] = None) -> _Child:
+           log_level: str = 'info', log_name: Optional[str] = None, cpu_policy: Optional[str] = None) -> _Child:
     log = log_dir / f'{(log_name or name).strip("/").replace("/", "_")}.log'
     fh = open(log, 'w', encoding='utf-8')
     cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params), '--log-level', log_level,
            *extra]
-    proc = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    with spawning_under(cpu_policy):
+        proc = subprocess.Popen(cmd, env=env, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     fh.close()
     return _Child(name, proc, log)
 
@@ -871,7 +878,7 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
 
     def spawn(node: TeamNode) -> _Child:
         return _spawn(node.label, NODE_MODULES[node.kind], node.params_file, {**env, **profiles.get(node.label, {})},
-                      log_dir, namespace_args(node), log_level=run.log_level)
+                      log_dir, namespace_args(node), log_level=run.log_level, cpu_policy=run.cpu_policy)
 
     def fork(node: TeamNode) -> _Child:
         log = log_dir / f'{node.label.replace("/", "_")}.log'
@@ -886,7 +893,8 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
         try:      # the server imports while those nodes start
             # compiled kernels are loaded once, in the server: every forked tracker shares their pages
             preload = list(TRACKER_PRELOAD) + (['tracker_node.kernels'] if run.scenario.filter.kernel == 'compiled' else [])
-            server = ForkServer(env, str(run.out_dir.resolve()), preload, timeout_s=run.start_timeout_s)
+            server = ForkServer(env, str(run.out_dir.resolve()), preload, timeout_s=run.start_timeout_s,
+                                cpu_policy=run.cpu_policy)
         except RuntimeError as exc:
             raise TeamError(f'cannot start the trackers: {exc}') from None
         # n discovering trackers starve the imports of the nodes that gate the barrier (the base
@@ -940,7 +948,7 @@ def run_process_per_node(run: TeamRun, progress: Optional[Callable[[int, int], N
                     [spec] = [n for n in others if n.kind == 'base_station']
                     new = _spawn(spec.label, NODE_MODULES['base_station'], spec.params_file,
                                  {**env, **profiles.get(label, {})}, log_dir, ('-p', 'resume:=true'),
-                                 log_level=run.log_level, log_name=label)
+                                 log_level=run.log_level, log_name=label, cpu_policy=run.cpu_policy)
                     children[children.index(c)] = new
                     (run.out_dir / 'pids.json').write_text(json.dumps({x.name: x.proc.pid for x in children},
                                                                       indent=1))

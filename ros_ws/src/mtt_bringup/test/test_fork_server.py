@@ -26,6 +26,13 @@ def main(argv):
         heavy = sorted(m for m in ('scipy', 'cvxpy', 'clarabel', 'matplotlib') if m in sys.modules)
         print('heavy', heavy, 'rcl', 'rclpy' in sys.modules, flush=True)
         return 0
+    if mode == 'policy':                     # the scheduling policy of the child and of a thread it starts
+        import threading
+        seen = []
+        t = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0)))
+        t.start(); t.join()
+        print('policy', os.sched_getscheduler(0), seen[0], flush=True)
+        return 0
     if mode == 'wait':                       # until SIGINT, like a node with StopSignal
         stop = []
         signal.signal(signal.SIGINT, lambda *_: stop.append(1))
@@ -79,6 +86,23 @@ def test_trackers_get_what_they_need_and_nothing_heavy(server, tmp_path):
     log = tmp_path / 'mods.log'
     assert _wait(server.spawn('mods', 'fake_node', ['modules'], str(log))) == 0
     assert "heavy [] rcl True" in log.read_text()
+
+
+def test_a_server_started_under_batch_forks_children_that_run_under_it(tmp_path):
+    (tmp_path / 'fake_node.py').write_text(_NODE)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]))
+    before, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))   # batch only through the server's policy
+    srv = ForkServer(env, str(tmp_path), ['numpy'], timeout_s=60.0, cpu_policy='batch')
+    try:
+        assert os.sched_getscheduler(0) == os.SCHED_OTHER
+        assert os.sched_getscheduler(srv.proc.pid) == os.SCHED_BATCH
+        log = tmp_path / 'policy.log'
+        assert _wait(srv.spawn('p', 'fake_node', ['policy'], str(log))) == 0
+        assert log.read_text().split() == ['argv', "['policy']", 'policy', str(os.SCHED_BATCH), str(os.SCHED_BATCH)]
+    finally:
+        srv.close()
+        os.sched_setscheduler(0, before, param)
 
 
 def test_sigint_reaches_the_child_and_closing_stops_the_rest(server, tmp_path):

@@ -5,7 +5,8 @@ Example::
     python scripts/start_team.py --robots 5 --steps 40 --fault-every 15 --strategy tc \
         --fusion gmf --record out/run.mcap --summary out/summary.json
 
-Same flags and summary JSON as scripts/simulate.py, plus --record, --in-process, --rate and --fuzz.
+Same flags and summary JSON as scripts/simulate.py, plus --record, --in-process, --rate, --fuzz and
+--cpu-policy.
 Every run uses localhost-only discovery and its own ROS domain (unless ROS_DOMAIN_ID is set).
 Exits 0 after a clean shutdown; a node that fails gives its log tail and exit code 1. A lockstep
 run that could not keep lockstep (a step advanced at its deadline, or a tracker fused without a
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Optional
 
 from mtt_bringup.cli import ProgressBar, add_run_arguments, scenario_from_args, write_summary
+from mtt_bringup.cpu_policy import POLICIES
 from sim_world.run_summary import format_summary
 from mtt_bringup.orchestration import MAX_FUZZ_RATE_HZ, TeamError, TeamRun, run_team
 
@@ -111,6 +113,9 @@ def main(argv=None) -> int:
                         help='start the fuzzer node: RATE malformed messages per second on each topic the team '
                              f'decodes, 0.01..{MAX_FUZZ_RATE_HZ:g}; each is rejected, so the results do not change '
                              '(rejected_messages in the summary)')
+    parser.add_argument('--cpu-policy', choices=POLICIES, default='batch',
+                        help="process per node: the nodes' CPU scheduling policy; batch (the default) keeps a "
+                             'waking thread from preempting the running one, normal is the system default')
     parser.add_argument('--progress', dest='show_progress', action='store_true', default=None,
                         help='show the progress bar even when stderr is not a terminal')
     parser.add_argument('--quiet', action='store_true',
@@ -126,7 +131,8 @@ def main(argv=None) -> int:
                       strategy=args.strategy, layout='in-process' if args.in_process else 'process-per-node',
                       out_dir=out_dir, record=Path(args.record) if args.record else None, rate_hz=args.rate,
                       step_timeout_s=args.step_timeout, round_timeout_s=args.round_timeout, burn_in=args.burn_in,
-                      log_level='warn' if args.quiet and args.in_process else 'info', fuzz_rate_hz=args.fuzz)
+                      log_level='warn' if args.quiet and args.in_process else 'info', fuzz_rate_hz=args.fuzz,
+                      cpu_policy=args.cpu_policy)
     except ValueError as exc:    # team.node_timeout_s against --step-timeout
         parser.error(str(exc))
     problem = _unwritable([('--out', out_dir, 'folder'), ('--record', run.record, 'file'),

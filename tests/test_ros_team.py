@@ -296,6 +296,7 @@ def test_failing_node_stops_the_run_with_its_log(domain_id, make_scenario, tmp_p
     (['--robots', '-1'], '--robots'),
     (['--step-timeout', '0.001'], '--step-timeout'),
     (['--round-timeout', 'nan'], '--round-timeout'),
+    (['--cpu-policy', 'fifo'], '--cpu-policy'),
 ])
 def test_start_team_rejects_bad_flags(script, args, needle):
     res = script('start_team.py', *args, timeout=60)
@@ -411,6 +412,8 @@ def test_a_signal_stops_a_running_team_cleanly(domain_id, tmp_path, layout, sig,
                     pytest.fail(f'no step within 120 s (exit {proc.returncode}):\n{output}\n{logs}')
                 time.sleep(0.2)
         time.sleep(1.0)
+        if layout == 'process-per-node':
+            _assert_every_thread_under(out, 'batch')   # start_team.py's default --cpu-policy
         proc.send_signal(getattr(signal, sig))
         rest, _ = proc.communicate(timeout=90)
     finally:
@@ -429,6 +432,20 @@ def test_a_signal_stops_a_running_team_cleanly(domain_id, tmp_path, layout, sig,
             assert 'FATAL' not in body and 'Traceback' not in body, f'{log.name}:\n{body[-2000:]}'
     with open(mcap_path, 'rb') as fh:
         assert make_reader(fh).get_summary() is not None
+
+
+def _assert_every_thread_under(out: Path, policy: str) -> None:
+    """Every thread of every node process of a running team (its DDS threads too) is under ``policy``."""
+    from mtt_bringup.cpu_policy import policy_name
+    pids = json.loads((out / 'pids.json').read_text())
+    assert any(name.endswith('/tracker') for name in pids), pids
+    seen = {}
+    for name, pid in pids.items():
+        tids = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
+        assert len(tids) > 3, (name, tids)    # the interpreter and Fast DDS's threads
+        # a thread that ended since the listing has no policy to read
+        seen[name] = {policy_name(t) for t in tids if policy_name(t) is not None or os.path.exists(f'/proc/{pid}/task/{t}')}
+    assert all(s == {policy} for s in seen.values()), seen
 
 
 def test_the_barrier_lines_of_the_logs_name_each_waiting_node(tmp_path):

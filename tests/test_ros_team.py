@@ -443,8 +443,9 @@ def _assert_every_thread_under(out: Path, policy: str) -> None:
     for name, pid in pids.items():
         tids = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
         assert len(tids) > 3, (name, tids)    # the interpreter and Fast DDS's threads
+        policies = {t: policy_name(t) for t in tids}
         # a thread that ended since the listing has no policy to read
-        seen[name] = {policy_name(t) for t in tids if policy_name(t) is not None or os.path.exists(f'/proc/{pid}/task/{t}')}
+        seen[name] = {p for t, p in policies.items() if p is not None or os.path.exists(f'/proc/{pid}/task/{t}')}
     assert all(s == {policy} for s in seen.values()), seen
 
 

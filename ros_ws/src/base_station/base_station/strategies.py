@@ -114,6 +114,13 @@ def link_best_sensor(problem: Problem) -> ConfigResult:
                                 problem.params.edge_budget)
 
 
+def mix_fastest(problem: Problem) -> ConfigResult:
+    """The edges and PSD weights with the largest spectral gap (:mod:`base_station.mixing`)."""
+    from .mixing import fastest_mixing_configuration
+    return fastest_mixing_configuration(problem.adjacency, problem.degraded, problem.params.edge_budget,
+                                        problem.params.eps_diag)
+
+
 def link_random_pair(problem: Problem) -> ConfigResult:
     """Add one uniformly random non-edge of the current graph (random baseline)."""
     return random_configuration(problem.adjacency, problem.rng, problem.params.edge_budget)
@@ -125,6 +132,7 @@ STRATEGIES: Dict[str, Strategy] = {
     'greedy': Strategy(link_best_sensor, None, 'link the degraded robot to the best sensor it is not linked to'),
     'random': Strategy(link_random_pair, None, 'add a uniformly random edge'),
     'none': Strategy(keep_configuration, None, 'keep the graph and weights'),
+    'fastmix': Strategy(mix_fastest, None, 'the edges and weights that make the consensus rounds mix fastest (proven)'),
 }
 
 

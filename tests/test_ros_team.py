@@ -130,7 +130,7 @@ def test_in_process_team_reconfigures_once_and_switches_neighbours(domain_id, ma
 
 
 @pytest.mark.parametrize('fusion, strategy', [('gmf', 'tc'), ('amf', 'rc'), ('aa_merge', 'tc'),
-                                             ('gmf_flood', 'tc'), ('scan_flood', 'rc')])
+                                             ('gmf_flood', 'tc'), ('scan_flood', 'rc'), ('gmf', 'fastmix')])
 def test_in_process_equals_headless(domain_id, make_scenario, tmp_path, fusion, strategy):
     sc = make_scenario([(6, 1), (14, 0)])
     run = TeamRun(scenario=sc, robots=4, steps=22, seed=7, fusion=fusion, strategy=strategy,
@@ -139,6 +139,18 @@ def test_in_process_equals_headless(domain_id, make_scenario, tmp_path, fusion, 
         summary = team.run(timeout_s=TIMEOUT_S)
     ref = _headless(sc, 4, 22, 7, fusion, strategy)
     assert len(ref['reconfigurations']) == 2
+    _assert_same_run(summary, ref)
+
+
+def test_process_per_node_fastmix_equals_headless(domain_id, make_scenario, tmp_path):
+    """The fastest-mixing strategy through the base station node, one process per node: the same
+    edges, weights and per-step results as the headless engine."""
+    sc = make_scenario([(5, 1), (11, 3)])
+    run = TeamRun(scenario=sc, robots=5, steps=16, seed=3, fusion='gmf', strategy='fastmix',
+                  layout='process-per-node', out_dir=tmp_path / 'run', domain_id=domain_id)
+    summary = orchestration.run_team(run, timeout_s=TIMEOUT_S)
+    ref = _headless(sc, 5, 16, 3, 'gmf', 'fastmix')
+    assert [len(r['added']) for r in ref['reconfigurations']] == [1, 1]
     _assert_same_run(summary, ref)
 
 

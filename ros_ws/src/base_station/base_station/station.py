@@ -18,8 +18,20 @@ Behaviour
   paper's rule (``'drop'``) ``alpha`` is the smallest count. With ``alpha = 0`` (nobody has a
   T-GC, or with ``'drop'`` one robot has none) the MISDP strategies have nothing to optimise
   and the configuration stays as it is (status ``'no_tgcs'``); the baselines do not need T-GCs.
-* The formation's target centroid is the mean ``(x, y)`` of the degraded robot's T-GC means; if
-  it has none, the team's current ground centroid (the team stays where it is on average).
+* The formation's target centroid ``X_target`` (``eqn: teamdist2target``) is the mean ``(x, y)``
+  of the degraded robot's T-GC means that lie in the robots' ground box (``FormationParams``
+  ``box_min[:2]`` .. ``box_max[:2]``, ``eqn: con-box``): a mean outside it stands for a target
+  the team cannot follow, and the mean of points in the box is in the box, so within ``E`` of a
+  team centroid the box allows. With no T-GC mean in the box (or no T-GC), the team's current
+  ground centroid, clipped to the box (the team stays where it is on average). The record gives
+  ``target_centroid``, ``target_source`` (``'tgcs'`` or ``'team'``) and ``tgcs_outside_box``.
+* A new configuration is flown only with a feasible formation. When the strategy's
+  configuration has none (``FormationResult.feasible`` False, or the synthesis raised), the
+  configuration in force stays, with its waypoints (``record['status']`` is
+  ``'formation_infeasible'``, ``solver_status`` keeps the strategy's status, ``rejected`` gives
+  the rejected configuration's edges and formation outcome). After a loss the fallback is the
+  reconnected graph, which is flown even when its own formation is infeasible (the previous
+  graph still links the lost robots); its record then has ``formation_feasible`` False.
 * Whenever the previous configuration stays in force (strategy ``'none'``, ``alpha = 0``, a
   solver failure or an infeasible MISDP) ``observe`` still returns a :class:`Decision` whose
   ``configuration`` *is* the previous one (same epoch and start step) and whose ``waypoints`` are
@@ -196,6 +208,41 @@ class BaseStation:
             raise ValueError(f'lost: every robot of the team is lost ({robots}); one must stay')
         return [r for r in robots if r not in self._lost]
 
+    def _target_centroid(self, est: Optional[Estimate], team_positions: np.ndarray) -> tuple:
+        """``X_target`` of ``eqn: teamdist2target``, its source and the T-GC means left out (module docstring).
+
+        Returns ``(centroid (2,) [m], 'tgcs' or 'team', number of T-GC means outside the box)``.
+        """
+        lo = np.asarray(self.formation.box_min, float)[:2]
+        hi = np.asarray(self.formation.box_max, float)[:2]
+        outside = 0
+        if est is not None and len(est.tgcs):
+            xy = est.tgcs.means[:, :2]
+            inside = np.all((xy >= lo) & (xy <= hi), axis=1)
+            outside = int(np.count_nonzero(~inside))
+            if inside.any():
+                return xy[inside].mean(axis=0), 'tgcs', outside
+        return np.clip(team_positions[:, :2].mean(axis=0), lo, hi), 'team', outside
+
+    def _formation(self, adjacency: np.ndarray, centroid: np.ndarray, pos: np.ndarray, team: list,
+                   epoch: int) -> tuple:
+        """Waypoints realising ``adjacency`` over ``team`` (None if the synthesis raised) and the record's formation keys.
+
+        The lost robots' waypoints are their current positions.
+        """
+        from .formation import synthesize_formation  # loaded by __init__
+        try:
+            fres = synthesize_formation(adjacency, centroid, self.formation, self._rng_formation, initial=pos[team])
+        except Exception as exc:  # a synthesis fault is reported as no formation, never raised into the station
+            return None, {'formation_violation': None, 'formation_feasible': False,
+                          'formation_message': f'formation_error: {type(exc).__name__}: {exc}'[:300]}
+        positions_out = pos.copy()
+        positions_out[team] = fres.positions
+        return Waypoints(epoch, positions_out), {
+            'formation_violation': _num(fres.max_violation), 'formation_feasible': bool(fres.feasible),
+            'formation_objective': _num(fres.objective), 'formation_s': float(fres.solve_s),
+            'formation_message': fres.message}
+
     def observe(self, step: int, qualities: list, estimates: list, positions: np.ndarray,
                 lost: Sequence[int] = ()) -> Optional[Decision]:
         """Process step ``step``'s reports; a :class:`Decision` when a sensor degraded or a robot was lost, else None.
@@ -270,8 +317,22 @@ class BaseStation:
                 except ValueError as exc:  # never adopt an invalid configuration
                     adopted, (new_adj, new_w) = fallback, (base_adj, base_w)
                     record['status'] = f'invalid_configuration: {exc}'
+        if adopted == 'strategy' or adopted == 'reconnected':
+            centroid, source, outside = self._target_centroid(by_robot[degraded] if degraded is not None else None,
+                                                              pos[team])
+            record.update({'target_centroid': centroid.tolist(), 'target_source': source,
+                           'tgcs_outside_box': outside})
+        if adopted == 'strategy':
+            waypoints, form = self._formation(new_adj, centroid, pos, team, new.epoch)
+            if not form['formation_feasible']:
+                # not flown: the robots could not realise this graph (module docstring)
+                added, removed = edge_changes(prev.adjacency, new.adjacency)
+                record.update({'status': 'formation_infeasible', 'solver_status': result.status,
+                               'rejected': {'added': added, 'removed': removed, **form}})
+                adopted, (new_adj, new_w) = fallback, (base_adj, base_w)
         if adopted == 'reconnected':
             new = Configuration(prev.epoch + 1, int(step) + 1, *self._embed(team, base_adj, base_w))
+            waypoints, form = self._formation(base_adj, centroid, pos, team, new.epoch)
         record['adopted'] = adopted
         if adopted == 'previous':
             record.update({'added': [], 'removed': [], 'weights': prev.weights.tolist(),
@@ -279,29 +340,13 @@ class BaseStation:
                            'edge_density': prev.edge_density})
             return Decision(prev, self._waypoints, record)
         added, removed = edge_changes(prev.adjacency, new.adjacency)
-        if degraded is not None and len(by_robot[degraded].tgcs):
-            centroid = by_robot[degraded].tgcs.means[:, :2].mean(axis=0)
-        else:
-            centroid = pos[team, :2].mean(axis=0)
         gap, margin = consensus_gap(new_w), connectivity_margin(len(team), self.reconfig.nu)
         record.update({'added': added, 'removed': removed, 'weights': new.weights.tolist(),
                        'epoch': int(new.epoch), 'edge_density': new.edge_density,
-                       'consensus_gap': gap, 'connectivity_margin': margin, 'near_isolating': bool(gap <= NEAR_MARGIN * margin),
-                       'target_centroid': centroid.tolist()})
-        # the lost robots stay where they are; the formation places the team
-        positions_out = pos.copy()
-        try:
-            from .formation import synthesize_formation  # loaded by __init__
-            fres = synthesize_formation(new_adj, centroid, self.formation, self._rng_formation, initial=pos[team])
-            positions_out[team] = fres.positions
-            waypoints = Waypoints(new.epoch, positions_out)
-            record.update({'formation_violation': _num(fres.max_violation), 'formation_feasible': bool(fres.feasible),
-                           'formation_objective': _num(fres.objective), 'formation_s': float(fres.solve_s),
-                           'formation_message': fres.message})
-        except Exception as exc:  # formation failure must not lose the new configuration
+                       'consensus_gap': gap, 'connectivity_margin': margin, 'near_isolating': bool(gap <= NEAR_MARGIN * margin)})
+        record.update(form)
+        if waypoints is None:  # the synthesis raised: the robots hold the last waypoints
             waypoints = Waypoints(new.epoch, self._waypoints.positions)
-            record.update({'formation_violation': None, 'formation_feasible': False,
-                           'formation_message': f'formation_error: {type(exc).__name__}: {exc}'[:300]})
         self._config, self._waypoints = new, waypoints
         return Decision(new, waypoints, record)
 

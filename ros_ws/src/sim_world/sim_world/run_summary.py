@@ -74,6 +74,38 @@ def build_summary(scenario: WorldScenario, scenario_dict: dict, n: int, steps: i
     return summary
 
 
+def _violation(v) -> str:
+    return f'{v:.3g} m' if isinstance(v, (int, float)) else str(v)
+
+
+def _formation_note(r: dict) -> str:
+    """What a decision did with the formation, in words (the base station's record keys)."""
+    rejected = r.get('rejected')
+    if r.get('status') == 'formation_infeasible' and rejected:
+        note = (f"strategy's configuration not flown: formation infeasible (violation "
+                f"{_violation(rejected.get('formation_violation'))}: {rejected.get('formation_message')}); "
+                f"{'reconnected graph flown' if r.get('adopted') == 'reconnected' else 'configuration in force kept'}")
+        if r.get('adopted') != 'reconnected':
+            return note
+        return f'{note}, {_formation_note({k: v for k, v in r.items() if k != "rejected"})}'
+    if r.get('formation_feasible') is True:
+        return 'formation feasible'
+    if r.get('formation_feasible') is False:
+        return (f"flown with an infeasible formation (violation {_violation(r.get('formation_violation'))}: "
+                f"{r.get('formation_message')})")
+    if 'formation_feasible' not in r and r.get('formation_violation') is not None:
+        return f"formation violation {r.get('formation_violation')}"   # a record without the flag
+    return 'no new formation'
+
+
+def _outside_note(r: dict) -> str:
+    out = r.get('tgcs_outside_box')
+    if not out:
+        return ''
+    src = 'the team\'s centroid' if r.get('target_source') == 'team' else 'the T-GCs in the box'
+    return f"; {out} T-GC mean{'s' if out > 1 else ''} outside the box left out, target centroid from {src}"
+
+
 def format_summary(summary: dict) -> str:
     """A few readable lines describing a run summary (printed by the runners)."""
     lines = [
@@ -89,8 +121,10 @@ def format_summary(summary: dict) -> str:
     # 'proven' is False for an MISDP decision whose gap stayed above the base station's PROVEN_GAP
     unproven = [r for r in recs if r.get('proven') is False]
     not_proven = f', {len(unproven)} not proven' if unproven else ''
+    flown_infeasible = [r for r in recs if r.get('formation_feasible') is False]
+    infeasible = f', {len(flown_infeasible)} flown with an infeasible formation' if flown_infeasible else ''
     lines.append(f"  degradations {len(summary.get('degradations', []))}, "
-                 f"reconfigurations {len(recs) - len(unchanged)}{kept}{not_proven}")
+                 f"reconfigurations {len(recs) - len(unchanged)}{kept}{not_proven}{infeasible}")
     for r in recs:
         added = ', '.join(f'{a}-{b}' for a, b in r.get('added', [])) or 'none'
         removed = ', '.join(f'{a}-{b}' for a, b in r.get('removed', [])) or 'none'
@@ -109,7 +143,7 @@ def format_summary(summary: dict) -> str:
         lines.append(f"    step {r['step']}: {' and '.join(why) or 'decision'} -> {r.get('variant')} "
                      f"[{r.get('status', '?')}] added {added}; removed {removed}; objective {obj_s}, "
                      f"gap {gap_s}, {r.get('nodes')} nodes, {r.get('solve_s', 0.0):.2f} s, "
-                     f"formation violation {r.get('formation_violation')}")
+                     f"{_formation_note(r)}{_outside_note(r)}")
     if summary.get('dropped_packets'):
         lines.append(f"  {summary['dropped_packets']} T-GC packets dropped at the sender "
                      f"(faults.drop_rate {(summary.get('scenario') or {}).get('faults', {}).get('drop_rate')})")

@@ -105,7 +105,7 @@ def test_in_process_team_reconfigures_once_and_switches_neighbours(domain_id, ma
         probe.create_timer(0.01, inject)
         team.add_node(probe)
         summary = team.run(timeout_s=TIMEOUT_S)
-        logs = [list(t.fusion_log) for t in team.trackers]
+        logs = [list(t.protocol.fusion_log) for t in team.trackers]
         # every node but the world runs on the world's sim time: the last /clock is step 19
         sim_now = {n.get_name(): n.get_clock().now().nanoseconds for n in (team.base_station, *team.trackers)}
         decisions = list(team.world.decisions)
@@ -152,7 +152,7 @@ def test_in_process_team_of_30_keeps_lockstep_through_a_reconfiguration(domain_i
                   round_timeout_s=5.0, step_timeout_s=30.0, start_timeout_s=120.0)
     with InProcessTeam(run) as team:
         summary = team.run(timeout_s=TIMEOUT_S)
-        missed = [t.missed_total for t in team.trackers]
+        missed = [t.protocol.missed_total for t in team.trackers]
     assert missed == [0] * 30
     ref = _headless(sc, 30, 20, 0, 'gmf', 'tc')
     assert [r['step'] for r in ref['reconfigurations']] == [10]
@@ -163,6 +163,7 @@ def test_packets_fused_without_are_counted_and_break_lockstep(domain_id, make_sc
     """Robot 0 (an end of the line 0-1-2) does not send its round-0 packet of step 2: robot 1 fuses
     that round without it after its round timeout, and the summary says the run broke lockstep.
     Robots 0 and 2 wait long enough for robot 1's late next packet, so only that one is missed."""
+    from mtt_msgs_py import convert
     from sim_world.run_summary import format_summary
 
     class Dropping:
@@ -170,7 +171,7 @@ def test_packets_fused_without_are_counted_and_break_lockstep(domain_id, make_sc
             self.pub, self.drop = pub, drop
 
         def publish(self, data):
-            if not self.drop():
+            if not self.drop(data):
                 self.pub.publish(data)
 
         def __getattr__(self, name):    # the ready barrier inspects the real publisher
@@ -181,10 +182,15 @@ def test_packets_fused_without_are_counted_and_break_lockstep(domain_id, make_sc
     with InProcessTeam(run) as team:
         lossy = team.trackers[0]
         for patient in (team.trackers[0], team.trackers[2]):
-            patient.round_timeout_s = 30.0
-        lossy.pub_tgc = Dropping(lossy.pub_tgc, lambda: lossy.step == 2 and lossy.round == 0)
+            patient.protocol.round_timeout_s = 30.0
+
+        def step2_round0(data) -> bool:   # by the packet itself: the node publishes once the protocol has returned
+            packet = convert.tgc_packet_from_msg(data, 3)
+            return (packet.step, packet.round) == (2, 0)
+
+        lossy.pub_tgc = Dropping(lossy.pub_tgc, step2_round0)
         summary = team.run(timeout_s=TIMEOUT_S)
-        missed = [t.missed_total for t in team.trackers]
+        missed = [t.protocol.missed_total for t in team.trackers]
     assert summary['lost_packet_steps'] == [{'step': 2, 'robot': 1, 'missed': 1}]
     assert missed == [0, 1, 0]
     assert summary['lost_packets'] == 1 and summary['late_steps'] == []
@@ -348,7 +354,7 @@ def test_fixed_rate_mode_keeps_the_team_together(domain_id, make_scenario, tmp_p
         t0 = time.monotonic()
         summary = team.run(timeout_s=TIMEOUT_S)
         elapsed = time.monotonic() - t0
-        last = [t.last_step for t in team.trackers]
+        last = [t.protocol.last_step for t in team.trackers]
     assert len(summary['per_step']) == 12
     assert summary['late_steps'] == []     # 3 robots keep up with 5 steps/s
     assert summary['lockstep_kept'] is False   # rate mode promises no lockstep

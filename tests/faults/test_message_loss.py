@@ -231,9 +231,9 @@ def test_in_process_team_with_drops_equals_headless(domain_id, make_scenario, tm
                   layout='in-process', out_dir=tmp_path / 'run', domain_id=domain_id)
     with InProcessTeam(run) as team:
         summary = team.run(timeout_s=TIMEOUT_S)
-        dropped = [t.dropped_total for t in team.trackers]
-        logs = [list(t.fusion_log) for t in team.trackers]
-        configs = {c.epoch: c for t in team.trackers for c in t.configs}
+        dropped = [t.protocol.dropped_total for t in team.trackers]
+        logs = [list(t.protocol.fusion_log) for t in team.trackers]
+        configs = {c.epoch: c for t in team.trackers for c in t.protocol.configs}
     ref = HeadlessTeam(sc, ROS_N, ROS_SEED, strategy='greedy').run(ROS_STEPS).summary
     _assert_same_run(summary, ref)
     assert sum(dropped) == summary['dropped_packets']

@@ -183,7 +183,7 @@ def test_in_process_loss_destroys_the_node_and_equals_headless(domain_id, make_s
         summary = team.run(timeout_s=TIMEOUT_S)
         assert team.stopped == {LOSS[1]}
         assert team.trackers[LOSS[1]] not in team.nodes
-        assert team.trackers[LOSS[1]].last_step == LOSS[0] - 1
+        assert team.trackers[LOSS[1]].protocol.last_step == LOSS[0] - 1
     assert f'robot {LOSS[1]} lost from step {LOSS[0]}' in capfd.readouterr().err
     ref = HeadlessTeam(sc, ROS_N, ROS_SEED, strategy='greedy').run(ROS_STEPS).summary
     _assert_same_run(summary, ref)

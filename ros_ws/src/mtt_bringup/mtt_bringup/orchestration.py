@@ -468,6 +468,7 @@ class InProcessTeam:
         from base_station.station_ros import BaseStationNode
         from mtt_msgs_py.spinning import make_executor
         from sim_world.world_ros import WorldNode
+        from tracker_node.packet_cache import PacketCache
         from tracker_node.tracker_ros import TrackerNode
 
         run = self.run_cfg
@@ -477,7 +478,10 @@ class InProcessTeam:
         rclpy.init(context=self.context, domain_id=self.domain,
                    args=['--ros-args', '--params-file', str(self.params), '--log-level', run.log_level])
         try:
-            classes = {'base_station': BaseStationNode, 'tracker': TrackerNode, 'world': WorldNode}
+            # one neighbour packet reaches several trackers of this process: decoded once for all
+            cache = PacketCache()
+            classes = {'base_station': BaseStationNode, 'world': WorldNode,
+                       'tracker': lambda **kw: TrackerNode(packet_cache=cache, **kw)}
             if run.fuzz_rate_hz is not None:
                 from mtt_bringup.fuzzer_ros import FuzzerNode
                 classes['fuzzer'] = FuzzerNode

@@ -392,20 +392,13 @@ def tgc_packet_to_cdr(packet: TGCPacket) -> bytes:
     return _gm_cdr(_tgc_preamble(packet), _tgc_rows(packet), TGC_LABELS)
 
 
-#: Decoded T-GC packets by their bytes and decoder arguments (insertion order, bounded). In the
-#: in-process layout a packet reaches 2-3 trackers of the same process, and is validated once.
-_TGC_CACHE: dict = {}
-_TGC_CACHE_SIZE = 256
-
-
 @_decoder
 def tgc_packet_from_msg(msg: F64Array, n: int, min_epoch: int = 0,
                         step: Optional[int] = None, max_round: Optional[int] = None) -> TGCPacket:
     """Decode and validate a T-GC packet of a team of ``n`` robots.
 
-    The packet's arrays are read-only: receivers share it (the same bytes decoded with the same
-    arguments give the same packet object, as the headless engine hands one packet object to
-    every neighbour).
+    The packet's arrays are read-only, so that its receivers can share it (as the headless
+    engine hands one packet object to every neighbour).
 
     Parameters
     ----------
@@ -420,21 +413,7 @@ def tgc_packet_from_msg(msg: F64Array, n: int, min_epoch: int = 0,
     max_round : int, optional
         When given, the round must be below it (``L``).
     """
-    key = None
-    if type(msg) is bytes:
-        key = (msg, n, min_epoch, step, max_round)
-        hit = _TGC_CACHE.get(key)
-        if hit is not None:
-            return hit
-    packet = _tgc_packet(msg, n, min_epoch, step, max_round)
-    if key is not None:
-        if len(_TGC_CACHE) >= _TGC_CACHE_SIZE:
-            try:
-                del _TGC_CACHE[next(iter(_TGC_CACHE))]
-            except (KeyError, RuntimeError, StopIteration):  # another thread evicted first
-                pass
-        _TGC_CACHE[key] = packet
-    return packet
+    return _tgc_packet(msg, n, min_epoch, step, max_round)
 
 
 def _raw_int(raw: np.ndarray, i: int, name: str, lo: int, hi: Optional[int]) -> int:

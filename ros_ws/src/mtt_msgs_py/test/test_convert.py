@@ -271,23 +271,16 @@ def test_raw_round_trips_bit_exact(m):
         assert np.array_equal(bits(getattr(r, name)), bits(getattr(s, name))), name
 
 
-def test_tgc_packets_decoded_once_per_bytes_and_arguments():
-    """Receivers in one process share the decoded packet; other arguments decode anew, and a
-    rejection is never remembered."""
+def test_tgc_decoding_remembers_nothing():
+    """The codec is pure: the same bytes decode to equal packets, a new object each time."""
     rng = np.random.default_rng(40)
     raw = cv.tgc_packet_to_cdr(TGCPacket(sender=2, step=8, round=1, epoch=1, cardinality=1.0,
                                          tgcs=random_gm(rng, 3)))
-    first = cv.tgc_packet_from_msg(bytes(bytearray(raw)), N, max_round=3)
-    assert cv.tgc_packet_from_msg(bytes(bytearray(raw)), N, max_round=3) is first
-    assert cv.tgc_packet_from_msg(raw, N, max_round=4) is not first
-    for _ in range(3):
-        with pytest.raises(DecodeError):
-            cv.tgc_packet_from_msg(raw, N, min_epoch=2)
-    msg = deserialize_message(raw, Float64MultiArray)
-    assert cv.tgc_packet_from_msg(msg, N) is not cv.tgc_packet_from_msg(msg, N)
-    for i in range(cv._TGC_CACHE_SIZE + 10):  # bounded
-        cv.tgc_packet_from_msg(raw, N, max_round=10 + i)
-    assert len(cv._TGC_CACHE) <= cv._TGC_CACHE_SIZE
+    first, again = cv.tgc_packet_from_msg(raw, N, max_round=3), cv.tgc_packet_from_msg(raw, N, max_round=3)
+    assert first is not again and first.tgcs is not again.tgcs
+    assert (first.sender, first.step, first.round, first.epoch) == (again.sender, again.step, again.round, again.epoch)
+    for name in ('weights', 'means', 'covs'):
+        assert np.array_equal(bits(getattr(first.tgcs, name)), bits(getattr(again.tgcs, name)))
 
 
 def test_template_fast_path_agrees_with_the_full_path():

@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-PACKAGES := mtt_msgs_py tracker_node base_station sim_world mtt_bringup
+PACKAGES := mtt_msgs_py mtt_runtime tracker_node base_station sim_world mtt_recorder mtt_bringup
 
 # DDS discovery stays on this machine (multicast must not leave it).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST

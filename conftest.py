@@ -50,7 +50,7 @@ from std_msgs.msg import String
 
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py import markers, topics
-from mtt_msgs_py.mcap_recorder import McapRecorder
+from mtt_recorder.mcap_recorder import McapRecorder
 from mtt_msgs_py.types import (Configuration, Estimate, GaussianMixture, Measurements, SensorQuality,
                                TGCPacket, TruthSnapshot, Waypoints)
 

@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from base_station.graphs import line_graph, metropolis_hastings
 from mtt_msgs_py.types import GaussianMixture, Measurements
 from sim_world.metrics import ospa
 from tracker_node.gmphd import GMPHDFilter, process_noise_matrix, transition_matrix
@@ -138,19 +139,9 @@ def run_stonesoup(params: FilterParams, scans):
     return est, times
 
 
-def metropolis_line(n: int) -> np.ndarray:
-    A = np.zeros((n, n))
-    for i in range(n - 1):
-        deg_i = 1 + (0 < i)
-        deg_j = 1 + (i + 1 < n - 1)
-        A[i, i + 1] = A[i + 1, i] = 1.0 / (1 + max(deg_i, deg_j))
-    A[np.diag_indices(n)] = 1.0 - A.sum(axis=1)
-    return A
-
-
 def bench_consensus(n: int, params: FilterParams, rng: np.random.Generator, repeats: int = 5) -> float:
     """Median wall time [ms] of one consensus round (all n robots fuse) on a line of n robots."""
-    A = metropolis_line(n)
+    A = metropolis_hastings(line_graph(n))
     xs = np.linspace(-40, 40, n)
     team = [Tracker(i, params, 'gmf') for i in range(n)]
     truth = np.c_[rng.uniform(-45, 45, 20), rng.uniform(-20, 20, 20)]

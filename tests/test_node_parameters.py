@@ -61,7 +61,7 @@ def test_ros2_param_set_through_the_parameter_service_is_refused_with_the_reason
     import rclpy
     from rclpy.parameter_client import AsyncParameterClient
 
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.spinning import SliceSpinner, make_executor
     from sim_world.world_ros import WorldNode
     world = WorldNode(context=context, parameter_overrides=[Parameter('n_robots', value=1)])
     user = rclpy.create_node('ros2cli', context=context)

@@ -19,7 +19,7 @@ from mtt_msgs_py.types import Configuration
 @contextlib.contextmanager
 def spun(context, nodes):
     """A SliceSpinner over ``nodes`` on one executor; every node is destroyed afterwards."""
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.spinning import SliceSpinner, make_executor
     executor = make_executor(context=context)
     for n in nodes:
         executor.add_node(n)

@@ -248,7 +248,7 @@ def _check_recording(path: Path, n: int, steps: int, rounds: int, summary: dict)
     from mcap_ros2.decoder import DecoderFactory
     from rclpy.serialization import deserialize_message
     from rosbags.highlevel import AnyReader
-    from mtt_msgs_py.recorder_ros import message_class as get_message
+    from mtt_recorder.recorder_ros import message_class as get_message
 
     expected = dict(topics.all_topics(n))
     counts: dict = {}

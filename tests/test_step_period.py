@@ -53,10 +53,10 @@ def test_a_station_on_the_world_s_period_takes_its_poses_and_stamps_its_done_mar
         for node in (station, default):
             for k in (1, 2):
                 node.on_poses(convert.robot_poses_to_msg(k, positions, HALF_S))   # as the world stamps them
-        assert sorted(station.poses) == [1, 2] and 'poses' not in station.throttle.rejections
+        assert sorted(station.poses) == [1, 2] and 'poses' not in station.rejections
         np.testing.assert_array_equal(station.poses[1], positions)
         # on the default period step 1 (0.5 s) is no step boundary, step 2 (1 s) reads as step 1
-        assert default.throttle.rejections.get('poses') == 1 and sorted(default.poses) == [1]
+        assert default.rejections.get('poses') == 1 and sorted(default.poses) == [1]
         station._step_done(2)
         [marker] = done
         decoded = convert.done_from_msg(marker, N, HALF_S)          # as the world decodes it

@@ -35,7 +35,7 @@ from std_msgs.msg import Float64MultiArray
 from mtt_msgs_py import cdr
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.mutation import Mutator, encode_cdr
+from mtt_bringup.fuzz_mutations import Mutator, encode_cdr
 from mtt_msgs_py.types import (MATRIX_TOL, Configuration, Estimate, GaussianMixture, Measurements,
                                SensorQuality, TGCPacket, TruthSnapshot, Waypoints)
 

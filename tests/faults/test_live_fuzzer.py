@@ -1,6 +1,6 @@
 """Garbage during a live run: the fuzzer node (``TeamRun.fuzz_rate_hz``, ``start_team.py --fuzz RATE``).
 
-The fuzzer publishes malformed messages (:class:`mtt_msgs_py.mutation.Garbage`, the decoder
+The fuzzer publishes malformed messages (:class:`mtt_bringup.fuzz_mutations.Garbage`, the decoder
 fuzz's seeded mutator) on every topic the team decodes. Checked here:
 
 * without ROS: the fuzzer's samples are valid for every decoder of their topic, and what it
@@ -25,7 +25,7 @@ from std_msgs.msg import Float64MultiArray
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py import topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.mutation import Garbage, team_targets
+from mtt_bringup.fuzz_mutations import Garbage, team_targets
 
 N, ROUNDS, PERIOD_NS = 3, 2, 500_000_000
 

@@ -1,6 +1,6 @@
 """Message loss: a seeded ``--drop-rate P`` drops T-GC packets at the sender, in every runner alike.
 
-The rule (:mod:`mtt_msgs_py.message_loss`) is keyed by ``(seed, step, round, sender)``. Checked
+The rule (:mod:`mtt_runtime.packet_drop`) is keyed by ``(seed, step, round, sender)``. Checked
 here: the hash against SplitMix64's published outputs and its drop frequency; headless runs
 for P in {0.01, 0.1, 0.3} that finish, send exactly the packets the rule keeps, count exactly
 the ones it drops, and renormalise every round (the cardinality consensus in closed form); the
@@ -20,7 +20,7 @@ import pytest
 
 from mtt_bringup.engine import HeadlessTeam
 from mtt_bringup.scenario import Scenario
-from mtt_msgs_py.message_loss import count_dropped, drop_draw, packet_dropped, splitmix64
+from mtt_runtime.packet_drop import count_dropped, drop_draw, packet_dropped, splitmix64
 from sim_world.config import ConfigError
 
 TIMEOUT_S = 240

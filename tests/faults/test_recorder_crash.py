@@ -1,6 +1,6 @@
 """Recorder crash: a killed recorder loses at most its last second, and the rest is recoverable.
 
-The recorder core (:class:`mtt_msgs_py.mcap_recorder.McapRecorder`) runs in a child process fed
+The recorder core (:class:`mtt_recorder.mcap_recorder.McapRecorder`) runs in a child process fed
 with a run's kinds of messages (clock, truth, scans, T-GC packets, estimates of a team of 3) at a
 steady rate. Before each message it appends ``w <index> <monotonic time>`` to a side log, and
 after each flush ``f <messages flushed>`` (unbuffered ``os.write``: what a process has written
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mtt_msgs_py.mcap_recorder import recover
+from mtt_recorder.mcap_recorder import recover
 
 ROOT = Path(__file__).resolve().parents[2]
 KILLS = 20
@@ -46,7 +46,7 @@ CORE_CHILD = textwrap.dedent('''
     import os, sys, time
     import numpy as np
     from mtt_msgs_py import convert as cv, qos, topics
-    from mtt_msgs_py.mcap_recorder import McapRecorder
+    from mtt_recorder.mcap_recorder import McapRecorder
     from mtt_msgs_py.types import Estimate, GaussianMixture, Measurements, TGCPacket, TruthSnapshot
     from rclpy.serialization import serialize_message
 
@@ -97,9 +97,9 @@ NODE_CHILD = textwrap.dedent('''
     from pathlib import Path
     from rclpy.parameter import Parameter
     from std_msgs.msg import Float64MultiArray
-    from mtt_msgs_py.node_main import run_node
-    from mtt_msgs_py.recorder_ros import RecorderNode
-    from mtt_msgs_py.spinning import steady_clock
+    from mtt_runtime.node_main import run_node
+    from mtt_recorder.recorder_ros import RecorderNode
+    from mtt_runtime.spinning import steady_clock
 
     out, ready, burst = sys.argv[1], Path(sys.argv[2]), int(sys.argv[3])
     TOPIC = '/fault/data'

@@ -16,6 +16,7 @@
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-cvxpy</exec_depend>
   <exec_depend>mtt_msgs_py</exec_depend>
+  <exec_depend>mtt_runtime</exec_depend>
   <exec_depend>tracker_node</exec_depend>
 
   <exec_depend>python3-clarabel-pip</exec_depend>

@@ -9,7 +9,13 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>mtt_msgs_py</exec_depend>
+  <exec_depend>mtt_runtime</exec_depend>
+  <exec_depend>mtt_recorder</exec_depend>
   <exec_depend>tracker_node</exec_depend>
   <exec_depend>base_station</exec_depend>
   <exec_depend>sim_world</exec_depend>

@@ -3,7 +3,7 @@
 <package format="3">
   <name>mtt_msgs_py</name>
   <version>0.1.0</version>
-  <description>Conversion between the team's domain types and common_interfaces messages, topic names, QoS profiles, and the MCAP recorder.</description>
+  <description>The team's message codec: domain types and their validated conversion to and from common_interfaces messages, topic names, QoS profiles, markers.</description>
   <maintainer email="dev@example.com">MRMTT developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -17,9 +17,6 @@
   <exec_depend>python3-numpy</exec_depend>
 
   <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -6,8 +6,6 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={'mtt_msgs_py': ['fastdds_localhost.xml']},
-    include_package_data=True,
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -16,12 +14,7 @@ setup(
     zip_safe=True,
     maintainer='MRMTT developers',
     maintainer_email='dev@example.com',
-    description="Conversion between the team's domain types and common_interfaces messages, topic names, QoS profiles, and the MCAP recorder.",
+    description="The team's message codec: domain types and their validated conversion to and from common_interfaces messages, topic names, QoS profiles, markers.",
     license='Apache-2.0',
     tests_require=['pytest'],
-    entry_points={
-        'console_scripts': [
-            'recorder = mtt_msgs_py.recorder_ros:main',
-        ],
-    },
 )

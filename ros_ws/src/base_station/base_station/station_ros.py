@@ -45,11 +45,12 @@ from base_station import strategies
 from base_station.params import FormationParams, ReconfigParams
 from base_station.station import BaseStation
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
-from mtt_msgs_py.message_loss import losses_from_parameter
-from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names
-from mtt_msgs_py.node_main import run_node
-from mtt_msgs_py.node_params import declare, declare_dataclass
+from mtt_runtime.log_throttle import Throttle
+from mtt_runtime.rejections import RejectionCounter, decode_or_drop
+from mtt_runtime.robot_losses import losses_from_parameter
+from mtt_runtime.ready_barrier import ReadyBarrier, declare_reader_names
+from mtt_runtime.node_main import run_node
+from mtt_runtime.node_params import declare, declare_dataclass
 from tracker_node import fusion_rules
 
 
@@ -95,6 +96,7 @@ class BaseStationNode(Node):
         self.core = BaseStation(self.n, reconfig, formation, strategy, fusion, int(seed),
                                 initial_positions=initial.reshape(self.n, 3))
         self.throttle = Throttle()
+        self.rejections = RejectionCounter()
         self.estimates: dict = {}   # step -> {robot: Estimate}
         self.qualities: dict = {}   # step -> {robot: SensorQuality}
         self.poses: dict = {}       # step -> (n, 3)

@@ -100,8 +100,8 @@ def load(path: Path, decode: bool = True) -> Run:
     from mtt_msgs_py import convert as cv
     from mtt_msgs_py import topics
     from mtt_msgs_py.errors import DecodeError
-    from mtt_msgs_py.mcap_recorder import read_runner, read_summary
-    from mtt_msgs_py.recorder_ros import message_class
+    from mtt_recorder.mcap_recorder import read_runner, read_summary
+    from mtt_recorder.recorder_ros import message_class
 
     _check_file(path)
     run = Run()

@@ -7,7 +7,7 @@ engine of large experiment sweeps. One step follows docs/ARCHITECTURE.md:
 2. every tracker's ``local_update`` with its own scan;
 3. ``L`` synchronous consensus rounds: every tracker's packet of round ``l`` is built before
    any tracker fuses, then each fuses its neighbours' packets with its row of ``A``; a packet
-   the message-loss rule drops (``faults.drop_rate``, :mod:`mtt_msgs_py.message_loss`) reaches
+   the message-loss rule drops (``faults.drop_rate``, :mod:`mtt_runtime.packet_drop`) reaches
    nobody, and its receivers fuse the round without it (renormalising their row); with the
    compiled kernel a round is one call for the whole team (:mod:`tracker_node.team_rounds`),
    the same to the bit;
@@ -32,7 +32,7 @@ import numpy as np
 
 from base_station import strategies
 from base_station.station import BaseStation, Decision
-from mtt_msgs_py.message_loss import dropped_senders
+from mtt_runtime.packet_drop import dropped_senders
 from mtt_msgs_py.types import Configuration
 from mtt_bringup.scenario import Scenario
 from sim_world.evaluation import RunLog, StepEvaluation

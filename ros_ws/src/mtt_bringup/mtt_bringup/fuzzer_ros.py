@@ -1,12 +1,12 @@
 """Fuzzer node: malformed messages on every topic the team decodes, while the team runs.
 
 ``rate_hz`` times a second it publishes one malformed message on each topic of
-:func:`mtt_msgs_py.mutation.team_targets` (every robot's T-GC packets, scans, estimates and done
+:func:`mtt_bringup.fuzz_mutations.team_targets` (every robot's T-GC packets, scans, estimates and done
 markers; the configuration, the base station's done marker, the sensor-quality reports, the
 robot poses, the waypoints, the decision records and the world's losses), drawn by
-:class:`mtt_msgs_py.mutation.Garbage` from the seeded mutator of the decoder fuzz. Only
+:class:`mtt_bringup.fuzz_mutations.Garbage` from the seeded mutator of the decoder fuzz. Only
 mutations that every subscriber's decoder rejects are sent, so the team's results do not change:
-each one costs its receivers a throttled warning and a count (``Throttle.rejections``).
+each one costs its receivers a throttled warning and a count (``RejectionCounter``).
 
 Its publishers are reliable and transient-local with a history of one message: that serves
 every reader the team has (a transient-local reader matches only a transient-local writer), a
@@ -27,10 +27,10 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from mtt_msgs_py.convert import STEP_PERIOD_NS
-from mtt_msgs_py.mutation import Garbage, team_targets
-from mtt_msgs_py.node_main import run_node
-from mtt_msgs_py.node_params import declare
-from mtt_msgs_py.spinning import steady_clock
+from mtt_bringup.fuzz_mutations import Garbage, team_targets
+from mtt_runtime.node_main import run_node
+from mtt_runtime.node_params import declare
+from mtt_runtime.spinning import steady_clock
 
 #: The node's name (``/fuzzer``).
 FUZZER_NAME = 'fuzzer'

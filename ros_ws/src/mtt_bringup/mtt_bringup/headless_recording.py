@@ -3,8 +3,8 @@
 :class:`RecordedTeam` is a :class:`~mtt_bringup.engine.HeadlessTeam` that, after each step, writes
 what every node of a ROS team publishes for that step, built with the nodes' own converters
 (:mod:`mtt_msgs_py.convert`, :mod:`mtt_msgs_py.markers`) and written by the recorder node's
-writer (:class:`~mtt_msgs_py.mcap_recorder.McapRecorder`) with its channels, offered QoS
-profiles and log times (:class:`~mtt_msgs_py.mcap_recorder.SimTimeReader`: a message's own stamp
+writer (:class:`~mtt_recorder.mcap_recorder.McapRecorder`) with its channels, offered QoS
+profiles and log times (:class:`~mtt_recorder.mcap_recorder.SimTimeReader`: a message's own stamp
 or step, else the latest ``/clock``). Per step ``k``, in the order the nodes publish:
 
 1. world: ``/clock``, the truth, the team's and each robot's pose, each robot's scan (naming
@@ -33,7 +33,7 @@ from std_msgs.msg import String
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
-from mtt_msgs_py.mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader
+from mtt_recorder.mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader
 from mtt_msgs_py.types import Configuration, Estimate, GaussianMixture, TGCPacket
 from mtt_bringup.engine import HeadlessTeam, RunResult, StepRecord
 from mtt_bringup.scenario import Scenario

@@ -6,7 +6,7 @@ Two layouts, same nodes, same parameters file:
   environment, are stopped with SIGINT so Fast DDS releases its shared memory, and a failing
   child stops the whole run with its log tail);
 * ``in-process``: every node in this process, on one EventsExecutor (spun in slices,
-  :class:`~mtt_msgs_py.spinning.SliceSpinner`).
+  :class:`~mtt_runtime.spinning.SliceSpinner`).
 
 A robot lost by the scenario's ``failures`` schedule at step ``k`` is stopped once the world
 has finished step ``k - 1``: its process is killed with SIGKILL (process per node), or its node
@@ -22,7 +22,7 @@ orchestrator raises TeamError only if the world has not declared it within
 it takes the configuration in force (held by the world) and decides from the next degradation.
 
 Every run gets localhost-only discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` plus the
-loopback-only Fast DDS profile shipped in mtt_msgs_py), its own ``ROS_DOMAIN_ID`` unless the
+loopback-only Fast DDS profile shipped in mtt_runtime), its own ``ROS_DOMAIN_ID`` unless the
 user set one, and ``ROS_LOG_DIR`` inside the run folder. Used by ``scripts/start_team.py``, by
 the integration tests and, for its node list and files (:func:`team_nodes`, :func:`write_files`),
 by the launch file ``mtt_bringup/launch/team.launch.py``.
@@ -45,9 +45,10 @@ import numpy as np
 import yaml
 
 from mtt_msgs_py import topics
-from mtt_msgs_py.message_loss import losses_parameter
-from mtt_msgs_py.node_main import REJECTIONS_DIR_ENV, STACK_DUMP_SIGNAL
-from mtt_msgs_py.node_params import dataclass_to_parameters
+from mtt_runtime.robot_losses import losses_parameter
+from mtt_runtime.node_main import STACK_DUMP_SIGNAL
+from mtt_runtime.rejections import REJECTIONS_DIR_ENV
+from mtt_runtime.node_params import dataclass_to_parameters
 from mtt_bringup import blas_threads
 from mtt_bringup.cpu_policy import check_policy, spawning_under
 from mtt_bringup.scenario import Scenario
@@ -108,7 +109,7 @@ class TeamRun:
     round_timeout_s: float = 10.0
     start_timeout_s: float = 60.0
     #: How long a ready-barrier item stays missing before a node logs it [s] (None: the nodes'
-    #: default, ``mtt_msgs_py.ready_barrier.BARRIER_LOG_AFTER_S``).
+    #: default, ``mtt_runtime.ready_barrier.BARRIER_LOG_AFTER_S``).
     barrier_log_after_s: Optional[float] = None
     burn_in: Optional[int] = None
     extra_env: dict = field(default_factory=dict)
@@ -147,9 +148,9 @@ class TeamRun:
 
 
 def profile_path() -> str:
-    """Path of the loopback-only Fast DDS profile (installed next to mtt_msgs_py)."""
-    import mtt_msgs_py
-    return str(Path(mtt_msgs_py.__file__).resolve().parent / 'fastdds_localhost.xml')
+    """Path of the loopback-only Fast DDS profile (installed next to mtt_runtime)."""
+    import mtt_runtime
+    return str(Path(mtt_runtime.__file__).resolve().parent / 'fastdds_localhost.xml')
 
 
 def pick_domain_id() -> int:
@@ -388,7 +389,7 @@ def rejections_dir(run: TeamRun) -> Path:
 
 
 def read_rejections(folder: Path) -> dict:
-    """``{node name: {key: count}}`` from the files the nodes wrote at exit (:func:`mtt_msgs_py.node_main.write_rejections`).
+    """``{node name: {key: count}}`` from the files the nodes wrote at exit (:func:`mtt_runtime.rejections.write_rejections`).
 
     A node that was killed (a scheduled loss) wrote none; an unreadable file is skipped.
     """
@@ -466,7 +467,7 @@ class InProcessTeam:
         from rclpy.context import Context
 
         from base_station.station_ros import BaseStationNode
-        from mtt_msgs_py.spinning import make_executor
+        from mtt_runtime.spinning import make_executor
         from sim_world.world_ros import WorldNode
         from tracker_node.tracker_ros import TrackerNode
 
@@ -509,7 +510,7 @@ class InProcessTeam:
         """Destroy robot ``robot``'s tracker node (a scheduled loss); it stays in :attr:`trackers`."""
         node = self.trackers[robot]
         # its rejection counts outlive the node (a destroyed node has no name to ask for)
-        self._lost_rejections[node.get_fully_qualified_name()] = node.throttle.rejections
+        self._lost_rejections[node.get_fully_qualified_name()] = node.rejections
         self.executor.remove_node(node)
         self.nodes.remove(node)
         node.destroy_node()
@@ -525,8 +526,8 @@ class InProcessTeam:
     def run(self, progress: Optional[Callable[[int, int], None]] = None,
             timeout_s: Optional[float] = None) -> dict:
         """Spin until the world has run every step; return its summary."""
-        from mtt_msgs_py.spinning import SliceSpinner
-        from mtt_msgs_py.node_main import StopSignal
+        from mtt_runtime.spinning import SliceSpinner
+        from mtt_runtime.node_main import StopSignal
 
         world, run = self.world, self.run_cfg
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -558,9 +559,9 @@ class InProcessTeam:
         live = [self.base_station, self.world] + [t for i, t in enumerate(self.trackers) if i not in self.stopped]
         return with_rejections(world.summary, {
             **self._lost_rejections,
-            **{node.get_fully_qualified_name(): node.throttle.rejections
+            **{node.get_fully_qualified_name(): node.rejections
                for node in live + ([self.recorder] if self.recorder else [])
-               if getattr(node, 'throttle', None) is not None}})
+               if getattr(node, 'rejections', None) is not None}})
 
     def __exit__(self, *exc) -> None:
         import rclpy

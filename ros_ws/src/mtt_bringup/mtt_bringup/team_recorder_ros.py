@@ -1,4 +1,4 @@
-"""The team's recorder: :class:`mtt_msgs_py.recorder_ros.RecorderNode` joined to the ready barrier.
+"""The team's recorder: :class:`mtt_recorder.recorder_ros.RecorderNode` joined to the ready barrier.
 
 It announces itself on ``/team/ready`` only once every one of its subscriptions has matched a
 publisher, so the world does not start the clock before the recording can see every topic.
@@ -9,9 +9,9 @@ from __future__ import annotations
 import sys
 
 from mtt_msgs_py import topics
-from mtt_msgs_py.node_main import run_node
-from mtt_msgs_py.ready_barrier import ReadyBarrier
-from mtt_msgs_py.recorder_ros import RecorderNode
+from mtt_runtime.node_main import run_node
+from mtt_runtime.ready_barrier import ReadyBarrier
+from mtt_recorder.recorder_ros import RecorderNode
 
 #: Topics that may legitimately have no publisher when the run starts.
 OPTIONAL_TOPICS = {topics.RECORDER_READY}

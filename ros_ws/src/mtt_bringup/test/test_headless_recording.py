@@ -20,8 +20,8 @@ from mtt_bringup.headless_recording import RecordedTeam, recorded_topics
 from mtt_bringup.scenario import load_scenario
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py import qos, topics
-from mtt_msgs_py.mcap_recorder import read_runner, read_summary
-from mtt_msgs_py.recorder_ros import message_class
+from mtt_recorder.mcap_recorder import read_runner, read_summary
+from mtt_recorder.recorder_ros import message_class
 
 SCRIPTS = Path(__file__).resolve().parents[4] / 'scripts'
 

@@ -8,13 +8,13 @@ import time
 from pathlib import Path
 
 from mtt_bringup.orchestration import _Child, catches_signal, stop_children, thread_states, world_finished
-from mtt_msgs_py.node_main import STACK_DUMP_SIGNAL
+from mtt_runtime.node_main import STACK_DUMP_SIGNAL
 
 #: A node stand-in whose main thread is stuck in a system call: a stop request (SIGINT) is
 #: noted by StopSignal but never acted on, as in a node stuck inside the middleware.
 STUCK = '''
 import os
-from mtt_msgs_py.node_main import StopSignal
+from mtt_runtime.node_main import StopSignal
 stop = StopSignal()
 read_end, _ = os.pipe()
 

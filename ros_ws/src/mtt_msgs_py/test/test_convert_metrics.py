@@ -1,20 +1,19 @@
-"""``/metrics`` (sensor_msgs/JointState): round trips, what Foxglove's message paths select, the
-other readers, and validation."""
+"""``/metrics`` (sensor_msgs/JointState): round trips, the other readers, and validation.
+
+What Foxglove's message paths select in a recording is checked with the recorder
+(``mtt_recorder/test/test_recorded_payloads.py``)."""
 
 import math
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
 
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py import qos, topics
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.mcap_recorder import McapRecorder
 
 
 def cdr(msg):
@@ -44,28 +43,6 @@ def test_an_evaluation_of_the_world_encodes():
     msg = cv.metrics_to_msg(ev)
     assert cv.time_to_step(msg.header.stamp) == 4 and msg.header.frame_id == ''
     assert list(msg.name) == ['robot_0', 'robot_1'] and list(msg.effort) == [2.0, 2.0]
-
-
-def _decoded_from_mcap(tmp_path, msg):
-    """``msg`` written to an MCAP and decoded from the embedded schema, as Foxglove does."""
-    path = tmp_path / 'm.mcap'
-    with McapRecorder(path) as rec:
-        rec.write_message(topics.METRICS, msg, 2 * cv.STEP_PERIOD_NS)
-    with open(path, 'rb') as fh:
-        decoded = [d for _, _, _, d in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
-    assert len(decoded) == 1
-    return decoded[0]
-
-
-def test_foxglove_message_paths_select_robot_i_at_index_i(tmp_path):
-    m = cv.StepMetrics(step=2, truth_count=3, ospa=(0.5, 1.75, 4.0), cardinality=(2.5, 3.0, 3.25))
-    d = _decoded_from_mcap(tmp_path, cv.metrics_to_msg(m))
-    for i in range(3):
-        assert d.name[i] == f'robot_{i}' and d.position[i] == m.ospa[i] and d.velocity[i] == m.cardinality[i]
-        assert d.effort[i] == 3.0
-    # a series of a robot the team does not have selects nothing (no other entry takes its place)
-    assert len(d.position) == len(d.velocity) == len(d.effort) == 3
-    assert d.header.stamp.sec == 2
 
 
 def test_rosbags_reads_every_metrics_message():

@@ -2,10 +2,8 @@
 
 import pytest
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from rosbags.rosbag2.metadata import parse_qos
 
 from mtt_msgs_py import qos, topics
-from mtt_msgs_py.mcap_recorder import qos_yaml
 
 
 def test_robot_namespaces_round_trip():
@@ -48,12 +46,3 @@ def test_profiles_per_topic():
     # T-GC packets keep a few steps of history for neighbours that subscribe late
     p = qos.qos_for_topic(topics.tgc_topic(2))
     assert p.durability == DurabilityPolicy.TRANSIENT_LOCAL and p.depth >= 2 * 15
-
-
-def test_rosbag2_qos_yaml_parsed_by_rosbags():
-    profiles = [qos.to_rosbag2_dict(qos.LATCHED), qos.to_rosbag2_dict(qos.LOCKSTEP)]
-    parsed = parse_qos(qos_yaml(profiles))
-    assert [p.durability.name for p in parsed] == ['TRANSIENT_LOCAL', 'VOLATILE']
-    assert [p.reliability.name for p in parsed] == ['RELIABLE', 'RELIABLE']
-    assert [p.history.name for p in parsed] == ['KEEP_LAST', 'KEEP_LAST']
-    assert [p.depth for p in parsed] == [qos.LATCHED_DEPTH, qos.LOCKSTEP_DEPTH]

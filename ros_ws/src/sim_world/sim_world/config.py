@@ -259,7 +259,7 @@ class MetricsConfig:
 
 @dataclass(frozen=True)
 class FaultsConfig:
-    """Communication faults injected into the team (see :mod:`mtt_msgs_py.message_loss`).
+    """Communication faults injected into the team (see :mod:`mtt_runtime.packet_drop`).
 
     Attributes
     ----------

@@ -27,7 +27,7 @@ latched sample dies with its writer and a restarted station reads the configurat
 
 The world also evaluates each step (OSPA, cardinality) with the same functions as the headless
 engine, counts the T-GC packets the seeded message-loss rule dropped (``faults.drop_rate``; the
-trackers evaluate the same rule, :mod:`mtt_msgs_py.message_loss`), publishes the evaluation on ``/metrics`` (stamped with the step's sim time) and, at
+trackers evaluate the same rule, :mod:`mtt_runtime.packet_drop`), publishes the evaluation on ``/metrics`` (stamped with the step's sim time) and, at
 the end, writes the summary JSON and publishes it on ``/run/summary``.
 
 Scans are published as CDR bytes and estimates taken as bytes (``raw=True``): no Python
@@ -51,12 +51,13 @@ from visualization_msgs.msg import MarkerArray
 
 from mtt_msgs_py import convert, qos, topics
 from mtt_msgs_py.markers import build_markers
-from mtt_msgs_py.message_loss import dropped_senders
-from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
-from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names
-from mtt_msgs_py.node_main import run_node
-from mtt_msgs_py.spinning import steady_clock
-from mtt_msgs_py.node_params import declare
+from mtt_runtime.packet_drop import dropped_senders
+from mtt_runtime.log_throttle import Throttle
+from mtt_runtime.rejections import RejectionCounter, decode_or_drop
+from mtt_runtime.ready_barrier import ReadyBarrier, declare_reader_names
+from mtt_runtime.node_main import run_node
+from mtt_runtime.spinning import steady_clock
+from mtt_runtime.node_params import declare
 from mtt_msgs_py.types import Estimate, GaussianMixture
 from rclpy.event_handler import SubscriptionEventCallbacks
 from sim_world.config import WorldScenario, load_world_file
@@ -113,6 +114,7 @@ class WorldNode(Node):
         #: The liveness rule's wait [s]; None = no rule (rate mode, or a step timeout not longer than it).
         self.node_timeout_s = self.scenario.team.node_timeout(self.step_timeout_s) if self.mode == 'lockstep' else None
         self.throttle = Throttle()
+        self.rejections = RejectionCounter()
 
         self.late_steps: list = []  # steps advanced at their deadline, for the summary
         self.lost_packets: list = []  # {step, robot, missed}: trackers that fused without a neighbour

@@ -7,7 +7,7 @@ Started in the robot's namespace (``/robot_<i>``), node name ``tracker``. Per st
    packets of the neighbours under the configuration in force at ``k`` (subscribed to their
    ``/robot_<j>/tgc``), then ``fuse``; a neighbour that stays silent past ``round_timeout_s``
    is left out of that round (logged). With ``drop_rate`` > 0 the seeded message-loss rule
-   (:mod:`mtt_msgs_py.message_loss`, keyed by ``(seed, step, round, sender)``) decides which
+   (:mod:`mtt_runtime.packet_drop`, keyed by ``(seed, step, round, sender)``) decides which
    packets are dropped at the sender: the node does not publish its own dropped packets and,
    since every node evaluates the same rule, does not wait for a neighbour's. A robot lost by the
    schedule (``losses``), or declared lost by the world's liveness rule (the latched
@@ -43,12 +43,14 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
-from mtt_msgs_py.message_loss import losses_from_parameter, packet_dropped
-from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names
-from mtt_msgs_py.node_main import run_node
-from mtt_msgs_py.spinning import steady_clock
-from mtt_msgs_py.node_params import declare, declare_dataclass
+from mtt_runtime.log_throttle import Throttle
+from mtt_runtime.rejections import RejectionCounter, decode_or_drop
+from mtt_runtime.robot_losses import losses_from_parameter
+from mtt_runtime.packet_drop import packet_dropped
+from mtt_runtime.ready_barrier import ReadyBarrier, declare_reader_names
+from mtt_runtime.node_main import run_node
+from mtt_runtime.spinning import steady_clock
+from mtt_runtime.node_params import declare, declare_dataclass
 from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
 from tracker_node import fusion_rules
@@ -103,6 +105,7 @@ class TrackerNode(Node):
         self.rounds = params.rounds(self.n)
         self.name = topics.robot_ns(self.robot)
         self.throttle = Throttle()
+        self.rejections = RejectionCounter()
 
         self.configs: list = []  # received configurations, ascending epoch
         self.config: Optional[Configuration] = None

@@ -6,13 +6,13 @@ Usage::
     inspect_bag.py --recover IN.mcap OUT.mcap
 
 Prints every topic with its type, message count and rate in Hz of sim time (log time), the
-run's summary (the file's ``summary`` metadata, see :mod:`mtt_msgs_py.mcap_recorder`) and the
+run's summary (the file's ``summary`` metadata, see :mod:`mtt_recorder.mcap_recorder`) and the
 base station's decision log (arrays of more than 16 numbers shown by their shape unless
 ``--full``). With ``--plots DIR`` it writes the PNGs of :mod:`mtt_bringup.bag_plots`.
 
 ``--recover IN OUT`` writes OUT, a valid MCAP file (summary and indexes) holding every
 complete chunk of IN, a recording whose recorder was killed
-(:func:`mtt_msgs_py.mcap_recorder.recover`), and says what it kept.
+(:func:`mtt_recorder.mcap_recorder.recover`), and says what it kept.
 
 A missing file or one that is not a readable MCAP ends with a message and exit code 2.
 """
@@ -31,7 +31,7 @@ from mtt_bringup.bag_plots import write_plots
 
 def recover_command(source: Path, output: Path) -> int:
     """``--recover``: write the valid copy, print what was kept; 0, or 2 with a message."""
-    from mtt_msgs_py.mcap_recorder import recover
+    from mtt_recorder.mcap_recorder import recover
     if not source.is_file():
         print(f'error: {source}: no such file', file=sys.stderr)
         return 2

@@ -64,7 +64,7 @@ metrics:
   ospa_p: 1.0
   region: team_fov
 faults:
-  drop_rate: 0.0       # P: a T-GC packet dropped at the sender (seeded rule, mtt_msgs_py.message_loss)
+  drop_rate: 0.0       # P: a T-GC packet dropped at the sender (seeded rule, mtt_runtime.packet_drop)
 failures:
   mode: none          # none, list ([[step, robot], ...] in events) or every (a random robot every F steps)
   events: []

@@ -19,7 +19,7 @@ from rosbags.highlevel import AnyReader
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py import mcap_recorder as mr
 from mtt_msgs_py import qos, topics
-from mtt_msgs_py.recorder_ros import message_class
+from mtt_recorder.recorder_ros import message_class
 
 pytestmark = pytest.mark.dds   # the nodes start DDS participants
 
@@ -168,7 +168,7 @@ def test_recorder_node_in_process_with_dds(tmp_path, monkeypatch):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray, String
 
-    from mtt_msgs_py.recorder_ros import RecorderNode
+    from mtt_recorder.recorder_ros import RecorderNode
     from mtt_msgs_py.types import GaussianMixture, TGCPacket
 
     for k, v in _ros_env(tmp_path).items():
@@ -245,7 +245,7 @@ def test_recorder_process_records_and_finishes_file_on_sigint(tmp_path, monkeypa
     env = _ros_env(tmp_path)
     for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID', 'ROS_LOG_DIR'):
         monkeypatch.setenv(k, env[k])
-    proc = subprocess.Popen([PYTHON, '-m', 'mtt_msgs_py.recorder_ros', '--ros-args', '-p', f'output:={out}',
+    proc = subprocess.Popen([PYTHON, '-m', 'mtt_recorder.recorder_ros', '--ros-args', '-p', f'output:={out}',
                              '-p', 'team_size:=2'], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=int(env['ROS_DOMAIN_ID']))

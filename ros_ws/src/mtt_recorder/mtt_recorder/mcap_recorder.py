@@ -39,14 +39,14 @@ import yaml
 from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, Profile, SchemaEncoding
 from mcap.writer import CompressionType, Writer
+from rosidl_adapter.parser import PRIMITIVE_TYPES, InvalidSpecification, InvalidValue, parse_message_string
 
 SEPARATOR = '=' * 80
 SUMMARY_NAME = 'summary'
 SUMMARY_ATTACHMENT = 'summary.json'
 RUNNER_KEY = 'runner'
 
-_PRIMITIVES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
-                         'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'})
+_PRIMITIVES = frozenset(PRIMITIVE_TYPES)
 _TIME_TYPE = 'builtin_interfaces/msg/Time'
 _TYPE_RE = re.compile(r'^([A-Za-z][A-Za-z0-9_]*)/(?:msg/)?([A-Za-z][A-Za-z0-9_]*)$')
 
@@ -82,6 +82,7 @@ class DefinitionSource:
         self._dirs = [Path(d) for d in search_dirs] if search_dirs is not None else share_dirs()
         self._text: Dict[str, str] = {}
         self._full: Dict[str, str] = {}
+        self._fields: Dict[str, List[tuple]] = {}
 
     def msg_text(self, type_name: str) -> str:
         """The ``.msg`` text of one type, as installed."""
@@ -98,28 +99,20 @@ class DefinitionSource:
         return self._text[t]
 
     def fields(self, type_name: str) -> List[tuple]:
-        """``(base type, is_array, name)`` of every field (constants skipped); types qualified."""
+        """``(base type, is_array, name)`` of every field (constants skipped); types qualified.
+
+        Parsed by ``rosidl_adapter.parser``, the parser of the ROS 2 interface generators.
+        """
         t = normalize_type(type_name)
-        pkg = t.split('/')[0]
-        out = []
-        for line in self.msg_text(t).splitlines():
-            line = line.split('#', 1)[0].strip()
-            if not line:
-                continue
-            parts = line.split(None, 1)
-            if len(parts) < 2:
-                continue
-            ftype, rest = parts
-            name = re.split(r'[\s=]', rest.strip(), maxsplit=1)[0]
-            if '=' in rest.split(None, 1)[0] or re.match(r'^[A-Z][A-Z0-9_]*\s*=', rest):
-                continue  # constant
-            is_array = '[' in ftype
-            base = re.sub(r'\[.*\]$', '', ftype)
-            base = re.sub(r'<=\d+$', '', base)
-            if base not in _PRIMITIVES:
-                base = normalize_type(base if '/' in base else f'{pkg}/{base}')
-            out.append((base, is_array, name))
-        return out
+        if t not in self._fields:
+            pkg, _, name = t.split('/')
+            try:
+                spec = parse_message_string(pkg, name, self.msg_text(t))
+            except (InvalidSpecification, InvalidValue, TypeError, ValueError, NameError) as exc:
+                raise RecorderError(f'{t}: cannot parse its definition: {exc}') from exc
+            self._fields[t] = [(f.type.type if f.type.is_primitive_type() else f'{f.type.pkg_name}/msg/{f.type.type}',
+                                f.type.is_array, f.name) for f in spec.fields]
+        return self._fields[t]
 
     def dependencies(self, type_name: str) -> List[str]:
         """Every message type ``type_name`` depends on, depth first, each once."""
@@ -194,9 +187,9 @@ class SimTimeReader:
     """
 
     def __init__(self, definitions: DefinitionSource, period_ns: int) -> None:
-        from . import convert, topics
-        from .cdr import Template
-        from .types import MEAS_DIM, STATE_DIM
+        from mtt_msgs_py import convert, topics
+        from mtt_msgs_py.cdr import Template
+        from mtt_msgs_py.types import MEAS_DIM, STATE_DIM
         self._defs = definitions
         self._period = int(period_ns)
         self._kind: Dict[str, tuple] = {}
@@ -209,7 +202,7 @@ class SimTimeReader:
         self._templates = {t: Template(labels, trailing, len(pre)) for t, (labels, pre, trailing) in kinds.items()}
 
     def _classify(self, topic: str, type_name: str) -> tuple:
-        from . import topics
+        from mtt_msgs_py import topics
         t = normalize_type(type_name)
         if self._defs.starts_with_time(t):
             return ('stamp',)
@@ -234,8 +227,8 @@ class SimTimeReader:
             if hit is not None:
                 values = hit[1]
             else:
-                from .cdr import decode
-                from .errors import DecodeError
+                from mtt_msgs_py.cdr import decode
+                from mtt_msgs_py.errors import DecodeError
                 try:
                     values = decode(data)[1]  # a view: no message objects, no copy
                 except DecodeError:  # garbage bytes: fall back to the clock
@@ -305,7 +298,7 @@ class McapRecorder:
             self._stream, self._owns, self.path = output, False, None
         self._defs = definitions or DefinitionSource()
         self._writer = Writer(self._stream, chunk_size=chunk_size, compression=comp[compression])
-        self._writer.start(profile=Profile.ROS2, library='mtt_msgs_py.mcap_recorder')
+        self._writer.start(profile=Profile.ROS2, library='mtt_recorder.mcap_recorder')
         self._stream.flush()  # a recorder killed before its first chunk still leaves an MCAP file
         self._schemas: Dict[str, int] = {}
         self._channels: Dict[str, int] = {}
@@ -409,7 +402,7 @@ class McapRecorder:
         from rclpy.serialization import serialize_message  # no rclpy.init needed
         if topic not in self._channels:
             cls = type(msg)
-            from . import qos
+            from mtt_msgs_py import qos
             try:
                 offered = [qos.to_rosbag2_dict(qos.qos_for_topic(topic))]
             except ValueError:
@@ -493,7 +486,7 @@ def add_summary(path: Union[str, Path], summary: Union[dict, str]) -> None:
             reader = make_reader(f)
             out = Writer(dst, compression=CompressionType.ZSTD)
             header = reader.get_header()
-            out.start(profile=header.profile or Profile.ROS2, library=header.library or 'mtt_msgs_py')
+            out.start(profile=header.profile or Profile.ROS2, library=header.library or 'mtt_recorder.mcap_recorder')
             schema_ids: Dict[int, int] = {}
             channel_ids: Dict[int, int] = {}
             summary_rec = reader.get_summary()
@@ -615,7 +608,7 @@ def _copy_records(data: mmap.mmap, total: int, out: Writer) -> Recovery:
         nonlocal started
         if not started:
             out.start(profile=header.profile if header else Profile.ROS2,
-                      library=header.library if header else 'mtt_msgs_py.mcap_recorder')
+                      library=header.library if header else 'mtt_recorder.mcap_recorder')
             started = True
 
     def copy(r: object) -> None:

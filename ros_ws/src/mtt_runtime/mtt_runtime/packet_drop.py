@@ -1,4 +1,4 @@
-"""The seeded message-loss rule: which T-GC packets a sender drops (``faults.drop_rate``).
+"""The seeded packet-drop rule: which T-GC packets a sender drops (``faults.drop_rate``).
 
 A packet is dropped at the sender, for every receiver at once (a lost broadcast), by a decision
 keyed by ``(seed, step, round, sender)`` alone: the rule needs no shared random stream, so the
@@ -11,14 +11,13 @@ pseudorandom number generators", OOPSLA 2014), chained over the key's fields, an
 packet when the hash's top 53 bits, read as a number ``u`` in ``[0, 1)``, satisfy ``u < rate``.
 Pure integer arithmetic: the same on every platform and numpy version.
 
-Scheduled robot losses reach the nodes the same way, as a rule every node knows: the
-``losses`` parameter (:func:`losses_parameter`, :func:`losses_from_parameter`).
+Scheduled robot losses reach the nodes the same way, as a rule every node knows
+(:mod:`mtt_runtime.robot_losses`).
 """
 
 from __future__ import annotations
 
-import json
-from typing import Dict, Iterable, List, Sequence, Tuple
+from typing import Iterable, List
 
 _MASK = (1 << 64) - 1
 #: First word of every key: keeps the rule's hashes apart from any other use of SplitMix64.
@@ -85,37 +84,4 @@ def count_dropped(seed: int, steps: int, rounds: int, senders: Iterable[int], ra
     return sum(len(dropped_senders(seed, k, r, senders, rate)) for k in range(steps) for r in range(rounds))
 
 
-def losses_parameter(losses: Sequence[Tuple[int, int]]) -> str:
-    """The nodes' ``losses`` parameter: JSON ``[[step, robot], ...]`` (``'[]'`` for none)."""
-    return json.dumps([[int(k), int(r)] for k, r in losses])
-
-
-def losses_from_parameter(text: str, n: int) -> Dict[int, int]:
-    """``{robot: step}`` from a ``losses`` parameter: robot ``robot`` takes no part from ``step`` on.
-
-    Raises
-    ------
-    ValueError
-        Naming ``losses`` and the value: not JSON ``[[step, robot], ...]`` of integers, a step
-        below 1, a robot outside ``0 .. n-1`` or lost twice.
-    """
-    try:
-        data = json.loads(text or '[]')
-    except ValueError:
-        data = None
-    ok = isinstance(data, list) and all(
-        isinstance(e, list) and len(e) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in e)
-        for e in data)
-    if not ok:
-        raise ValueError(f'losses: expected JSON [[step, robot], ...] of integers, got {text!r}')
-    out: Dict[int, int] = {}
-    for step, robot in data:
-        if step < 1 or not 0 <= robot < n or robot in out:
-            raise ValueError(f'losses: [{step}, {robot}] needs step >= 1 and a robot of 0..{n - 1} lost once, '
-                             f'got {text!r}')
-        out[robot] = step
-    return out
-
-
-__all__ = ['splitmix64', 'check_rate', 'drop_draw', 'packet_dropped', 'dropped_senders', 'count_dropped',
-           'losses_parameter', 'losses_from_parameter']
+__all__ = ['splitmix64', 'check_rate', 'drop_draw', 'packet_dropped', 'dropped_senders', 'count_dropped']

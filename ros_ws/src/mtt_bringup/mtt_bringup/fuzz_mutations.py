@@ -25,6 +25,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header, String
 
+from base_station.graphs import line_graph, metropolis_hastings
 from mtt_msgs_py import cdr, topics
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py.errors import DecodeError
@@ -416,15 +417,8 @@ def _mixture(rng: np.random.Generator, m: int) -> GaussianMixture:
 
 def _line(n: int) -> Configuration:
     """The line graph with Metropolis-Hastings weights."""
-    adj = np.zeros((n, n), dtype=bool)
-    for i in range(n - 1):
-        adj[i, i + 1] = adj[i + 1, i] = True
-    deg = adj.sum(1)
-    w = np.zeros((n, n))
-    for i, j in zip(*np.nonzero(adj)):
-        w[i, j] = 1.0 / (1 + max(deg[i], deg[j]))
-    w[np.diag_indices(n)] = 1.0 - w.sum(1)
-    return Configuration(epoch=1, start_step=3, adjacency=adj, weights=w)
+    adj = line_graph(n)
+    return Configuration(epoch=1, start_step=3, adjacency=adj, weights=metropolis_hastings(adj))
 
 
 def team_targets(n: int, rounds: int, period_ns: int, rng: np.random.Generator) -> List[FuzzTarget]:

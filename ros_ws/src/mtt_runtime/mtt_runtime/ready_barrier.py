@@ -107,7 +107,7 @@ def declare_reader_names(node) -> dict:
     ``/robot_<i>/tracker`` (its ``robot_id`` parameter changes the index it uses, not the name the
     others wait for).
     """
-    from mtt_msgs_py.node_params import declare
+    from mtt_runtime.node_params import declare
     out = {key: declare(node, f'{key}_node', topics.node_fqn(default),
                         f'fully qualified name of the {key.replace("_", " ")} node (ready barrier)')
            for key, default in (('world', topics.WORLD_NAME), ('base_station', topics.BASE_STATION_NAME))}
@@ -149,7 +149,7 @@ class BarrierLog:
     """
 
     def __init__(self, node, after_s: float = BARRIER_LOG_AFTER_S) -> None:
-        from mtt_msgs_py.log_throttle import Throttle
+        from mtt_runtime.log_throttle import Throttle
         self.node = node
         self.after_s = float(after_s)
         self._first_seen: dict = {}
@@ -240,11 +240,11 @@ class ReadyBarrier:
                  wait_for_nodes: Iterable[str] = (), needs: Optional[Callable[[], list]] = None,
                  started: Optional[Callable[[], bool]] = None, period_s: float = 0.05,
                  log_after_s: Optional[float] = None) -> None:
-        from mtt_msgs_py.spinning import steady_clock
+        from mtt_runtime.spinning import steady_clock
         if not period_s > 0.0:
             raise ValueError(f'period_s: must be > 0, got {period_s!r}')
         if log_after_s is None:
-            from mtt_msgs_py.node_params import declare
+            from mtt_runtime.node_params import declare
             log_after_s = declare(node, 'barrier_log_after_s', BARRIER_LOG_AFTER_S,
                                   'how long a ready-barrier item stays missing before it is logged [s]',
                                   floating_point_range=(0.0, 3600.0))

@@ -1,4 +1,4 @@
-"""Recorder node: raw subscriptions written to an MCAP file by :mod:`mtt_msgs_py.mcap_recorder`.
+"""Recorder node: raw subscriptions written to an MCAP file by :mod:`mtt_recorder.mcap_recorder`.
 
 Parameters
 ----------
@@ -23,7 +23,7 @@ chunk_size : int
     A chunk is also closed once it holds this many bytes.
 
 Every parameter is read once, at start-up, and declared read-only. ``/clock`` is always recorded. Log and publish time are sim time: a message's own stamp or step
-(:class:`mtt_msgs_py.mcap_recorder.SimTimeReader`), else the latest ``/clock``. The latest
+(:class:`mtt_recorder.mcap_recorder.SimTimeReader`), else the latest ``/clock``. The latest
 ``/run/summary`` (std_msgs/String JSON) is also stored as the file's ``summary`` metadata.
 Once its subscriptions exist the node publishes a latched ``/recorder/ready`` Header. The file
 is finished on shutdown (SIGINT, SIGTERM, or :meth:`RecorderNode.close`).
@@ -44,11 +44,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header, String
 
-from . import qos, topics
-from .node_main import TEARDOWN_LIMIT_S, init_without_signal_handlers, shut_down_node
-from .spinning import SliceSpinner, make_executor, steady_clock
-from .convert import STEP_PERIOD_NS
-from .mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader, normalize_type
+from mtt_msgs_py import qos, topics
+from mtt_msgs_py.convert import STEP_PERIOD_NS
+from mtt_runtime.node_main import TEARDOWN_LIMIT_S, init_without_signal_handlers, shut_down_node
+from mtt_runtime.spinning import SliceSpinner, make_executor, steady_clock
+from mtt_recorder.mcap_recorder import DefinitionSource, McapRecorder, SimTimeReader, normalize_type
 
 _SKIP_TOPICS = ('/rosout', '/parameter_events')
 
@@ -58,7 +58,7 @@ def signals_held() -> Iterator[None]:
     """SIGINT and SIGTERM that arrive inside the block are delivered when it ends.
 
     Finishing the MCAP file (summary, indexes, footer) must not be cut by the SIGTERM with which
-    a stop request escalates (:class:`mtt_msgs_py.node_main.StopSignal`): that would leave the
+    a stop request escalates (:class:`mtt_runtime.node_main.StopSignal`): that would leave the
     file as truncated as a SIGKILL. Outside the main thread, where Python has no signal
     handlers, it does nothing.
     """

@@ -6,7 +6,8 @@ import signal
 import time
 from typing import Callable, Optional
 
-from mtt_msgs_py.spinning import SliceSpinner, make_executor
+from mtt_runtime.rejections import write_rejections
+from mtt_runtime.spinning import SliceSpinner, make_executor
 
 
 class StopSignal:
@@ -129,33 +130,6 @@ def init_without_signal_handlers(args=None) -> StopSignal:
         stop.restore()
         raise
     return stop
-
-
-#: Environment variable naming the folder where :func:`run_node` writes each node's rejected messages.
-REJECTIONS_DIR_ENV = 'MTT_REJECTIONS_DIR'
-
-
-def write_rejections(node) -> None:
-    """Write ``node.throttle.rejections`` to ``$MTT_REJECTIONS_DIR/<node name>.json`` (if both exist).
-
-    The orchestrator of a process-per-node run reads these files into the summary's
-    ``rejected_messages``; a node without a throttle, or a process without the variable, writes
-    nothing.
-    """
-    import json
-    import os
-    import sys
-    folder = os.environ.get(REJECTIONS_DIR_ENV)
-    throttle = getattr(node, 'throttle', None)
-    if not folder or throttle is None:
-        return
-    name = node.get_fully_qualified_name().strip('/').replace('/', '_')
-    try:
-        os.makedirs(folder, exist_ok=True)
-        with open(os.path.join(folder, f'{name}.json'), 'w', encoding='utf-8') as fh:
-            json.dump({'node': node.get_fully_qualified_name(), 'rejections': dict(throttle.rejections)}, fh)
-    except OSError as exc:
-        print(f'{name}: cannot write its rejected-message counts to {folder!r}: {exc}', file=sys.stderr)
 
 
 #: Seconds a node process may take to end after its ``close()`` before it dumps its threads'

@@ -23,7 +23,7 @@ def test_slices_return_while_the_executor_is_flooded(context):
     import rclpy
     from std_msgs.msg import Header
 
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.spinning import SliceSpinner, make_executor
     node = rclpy.create_node('flood', context=context)
     executor = make_executor(context=context)
     executor.add_node(node)
@@ -60,7 +60,7 @@ def test_no_slice_is_shorter_than_its_length_while_the_queue_is_backlogged(conte
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Header
 
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.spinning import SliceSpinner, make_executor
     node = rclpy.create_node('backlog', context=context)
     executor = make_executor(context=context)
     executor.add_node(node)
@@ -91,7 +91,7 @@ def test_no_slice_is_shorter_than_its_length_while_the_queue_is_backlogged(conte
 def test_spin_until_honours_done_and_timeout(context):
     import rclpy
 
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.spinning import SliceSpinner, make_executor
     node = rclpy.create_node('idle', context=context)
     executor = make_executor(context=context)
     executor.add_node(node)
@@ -110,7 +110,7 @@ def test_spin_until_honours_done_and_timeout(context):
 def test_a_slice_lasts_about_its_length_and_the_node_must_be_spun(context):
     import rclpy
 
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.spinning import SliceSpinner, make_executor
     node = rclpy.create_node('paced', context=context)
     other = rclpy.create_node('not_spun', context=context)
     executor = make_executor(context=context)
@@ -133,7 +133,7 @@ def test_a_slice_lasts_about_its_length_and_the_node_must_be_spun(context):
 _BUSY_NODE = '''
 import sys, time
 import rclpy.node
-from mtt_msgs_py.node_main import run_node
+from mtt_runtime.node_main import run_node
 
 class Busy(rclpy.node.Node):
     def __init__(self):
@@ -209,7 +209,7 @@ def test_slices_reuse_one_helper_thread_until_closed(context):
 
     import rclpy
 
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.spinning import SliceSpinner, make_executor
 
     def enders():
         return [t for t in threading.enumerate() if t.name == 'slice-ender']
@@ -245,8 +245,8 @@ def test_missing_readers_wants_every_named_reader_not_just_a_count(context):
     from std_msgs.msg import Header
 
     from mtt_msgs_py import qos
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
-    from mtt_msgs_py.ready_barrier import missing_readers
+    from mtt_runtime.spinning import SliceSpinner, make_executor
+    from mtt_runtime.ready_barrier import missing_readers
     writer = rclpy.create_node('writer', context=context)
     recorder = rclpy.create_node('recorder', context=context)
     executor = make_executor(context=context)
@@ -281,8 +281,8 @@ def test_an_expected_reader_the_writer_cannot_serve_is_reported_not_counted(cont
     from std_msgs.msg import Header
 
     from mtt_msgs_py import qos
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
-    from mtt_msgs_py.ready_barrier import missing_readers
+    from mtt_runtime.spinning import SliceSpinner, make_executor
+    from mtt_runtime.ready_barrier import missing_readers
     writer = rclpy.create_node('writer', context=context)
     echo = rclpy.create_node('echo', context=context)
     tracker = rclpy.create_node('tracker', namespace='/robot_1', context=context)
@@ -311,7 +311,7 @@ def test_serves_follows_the_request_offered_rules():
     from rclpy.qos import QoSProfile
     from rclpy.qos import ReliabilityPolicy as R
 
-    from mtt_msgs_py.ready_barrier import serves
+    from mtt_runtime.ready_barrier import serves
 
     def p(r, d):
         return QoSProfile(depth=1, reliability=r, durability=d)
@@ -322,7 +322,7 @@ def test_serves_follows_the_request_offered_rules():
 
 
 def test_the_barrier_log_names_only_items_missing_for_longer_than_the_grace(monkeypatch):
-    from mtt_msgs_py import log_throttle, ready_barrier
+    from mtt_runtime import log_throttle, ready_barrier
 
     now = [0.0]
     monkeypatch.setattr(ready_barrier.time, 'monotonic', lambda: now[0])
@@ -352,7 +352,7 @@ def test_the_barrier_log_names_only_items_missing_for_longer_than_the_grace(monk
 
 
 def _spin(context, nodes, slice_s=0.05):
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.spinning import SliceSpinner, make_executor
     executor = make_executor(context=context)
     for n in nodes:
         executor.add_node(n)
@@ -364,7 +364,7 @@ def test_a_ready_barrier_announces_once_ready_repeats_until_the_run_starts_and_i
     from std_msgs.msg import Header
 
     from mtt_msgs_py import qos, topics
-    from mtt_msgs_py.ready_barrier import REANNOUNCE_S, ReadyBarrier
+    from mtt_runtime.ready_barrier import REANNOUNCE_S, ReadyBarrier
     node = rclpy.create_node('tracker', namespace='/robot_0', context=context)
     world = rclpy.create_node('world', context=context)
     listener = rclpy.create_node('listener', context=context)
@@ -404,7 +404,7 @@ def test_a_ready_barrier_reports_its_stages_in_order(context):
     from std_msgs.msg import Header
 
     from mtt_msgs_py import qos
-    from mtt_msgs_py.ready_barrier import ReadyBarrier
+    from mtt_runtime.ready_barrier import ReadyBarrier
     node = rclpy.create_node('world', context=context)
     other = rclpy.create_node('other', context=context)
     pub = node.create_publisher(Header, '/x', qos.LOCKSTEP)
@@ -440,7 +440,7 @@ def test_declared_parameters_are_read_only_and_an_enum_names_its_values(context)
     import rclpy
     from rclpy.parameter import Parameter
 
-    from mtt_msgs_py.node_params import declare, declare_dataclass
+    from mtt_runtime.node_params import declare, declare_dataclass
 
     @dataclasses.dataclass(frozen=True)
     class Params:
@@ -480,8 +480,8 @@ def test_shut_down_node_destroys_the_entities_while_the_context_is_alive(context
     from rclpy.node import Node
     from std_msgs.msg import String
 
-    from mtt_msgs_py.node_main import shut_down_node
-    from mtt_msgs_py.spinning import SliceSpinner, make_executor
+    from mtt_runtime.node_main import shut_down_node
+    from mtt_runtime.spinning import SliceSpinner, make_executor
 
     def served_node(name):
         node = Node(name, context=context)
@@ -512,7 +512,7 @@ def test_shut_down_node_destroys_the_entities_while_the_context_is_alive(context
 
 _TEARDOWN = '''
 import sys, time
-from mtt_msgs_py.node_main import shut_down_node
+from mtt_runtime.node_main import shut_down_node
 
 class Node:
     def close(self):

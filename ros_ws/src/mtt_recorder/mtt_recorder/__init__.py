@@ -1,0 +1,1 @@
+"""mtt_recorder package: the MCAP writer and its node."""

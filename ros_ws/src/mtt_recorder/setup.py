@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = 'mtt_recorder'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='MRMTT developers',
+    maintainer_email='dev@example.com',
+    description='The MCAP recorder: a rosbag2-compatible MCAP writer (ros2 profile, chunking, recovery) and its node.',
+    license='Apache-2.0',
+    extras_require={'test': ['pytest']},
+    entry_points={
+        'console_scripts': [
+            'mtt_mcap_recorder = mtt_recorder.recorder_ros:main',
+        ],
+    },
+)

@@ -1,0 +1,1 @@
+"""mtt_runtime package: what every team node shares."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mtt_msgs_py.message_loss import packet_dropped
+from tracker_node.packet_drop import packet_dropped
 from mtt_msgs_py.types import Configuration, Measurements
 from tracker_node.params import FilterParams
 from tracker_node.round_protocol import (Listen, Log, RoundProtocol, SendDone, SendEstimate, SendPacket, SendQuality,

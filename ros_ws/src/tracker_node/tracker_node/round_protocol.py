@@ -11,7 +11,7 @@ and log lines. Per step ``k``:
 2. ``L`` consensus rounds: send the round's T-GC packet, wait for the round's packets of the
    neighbours, then fuse; a neighbour that stays silent ``round_timeout_s`` past the start of
    the round is left out of that round. With ``drop_rate`` > 0 the seeded message-loss rule
-   (:func:`mtt_msgs_py.message_loss.packet_dropped`, keyed by ``(seed, step, round, sender)``)
+   (:func:`tracker_node.packet_drop.packet_dropped`, keyed by ``(seed, step, round, sender)``)
    decides which packets are dropped at the sender: the robot does not send its own dropped
    packets and, since every robot evaluates the same rule, does not wait for a neighbour's. A
    robot lost (``lost_from``, or declared by :meth:`RoundProtocol.on_losses`) is nobody's
@@ -34,7 +34,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Deque, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
-from mtt_msgs_py.message_loss import check_rate, packet_dropped
+from tracker_node.packet_drop import check_rate, packet_dropped
 from mtt_msgs_py.types import Configuration, Estimate, Measurements, SensorQuality, TGCPacket
 from tracker_node.consensus import fusion_row
 from tracker_node.tracker import Tracker

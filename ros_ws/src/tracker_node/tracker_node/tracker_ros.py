@@ -28,12 +28,15 @@ from std_msgs.msg import Float64MultiArray, Header, String
 from diagnostic_msgs.msg import DiagnosticArray
 
 from mtt_msgs_py import convert, qos, topics
-from mtt_msgs_py.log_throttle import Throttle, decode_or_drop
-from mtt_msgs_py.message_loss import losses_from_parameter
-from mtt_msgs_py.ready_barrier import ReadyBarrier, declare_reader_names
-from mtt_msgs_py.node_main import run_node
-from mtt_msgs_py.spinning import steady_clock
-from mtt_msgs_py.node_params import declare, declare_dataclass
+from mtt_runtime.log_throttle import Throttle
+from mtt_runtime.rejections import RejectionCounter, decode_or_drop
+from mtt_runtime.robot_losses import losses_from_parameter
+from tracker_node.packet_drop import packet_dropped
+from mtt_runtime.ready_barrier import ReadyBarrier, declare_reader_names
+from mtt_runtime.node_main import run_node
+from mtt_runtime.spinning import steady_clock
+from mtt_runtime.node_params import declare, declare_dataclass
+from mtt_msgs_py.types import Configuration
 from tracker_node.params import FilterParams
 from tracker_node import fusion_rules
 from tracker_node import round_protocol as rp
@@ -89,6 +92,7 @@ class TrackerNode(Node):
         self.decode_tgc = packet_cache.decode if packet_cache is not None else convert.tgc_packet_from_msg
         self.name = topics.robot_ns(self.robot)
         self.throttle = Throttle()
+        self.rejections = RejectionCounter()
 
         self.pub_tgc = self.create_publisher(Float64MultiArray, topics.tgc_topic(self.robot), qos.TGC)
         self.pub_est = self.create_publisher(Float64MultiArray, topics.estimate_topic(self.robot), qos.LOCKSTEP)

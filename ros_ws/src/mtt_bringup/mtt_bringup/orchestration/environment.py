@@ -1,7 +1,7 @@
 """The environment every process of a run gets: discovery, domain, logs, Fast DDS profiles.
 
 Every run gets localhost-only discovery (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` plus the
-loopback-only Fast DDS profile shipped in mtt_msgs_py), its own ``ROS_DOMAIN_ID`` unless the
+loopback-only Fast DDS profile shipped in mtt_runtime), its own ``ROS_DOMAIN_ID`` unless the
 user set one, and ``ROS_LOG_DIR`` inside the run folder.
 """
 
@@ -12,15 +12,15 @@ import random
 import sys
 from pathlib import Path
 
-from mtt_msgs_py.node_main import REJECTIONS_DIR_ENV
+from mtt_runtime.rejections import REJECTIONS_DIR_ENV
 from mtt_bringup import blas_threads
 from mtt_bringup.orchestration.description import TeamError, TeamRun, rejections_dir
 
 
 def profile_path() -> str:
-    """Path of the loopback-only Fast DDS profile (installed next to mtt_msgs_py)."""
-    import mtt_msgs_py
-    return str(Path(mtt_msgs_py.__file__).resolve().parent / 'fastdds_localhost.xml')
+    """Path of the loopback-only Fast DDS profile (installed next to mtt_runtime)."""
+    import mtt_runtime
+    return str(Path(mtt_runtime.__file__).resolve().parent / 'fastdds_localhost.xml')
 
 
 def pick_domain_id() -> int:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, List, Optional, Union
 
-from mtt_msgs_py.node_main import STACK_DUMP_SIGNAL
+from mtt_runtime.node_main import STACK_DUMP_SIGNAL
 from mtt_bringup.cpu_policy import spawning_under
 from mtt_bringup.orchestration.proc_probes import catches_signal, thread_states
 

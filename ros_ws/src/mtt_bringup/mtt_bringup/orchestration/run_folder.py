@@ -37,7 +37,7 @@ def world_finished(progress_file: Path, summary_file: Path, steps: int) -> bool:
 
 
 def read_rejections(folder: Path) -> Dict[str, Dict[str, int]]:
-    """``{node name: {key: count}}`` from the files the nodes wrote at exit (:func:`mtt_msgs_py.node_main.write_rejections`).
+    """``{node name: {key: count}}`` from the files the nodes wrote at exit (:func:`mtt_runtime.rejections.write_rejections`).
 
     A node that was killed (a scheduled loss) wrote none; an unreadable file is skipped.
     """

@@ -17,6 +17,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>mtt_msgs_py</exec_depend>
   <exec_depend>mtt_runtime</exec_depend>
+  <exec_depend>tracker_node</exec_depend>
 
   <exec_depend>python3-scipy</exec_depend>
   <test_depend>python3-pytest</test_depend>

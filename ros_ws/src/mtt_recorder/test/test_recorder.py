@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 
 from mtt_msgs_py import convert as cv
-from mtt_msgs_py import mcap_recorder as mr
+from mtt_recorder import mcap_recorder as mr
 from mtt_msgs_py import qos, topics
 from mtt_recorder.recorder_ros import message_class
 

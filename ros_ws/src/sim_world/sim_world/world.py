@@ -8,14 +8,17 @@ Order inside step ``k`` (the first call to :meth:`World.step` is step 0):
 4. every robot takes its scan with its current position and ``R``.
 
 Random streams: ``numpy.random.SeedSequence(seed).spawn(3)`` gives the birth, motion and
-degradation streams; robot ``i``'s scan at step ``k`` draws from its own stream
-``SeedSequence(seed, spawn_key=(SENSOR_STREAM, k, i))``. So the targets and the fault times do
-not depend on the team size, nothing the robots do (where they fly, what they see) changes the
-target trajectories or the fault sequence, and a robot that flies elsewhere after a
+degradation streams (:func:`world_streams`); robot ``i``'s scan at step ``k`` draws from its own
+stream ``SeedSequence(seed, spawn_key=(SENSOR_STREAM, k, i))``. So the targets and the fault
+times do not depend on the team size, nothing the robots do (where they fly, what they see)
+changes the target trajectories or the fault sequence, and a robot that flies elsewhere after a
 reconfiguration changes no one else's draws and none of its own at other steps: runs of
-different strategies on one seed share their random numbers step by step. What still differs
-between them is what the draws are used for: a robot that sees other targets spends its stream
-on them (which detections, whose noise, where clutter falls in its new field of view).
+different strategies on one seed share their random numbers step by step. The degradations
+change no draw either: a world without them (``degradation.mode: none``) has the same targets,
+detections and clutter, and a degraded robot's noise is the same standard normal draws through
+another covariance's Cholesky factor. What still differs between runs is what the draws are
+used for: a robot that sees other targets spends its stream on them (which detections, whose
+noise, where clutter falls in its new field of view).
 """
 
 from __future__ import annotations
@@ -34,6 +37,12 @@ from sim_world.targets import TargetPopulation
 
 #: First element of the sensor streams' spawn keys; the children 0, 1, 2 are births, motion, faults.
 SENSOR_STREAM = 3
+
+
+def world_streams(seed: int) -> tuple:
+    """The birth, motion and degradation streams of the world of ``seed``: three ``SeedSequence``."""
+    births, motion, faults = np.random.SeedSequence(int(seed)).spawn(3)
+    return births, motion, faults
 
 
 @dataclass(frozen=True)
@@ -82,7 +91,7 @@ class World:
         self.scenario = scenario
         self.n_robots = int(n_robots)
         self.seed = int(seed)
-        births, motion, faults = np.random.SeedSequence(self.seed).spawn(3)
+        births, motion, faults = world_streams(self.seed)
         self._targets = TargetPopulation(scenario.world, scenario.targets, np.random.default_rng(births),
                                          np.random.default_rng(motion))
         self._faults = DegradationSchedule(scenario.degradation, self.n_robots, np.random.default_rng(faults))
@@ -158,4 +167,4 @@ class World:
         return WorldStep(step=k, truth=truth, positions=pos.copy(), measurements=meas, degraded=sorted(degraded))
 
 
-__all__ = ['World', 'WorldStep']
+__all__ = ['World', 'WorldStep', 'world_streams']

@@ -7,7 +7,9 @@ Examples::
     python scripts/sweep.py --grid paper --scheduler tcp://10.0.0.5:8786 --out out/sweep
 
 A cell is (team size, sequence, strategy, fusion). Every run of one (size, sequence) shares its
-seed, so each strategy is paired with the baseline (``none``) on the same world. Each finished
+seed, so each strategy is paired with the baseline (``none``) on the same world, and with the
+undegraded arm (strategy ``undegraded``: that world with no degradation, ``--no-undegraded``
+leaves it out) that measures what the degradation costs. Each finished
 cell is written at once (``<out>/cells/<key>.json``); the same command after a Ctrl-C, a kill or
 a lost worker runs only the missing cells. At the end ``<out>/runs.parquet`` (one row per cell)
 and ``<out>/steps.parquet`` (per-step team-mean OSPA and cardinality error) are written. A cell
@@ -53,6 +55,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--preset', metavar='NAME', help='scenario preset')
     p.add_argument('--config', metavar='FILE', help='scenario YAML overriding the preset')
     p.add_argument('--edge-budget', type=int, metavar='E', help='edges a reconfiguration may change')
+    p.add_argument('--degradation-magnitude', type=float, metavar='M',
+                   help="degradation.magnitude [m^2] of every run (default: the scenario's)")
+    p.add_argument('--no-undegraded', action='store_true',
+                   help='leave out the undegraded arm (the same worlds without degradation, strategy none)')
     p.add_argument('--seed', type=int, metavar='S', help='base seed of every run')
     p.add_argument('--workers', type=int, default=None, metavar='N',
                    help='local workers, one thread each (default: the number of cores)')
@@ -75,7 +81,8 @@ def grid_from_args(parser: argparse.ArgumentParser, args: argparse.Namespace):
                  'fusions': args.fusions and tuple(args.fusions), 'steps': args.steps,
                  'fault_every': args.fault_every, 'preset': args.preset,
                  'scenario_file': args.config and str(Path(args.config).resolve()),
-                 'edge_budget': args.edge_budget, 'base_seed': args.seed}
+                 'edge_budget': args.edge_budget, 'base_seed': args.seed,
+                 'degradation_magnitude': args.degradation_magnitude, 'undegraded': False if args.no_undegraded else None}
     try:
         grid = load_grid(args.grid)
         grid = dataclasses.replace(grid, **{k: v for k, v in overrides.items() if v is not None})

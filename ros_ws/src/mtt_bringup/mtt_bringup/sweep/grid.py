@@ -20,8 +20,8 @@ from tracker_node.fusion_rules import RULES
 GRIDS = ('paper', 'smoke')
 #: The strategy name of the centralised reference's cells.
 CENTRALISED = 'centralised'
-
-
+#: The strategy name of the undegraded arm's cells: the paired world with no degradation, strategy none.
+UNDEGRADED = 'undegraded'
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,17 @@ class Grid:
         Also run, per (size, sequence), the centralised reference: one GM-PHD filter with every
         robot's scans (:class:`tracker_node.centralised.CentralisedFilter`), robots on the initial
         formation; its cells have strategy ``centralised`` and fusion ``none``.
+    undegraded : bool
+        Also run, per (size, sequence) and fusion, the undegraded arm: the same world, seed and
+        formation with no degradation at all (``degradation.mode: none``) and strategy ``none``;
+        its cells have strategy ``undegraded``. The world's random streams are independent of
+        the degradations (:mod:`sim_world.world`), so its targets, clutter and scans are those
+        of the paired runs; what differs is only the degraded robots' measurement noise. It is
+        the yardstick of a strategy's recovered share (:mod:`mtt_bringup.sweep.recovery`).
+    degradation_magnitude : float or None
+        ``degradation.magnitude`` [m^2] of every run (None: the scenario's). The robots and
+        steps a degradation hits do not depend on it, and the added matrices scale with it, so
+        sweeps at several magnitudes are paired too.
     """
 
     sizes: Tuple[int, ...] = (3, 4)
@@ -67,6 +78,8 @@ class Grid:
     base_seed: int = 0
     burn_in: Optional[int] = None
     centralised: bool = True
+    undegraded: bool = True
+    degradation_magnitude: Optional[float] = None
 
     def __post_init__(self) -> None:
         if not self.sizes or any(isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 30
@@ -85,8 +98,17 @@ class Grid:
             bad = [v for v in values if v not in allowed]
             if not values or bad or len(set(values)) != len(values):
                 raise ConfigError(f'{name}: expected distinct names from {list(allowed)}, got {list(values)!r}')
-        if not isinstance(self.centralised, bool):
-            raise ConfigError(f'centralised: expected true or false, got {self.centralised!r}')
+        for name in ('centralised', 'undegraded'):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f'{name}: expected true or false, got {getattr(self, name)!r}')
+        clash = sorted({CENTRALISED, UNDEGRADED} & set(STRATEGIES))
+        if clash:
+            raise ConfigError(f'strategies: the strategy table names {clash[0]!r}, which is a reference arm of the sweep')
+        m = self.degradation_magnitude
+        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not np.isfinite(m) or m <= 0):
+            raise ConfigError(f'degradation_magnitude: expected a number > 0 [m^2] or null, got {m!r}')
+        if m is not None:
+            object.__setattr__(self, 'degradation_magnitude', float(m))   # 20 and 20.0: one grid
         if self.burn_in is not None and (isinstance(self.burn_in, bool) or self.burn_in < 0):
             raise ConfigError(f'burn_in: expected an integer >= 0 or null, got {self.burn_in!r}')
 
@@ -95,20 +117,30 @@ class Grid:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
 
     def fingerprint(self) -> str:
-        """A short hash of everything but the cell axes: two grids that share it may share cells."""
+        """A short hash of everything but the cell axes: two grids that share it may share cells.
+
+        ``undegraded`` only adds cells, so it is an axis too; ``degradation_magnitude`` enters
+        only when it is set (a grid that leaves it to the scenario keeps its fingerprint).
+        """
         d = self.to_dict()
-        for axis in ('sizes', 'sequences', 'strategies', 'fusions'):
+        for axis in ('sizes', 'sequences', 'strategies', 'fusions', 'undegraded'):
             d.pop(axis)
+        if d['degradation_magnitude'] is None:
+            d.pop('degradation_magnitude')
         if self.scenario_file:
             d['scenario_text'] = Path(self.scenario_file).read_text(encoding='utf-8')
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
     def cells(self) -> List['Cell']:
-        """Every cell, in a fixed order (size, sequence, fusion, strategy)."""
+        """Every cell, in a fixed order (size, sequence, fusion, strategy; the undegraded arm after a
+        fusion's strategies, the centralised reference after a sequence's fusions)."""
         cells = []
         for n in self.sizes:
             for s in range(self.sequences):
-                cells += [Cell(n, s, strategy, fusion) for fusion in self.fusions for strategy in self.strategies]
+                for fusion in self.fusions:
+                    cells += [Cell(n, s, strategy, fusion) for strategy in self.strategies]
+                    if self.undegraded:
+                        cells.append(Cell(n, s, UNDEGRADED, fusion))
                 if self.centralised:
                     cells.append(Cell(n, s, CENTRALISED, 'none'))
         return cells
@@ -189,4 +221,4 @@ def load_grid(spec: str) -> Grid:
     return grid_from_dict(data)
 
 
-__all__ = ['GRIDS', 'CENTRALISED', 'Grid', 'Cell', 'run_seed', 'grid_from_dict', 'load_grid']
+__all__ = ['GRIDS', 'CENTRALISED', 'UNDEGRADED', 'Grid', 'Cell', 'run_seed', 'grid_from_dict', 'load_grid']

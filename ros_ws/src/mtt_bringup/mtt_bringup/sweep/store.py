@@ -8,7 +8,9 @@ Layout of a sweep folder::
     steps.parquet      per step: team-mean OSPA and cardinality error
 
 A cell file appears complete or not at all (written to a temporary name in the same folder,
-flushed, then renamed), so a sweep killed at any moment loses at most the runs in flight.
+flushed, then renamed), so a sweep killed at any moment loses at most the runs in flight. A cell
+file whose row lacks a column of today's runs table (written before the column existed) counts
+as missing: the sweep runs that cell again rather than leave its new columns empty.
 """
 
 from __future__ import annotations
@@ -90,8 +92,16 @@ class ResultStore:
         return self.cells_dir / f'{key}.json'
 
     def done(self, cells: Iterable[Cell]) -> List[Cell]:
-        """The cells of ``cells`` that have a result (ok or error) on disk."""
-        return [c for c in cells if self.path(c).exists()]
+        """The cells of ``cells`` that have a result (ok or error) on disk with every column of the runs table."""
+        return [c for c in cells if self.path(c).exists() and not self.stale(c)]
+
+    def stale(self, cell: Cell) -> bool:
+        """True when ``cell``'s stored row lacks a column of :data:`~mtt_bringup.sweep.cell.RUN_COLUMNS`."""
+        try:
+            run = self.read(cell)['run']
+        except (OSError, ValueError, KeyError, TypeError):
+            return True
+        return not set(RUN_COLUMNS) <= set(run)
 
     def write(self, cell: Cell, result: Dict[str, Any]) -> None:
         """Keep one finished cell (atomically)."""
@@ -106,11 +116,10 @@ class ResultStore:
         """``(runs, steps)`` pandas DataFrames of the stored ``cells``, in the cells' order."""
         import pandas as pd
         runs, steps = [], []
-        for cell in cells:
-            if self.path(cell).exists():
-                res = self.read(cell)
-                runs.append(res['run'])
-                steps.extend(res['steps'])
+        for cell in self.done(cells):
+            res = self.read(cell)
+            runs.append(res['run'])
+            steps.extend(res['steps'])
         runs_df = pd.DataFrame(runs, columns=list(RUN_COLUMNS))
         # nullable integers: a failed cell has no counts, and the column keeps its type
         return (runs_df.astype({c: 'Int64' for c in INT_RUN_COLUMNS}), pd.DataFrame(steps, columns=list(STEP_COLUMNS)))

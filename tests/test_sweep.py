@@ -42,21 +42,37 @@ def test_the_smoke_grid_gives_every_cell_once(reference):
     from mtt_bringup.sweep.grid import load_grid
     grid = load_grid('smoke')
     assert list(runs['key']) == [c.key for c in grid.cells()]
-    assert set(runs['strategy']) == set(grid.strategies) | {'centralised'}
+    assert set(runs['strategy']) == set(grid.strategies) | {'centralised', 'undegraded'}
     assert (runs['status'] == 'ok').all() and (runs['steps'] == grid.steps).all()
     assert len(steps) == len(runs) * grid.steps
     assert runs['mean_ospa'].between(0, 5).all()                  # OSPA with c = 5 lies in [0, c]
     assert (runs['reconfigurations'] + runs['kept'] == runs['decisions']).all()
+    team = runs[runs['strategy'] != 'centralised']
+    # the support of A is within Pi; Metropolis-Hastings weights (none, greedy) put weight on every edge
+    for col in ('max', 'final'):
+        assert (team[f'{col}_support_edge_density'] <= team[f'{col}_edge_density'] + 1e-12).all()
+        mh = team[team['strategy'].isin(['none', 'greedy', 'undegraded'])]
+        assert (mh[f'{col}_support_edge_density'] == mh[f'{col}_edge_density']).all()
+    degraded = team[team['strategy'] != 'undegraded']
+    assert degraded['degraded_robot_ospa'].notna().all() and degraded['other_robots_ospa'].notna().all()
 
 
 def test_every_strategy_is_paired_with_the_baseline_on_the_same_world(reference):
     runs, steps, _ = reference
     for (n, seq), group in runs.groupby(['n', 'sequence']):
         assert group['seed'].nunique() == 1                        # one world per (n, sequence)
-        assert group['degradations'].nunique() == 1 and group['degradations'].iloc[0]
+        degraded = group[group['strategy'] != 'undegraded']
+        assert degraded['degradations'].nunique() == 1 and degraded['degradations'].iloc[0]
+        clean = group[group['strategy'] == 'undegraded'].iloc[0]
+        assert clean['degradations'] == '' and clean['decisions'] == 0
+        # its windows are those of the degraded runs of its world
+        starts = ','.join(':'.join(w.split(':')[:2]) for w in clean['degradation_windows'].split(','))
+        assert starts == degraded['degradations'].iloc[0]
     for (n, seq), group in steps.groupby(['n', 'sequence']):
         per_strategy = group.pivot(index='step', columns='strategy', values='truth_total')
         assert (per_strategy.nunique(axis=1) == 1).all()          # the same targets, whatever the robots do
+        seen = group.pivot(index='step', columns='strategy', values='truth_count')
+        assert (seen['none'] == seen['undegraded']).all()         # and the same robots' view without degradation
     seeds = runs.groupby(['n', 'sequence'])['seed'].first()
     assert seeds.nunique() == len(seeds)                           # and a different world per pair
 
@@ -185,7 +201,7 @@ def test_plot_sweep_writes_the_figures_and_the_claim_table(reference, tmp_path):
     res = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'plot_sweep.py'), str(reference[2]), '--out',
                           str(tmp_path / 'plots')], capture_output=True, text=True, timeout=300, cwd=str(ROOT))
     assert res.returncode == 0, res.stdout + res.stderr
-    for name in ('fig3_density', 'fig3_size', 'edge_density'):
+    for name in ('fig3_density', 'fig3_size', 'edge_density', 'recovered_share'):
         assert (tmp_path / 'plots' / f'{name}.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
         assert b'<svg' in (tmp_path / 'plots' / f'{name}.svg').read_bytes()[:2000]
     claims = json.loads((tmp_path / 'plots' / 'claims.json').read_text())
@@ -193,6 +209,13 @@ def test_plot_sweep_writes_the_figures_and_the_claim_table(reference, tmp_path):
     assert all(c['verdict'] in ('supported', 'contradicted', 'inconclusive') for c in claims['claims'])
     report = (tmp_path / 'plots' / 'report.md').read_text()
     assert '## Claim 1' in report and '## Claim 3' in report and 'kept the configuration' in report
+    assert "## Recovered share of the degradation's cost" in report and '## What the degradation costs' in report
+    recovered = json.loads((tmp_path / 'plots' / 'recovered.json').read_text())
+    assert {r['strategy'] for r in recovered['shares']} == {'greedy', 'tc'}
+    assert {r['n'] for r in recovered['cost']} == {'all', 3, 4}
+    bad = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'plot_sweep.py'), str(reference[2]), '--out',
+                          str(tmp_path / 'p3'), '--target', 'bogus'], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--target 'bogus'" in bad.stderr
     missing = subprocess.run([sys.executable, str(ROOT / 'scripts' / 'plot_sweep.py'), str(tmp_path / 'nothing'),
                               '--out', str(tmp_path / 'p2')], capture_output=True, text=True, timeout=120)
     assert missing.returncode == 2 and 'no such file' in missing.stderr

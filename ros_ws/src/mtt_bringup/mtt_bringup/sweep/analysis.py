@@ -174,13 +174,18 @@ def evaluate_claims(runs) -> Dict[str, object]:
     comps2 = corrected([_density_comparison(ok, a, b) for a, b in itertools.product(MISDP, HEURISTICS)
                         if a in present and b in present])
     within = bool(np.isfinite(misdp_max) and misdp_max <= DENSITY_BOUND + 1e-12)
+    # the same bound on the edges that carry weight (the support of A), beside Pi's count
+    on_misdp = ok['strategy'].isin(MISDP)
+    misdp_support_max = float(ok.loc[on_misdp, 'max_support_edge_density'].astype(float).max()) \
+        if 'max_support_edge_density' in ok and on_misdp.any() else float('nan')
     claims.append({'claim': 2, 'text': f'The MISDP strategies never exceed {DENSITY_BOUND:.0%} edge density; '
                                        'greedy and random quickly do.',
                    'statistic': 'over the teams whose initial line graph is within the bound: the largest edge '
                                 'density of any MISDP run; the share of greedy/random runs above the bound; the '
                                 'paired difference of the maximum edge density (heuristic minus MISDP)',
                    'runs': int(len(ok)),
-                   'misdp_max_edge_density': misdp_max, 'heuristic_share_above_bound': share,
+                   'misdp_max_edge_density': misdp_max, 'misdp_max_support_edge_density': misdp_support_max,
+                   'heuristic_share_above_bound': share,
                    'comparisons': [asdict(c) | {'verdict': c.verdict()} for c in comps2],
                    'verdict': verdict(comps2, extra_ok=within or not np.isfinite(misdp_max))
                    if np.isfinite(misdp_max) else 'inconclusive'})
@@ -208,8 +213,9 @@ def format_report(result: Dict[str, object], runs) -> str:
     for c in result['claims']:
         lines += [f"## Claim {c['claim']}: {c['verdict']}", '', c['text'], '', f"Statistic: {c['statistic']}.", '']
         if c['claim'] == 2:
-            lines += [f"Largest MISDP edge density: {c['misdp_max_edge_density']:.3f}; share of runs above the "
-                      f"bound: " + ', '.join(f'{k} {v:.0%}' for k, v in c['heuristic_share_above_bound'].items()), '']
+            lines += [f"Largest MISDP edge density: {c['misdp_max_edge_density']:.3f} on Pi, "
+                      f"{c.get('misdp_max_support_edge_density', float('nan')):.3f} on the support of A; share of runs "
+                      f"above the bound: " + ', '.join(f'{k} {v:.0%}' for k, v in c['heuristic_share_above_bound'].items()), '']
         lines += ['| better | worse | metric | pairs | mean diff | 95 % CI | p | p (Holm) | verdict |',
                   '|---|---|---|---|---|---|---|---|---|']
         for r in c['comparisons']:
@@ -221,7 +227,8 @@ def format_report(result: Dict[str, object], runs) -> str:
               'A near-isolating decision changed the configuration to a graph whose consensus gap is at the '
               "connectivity margin nu (`base_station.station.NEAR_MARGIN`): a robot barely takes part in consensus.", '',
               '| strategy | decisions | kept | reasons | near-isolating |', '|---|---|---|---|---|']
-    ok = runs[(runs['status'] == 'ok') & (runs['strategy'] != 'centralised')]    # it makes no decisions
+    # the reference arms make no decisions
+    ok = runs[(runs['status'] == 'ok') & ~runs['strategy'].isin(('centralised', 'undegraded'))]
     for s, g in ok.groupby('strategy'):
         reasons: Dict[str, int] = {}
         for text in g['kept_reasons'].fillna(''):

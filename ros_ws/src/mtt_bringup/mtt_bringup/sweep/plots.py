@@ -1,15 +1,17 @@
 """The sweep's figures: Fig. 3 (improvement over the baseline by edge density and by team size),
-and the edge-density distribution per strategy. PNG and SVG each, matplotlib's Agg backend."""
+the edge-density distribution per strategy (on Pi and on the support of A), and the recovered
+share of the degradation's cost per strategy against team size. PNG and SVG each, matplotlib's
+Agg backend."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List
+from typing import List, Optional
 
 import numpy as np
 
 from mtt_bringup.sweep.analysis import DENSITY_BOUND, METRICS, paired_improvements
-from mtt_bringup.sweep.grid import CENTRALISED
+from mtt_bringup.sweep.grid import CENTRALISED, UNDEGRADED
 
 #: Edge-density bins of Fig. 3.
 DENSITY_BINS = np.linspace(0.0, 1.0, 11)
@@ -23,15 +25,17 @@ def _save(fig, out: Path, name: str) -> List[Path]:
     return paths
 
 
-def write_figures(runs, out: Path) -> List[Path]:
-    """Write ``fig3_density.{png,svg}``, ``fig3_size.{png,svg}`` and ``edge_density.{png,svg}``."""
+def write_figures(runs, out: Path, recovery: Optional[dict] = None) -> List[Path]:
+    """Write ``fig3_density``, ``fig3_size`` and ``edge_density`` (PNG and SVG each), and
+    ``recovered_share`` when ``recovery`` (:func:`mtt_bringup.sweep.recovery.evaluate_recovery`)
+    has shares."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
-    ok = runs[(runs['status'] == 'ok') & (runs['strategy'] != CENTRALISED)]
-    strategies = [s for s in ('random', 'greedy', 'rc', 'tc') if s in set(ok['strategy'])]
+    ok = runs[(runs['status'] == 'ok') & ~runs['strategy'].isin((CENTRALISED, UNDEGRADED))]
+    strategies = [s for s in dict.fromkeys(ok['strategy']) if s != 'none']
     fusions = sorted(set(ok['fusion']))
     density = ok.set_index(['n', 'sequence', 'fusion', 'strategy'])['final_edge_density']
     written: List[Path] = []
@@ -77,17 +81,84 @@ def write_figures(runs, out: Path) -> List[Path]:
         written += _save(fig, out, name)
         plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    present = [s for s in ('none', 'random', 'greedy', 'rc', 'tc') if s in set(ok['strategy'])]
-    ax.boxplot([ok.loc[ok['strategy'] == s, 'max_edge_density'].to_numpy() for s in present], tick_labels=present)
-    ax.axhline(DENSITY_BOUND, color='red', ls='--', lw=1, label=f'{DENSITY_BOUND:.0%}')
-    ax.set_ylabel('largest edge density of the run')
-    ax.set_ylim(0, 1.02)
-    ax.legend()
+    present = list(dict.fromkeys(ok['strategy']))
+    fig, axes = plt.subplots(1, 2, figsize=(max(8.0, 1.6 * len(present) + 3), 4.2), sharey=True)
+    support = 'max_support_edge_density' in ok
+    panels = (('max_edge_density', 'max_support_edge_density', 'largest of the run'),
+              ('final_edge_density', 'final_support_edge_density', 'at the end of the run'))
+    for ax, (pi_col, sup_col, title) in zip(axes, panels):
+        x = np.arange(len(present), dtype=float)
+        kinds = [(pi_col, -0.18, 'on Pi', 'tab:blue')]
+        if support:
+            kinds.append((sup_col, 0.18, 'on the support of A', 'tab:orange'))
+        for col, dx, label, colour in kinds:
+            data = [ok.loc[ok['strategy'] == s, col].dropna().astype(float).to_numpy() for s in present]
+            box = ax.boxplot(data, positions=x + dx, widths=0.3, patch_artist=True, manage_ticks=False,
+                             medianprops={'color': 'black'})
+            for patch in box['boxes']:
+                patch.set_facecolor(colour)
+                patch.set_alpha(0.5)
+            ax.plot([], [], 's', color=colour, alpha=0.5, label=label)
+        ax.set_xticks(x, present)
+        ax.axhline(DENSITY_BOUND, color='red', ls='--', lw=1, label=f'{DENSITY_BOUND:.0%}')
+        ax.set_title(f'edge density, {title}', fontsize=10)
+        ax.set_ylim(0, 1.02)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel('edge density')
     fig.tight_layout()
     written += _save(fig, out, 'edge_density')
     plt.close(fig)
+    if recovery and recovery.get('shares'):
+        written += _recovered_share_figure(plt, recovery, out)
     return written
+
+
+def _recovered_share_figure(plt, recovery: dict, out: Path) -> List[Path]:
+    """Recovered share per strategy against team size: one panel per metric (rows) and fusion (columns)."""
+    from mtt_bringup.sweep.recovery import METRIC_LABELS as labels
+    shares = recovery['shares']
+    metrics = [m for m in recovery['metrics'] if any(r['metric'] == m for r in shares)]
+    fusions = list(dict.fromkeys(r['fusion'] for r in shares))
+    strategies = list(dict.fromkeys(r['strategy'] for r in shares))
+    sizes = sorted({r['n'] for r in shares if r['n'] != 'all'})
+    costs = {(r['fusion'], r['metric'], r['n']): r['cost'] for r in recovery['cost']}
+    fig, axes = plt.subplots(len(metrics), len(fusions), figsize=(max(7.5, 6 * len(fusions)), 4.2 * len(metrics)),
+                             squeeze=False)
+    spread = np.diff(sizes).min() * 0.25 if len(sizes) > 1 else 0.5
+    for row, metric in enumerate(metrics):
+        for col, fusion in enumerate(fusions):
+            ax = axes[row][col]
+            points = [0.0, 100.0]
+            for k, s in enumerate(strategies):
+                mine = {r['n']: r for r in shares if (r['strategy'], r['fusion'], r['metric']) == (s, fusion, metric)}
+                ns = [n for n in sizes if n in mine]
+                if not ns:
+                    continue
+                y = np.array([100 * mine[n]['share'] for n in ns])
+                points += [v for v in y if np.isfinite(v)]
+                lo = np.array([100 * mine[n]['ci_low'] for n in ns])
+                hi = np.array([100 * mine[n]['ci_high'] for n in ns])
+                dx = spread * (k - (len(strategies) - 1) / 2) / max(len(strategies), 1)
+                pooled = mine.get('all')
+                label = s if pooled is None else f"{s} (pooled {100 * pooled['share']:+.0f} %)"
+                ax.errorbar(np.asarray(ns, float) + dx, y, yerr=[np.clip(y - lo, 0, None), np.clip(hi - y, 0, None)],
+                            marker='o', capsize=3, label=label)
+            ax.axhline(0.0, color='grey', lw=0.8)
+            ax.axhline(100.0, color='green', ls='--', lw=0.8)
+            # the axes hold every point estimate; an interval wider than that runs off them
+            ax.set_ylim(min(points) - 60.0, max(points) + 40.0)
+            ax.set_xticks(sizes, [f"{n}\ncost {costs.get((fusion, metric, n), float('nan')):.3g}" for n in sizes])
+            ax.set_xlabel('team size n (and the degradation\'s mean cost)')
+            ax.set_ylabel('recovered share [%]')
+            ax.set_title(f'{fusion.upper()}: {labels[metric]}\n(95 % bootstrap intervals, clipped to the axes)',
+                         fontsize=10)
+            ax.legend(fontsize=8)
+    fig.suptitle("recovered share of the degradation's cost\n100 %: as if undegraded; 0 %: as without "
+                 'reconfiguration', fontsize=10)
+    fig.tight_layout()
+    paths = _save(fig, out, 'recovered_share')
+    plt.close(fig)
+    return paths
 
 
 __all__ = ['DENSITY_BINS', 'write_figures']

@@ -186,6 +186,7 @@ def test_the_undegraded_cell_pairs_with_the_baseline_cell():
     for col in ('truth_count', 'truth_total'):
         assert [s[col] for s in none['steps']] == [s[col] for s in clean['steps']]
     assert clean['run']['degradations'] == '' and clean['run']['decisions'] == 0 and clean['run']['variant'] == 'none'
+    assert clean['run']['degradation_magnitude'] == none['run']['degradation_magnitude'] == 5.0
     assert none['run']['degradations'] and none['run']['decisions'] == 3
     # the undegraded arm's windows are the baseline's degradations
     starts = [w.split(':')[:2] for w in clean['run']['degradation_windows'].split(',')]
@@ -262,3 +263,8 @@ def test_the_report_and_the_window_summary_on_a_made_up_table():
     assert '## Paired tests' in text and '## The degraded robot apart' in text
     no_arm = format_recovery(evaluate_recovery(runs[runs['strategy'] != UNDEGRADED]))
     assert 'No undegraded arm' in no_arm
+    runs['degradation_magnitude'] = 5.0
+    assert 'magnitude (`degradation.magnitude`): 5 m^2' in format_recovery(evaluate_recovery(runs))
+    runs.loc[runs.index[:2], 'degradation_magnitude'] = 20.0
+    with pytest.raises(ValueError, match='degradation_magnitude'):
+        evaluate_recovery(runs)

@@ -57,7 +57,11 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     result = evaluate_claims(runs)
-    recovery = evaluate_recovery(runs, args.target)
+    try:
+        recovery = evaluate_recovery(runs, args.target)
+    except ValueError as exc:
+        print(f'plot_sweep: {str(path)!r}: {exc}', file=sys.stderr)
+        return 2
     figures = write_figures(runs, args.out, recovery)
     (args.out / 'claims.json').write_text(json.dumps(result, indent=2, default=float), encoding='utf-8')
     (args.out / 'recovered.json').write_text(json.dumps(recovery, indent=2, default=float), encoding='utf-8')

@@ -21,14 +21,16 @@ from mtt_bringup.sweep.grid import CENTRALISED, UNDEGRADED, Cell, Grid, run_seed
 #:
 #: ``*_edge_density`` counts the edges of the graph Pi; ``*_support_edge_density`` counts only the
 #: edges whose weight in A is above ``base_station.graphs.SUPPORT_TOL`` (:func:`support_density`).
-#: ``degraded_robot_ospa`` and ``other_robots_ospa`` are per decision window
-#: (:func:`window_ospa`); ``degradation_windows`` lists the windows, ``step:robots:degraded:others``.
+#: ``degradation_magnitude`` [m^2] is the degraded runs' ``degradation.magnitude`` (for the
+#: undegraded arm: that of its paired runs). ``degraded_robot_ospa`` and ``other_robots_ospa``
+#: are per decision window (:func:`window_ospa`); ``degradation_windows`` lists the windows,
+#: ``step:robots:degraded:others``.
 RUN_COLUMNS = ('key', 'n', 'sequence', 'seed', 'strategy', 'fusion', 'variant', 'steps', 'mean_ospa',
                'mean_ospa_after_burn_in', 'nmse', 'initial_edge_density', 'final_edge_density', 'max_edge_density',
                'final_support_edge_density', 'max_support_edge_density', 'reconfigurations',
-               'decisions', 'kept', 'kept_reasons', 'near_isolating', 'degradations', 'degraded_robot_ospa',
-               'other_robots_ospa', 'degradation_windows', 'median_solve_s', 'wall_s', 'cpu_s', 'status', 'error',
-               'traceback')
+               'decisions', 'kept', 'kept_reasons', 'near_isolating', 'degradation_magnitude', 'degradations',
+               'degraded_robot_ospa', 'other_robots_ospa', 'degradation_windows', 'median_solve_s', 'wall_s', 'cpu_s',
+               'status', 'error', 'traceback')
 #: Columns of the per-step table.
 STEP_COLUMNS = ('key', 'n', 'sequence', 'strategy', 'fusion', 'step', 'team_ospa', 'cardinality_error',
                 'truth_count', 'truth_total')
@@ -159,7 +161,8 @@ def run_centralised(grid: Grid, cell: Cell, seed: int) -> dict:
 def _blank_row(grid: Grid, cell: Cell) -> Dict[str, Any]:
     row: Dict[str, Any] = {c: None for c in RUN_COLUMNS}
     row.update(key=cell.key, n=cell.n, sequence=cell.sequence, seed=run_seed(grid.base_seed, cell.n, cell.sequence),
-               strategy=cell.strategy, fusion=cell.fusion, steps=grid.steps, status='ok', error='', traceback='')
+               strategy=cell.strategy, fusion=cell.fusion, steps=grid.steps, status='ok', error='', traceback='',
+               degradation_magnitude=grid.degradation_magnitude)
     return row
 
 
@@ -227,6 +230,7 @@ def run_cell(grid_dict: Dict[str, Any], cell: Cell, fail: bool = False,
         else:
             windows = window_ospa(summary['per_step'], [(d['step'], d['robot']) for d in summary['degradations']])
         row.update(variant=variant, mean_ospa=summary['mean_ospa'],
+                   degradation_magnitude=float(cell_scenario(grid, cell.n).degradation.magnitude),
                    mean_ospa_after_burn_in=summary['mean_ospa_after_burn_in'], nmse=summary['nmse'],
                    initial_edge_density=initial, final_edge_density=summary.get('final_edge_density', initial),
                    max_edge_density=None if initial is None else max([initial] + densities),

@@ -225,8 +225,21 @@ def density_summary(runs) -> List[dict]:
 
 
 def evaluate_recovery(runs, targets: Optional[Sequence[str]] = None, seed: int = 0) -> Dict[str, object]:
-    """Everything of this module on one runs table (the content of ``recovered.json``)."""
+    """Everything of this module on one runs table (the content of ``recovered.json``).
+
+    Raises
+    ------
+    ValueError
+        The table holds runs of several degradation magnitudes (one sweep folder each): their
+        pairs would mix.
+    """
+    magnitudes = sorted({float(m) for m in runs['degradation_magnitude'].dropna()}) \
+        if 'degradation_magnitude' in runs else []
+    if len(magnitudes) > 1:
+        raise ValueError(f'degradation_magnitude: the table mixes runs of magnitudes {magnitudes}; '
+                         'analyse each sweep apart')
     return {'alpha': ALPHA, 'resamples': RESAMPLES, 'seed': seed, 'metrics': list(SHARE_METRICS),
+            'degradation_magnitude': magnitudes[0] if magnitudes else None,
             'cost': degradation_cost(runs, seed), 'shares': recovered_shares(runs, seed),
             'paired_tests': paired_tests(runs, targets), 'degraded_robot': window_summary(runs),
             'edge_density': density_summary(runs)}
@@ -239,6 +252,8 @@ def _pct(v: float) -> str:
 def format_recovery(result: Dict[str, object]) -> str:
     """The report's sections on the degradation's cost, the recovered shares and the paired tests."""
     lines = ['## What the degradation costs', '']
+    if result.get('degradation_magnitude') is not None:
+        lines += [f"Degradation magnitude (`degradation.magnitude`): {result['degradation_magnitude']:g} m^2.", '']
     if not result['cost']:
         return '\n'.join(lines + ['No undegraded arm in this table (grid key `undegraded: false`): no cost and no '
                                   'recovered share.', ''])

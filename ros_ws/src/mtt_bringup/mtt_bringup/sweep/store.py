@@ -62,7 +62,7 @@ class ResultStore:
     Raises
     ------
     StoreError
-        The folder was started with a grid whose fixed settings (steps, preset, seed, ...) differ.
+        The folder was started with a grid whose fixed settings (steps, preset, seed, magnitude, ...) differ.
     """
 
     def __init__(self, folder: Path, grid: Grid) -> None:
@@ -78,8 +78,8 @@ class ResultStore:
             old = yaml.safe_load(marker.read_text(encoding='utf-8')) or {}
             if old.get('fingerprint') != record['fingerprint']:
                 raise StoreError(f'--out: {str(self.folder)!r} holds results of another grid '
-                                 f"(steps, preset, seed or fault period differ: {old.get('grid')!r}); "
-                                 'use another folder')
+                                 '(steps, preset, seed, fault period or degradation magnitude differ: '
+                                 f"{old.get('grid')!r}); use another folder")
         _atomic_write(marker, yaml.safe_dump(record, sort_keys=False))
         self.grid = grid
 

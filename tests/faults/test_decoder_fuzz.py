@@ -35,7 +35,7 @@ from std_msgs.msg import Float64MultiArray
 from mtt_msgs_py import cdr
 from mtt_msgs_py import convert as cv
 from mtt_msgs_py.errors import DecodeError
-from mtt_msgs_py.mutation import Mutator, encode_cdr
+from mtt_bringup.fuzz_mutations import Mutator, encode_cdr
 from mtt_msgs_py.types import (MATRIX_TOL, Configuration, Estimate, GaussianMixture, Measurements,
                                SensorQuality, TGCPacket, TruthSnapshot, Waypoints)
 
@@ -459,15 +459,15 @@ def test_garbage_through_the_node_callbacks_is_counted_and_the_node_goes_on(cont
     plan = [
         (tracker, tracker.on_configuration, 'config', 'configuration_from_msg',
          lambda m: cv.configuration_from_msg(m, N, min_epoch=0), cv.configuration_to_msg(config0),
-         lambda: [c.epoch for c in tracker.configs] == [0]),
+         lambda: [c.epoch for c in tracker.protocol.configs] == [0]),
         (tracker, tracker.on_tgc, 'tgc', 'tgc_packet_from_msg',
-         lambda m: cv.tgc_packet_from_msg(m, N, max_round=tracker.rounds), cv.tgc_packet_to_cdr(packet),
-         lambda: neighbour in tracker.inbox.get((0, 0), {})),
+         lambda m: cv.tgc_packet_from_msg(m, N, max_round=tracker.protocol.rounds), cv.tgc_packet_to_cdr(packet),
+         lambda: neighbour in tracker.protocol.inbox.get((0, 0), {})),
         (tracker, tracker.on_measurements, 'meas', 'measurements_with_epoch_from_msg',
          lambda m: cv.measurements_with_epoch_from_msg(m, N), cv.measurements_to_cdr(scan),
-         lambda: tracker.step == 0 or tracker.last_step == 0),
+         lambda: tracker.protocol.step == 0 or tracker.protocol.last_step == 0),
         (tracker, tracker.on_losses, 'losses', 'losses_from_msg', lambda m: cv.losses_from_msg(m, N),
-         cv.losses_to_msg([{'step': 3, 'robot': 4, 'detected': 'timeout'}]), lambda: tracker.lost_from == {4: 3}),
+         cv.losses_to_msg([{'step': 3, 'robot': 4, 'detected': 'timeout'}]), lambda: tracker.protocol.lost_from == {4: 3}),
         (station, station.on_losses, 'losses', 'losses_from_msg', lambda m: cv.losses_from_msg(m, N),
          cv.losses_to_msg([{'step': 3, 'robot': 4, 'detected': 'timeout'}]), lambda: station.lost_from.get(4) == 3),
         (station, station.on_estimate, 'est', 'estimate_from_msg', lambda m: cv.estimate_from_msg(m, N),

@@ -1,6 +1,6 @@
 """Message loss: a seeded ``--drop-rate P`` drops T-GC packets at the sender, in every runner alike.
 
-The rule (:mod:`mtt_msgs_py.message_loss`) is keyed by ``(seed, step, round, sender)``. Checked
+The rule (:mod:`tracker_node.packet_drop`) is keyed by ``(seed, step, round, sender)``. Checked
 here: the hash against SplitMix64's published outputs and its drop frequency; headless runs
 for P in {0.01, 0.1, 0.3} that finish, send exactly the packets the rule keeps, count exactly
 the ones it drops, and renormalise every round (the cardinality consensus in closed form); the
@@ -20,7 +20,7 @@ import pytest
 
 from mtt_bringup.engine import HeadlessTeam
 from mtt_bringup.scenario import Scenario
-from mtt_msgs_py.message_loss import count_dropped, drop_draw, packet_dropped, splitmix64
+from tracker_node.packet_drop import count_dropped, drop_draw, packet_dropped, splitmix64
 from sim_world.config import ConfigError
 
 TIMEOUT_S = 240
@@ -231,9 +231,9 @@ def test_in_process_team_with_drops_equals_headless(domain_id, make_scenario, tm
                   layout='in-process', out_dir=tmp_path / 'run', domain_id=domain_id)
     with InProcessTeam(run) as team:
         summary = team.run(timeout_s=TIMEOUT_S)
-        dropped = [t.dropped_total for t in team.trackers]
-        logs = [list(t.fusion_log) for t in team.trackers]
-        configs = {c.epoch: c for t in team.trackers for c in t.configs}
+        dropped = [t.protocol.dropped_total for t in team.trackers]
+        logs = [list(t.protocol.fusion_log) for t in team.trackers]
+        configs = {c.epoch: c for t in team.trackers for c in t.protocol.configs}
     ref = HeadlessTeam(sc, ROS_N, ROS_SEED, strategy='greedy').run(ROS_STEPS).summary
     _assert_same_run(summary, ref)
     assert sum(dropped) == summary['dropped_packets']

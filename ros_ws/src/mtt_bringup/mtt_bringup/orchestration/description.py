@@ -18,8 +18,8 @@ import numpy as np
 import yaml
 
 from mtt_msgs_py import topics
-from mtt_msgs_py.message_loss import losses_parameter
-from mtt_msgs_py.node_params import dataclass_to_parameters
+from mtt_runtime.robot_losses import losses_parameter
+from mtt_runtime.node_params import dataclass_to_parameters
 from mtt_bringup.cpu_policy import check_policy
 from mtt_bringup.scenario import Scenario
 from sim_world.robots import initial_positions
@@ -76,7 +76,7 @@ class TeamRun:
     round_timeout_s: float = 10.0
     start_timeout_s: float = 60.0
     #: How long a ready-barrier item stays missing before a node logs it [s] (None: the nodes'
-    #: default, ``mtt_msgs_py.ready_barrier.BARRIER_LOG_AFTER_S``).
+    #: default, ``mtt_runtime.ready_barrier.BARRIER_LOG_AFTER_S``).
     barrier_log_after_s: Optional[float] = None
     burn_in: Optional[int] = None
     extra_env: dict = field(default_factory=dict)

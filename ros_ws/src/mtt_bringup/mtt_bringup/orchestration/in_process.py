@@ -1,6 +1,6 @@
 """The in-process layout: every node of a run in this process, on one EventsExecutor.
 
-The executor is spun in slices (:class:`~mtt_msgs_py.spinning.SliceSpinner`), so that the
+The executor is spun in slices (:class:`~mtt_runtime.spinning.SliceSpinner`), so that the
 orchestrator checks its deadlines and the loss schedule between them. A robot lost by the
 scenario's ``failures`` schedule at step ``k`` has its tracker node destroyed once the world
 has finished step ``k - 1``.
@@ -45,8 +45,9 @@ class InProcessTeam:
         from rclpy.context import Context
 
         from base_station.station_ros import BaseStationNode
-        from mtt_msgs_py.spinning import make_executor
+        from mtt_runtime.spinning import make_executor
         from sim_world.world_ros import WorldNode
+        from tracker_node.packet_cache import PacketCache
         from tracker_node.tracker_ros import TrackerNode
 
         run = self.run_cfg
@@ -56,7 +57,10 @@ class InProcessTeam:
         rclpy.init(context=self.context, domain_id=self.domain,
                    args=['--ros-args', '--params-file', str(self.params), '--log-level', run.log_level])
         try:
-            classes = {'base_station': BaseStationNode, 'tracker': TrackerNode, 'world': WorldNode}
+            # one neighbour packet reaches several trackers of this process: decoded once for all
+            cache = PacketCache()
+            classes = {'base_station': BaseStationNode, 'world': WorldNode,
+                       'tracker': lambda **kw: TrackerNode(packet_cache=cache, **kw)}
             if run.fuzz_rate_hz is not None:
                 from mtt_bringup.fuzzer_ros import FuzzerNode
                 classes['fuzzer'] = FuzzerNode
@@ -88,7 +92,7 @@ class InProcessTeam:
         """Destroy robot ``robot``'s tracker node (a scheduled loss); it stays in :attr:`trackers`."""
         node = self.trackers[robot]
         # its rejection counts outlive the node (a destroyed node has no name to ask for)
-        self._lost_rejections[node.get_fully_qualified_name()] = node.throttle.rejections
+        self._lost_rejections[node.get_fully_qualified_name()] = node.rejections
         self.executor.remove_node(node)
         self.nodes.remove(node)
         node.destroy_node()
@@ -104,8 +108,8 @@ class InProcessTeam:
     def run(self, progress: Optional[Callable[[int, int], None]] = None,
             timeout_s: Optional[float] = None) -> dict:
         """Spin until the world has run every step; return its summary."""
-        from mtt_msgs_py.spinning import SliceSpinner
-        from mtt_msgs_py.node_main import StopSignal
+        from mtt_runtime.spinning import SliceSpinner
+        from mtt_runtime.node_main import StopSignal
 
         world, run = self.world, self.run_cfg
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
@@ -137,9 +141,9 @@ class InProcessTeam:
         live = [self.base_station, self.world] + [t for i, t in enumerate(self.trackers) if i not in self.stopped]
         return with_rejections(world.summary, {
             **self._lost_rejections,
-            **{node.get_fully_qualified_name(): node.throttle.rejections
+            **{node.get_fully_qualified_name(): node.rejections
                for node in live + ([self.recorder] if self.recorder else [])
-               if getattr(node, 'throttle', None) is not None}})
+               if getattr(node, 'rejections', None) is not None}})
 
     def __exit__(self, *exc) -> None:
         import rclpy

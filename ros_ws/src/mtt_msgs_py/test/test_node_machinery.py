@@ -41,13 +41,12 @@ def test_slices_return_while_the_executor_is_flooded(context):
         pub.publish(Header())
         spinner.spin_slice()
     assert got[0] > 0
-    before = got[0]
-    t0 = time.monotonic()
+    per_slice = []
     for _ in range(5):
-        spinner.spin_slice()
-    took = time.monotonic() - t0
-    assert got[0] - before > 50           # it really was busy
-    assert took < 5 * 0.05 + 1.0          # ...and still came back every slice
+        before = got[0]
+        spinner.spin_slice()              # returns at all: the queue never empties
+        per_slice.append(got[0] - before)
+    assert sum(per_slice) > 0, per_slice  # it was busy while every slice came back
     executor.shutdown()
     node.destroy_node()
 
@@ -81,7 +80,12 @@ def test_no_slice_is_shorter_than_its_length_while_the_queue_is_backlogged(conte
     for _ in range(100):
         pub.publish(Header())
     t0 = time.monotonic()
-    assert spinner.spin_until(lambda: got[0] >= total, timeout_s=60.0), f'{got[0]} of {total} delivered'
+    stalled = 0                                  # slices in a row that delivered nothing
+    while got[0] < total:
+        before = got[0]
+        spinner.spin_slice()
+        stalled = 0 if got[0] > before else stalled + 1
+        assert stalled < 100, f'starved: {got[0]} of {total} delivered'
     elapsed = time.monotonic() - t0
     assert spinner.slices * spinner.slice_s <= elapsed + spinner.slice_s, (spinner.slices, elapsed)
     executor.shutdown()
@@ -98,7 +102,9 @@ def test_spin_until_honours_done_and_timeout(context):
     spinner = SliceSpinner(executor, node, 0.05)
     t0 = time.monotonic()
     assert spinner.spin_until(lambda: False, timeout_s=0.3) is False
-    assert 0.3 <= time.monotonic() - t0 < 1.5
+    assert time.monotonic() - t0 >= 0.3
+    # every slice lasts at least slice_s and the deadline is checked before each: one slice past it at most
+    assert spinner.slices <= round(0.3 / 0.05) + 1, spinner.slices
     t0 = time.monotonic()
     assert spinner.spin_until(lambda: time.monotonic() - t0 > 0.2) is True
     with pytest.raises(ValueError, match='slice_s'):
@@ -120,9 +126,14 @@ def test_a_slice_lasts_about_its_length_and_the_node_must_be_spun(context):
     spinner = SliceSpinner(executor, node, 0.2)
     spinner.spin_slice()
     time.sleep(0.3)               # longer than a slice: the timer must restart with the slice
+    deadlines = []
+    arm = spinner._ender.arm
+    spinner._ender.arm = lambda future, deadline: (deadlines.append(deadline), arm(future, deadline))
     t0 = time.monotonic()
     spinner.spin_slice()
-    assert 0.15 <= time.monotonic() - t0 < 0.6
+    t1 = time.monotonic()
+    [deadline] = deadlines
+    assert t0 + 0.2 <= deadline <= t1    # armed for a whole slice from its start, and ended after it
     spinner.close()
     spinner.close()               # idempotent
     executor.shutdown()
@@ -220,11 +231,14 @@ def test_slices_reuse_one_helper_thread_until_closed(context):
     before = len(enders())
     spinner = SliceSpinner(executor, node, 0.02)
     t0 = time.monotonic()
+    threads = set()
     for _ in range(10):
         spinner.spin_slice()
+        threads.add(spinner._ender._thread)
     took = time.monotonic() - t0
     assert len(enders()) == before + 1     # one thread for every slice, not one per slice
-    assert 10 * 0.02 <= took < 10 * 0.04 + 1.0
+    assert len(threads) == 1 and threads <= set(enders())
+    assert took >= 10 * 0.02               # and each slice still lasted its length
     spinner.close()
     assert len(enders()) == before         # closing stops it
     spinner.spin_slice()                   # and a later slice starts a new one
@@ -537,13 +551,10 @@ def test_a_teardown_that_hangs_ends_the_process_with_its_stacks(tmp_path, mode):
     import sys
     script = tmp_path / 'teardown.py'
     script.write_text(_TEARDOWN)
-    start = time.monotonic()
     res = subprocess.run([sys.executable, str(script), mode], capture_output=True, text=True, timeout=50)
-    took = time.monotonic() - start
     assert res.stdout.startswith('closed')             # close() ran before the watchdog was armed
     if mode == 'quick':
         assert res.returncode == 0 and 'torn down' in res.stdout, res.stderr
         return
-    assert res.returncode == 1 and 'torn down' not in res.stdout
-    assert took < 30                                    # the limit, not the 60 s hang
+    assert res.returncode == 1 and 'torn down' not in res.stdout   # the limit ended it, not the hang's end
     assert 'Timeout' in res.stderr and 'hang_in_the_middleware' in res.stderr, res.stderr

@@ -39,6 +39,7 @@ from typing import Optional
 
 import numpy as np
 
+from .dense_model import DenseGraphModel
 from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected, metropolis_hastings, non_edges
 from .fixed_graph import LINK_BOUND, NEWTON_GAP, FixedGraphSolver
 from .objectives import VARIANTS, clean_weights, objective_value, stack_covariances
@@ -621,11 +622,13 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     # a TCGMC Newton solve counts as exact within half the search's gap (0: Schur-complement SDPs only)
     newton_gap = min(NEWTON_GAP, 0.5 * params.rel_gap) if params.rel_gap >= 2e-9 else 0.0
     try:
-        solver = FixedGraphSolver(variant, covs, adj, int(degraded), nu, params.eps_diag, newton_gap)
+        solver = FixedGraphSolver(variant, covs, adj, int(degraded), nu, params.eps_diag, newton_gap,
+                                  fallback=DenseGraphModel)
         candidates = non_edges(adj) if int(params.edge_budget) > 0 else []
 
         def make_solver(graph: np.ndarray) -> FixedGraphSolver:
-            return FixedGraphSolver(variant, covs, graph, int(degraded), nu, params.eps_diag, newton_gap)
+            return FixedGraphSolver(variant, covs, graph, int(degraded), nu, params.eps_diag, newton_gap,
+                                    fallback=DenseGraphModel)
 
         S = _SubsetSearch(solver, candidates, int(params.edge_budget), params.rel_gap, t0 + limit, t0,
                           int(degraded), make_solver)

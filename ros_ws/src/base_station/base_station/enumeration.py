@@ -1,8 +1,9 @@
 """Exhaustive enumeration of admissible graphs: the test oracle and the benchmark's reference.
 
-Independent of the branch and bound: its own cvxpy model with the graph ``Pi`` as a Parameter
-(DPP, compiled once per instance), ``0 <= A_ij <= Pi_ij`` written directly as in the paper
-(``eqn:cons:adj off diag max``), one continuous SDP per admissible ``Pi``.
+Independent of the branch and bound and of its edge-weight solver: one continuous SDP per
+admissible ``Pi``, each through the dense cvxpy model of :mod:`base_station.dense_model` (the graph
+``Pi`` a Parameter, so the model is compiled once per instance, ``0 <= A_ij <= Pi_ij`` written
+directly as in the paper, ``eqn:cons:adj off diag max``).
 """
 
 from __future__ import annotations
@@ -12,16 +13,11 @@ import time
 from dataclasses import dataclass
 from typing import Optional
 
-import warnings
-
-import cvxpy as cp
 import numpy as np
 
-from mtt_msgs_py.types import STATE_DIM
-
-from .fixed_graph import CHORDAL_MERGE_METHOD
+from .dense_model import DenseGraphModel
 from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected
-from .objectives import VARIANTS, clean_weights, covariance_scores, information_scores, objective_value, stack_covariances
+from .objectives import clean_weights, objective_value, stack_covariances
 from .params import ReconfigParams
 
 
@@ -45,66 +41,6 @@ class EnumerationResult:
     changed: int = 0
     failed_connected: int = 0
     first_solve_s: float = 0.0
-
-
-class FixedGraphModel:
-    """``min f(A)`` over the weights supported on a given graph ``Pi`` (a cvxpy Parameter)."""
-
-    def __init__(self, variant: str, covs: np.ndarray, degraded: int, nu: float, eps_diag: float) -> None:
-        n, alpha = covs.shape[:2]
-        self.n = n
-        A = cp.Variable((n, n), symmetric=True)
-        self.A = A
-        self.pi = cp.Parameter((n, n), nonneg=True)
-        off = 1.0 - np.eye(n)
-        cons = [cp.sum(A, axis=1) == 1, A >> 0, np.ones((n, n)) / n + (1 - nu) * np.eye(n) - A >> 0,
-                cp.diag(A) >= eps_diag, cp.multiply(off, A) >= 0, cp.multiply(off, A) <= self.pi]
-        if variant == 'rcgmc':
-            obj = -A[degraded, :] @ information_scores(covs)
-        elif variant == 'rcamc':
-            obj = A[degraded, :] @ covariance_scores(covs)
-        elif variant == 'tcamc_paper':
-            obj = cp.sum(A @ covariance_scores(covs)) / n
-        elif variant == 'tcamc':
-            obj = cp.max(A @ covariance_scores(covs))
-        elif variant == 'tcgmc':
-            d = STATE_DIM
-            info = np.linalg.inv(covs)
-            terms = []
-            for i in range(n):
-                for k in range(alpha):
-                    delta = cp.reshape(A[i, :] @ info[:, k].reshape(n, d * d), (d, d), order='C')
-                    # Tr(Delta^-1) directly (cvxpy's tr_inv atom), not the Schur-complement blocks.
-                    terms.append(cp.tr_inv(0.5 * (delta + delta.T)))
-            obj = cp.sum(cp.hstack(terms)) / (n * alpha)
-        else:
-            raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
-        self.problem = cp.Problem(cp.Minimize(obj), cons)
-
-    def solve(self, pi: np.ndarray, time_limit_s: Optional[float] = None, tol: Optional[float] = None) -> tuple:
-        """``(status, value, A)`` for the graph ``pi`` (bool, zero diagonal); Clarabel stops at ``time_limit_s``.
-
-        ``tol``: Clarabel's gap and feasibility tolerances (default its own, 1e-8; at that, an ``A``
-        that is PSD only to -7e-9 can score 2e-7 below the optimum on badly scaled instances).
-        """
-        self.pi.value = np.asarray(pi, float)
-        opts = {'chordal_decomposition_merge_method': CHORDAL_MERGE_METHOD}
-        if time_limit_s is not None:
-            opts['time_limit'] = max(float(time_limit_s), 1e-3)
-        if tol is not None:
-            opts.update(tol_gap_abs=float(tol), tol_gap_rel=float(tol), tol_feas=float(tol))
-        try:
-            with warnings.catch_warnings():  # the status says it; the core does not warn
-                warnings.simplefilter('ignore', UserWarning)
-                self.problem.solve(solver=cp.CLARABEL, **opts)
-        except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
-            return f'solver_error: {exc}', np.inf, None
-        st = self.problem.status
-        if st in ('infeasible', 'infeasible_inaccurate'):
-            return 'infeasible', np.inf, None
-        if st != 'optimal':
-            return f'solver_error: {st}', np.inf, None
-        return 'optimal', float(self.problem.value), np.array(self.A.value)
 
 
 def admissible_graphs(adjacency: np.ndarray, budget: int, additions_only: bool = False):
@@ -138,7 +74,7 @@ def enumerate_configurations(variant: str, covariances: list, adjacency: np.ndar
     covs = stack_covariances(covariances, n)
     if covs.shape[1] == 0:
         raise ValueError('covariances: alpha = 0, nothing to enumerate')
-    model = FixedGraphModel(variant, covs, int(degraded), connectivity_margin(n, params.nu), params.eps_diag)
+    model = DenseGraphModel(variant, covs, int(degraded), connectivity_margin(n, params.nu), params.eps_diag)
     best = (np.inf, 0, None, None)
     evaluated = infeasible = failed = failed_connected = 0
     first_s = 0.0
@@ -169,4 +105,4 @@ def enumerate_configurations(variant: str, covariances: list, adjacency: np.ndar
                              failed, time.perf_counter() - t0, best[1], failed_connected, first_s)
 
 
-__all__ = ['EnumerationResult', 'FixedGraphModel', 'admissible_graphs', 'enumerate_configurations', 'SUPPORT_TOL']
+__all__ = ['EnumerationResult', 'admissible_graphs', 'enumerate_configurations', 'SUPPORT_TOL']

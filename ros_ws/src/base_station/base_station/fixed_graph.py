@@ -95,7 +95,8 @@ Numerical failures
 ------------------
 :meth:`FixedGraphSolver.solve` retries a solve that ends with a numerical status (not a time limit)
 in the Haar basis and with the other settings of :data:`ATTEMPTS`, then, for an exact graph,
-through the dense cvxpy model of :class:`~base_station.enumeration.FixedGraphModel`. A solve that
+through the solver's ``fallback`` model (the search gives it the dense cvxpy model of
+:class:`~base_station.dense_model.DenseGraphModel`, another formulation of the same SDP). A solve that
 fails every try still has multipliers: projected onto their cones they give the dual bound above,
 as valid as those of a converged solve (only less tight), so the branch and bound bounds the graph
 with them, and it branches on a relaxation that failed instead of dropping its node.
@@ -106,7 +107,7 @@ from __future__ import annotations
 import functools
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import clarabel
 import numpy as np
@@ -114,6 +115,7 @@ import scipy.sparse as sp
 
 from mtt_msgs_py.types import STATE_DIM
 
+from .clarabel_settings import solver_settings, with_overrides
 from .graphs import check_adjacency, edges, metropolis_hastings
 from .objectives import check_problem, clean_weights, covariance_scores, information_scores, objective_value
 
@@ -139,20 +141,6 @@ INACCURATE_MARGIN = 1e-5
 #: another KKT system). A time limit or a solve that needs no retry ends the ladder.
 ATTEMPTS = (('tree', {}), ('haar', {}), ('haar', {'equilibrate_enable': False}),
             ('haar', {'chordal_decomposition_enable': False}))
-_SETTING_NAMES = tuple(a for a in dir(clarabel.DefaultSettings()) if not a.startswith('_')
-                       and not callable(getattr(clarabel.DefaultSettings(), a)))
-#: Clarabel's merge of the chordal decomposition's cliques. Its default, ``'clique_graph'``, never
-#: returns on some 30-robot graphs (Clarabel 0.11.1), before its first iteration and holding the
-#: GIL, so no time limit or thread can stop it; ``'none'`` keeps the decomposition unmerged.
-CHORDAL_MERGE_METHOD = 'none'
-
-
-def solver_settings() -> 'clarabel.DefaultSettings':
-    """Clarabel's settings of every fixed-graph SDP: its defaults, quiet, cliques not merged (:data:`CHORDAL_MERGE_METHOD`)."""
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.chordal_decomposition_merge_method = CHORDAL_MERGE_METHOD
-    return settings
 
 
 def scaled_connectivity_bound(const: np.ndarray, K: float, red: np.ndarray, conn: np.ndarray,
@@ -395,10 +383,15 @@ class FixedGraphSolver:
     newton_gap : float
         TCGMC: relative certificate gap at which a Newton solve counts as exact (:meth:`_solve_newton`);
         0 solves every exact graph by the Schur-complement SDP.
+    fallback : callable, optional
+        The last rung of :meth:`solve`'s retries for an exact graph: ``fallback(variant, covs,
+        degraded, nu, eps_diag)`` builds a model (once, at the first solve that needs it) whose
+        ``solve(pi, time_limit_s=...)`` returns ``(status, value, A)`` for the graph ``pi``, as
+        :class:`~base_station.dense_model.DenseGraphModel` does. None: no such rung.
     """
 
     def __init__(self, variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int, nu: float,
-                 eps_diag: float, newton_gap: float = NEWTON_GAP) -> None:
+                 eps_diag: float, newton_gap: float = NEWTON_GAP, fallback: Optional[Callable] = None) -> None:
         adj = check_problem(variant, covs, adjacency, degraded)
         n = adj.shape[0]
         self.variant, self.n, self.alpha, self.degraded = variant, n, covs.shape[1], int(degraded)
@@ -410,7 +403,8 @@ class FixedGraphSolver:
         # per basis of 1^perp: U, U^T U, and the edges' svec columns (cached per pair)
         self.bases = {name: (U, U.T @ U, {}) for name, U in (('tree', spanning_tree_incidence(adj)),
                                                              ('haar', haar_basis(adj)))}
-        self._oracle = None  # FixedGraphModel, built at the first solve that needs it
+        self.fallback = fallback
+        self._fallback_model = None  # built at the first solve that needs it
         self.idx1 = svec_index(n)
         self.idx2 = svec_index(n - 1)
         self.n1, self.n2 = n * (n + 1) // 2, (n - 1) * n // 2
@@ -505,8 +499,8 @@ class FixedGraphSolver:
         The tries follow :data:`ATTEMPTS`: the connectivity LMI in the spanning tree's basis first;
         a solve that ends short of Clarabel's full tolerances or with a numerical status (not a time
         limit) is repeated in the orthonormal Haar basis and with other settings, then, for an exact
-        graph, through the dense cvxpy model of :class:`~base_station.enumeration.FixedGraphModel`
-        (another formulation of the same SDP); ``attempts`` counts the solves. If every try fails,
+        graph, through the ``fallback`` model if the solver has one (another formulation of the
+        same SDP); ``attempts`` counts the solves. If every try fails,
         the solution keeps the first failure's status and, for an exact graph, ``lower`` and
         ``const``/``red`` from the best failed iterate's multipliers (valid by weak duality whatever
         the iterate, see the module docstring): the caller can still bound the graph and branch.
@@ -542,15 +536,16 @@ class FixedGraphSolver:
             if sol.ok or 'MaxTime' in sol.status or (sol.status == 'infeasible' and runs == 1):
                 break
             failed.append(sol)
-        if not sol.ok and inexact is None and failed and 'MaxTime' not in sol.status and exact:
+        if (not sol.ok and inexact is None and failed and 'MaxTime' not in sol.status and exact
+                and self.fallback is not None):
             left = None if deadline is None else deadline - time.perf_counter()
             if left is None or left > 0:
-                oracle = self._solve_oracle(added, left)
+                last = self._solve_fallback(added, left)
                 runs += 1
-                if oracle.ok:
-                    sol = oracle
+                if last.ok:
+                    sol = last
                 else:
-                    failed.append(oracle)
+                    failed.append(last)
         if not sol.ok and inexact is not None:
             sol = inexact
         elif not sol.ok and failed:
@@ -562,25 +557,25 @@ class FixedGraphSolver:
         sol.solve_s = time.perf_counter() - t0
         return sol
 
-    def _solve_oracle(self, added: tuple, time_limit_s: Optional[float]) -> GraphSolution:
-        """The exact graph "current + ``added``" through the dense cvxpy model (``A`` as the variable).
+    def _solve_fallback(self, added: tuple, time_limit_s: Optional[float]) -> GraphSolution:
+        """The exact graph "current + ``added``" through the ``fallback`` model.
 
-        The last rung of :meth:`solve`, reached only after every Clarabel try failed; without cvxpy
-        installed it fails too (status ``'oracle unavailable: ...'``), and the solve keeps its bound.
+        The last rung of :meth:`solve`, reached only after every Clarabel try failed; a model that
+        cannot be built (the dense model without cvxpy installed) fails too (status ``'fallback
+        unavailable: ...'``), and the solve keeps its bound.
         """
         key = tuple(added)
-        try:
-            from .enumeration import FixedGraphModel  # lazy: cvxpy is imported only when needed
-        except ImportError as exc:
-            return GraphSolution(f'oracle unavailable: {exc}'[:300], key)
-        if self._oracle is None:
-            self._oracle = FixedGraphModel(self.variant, self.covs, self.degraded, self.nu, self.eps)
+        if self._fallback_model is None:
+            try:
+                self._fallback_model = self.fallback(self.variant, self.covs, self.degraded, self.nu, self.eps)
+            except ImportError as exc:
+                return GraphSolution(f'fallback unavailable: {exc}'[:300], key)
         pi = self.adjacency.copy()
         for i, j in added:
             pi[i, j] = pi[j, i] = True
-        status, value, A = self._oracle.solve(pi, time_limit_s=time_limit_s)
+        status, value, A = self._fallback_model.solve(pi, time_limit_s=time_limit_s)
         if status != 'optimal':
-            return GraphSolution(f'oracle {status}'[:300], key)
+            return GraphSolution(f'fallback {status}'[:300], key)
         W = 0.5 * (A + A.T)
         value_w = objective_value(self.variant, clean_weights(W, pi), self.covs, self.degraded)
         sol = GraphSolution('optimal', key, value_w, W, lower=min(value, value_w))
@@ -761,11 +756,7 @@ class FixedGraphSolver:
         Amat, bvec = bld.matrix(nvar)
         settings = self.settings
         if overrides:
-            settings = clarabel.DefaultSettings()
-            for name in _SETTING_NAMES:
-                setattr(settings, name, getattr(self.settings, name))
-            for name, value in overrides.items():
-                setattr(settings, name, value)
+            settings = with_overrides(self.settings, overrides)
         settings.time_limit = float('inf') if time_limit_s is None else max(float(time_limit_s), 1e-3)
         key = tuple(added)
         try:
@@ -1063,4 +1054,4 @@ class FixedGraphSolver:
         return out * self.scale
 
 
-__all__ = ['ATTEMPTS', 'CHORDAL_MERGE_METHOD', 'FixedGraphSolver', 'solver_settings', 'GraphSolution', 'dfs_order', 'haar_basis', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']
+__all__ = ['ATTEMPTS', 'FixedGraphSolver', 'GraphSolution', 'dfs_order', 'haar_basis', 'spanning_tree_incidence', 'svec_index', 'smat', 'psd_project']

@@ -7,7 +7,8 @@ import pytest
 
 from base_station.baselines import greedy_configuration, none_configuration, random_configuration
 from base_station.branch_and_bound import generate_configuration
-from base_station.enumeration import FixedGraphModel, admissible_graphs, enumerate_configurations
+from base_station.dense_model import DenseGraphModel
+from base_station.enumeration import admissible_graphs, enumerate_configurations
 from base_station.graphs import (connectivity_margin, edge_changes, is_connected, line_graph,
                                  metropolis_hastings, non_edges, with_edges)
 from base_station.instances import random_covariances
@@ -68,7 +69,7 @@ def test_connectivity_lmi_rejects_disconnected_graph():
     rng = np.random.default_rng(3)
     n = 5
     covs = stack_covariances(random_covariances(rng, n, 1, 0), n)
-    model = FixedGraphModel('rcamc', covs, 0, connectivity_margin(n, 1e-3), 1e-3)
+    model = DenseGraphModel('rcamc', covs, 0, connectivity_margin(n, 1e-3), 1e-3)
     adj = line_graph(n)
     assert model.solve(adj)[0] == 'optimal'
     cut = adj.copy()
@@ -121,8 +122,8 @@ def test_tcamc_paper_is_degenerate_and_ours_is_not():
     stack = stack_covariances(covs, n)
     adj = line_graph(n)
     params = ReconfigParams(edge_budget=1)
-    model_paper = FixedGraphModel('tcamc_paper', stack, degraded, connectivity_margin(n, 1e-3), 1e-3)
-    model_ours = FixedGraphModel('tcamc', stack, degraded, connectivity_margin(n, 1e-3), 1e-3)
+    model_paper = DenseGraphModel('tcamc_paper', stack, degraded, connectivity_margin(n, 1e-3), 1e-3)
+    model_ours = DenseGraphModel('tcamc', stack, degraded, connectivity_margin(n, 1e-3), 1e-3)
     paper_vals, our_vals = [], []
     for pi, _ in admissible_graphs(adj, 1, additions_only=True):
         paper_vals.append(model_paper.solve(pi)[1])
@@ -248,7 +249,7 @@ def test_sparse_solver_matches_cvxpy_and_its_bounds_are_valid(variant, n, seed):
     stack = stack_covariances(random_covariances(rng, n, 2, degraded), n)
     adj = line_graph(n)
     nu = connectivity_margin(n, 1e-3)
-    ref = FixedGraphModel(variant, stack, degraded, nu, 1e-3)
+    ref = DenseGraphModel(variant, stack, degraded, nu, 1e-3)
     fast = FixedGraphSolver(variant, stack, adj, degraded, nu, 1e-3)
     cands = non_edges(adj)
     graphs = [()] + [(c,) for c in cands] + list(itertools.combinations(cands, 2))
@@ -309,28 +310,46 @@ def test_max_alpha_caps_to_the_heaviest_tgcs():
         assert capped.added == first_two.added
 
 
-def test_one_solve_cannot_overrun_the_time_limit():
+def test_one_solve_cannot_overrun_the_time_limit(monkeypatch):
     """Clarabel gets the remaining time: a single solve stops at the limit instead of after it."""
-    from base_station.fixed_graph import FixedGraphSolver
     import time
 
+    from base_station import fixed_graph
+    from base_station.fixed_graph import FixedGraphSolver
+
+    calls = []  # per Clarabel solve: (the time limit it was given, when it started, when it returned)
+    real = fixed_graph.clarabel.DefaultSolver
+
+    class Recording:
+        def __init__(self, P, q, A, b, cones, settings):
+            self.limit, self.started = settings.time_limit, time.perf_counter()
+            self.solver = real(P, q, A, b, cones, settings)
+
+        def solve(self):
+            res = self.solver.solve()
+            calls.append((self.limit, self.started, time.perf_counter()))
+            return res
+
+    monkeypatch.setattr(fixed_graph.clarabel, 'DefaultSolver', Recording)
     rng = np.random.default_rng(51)
     n = 16
     stack = stack_covariances(random_covariances(rng, n, 3, 4), n)
     adj = line_graph(n)
     solver = FixedGraphSolver('tcgmc', stack, adj, 4, connectivity_margin(n, 1e-3), 1e-3)
-    t0 = time.perf_counter()
-    assert solver.solve().ok
-    full_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
     cut = solver.solve(time_limit_s=1e-4)
-    assert not cut.ok and 'MaxTime' in cut.status
-    assert time.perf_counter() - t0 < 0.5 * full_s + 0.05
-    # The search itself: the current graph is always solved (a valid answer), then the limit holds.
+    assert not cut.ok and 'MaxTime' in cut.status and cut.attempts == 1   # Clarabel's own stop ends the ladder
+    assert calls and all(limit == 1e-3 for limit, _, _ in calls), calls  # the limit (Clarabel's floor, 1 ms)
+    # The search itself: the current graph is always solved (a valid answer), then the limit holds:
+    # every later solve gets at most what was left when the solve before it returned.
+    calls.clear()
     limit = 0.3
     res = generate_configuration('tcgmc', list(stack), adj, 4, ReconfigParams(edge_budget=2), time_limit_s=limit)
     assert res.ok and res.status == 'time_limit' and res.bound <= res.objective
-    assert res.solve_s < full_s + limit + 0.6, (res.solve_s, full_s)
+    root = next(k for k, (lim, _, _) in enumerate(calls) if lim != np.inf)
+    assert root >= 1, calls                                     # the current graph, without a limit
+    deadline = calls[0][1] + limit                              # the search started before its first solve
+    for k in range(root, len(calls)):
+        assert calls[k][0] <= max(deadline - calls[k - 1][2], 1e-3) + 1e-9, (k, calls[k], calls[k - 1])
 
 
 @pytest.mark.parametrize('seed', (60, 61))
@@ -437,7 +456,7 @@ def test_rcgmc_n30_alpha5_seed1_is_proven_and_matches_the_oracle_on_its_graph():
     assert res.failed == 0
     assert_valid(res, adj, 1)
     stack = stack_covariances(covs, n)
-    oracle = FixedGraphModel('rcgmc', stack, degraded, connectivity_margin(n, params.nu), params.eps_diag)
+    oracle = DenseGraphModel('rcgmc', stack, degraded, connectivity_margin(n, params.nu), params.eps_diag)
     st, value, _ = oracle.solve(res.adjacency)
     assert st == 'optimal' and res.objective == pytest.approx(value, rel=1e-6)
     st, rival, _ = oracle.solve(with_edges(adj, [(3, 10)]))
@@ -453,16 +472,20 @@ def test_a_failed_solve_is_retried_then_bounded_by_its_multipliers(variant, monk
 
     degraded = 3
     stack, adj, nu = line_instance(71, 10, degraded)
-    ref = FixedGraphModel(variant, stack, degraded, nu, 1e-3)
+    ref = DenseGraphModel(variant, stack, degraded, nu, 1e-3)
     graph = ((3, 8),)
     others = [graph, ((3, 8), (0, 5)), ((1, 6),)]
     exact = {g: ref.solve(with_edges(adj, list(g)))[1] for g in others}
-    solver = FixedGraphSolver(variant, stack, adj, degraded, nu, 1e-3)
+    bare = FixedGraphSolver(variant, stack, adj, degraded, nu, 1e-3)     # no fallback: no last rung
+    bare.settings.max_iter = 6
+    sol = bare.solve(graph)
+    assert not sol.ok and sol.attempts == len(ATTEMPTS)
+    solver = FixedGraphSolver(variant, stack, adj, degraded, nu, 1e-3, fallback=DenseGraphModel)
     solver.settings.max_iter = 6
     sol = solver.solve(graph)
     assert sol.ok and sol.attempts == len(ATTEMPTS) + 1
     assert sol.value == pytest.approx(exact[graph], rel=1e-6)
-    monkeypatch.setattr(solver, '_solve_oracle', lambda added, t: GraphSolution('oracle solver_error', tuple(added)))
+    monkeypatch.setattr(solver, '_solve_fallback', lambda added, t: GraphSolution('fallback solver_error', tuple(added)))
     sol = solver.solve(graph)
     assert not sol.ok and sol.status == 'solver_error: status MaxIterations'
     assert sol.attempts == len(ATTEMPTS) + 1
@@ -472,23 +495,40 @@ def test_a_failed_solve_is_retried_then_bounded_by_its_multipliers(variant, monk
         assert sol.bound(np.array(g, np.int64).reshape(1, -1, 2))[0] <= exact[g] + tol, g
 
 
-def test_without_cvxpy_the_oracle_rung_fails_and_the_solve_keeps_its_bound(monkeypatch):
-    """cvxpy is not needed at run time: the retry ladder's last rung then fails like the others,
-    and the solve's bound (projected multipliers) stays below the oracle's optimum."""
+def test_without_cvxpy_the_dense_rung_fails_and_the_solve_keeps_its_bound(monkeypatch):
+    """cvxpy is not needed at run time: the retry ladder's last rung (the dense model) then fails
+    like the others, and the solve's bound (projected multipliers) stays below the oracle's optimum."""
     import sys
 
     from base_station.fixed_graph import ATTEMPTS, FixedGraphSolver
 
     degraded = 3
     stack, adj, nu = line_instance(71, 10, degraded)
-    exact = FixedGraphModel('rcgmc', stack, degraded, nu, 1e-3).solve(with_edges(adj, [(3, 8)]))[1]
+    exact = DenseGraphModel('rcgmc', stack, degraded, nu, 1e-3).solve(with_edges(adj, [(3, 8)]))[1]
     monkeypatch.setitem(sys.modules, 'cvxpy', None)  # import cvxpy raises ImportError
-    monkeypatch.delitem(sys.modules, 'base_station.enumeration')
-    solver = FixedGraphSolver('rcgmc', stack, adj, degraded, nu, 1e-3)
+    solver = FixedGraphSolver('rcgmc', stack, adj, degraded, nu, 1e-3, fallback=DenseGraphModel)
     solver.settings.max_iter = 6
     sol = solver.solve(((3, 8),))
     assert not sol.ok and sol.attempts == len(ATTEMPTS) + 1
     assert -np.inf < sol.lower <= exact + 1e-7 * abs(exact)
+
+
+def test_the_search_gives_its_solvers_the_dense_model_as_their_last_rung(monkeypatch):
+    from base_station import fixed_graph
+
+    given = []
+    init = fixed_graph.FixedGraphSolver.__init__
+
+    def recording(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        given.append(self.fallback)
+
+    monkeypatch.setattr(fixed_graph.FixedGraphSolver, '__init__', recording)
+    rng = np.random.default_rng(3)
+    n = 6
+    res = generate_configuration('rcgmc', random_covariances(rng, n, 2, 1), line_graph(n), 1,
+                                 ReconfigParams(edge_budget=2))
+    assert res.ok and given and all(f is DenseGraphModel for f in given)
 
 
 @pytest.mark.parametrize('variant', ['rcgmc', 'rcamc', 'tcamc'])
@@ -524,7 +564,7 @@ def test_a_tree_basis_solve_short_of_full_accuracy_is_repeated_in_the_haar_basis
 
     degraded = 3
     stack, adj, nu = line_instance(72, 10, degraded)
-    exact = FixedGraphModel('rcgmc', stack, degraded, nu, 1e-3).solve(with_edges(adj, [(3, 8)]))[1]
+    exact = DenseGraphModel('rcgmc', stack, degraded, nu, 1e-3).solve(with_edges(adj, [(3, 8)]))[1]
     solver = FixedGraphSolver('rcgmc', stack, adj, degraded, nu, 1e-3)
     orig = FixedGraphSolver._solve_clarabel
     used = []
@@ -632,7 +672,7 @@ def test_tcgmc_newton_solves_match_the_oracle_with_a_valid_certificate(n, seed, 
     stack = stack_covariances(random_covariances(rng, n, 3, degraded, scale=scale), n)
     adj = line_graph(n)
     nu = connectivity_margin(n, 1e-3)
-    ref = FixedGraphModel('tcgmc', stack, degraded, nu, 1e-3)
+    ref = DenseGraphModel('tcgmc', stack, degraded, nu, 1e-3)
     fast = FixedGraphSolver('tcgmc', stack, adj, degraded, nu, 1e-3)
     calls = []
     real = fast._solve_newton

@@ -12,7 +12,7 @@ DATA = Path(__file__).parent / 'data' / 'clarabel_clique_merge_hang.npz'
 _SOLVE = '''
 import json, sys
 import clarabel, numpy as np, scipy.sparse as sp
-from base_station.fixed_graph import solver_settings
+from base_station.clarabel_settings import solver_settings
 d = np.load(sys.argv[1])
 A = sp.csc_matrix((d['A_data'], d['A_indices'], d['A_indptr']), shape=tuple(d['A_shape']))
 cones = [getattr(clarabel, t)(int(k)) for t, k in zip(d['cone_types'], d['cone_dims'])]

@@ -20,7 +20,7 @@ setup: $(STAMP)
 # their on-disk cache (next to tracker_node/kernels.py and base_station/formation_kernels.py, in
 # __pycache__), so no run or test pays the compilation; a later change of either file recompiles
 # it once, on its first import.
-$(STAMP): requirements.txt constraints.txt $(foreach p,$(PACKAGES),ros_ws/src/$(p)/setup.py)
+$(STAMP): requirements.txt constraints.txt $(foreach p,$(PACKAGES),ros_ws/src/$(p)/setup.py ros_ws/src/$(p)/pyproject.toml)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt -c constraints.txt

@@ -22,9 +22,15 @@
   <exec_depend>python3-pyarrow-pip</exec_depend>
   <exec_depend>python3-distributed-pip</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- launch/team.launch.py, run by `ros2 launch` -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>launch</test_depend>
+  <!-- the tests read the recordings with two independent readers -->
+  <test_depend>python3-mcap-ros2-support-pip</test_depend>
+  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

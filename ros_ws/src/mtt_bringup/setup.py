@@ -8,8 +8,8 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_dir={'': '.'},  # editable installs: a .pth file naming this folder, setuptools' import finder warns
     package_data={'mtt_bringup': ['presets/*.yaml']},
-    include_package_data=True,
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -23,7 +23,7 @@ setup(
     description='Bringup of the multi-robot tracking team: scenario presets, headless engine, '
                 'orchestration of the ROS nodes, the user commands and recording inspection.',
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'start_team = mtt_bringup.commands.start_team:main',

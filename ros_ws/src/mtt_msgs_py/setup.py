@@ -6,8 +6,8 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_dir={'': '.'},  # editable installs: a .pth file naming this folder, setuptools' import finder warns
     package_data={'mtt_msgs_py': ['fastdds_localhost.xml']},
-    include_package_data=True,
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -18,7 +18,7 @@ setup(
     maintainer_email='dev@example.com',
     description="Conversion between the team's domain types and common_interfaces messages, topic names, QoS profiles, and the MCAP recorder.",
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'recorder = mtt_msgs_py.recorder_ros:main',

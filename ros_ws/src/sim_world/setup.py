@@ -6,6 +6,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_dir={'': '.'},  # editable installs: a .pth file naming this folder, setuptools' import finder warns
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -16,7 +17,7 @@ setup(
     maintainer_email='dev@example.com',
     description="Simulated world: its configuration, targets, robots, sensors, degradation, metrics, evaluation and the world node.",
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'world = sim_world.world_ros:main',

@@ -10,8 +10,7 @@ import argparse
 import dataclasses
 import json
 import os
-import sys
-from typing import Callable, Optional
+from typing import Optional
 
 from sim_world.config import ConfigError
 from mtt_bringup.scenario import Scenario, load_scenario
@@ -121,53 +120,3 @@ def write_summary(summary: dict, path: Optional[str]) -> None:
     with open(tmp, 'w', encoding='utf-8') as fh:
         json.dump(summary, fh, indent=1)
     os.replace(tmp, path)
-
-
-class ProgressBar:
-    """A one-line progress bar on stderr: steps done and steps per second.
-
-    The rate is taken from the first update with a step done on, so a team's start-up
-    (processes, discovery, the ready barrier, reported as 0 steps done) does not count: it is
-    the stepping rate, as in the summary's wall time.
-    The last line (all steps done) is written once however often it is reported.
-
-    Parameters
-    ----------
-    total : int
-        Number of steps of the run.
-    enabled : bool, optional
-        Draw the bar; default: only when stderr is a terminal.
-    stream : file, optional
-        Where to draw (default ``sys.stderr``).
-    clock : callable, optional
-        Seconds as a float (default ``time.perf_counter``).
-    """
-
-    def __init__(self, total: int, enabled: Optional[bool] = None, stream=None,
-                 clock: Optional[Callable[[], float]] = None) -> None:
-        import time
-        self.stream = sys.stderr if stream is None else stream
-        self._time = time.perf_counter if clock is None else clock
-        self.total = total
-        self.enabled = self.stream.isatty() if enabled is None else enabled
-        self._first: Optional[tuple] = None   # (time, steps done) of the first update
-        self._finished = False
-
-    def __call__(self, done: int, total: int) -> None:
-        if not self.enabled or self._finished:
-            return
-        now = self._time()
-        if self._first is None and done > 0:
-            self._first = (now, done)
-        t0, d0 = self._first or (now, done)
-        if done > d0 and now > t0:
-            rate = f', {(done - d0) / (now - t0):.1f} steps/s'
-        else:   # not measurable yet; on the last line (a run within one report) it never was
-            rate = '' if done >= total else ', -- steps/s'
-        width = 30
-        filled = int(width * done / max(total, 1))
-        self.stream.write(f'\r[{"#" * filled}{"." * (width - filled)}] {done}/{total} steps{rate}')
-        if done >= total:
-            self.stream.write('\n')
-            self._finished = True
-        self.stream.flush()

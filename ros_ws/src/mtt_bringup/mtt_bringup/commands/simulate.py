@@ -20,10 +20,11 @@ blas_threads.pin()  # before numpy loads: the same BLAS threading in every layou
 import argparse
 import sys
 
-from mtt_bringup.cli import ProgressBar, add_run_arguments, int_in_range, scenario_from_args, write_summary
+from mtt_bringup.cli import add_run_arguments, int_in_range, scenario_from_args, write_summary
 from sim_world.run_summary import format_summary
 from mtt_bringup.engine import MAX_THREADS, HeadlessTeam
 from mtt_bringup.headless_recording import RecordedTeam
+from mtt_bringup.progress import ProgressBar
 
 
 def main(argv=None) -> int:

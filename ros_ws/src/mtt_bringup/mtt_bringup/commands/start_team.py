@@ -28,10 +28,11 @@ import time
 from pathlib import Path
 from typing import Optional
 
-from mtt_bringup.cli import ProgressBar, add_run_arguments, scenario_from_args, write_summary
+from mtt_bringup.cli import add_run_arguments, scenario_from_args, write_summary
 from mtt_bringup.cpu_policy import POLICIES
 from sim_world.run_summary import format_summary
 from mtt_bringup.orchestration import MAX_FUZZ_RATE_HZ, TeamError, TeamRun, run_team
+from mtt_bringup.progress import ProgressBar
 
 
 def _positive_float(text: str) -> float:

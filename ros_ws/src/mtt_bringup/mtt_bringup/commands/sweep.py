@@ -94,6 +94,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.stop_after is not None and args.stop_after < 1:
         parser.error(f'--stop-after: expected an integer >= 1, got {args.stop_after}')
     grid = grid_from_args(parser, args)
+    from mtt_bringup.progress import ProgressBar
     from mtt_bringup.sweep.cluster import connect, default_workers
     from mtt_bringup.sweep.runner import run_sweep
     from mtt_bringup.sweep.store import ResultStore, StoreError
@@ -111,16 +112,10 @@ def main(argv: Optional[List[str]] = None) -> int:
         for c in store.done(cells):
             if store.read(c)['run']['status'] != 'ok':
                 store.path(c).unlink()
-    bar = None
-    if not args.no_progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(cells), unit='run', dynamic_ncols=True, file=sys.stderr)
+    bar = ProgressBar(len(cells), unit='run', enabled=False if args.no_progress else None)
 
     def progress(done: int, total: int, failures: int) -> None:
-        if bar is not None:
-            bar.n = done
-            bar.set_postfix_str(f'{failures} failed', refresh=False)
-            bar.refresh()
+        bar(done, total, f'{failures} failed')
 
     def on_sigterm(signum, frame):
         raise KeyboardInterrupt
@@ -135,8 +130,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         report = run_sweep(client, grid, store, progress, stop_after=args.stop_after,
                            fail_keys=frozenset(args.fail_cell), kill_keys=frozenset(args.kill_worker_in_cell))
     except KeyboardInterrupt:
-        if bar is not None:
-            bar.close()
+        bar.close()
         kept = len(store.done(cells))
         print(f'sweep: interrupted; {kept} of {len(cells)} cells are kept in {args.out}; '
               'the same command runs the rest', file=sys.stderr)
@@ -149,8 +143,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             client.close()
         if cluster is not None:
             cluster.close()
-    if bar is not None:
-        bar.close()
+    bar.close()
     runs_path, steps_path = store.write_tables(cells)
     runs, _ = store.tables(cells)
     failed = runs[runs['status'] != 'ok']

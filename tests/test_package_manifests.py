@@ -1,4 +1,4 @@
-"""Every ROS package's package.xml declares what its modules, launch files and tests import (rosdep installs from it)."""
+"""Every ROS package's package.xml declares what its modules, launch files and tests import (for rosdep)."""
 
 from __future__ import annotations
 

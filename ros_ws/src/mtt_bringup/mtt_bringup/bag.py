@@ -304,24 +304,69 @@ def config_at(run: Run, step: int):
     return best
 
 
-def metric_series(run: Run):
-    """(steps, ospa (s, n), cardinality (s, n), true count (s,), source) from the summary, else
-    from ``/metrics``, else recomputed from the truth and the estimates."""
-    per_step = (run.summary or {}).get('per_step') if isinstance(run.summary, dict) else None
+@dataclass(frozen=True)
+class MetricSeries:
+    """The per-step metrics of a run, as :func:`metric_series` finds them.
+
+    Attributes
+    ----------
+    steps : ndarray of int, shape (s,)
+        The steps.
+    ospa : ndarray, shape (s, n)
+        Each robot's OSPA [m], computed in :attr:`region`.
+    cardinality : ndarray, shape (s, n)
+        Each robot's cardinality estimate: its PHD's mass, which estimates the targets in the
+        whole box, seen or not.
+    truth_total : ndarray, shape (s,)
+        True targets in the whole box, what the cardinality estimates (NaN at a step whose
+        truth was not recorded).
+    truth_in_region : ndarray, shape (s,), or None
+        True targets in the evaluation region, what the OSPA is computed against; None when the
+        region is the whole box.
+    region : str or None
+        The evaluation region: ``'team_fov'`` (the union of the robots' FOV discs), ``'all'``
+        (the whole box), or None when the recording does not say.
+    source : str
+        Where the series come from: ``'summary'``, the ``/metrics`` topic or ``'recomputed ...'``.
+    """
+
+    steps: np.ndarray
+    ospa: np.ndarray
+    cardinality: np.ndarray
+    truth_total: np.ndarray
+    truth_in_region: Optional[np.ndarray]
+    region: Optional[str]
+    source: str
+
+
+def _recorded_totals(run: Run, steps) -> np.ndarray:
+    """True targets in the whole box at each of ``steps``, from the recorded truth (NaN where absent)."""
+    return np.array([run.truth[s].states.shape[0] if s in run.truth else np.nan for s in steps], dtype=float)
+
+
+def metric_series(run: Run) -> Optional[MetricSeries]:
+    """The OSPA and cardinality series from the summary, else from ``/metrics``, else recomputed
+    from the truth and the estimates (over the whole box); None if the recording has none."""
+    summary = run.summary if isinstance(run.summary, dict) else {}
+    per_step = summary.get('per_step')
     if per_step:
         try:
             steps = np.array([int(e['step']) for e in per_step])
             ospa = np.array([e['ospa'] for e in per_step], dtype=float).reshape(len(per_step), -1)
             card = np.array([e['cardinality'] for e in per_step], dtype=float).reshape(len(per_step), -1)
-            true = np.array([e.get('truth_count', e.get('truth_total', np.nan)) for e in per_step], dtype=float)
-            return steps, ospa, card, true, 'summary'
+            counted = np.array([e.get('truth_count', np.nan) for e in per_step], dtype=float)
+            total = np.array([e['truth_total'] if 'truth_total' in e else np.nan for e in per_step], dtype=float)
+            total = np.where(np.isnan(total), _recorded_totals(run, steps), total)
+            region = summary.get('metric_region')
+            return MetricSeries(steps, ospa, card, total, None if region == 'all' else counted, region, 'summary')
         except (KeyError, TypeError, ValueError):
             pass
     if run.metrics:
         steps = sorted(run.metrics)
-        return (np.array(steps), np.array([run.metrics[s].ospa for s in steps], dtype=float),
-                np.array([run.metrics[s].cardinality for s in steps], dtype=float),
-                np.array([run.metrics[s].truth_count for s in steps], dtype=float), '/metrics')
+        return MetricSeries(np.array(steps), np.array([run.metrics[s].ospa for s in steps], dtype=float),
+                            np.array([run.metrics[s].cardinality for s in steps], dtype=float),
+                            _recorded_totals(run, steps),
+                            np.array([run.metrics[s].truth_count for s in steps], dtype=float), None, '/metrics')
     steps = sorted(s for s in run.truth if len(run.estimates.get(s, {})) == run.n and run.n)
     if not steps:
         return None
@@ -329,5 +374,5 @@ def metric_series(run: Run):
     o = np.array([[ospa_fn(run.truth[s].positions, run.estimates[s][i].positions) for i in range(run.n)]
                   for s in steps])
     c = np.array([[run.estimates[s][i].cardinality for i in range(run.n)] for s in steps])
-    t = np.array([run.truth[s].states.shape[0] for s in steps], dtype=float)
-    return np.array(steps), o, c, t, 'recomputed (whole box, c = 5, p = 1)'
+    return MetricSeries(np.array(steps), o, c, _recorded_totals(run, steps), None, 'all',
+                        'recomputed (whole box, c = 5, p = 1)')

@@ -5,7 +5,10 @@
   was in force (after the robots moved), side by side as in the paper's Fig. 2;
 * ``reconfig_<e>_graph.png``: the communication graph and weights before and after;
 * ``metrics.png``: OSPA and cardinality per robot over time (from the summary's ``per_step``,
-  else recomputed from the recorded truth and estimates).
+  else ``/metrics``, else recomputed from the recorded truth and estimates). The cardinality (a
+  PHD's mass, which estimates the targets in the whole box) is drawn against the whole box's
+  true count; the true count in the evaluation region (the targets the OSPA is computed
+  against) is drawn beside it, labelled as such.
 """
 
 from __future__ import annotations
@@ -16,6 +19,9 @@ from typing import List
 import numpy as np
 
 from mtt_bringup.bag import Run, config_at, degraded_at, metric_series, view_steps
+
+#: The evaluation regions (``metrics.region`` of a scenario), as the plots' labels say them.
+REGION_WORDS = {'team_fov': 'in the FOV union', 'all': 'over the whole box'}
 
 
 def _overhead(ax, run: Run, step: int, title: str) -> None:
@@ -113,21 +119,25 @@ def write_plots(run: Run, out: Path) -> List[Path]:
             written.append(p)
     m = metric_series(run)
     if m is not None:
-        s, o, c, t, source = m
+        where = REGION_WORDS.get(m.region, 'in the evaluation region')
         fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
-        for i in range(o.shape[1]):
-            axes[0].plot(s, o[:, i], lw=1, label=f'robot {i}')
-            axes[1].plot(s, c[:, i], lw=1, label=f'robot {i}')
-        axes[1].plot(s, t, 'k--', lw=1.5, label='true')
+        for i in range(m.ospa.shape[1]):
+            axes[0].plot(m.steps, m.ospa[:, i], lw=1, label=f'robot {i}')
+            axes[1].plot(m.steps, m.cardinality[:, i], lw=1, label=f'robot {i}')
+        # like with like: the PHD's mass estimates every target in the box, seen or not
+        axes[1].plot(m.steps, m.truth_total, 'k--', lw=1.5, label='true, whole box')
+        if m.truth_in_region is not None:
+            axes[1].plot(m.steps, m.truth_in_region, ls=':', color='grey', lw=1.5,
+                         label=f'true {where} (the OSPA\'s targets)')
         for e in epochs:
             for ax in axes:
                 ax.axvline(run.configurations[e].start_step, color='grey', ls=':', lw=1)
-        axes[0].set_ylabel('OSPA [m]')
-        axes[1].set_ylabel('cardinality')
+        axes[0].set_ylabel(f'OSPA {where} [m]')
+        axes[1].set_ylabel('cardinality (PHD mass, whole box)')
         axes[1].set_xlabel('step')
-        axes[0].set_title(f'OSPA and cardinality per robot ({source})', fontsize=10)
+        axes[0].set_title(f'OSPA and cardinality per robot ({m.source})', fontsize=10)
         axes[0].legend(fontsize=7, ncol=4)
-        axes[1].legend(fontsize=7, ncol=4)
+        axes[1].legend(fontsize=7, ncol=3)
         fig.tight_layout()
         p = out / 'metrics.png'
         fig.savefig(p, dpi=110)

@@ -61,14 +61,14 @@ def test_metrics_recomputed_without_summary(tmp_path, write_run):
     write_run(path, seed=3, with_summary=False, with_metrics=False)
     run = bag.load(path)
     assert run.summary is None and run.n == 4 and run.dropped == 0
-    steps, ospa, card, true, source = bag.metric_series(run)
-    assert source.startswith('recomputed')
-    assert list(steps) == list(range(12))
-    for k, s in enumerate(steps):
+    m = bag.metric_series(run)
+    assert m.source.startswith('recomputed') and m.region == 'all' and m.truth_in_region is None
+    assert list(m.steps) == list(range(12))
+    for k, s in enumerate(m.steps):
         for i in range(4):
-            assert ospa[k, i] == pytest.approx(_brute_ospa(run.truth[s].positions, run.estimates[s][i].positions))
-    assert list(true) == [2, 2, 2] + [3] * 9
-    assert card[5, 2] == pytest.approx(3.2)
+            assert m.ospa[k, i] == pytest.approx(_brute_ospa(run.truth[s].positions, run.estimates[s][i].positions))
+    assert list(m.truth_total) == [2, 2, 2] + [3] * 9
+    assert m.cardinality[5, 2] == pytest.approx(3.2)
     assert sorted(run.configurations) == [0, 1] and run.degraded[6] == {2}
     out = write_plots(run, tmp_path / 'p')
     assert {p.name for p in out} == {'metrics.png', 'reconfig_1_graph.png', 'reconfig_1_overhead.png'}
@@ -78,12 +78,31 @@ def test_metrics_topic_without_summary(tmp_path, write_run):
     path = tmp_path / 'metrics.mcap'
     written = write_run(path, seed=3, with_summary=False)
     run = bag.load(path)
-    steps, ospa, card, true, source = bag.metric_series(run)
-    assert source == topics.METRICS and list(steps) == list(range(12)) and run.dropped == 0
+    m = bag.metric_series(run)
+    assert m.source == topics.METRICS and list(m.steps) == list(range(12)) and run.dropped == 0
     for k, msg in enumerate(written[topics.METRICS]):
-        assert list(ospa[k]) == list(msg.position) and list(card[k]) == list(msg.velocity)
-        assert true[k] == msg.effort[0] == (2 if k < 3 else 3)
+        assert list(m.ospa[k]) == list(msg.position) and list(m.cardinality[k]) == list(msg.velocity)
+        assert m.truth_in_region[k] == msg.effort[0] == (2 if k < 3 else 3)
+        assert m.truth_total[k] == run.truth[k].states.shape[0]      # the box's, from the recorded truth
     assert run.runner is None and 'recorded by: unknown' in bag.format_topics(run)
+
+
+def test_the_cardinality_is_compared_with_the_whole_box_and_the_region_count_is_kept_apart(tmp_path, write_run):
+    """The summary's in-region count (what the OSPA sees) is not the cardinality's truth: that is the box's."""
+    path = tmp_path / 'region.mcap'
+    write_run(path, seed=3)
+    run = bag.load(path)
+    fov_only = [dict(e, truth_count=1) for e in run.summary['per_step']]     # fewer targets seen than there are
+    run.summary = dict(run.summary, per_step=fov_only, metric_region='team_fov')
+    m = bag.metric_series(run)
+    assert m.source == 'summary' and m.region == 'team_fov'
+    assert list(m.truth_total) == [e['truth_total'] for e in fov_only] and list(m.truth_in_region) == [1] * 12
+    older = [{k: v for k, v in e.items() if k != 'truth_total'} for e in fov_only]   # a summary without it
+    run.summary = dict(run.summary, per_step=older)
+    assert list(bag.metric_series(run).truth_total) == [run.truth[k].states.shape[0] for k in range(12)]
+    run.summary = dict(run.summary, per_step=fov_only, metric_region='all')
+    assert bag.metric_series(run).truth_in_region is None                  # the OSPA's region is the box
+    assert 'metrics.png' in {p.name for p in write_plots(run, tmp_path / 'p')}
 
 
 @pytest.mark.parametrize('kind', ['missing', 'directory', 'not_mcap', 'truncated', 'empty'])

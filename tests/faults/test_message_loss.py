@@ -103,9 +103,8 @@ def test_a_headless_run_drops_exactly_the_rules_packets_and_renormalises(make_sc
     sc = _with_drop_rate(make_scenario([(6, 2)]), rate)
     team = HeadlessTeam(sc, n, seed, strategy='greedy')
     probe = _Probe(team)
-    t0 = time.monotonic()
     summary = team.run(steps).summary
-    assert time.monotonic() - t0 < 120    # no hang
+    assert len(summary['per_step']) == steps    # every step ran, none waited for a dropped packet
     rounds = sc.filter.rounds(n)
     expected = sum(packet_dropped(seed, k, r, j, rate) for k in range(steps) for r in range(rounds)
                    for j in range(n))

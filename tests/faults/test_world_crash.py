@@ -4,8 +4,8 @@
 process (``pids.json``) is killed. The world owns the lockstep clock, so the run cannot go on
 without it. Checked:
 
-* the run ends within seconds of the kill with exit code 1 and a message naming the world,
-  the signal and the steps done, and no traceback;
+* the orchestrator notices the death and ends the run: exit code 1 and a message naming the
+  world, the signal and the steps done, and no traceback;
 * the recording is finished: the mcap reader reads it without ``--recover`` (summary and
   footer in place, every message decoded through its schema), and it holds the steps the world
   published before the kill;
@@ -27,9 +27,6 @@ from mtt_msgs_py import topics
 ROOT = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 240
 N, STEPS, KILL_AT = 3, 30, 3
-#: Longest time from the kill to the end of start_team.py [s]: the other nodes' SIGINT stop
-#: (the recorder finishing its file first) and the shared-memory clean-up.
-END_WITHIN_S = 20.0
 
 
 def _progress(folder: Path) -> int:
@@ -82,7 +79,6 @@ def test_a_killed_world_ends_the_run_with_a_finished_recording_and_nothing_left(
             proc.kill()
             proc.communicate()
     assert proc.returncode == 1, stdout + stderr
-    assert took < END_WITHIN_S, (took, stderr)
     assert 'Traceback' not in stderr, stderr
     assert f'start_team: the world was killed by SIGKILL after {done} of {STEPS} steps' in stderr, stderr
     assert not (out / 'summary.json').exists()

@@ -241,13 +241,12 @@ def test_the_mutex_of_a_port_that_is_gone_is_removed_once_it_is_old():
 
 
 def test_a_server_that_does_not_start_in_time_is_killed(tmp_path):
-    # a preload that outlasts the start timeout; the server ignores SIGINT and SIGTERM
-    (tmp_path / 'slow_import.py').write_text('import time\ntime.sleep(60)\n')
+    # a preload that outlasts the test's own timeout (so returning at all is the start timeout's
+    # doing); the server ignores SIGINT and SIGTERM
+    (tmp_path / 'slow_import.py').write_text('import time\ntime.sleep(3600)\n')
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]))
-    before = time.monotonic()
     with pytest.raises(RuntimeError, match='did not start within 1.0 s'):
         ForkServer(env, str(tmp_path), ['slow_import'], timeout_s=1.0)
-    assert time.monotonic() - before < 10
     servers = [p for p in os.listdir('/proc') if p.isdigit() and _cmdline(p).count(str(tmp_path))
                and 'mtt_bringup.fork_server' in _cmdline(p)]
     assert servers == []

@@ -500,8 +500,8 @@ class FixedGraphSolver:
         a solve that ends short of Clarabel's full tolerances or with a numerical status (not a time
         limit) is repeated in the orthonormal Haar basis and with other settings, then, for an exact
         graph, through the ``fallback`` model if the solver has one (another formulation of the
-        same SDP); ``attempts`` counts the solves. If every try fails,
-        the solution keeps the first failure's status and, for an exact graph, ``lower`` and
+        same SDP); ``attempts`` counts the solves. If every try fails, the solution keeps the
+        first failure's status and, for an exact graph, ``lower`` and
         ``const``/``red`` from the best failed iterate's multipliers (valid by weak duality whatever
         the iterate, see the module docstring): the caller can still bound the graph and branch.
 

@@ -11,9 +11,9 @@ import clarabel
 #: GIL, so no time limit or thread can stop it; ``'none'`` keeps the decomposition unmerged.
 CHORDAL_MERGE_METHOD = 'none'
 
+_DEFAULTS = clarabel.DefaultSettings()
 #: The names of Clarabel's settings (the attributes of ``clarabel.DefaultSettings``).
-SETTING_NAMES = tuple(a for a in dir(clarabel.DefaultSettings()) if not a.startswith('_')
-                      and not callable(getattr(clarabel.DefaultSettings(), a)))
+SETTING_NAMES = tuple(a for a in dir(_DEFAULTS) if not a.startswith('_') and not callable(getattr(_DEFAULTS, a)))
 
 
 def solver_settings() -> 'clarabel.DefaultSettings':

@@ -1,4 +1,4 @@
-"""The fixed-graph SDPs' Clarabel settings solve an instance on which Clarabel's default clique merge never returns."""
+"""Clarabel's settings: an instance on which its default clique merge never returns is solved; overrides copy."""
 
 import json
 import subprocess
@@ -35,3 +35,22 @@ def test_the_recorded_instance_is_solved_and_equals_the_dense_solve():
     got, dense = _solve('decomposed'), _solve('dense')     # a hang fails here, at the timeout
     assert got['status'] == dense['status'] == 'Solved'
     assert abs(got['obj'] - dense['obj']) <= 1e-6 * max(1.0, abs(dense['obj']))
+
+
+def test_overrides_copy_every_setting_and_leave_the_original_alone():
+    import pytest
+
+    from base_station.clarabel_settings import (CHORDAL_MERGE_METHOD, SETTING_NAMES, cvxpy_options, solver_settings,
+                                                with_overrides)
+    base = solver_settings()
+    base.max_iter = 6                                  # a caller's change is kept by the copy
+    copy = with_overrides(base, {'equilibrate_enable': False})
+    assert copy.equilibrate_enable is False and base.equilibrate_enable is True
+    assert all(getattr(copy, a) == getattr(base, a) for a in SETTING_NAMES if a != 'equilibrate_enable')
+    assert copy.max_iter == 6 and copy.chordal_decomposition_merge_method == CHORDAL_MERGE_METHOD
+    with pytest.raises(ValueError, match=r"overrides: unknown Clarabel settings \['max_iters'\]"):
+        with_overrides(base, {'max_iters': 6})
+    assert cvxpy_options() == {'chordal_decomposition_merge_method': CHORDAL_MERGE_METHOD}
+    assert cvxpy_options(time_limit_s=0.0, tol=1e-9) == {'chordal_decomposition_merge_method': CHORDAL_MERGE_METHOD,
+                                                         'time_limit': 1e-3, 'tol_gap_abs': 1e-9,
+                                                         'tol_gap_rel': 1e-9, 'tol_feas': 1e-9}

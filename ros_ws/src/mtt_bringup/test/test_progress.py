@@ -27,7 +27,7 @@ def test_the_rate_starts_at_the_first_unit_done_and_the_last_line_is_written_onc
     assert '0/10' in _last_line(out)
     clock[0] = 100.0                 # 100 s of start-up before the first step is done
     bar(1, 10)
-    assert '1/10' in _last_line(out) and '?step/s' in _last_line(out)   # no rate measured yet
+    assert '1/10' in _last_line(out) and '?step/s' in _last_line(out)   # one report: no rate
     for done in range(2, 11):
         clock[0] += 0.5              # 2 steps/s from then on
         bar(done, 10)

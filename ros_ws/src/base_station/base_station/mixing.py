@@ -39,7 +39,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from .branch_and_bound import ConfigResult
-from .fixed_graph import SQRT2, haar_basis, solver_settings, svec_index
+from .clarabel_settings import solver_settings
+from .fixed_graph import SQRT2, haar_basis, svec_index
 from .graphs import check_adjacency, edges, is_connected, non_edges, with_edges
 
 #: Most candidate edge sets searched at once; above it the additions are chosen one at a time.

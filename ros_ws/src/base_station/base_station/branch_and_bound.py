@@ -40,7 +40,7 @@ from typing import Optional
 import numpy as np
 
 from .dense_model import DenseGraphModel
-from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected, metropolis_hastings, non_edges
+from .graphs import SUPPORT_TOL, check_reconfiguration, connectivity_margin, metropolis_hastings, non_edges
 from .fixed_graph import LINK_BOUND, NEWTON_GAP, FixedGraphSolver
 from .objectives import VARIANTS, clean_weights, objective_value, stack_covariances
 from .params import ReconfigParams
@@ -604,12 +604,8 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     t0 = time.perf_counter()
     if variant not in VARIANTS:
         raise ValueError(f'variant: unknown {variant!r}, expected one of {VARIANTS}')
-    adj = check_adjacency(adjacency)
+    adj = check_reconfiguration(adjacency, degraded)
     n = adj.shape[0]
-    if not is_connected(adj):
-        raise ValueError('adjacency: current graph is not connected')
-    if not 0 <= int(degraded) < n:
-        raise ValueError(f'degraded: must be in [0, {n}), got {degraded!r}')
     covs = stack_covariances(covariances, n)
     # ReconfigParams.max_alpha: keep each robot's first (heaviest) T-GCs.
     covs = covs[:, :int(params.max_alpha)]

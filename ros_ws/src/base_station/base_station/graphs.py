@@ -31,6 +31,18 @@ def check_adjacency(adjacency: np.ndarray, name: str = 'adjacency') -> np.ndarra
     return adj
 
 
+def check_reconfiguration(adjacency: np.ndarray, degraded: int) -> np.ndarray:
+    """The graph in force as a bool array, checked: valid (:func:`check_adjacency`), connected, and
+    ``degraded`` one of its robots; ValueError naming what is wrong."""
+    adj = check_adjacency(adjacency)
+    n = adj.shape[0]
+    if not is_connected(adj):
+        raise ValueError('adjacency: current graph is not connected')
+    if not 0 <= int(degraded) < n:
+        raise ValueError(f'degraded: must be in [0, {n}), got {degraded!r}')
+    return adj
+
+
 def line_graph(n: int) -> np.ndarray:
     """The path ``0 - 1 - ... - (n-1)`` as an ``(n, n)`` boolean adjacency."""
     if int(n) < 1:
@@ -211,6 +223,6 @@ def consensus_gap(weights: np.ndarray) -> float:
     return float(1.0 - np.linalg.eigvalsh(0.5 * (w + w.T) - np.full((n, n), 1.0 / n))[-1])
 
 
-__all__ = ['SUPPORT_TOL', 'is_connected', 'check_adjacency', 'line_graph', 'metropolis_hastings', 'edges',
+__all__ = ['SUPPORT_TOL', 'is_connected', 'check_adjacency', 'check_reconfiguration', 'line_graph', 'metropolis_hastings', 'edges',
            'non_edges', 'with_edges', 'edge_changes', 'components', 'reconnecting_edges', 'support',
            'is_doubly_stochastic', 'path_spectral_gap', 'connectivity_margin', 'consensus_gap']

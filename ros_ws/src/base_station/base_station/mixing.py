@@ -41,7 +41,7 @@ import scipy.sparse as sp
 from .branch_and_bound import ConfigResult
 from .clarabel_settings import solver_settings
 from .fixed_graph import SQRT2, haar_basis, svec_index
-from .graphs import check_adjacency, edges, is_connected, non_edges, with_edges
+from .graphs import check_adjacency, check_reconfiguration, edges, is_connected, non_edges, with_edges
 
 #: Most candidate edge sets searched at once; above it the additions are chosen one at a time.
 MAX_EXACT_SETS = 20000
@@ -222,12 +222,7 @@ def fastest_mixing_configuration(adjacency: np.ndarray, degraded: int, edge_budg
         solved.
     """
     t0 = time.perf_counter()
-    adj = check_adjacency(adjacency)
-    n = adj.shape[0]
-    if not is_connected(adj):
-        raise ValueError('adjacency: current graph is not connected')
-    if not 0 <= int(degraded) < n:
-        raise ValueError(f'degraded: must be in [0, {n}), got {degraded!r}')
+    adj = check_reconfiguration(adjacency, degraded)
     budget = max(int(edge_budget), 0)
     cands = non_edges(adj)
     n_sets = sum(math.comb(len(cands), s) for s in range(1, min(budget, len(cands)) + 1))

@@ -48,14 +48,18 @@ def normalised_difference(baseline: np.ndarray, other: np.ndarray) -> np.ndarray
     return np.divide(b - x, top, out=np.zeros_like(top), where=top > 0)
 
 
-def wilcoxon_p(diff: Sequence[float]) -> float:
-    """Two-sided Wilcoxon signed-rank p-value of paired differences (zeros dropped; 1 if none left)."""
+def wilcoxon_p(diff: Sequence[float], alternative: str = 'two-sided') -> float:
+    """Wilcoxon signed-rank p-value of paired differences (zeros dropped; 1 if none left).
+
+    ``alternative`` as scipy's: ``'two-sided'``, or ``'less'`` for the one-sided test that the
+    differences lie below 0.
+    """
     from scipy.stats import wilcoxon
     d = np.asarray(diff, float)
     d = d[d != 0]
     if d.size == 0:
         return 1.0
-    return float(wilcoxon(d, zero_method='wilcox', alternative='two-sided').pvalue)
+    return float(wilcoxon(d, zero_method='wilcox', alternative=alternative).pvalue)
 
 
 def holm(pvalues: Sequence[float]) -> np.ndarray:

@@ -39,7 +39,7 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from mtt_bringup.sweep.analysis import ALPHA, bootstrap_ci, holm
+from mtt_bringup.sweep.analysis import ALPHA, bootstrap_ci, holm, wilcoxon_p
 from mtt_bringup.sweep.grid import CENTRALISED, UNDEGRADED
 
 #: Metrics of the recovered share and the paired tests (runs-table columns; smaller is better).
@@ -155,12 +155,7 @@ def recovered_shares(runs, seed: int = 0) -> List[dict]:
 
 def one_sided_wilcoxon(diff: Sequence[float]) -> float:
     """p-value of the Wilcoxon signed-rank test that ``diff`` lies below 0 (zeros dropped; 1 if none left)."""
-    from scipy.stats import wilcoxon
-    d = np.asarray(diff, float)
-    d = d[d != 0]
-    if d.size == 0:
-        return 1.0
-    return float(wilcoxon(d, zero_method='wilcox', alternative='less').pvalue)
+    return wilcoxon_p(diff, alternative='less')
 
 
 def paired_tests(runs, targets: Optional[Sequence[str]] = None) -> List[dict]:

@@ -200,8 +200,7 @@ def test_a_strategy_added_to_the_table_runs_in_the_engine_and_the_cli(monkeypatc
     (rec,) = team.reconfigurations
     assert rec['variant'] == 'far' and rec['added'] == [[0, 4]] and rec['proven'] is None
     assert [c.epoch for c in configs] == [0] * 7 + [1] * 2 and configs[-1].neighbours(0) == [1, 4]
-    with pytest.raises(ValueError, match=r"strategy: expected one of \['tc', 'rc', 'greedy', 'random', 'none', "
-                                         r"'far'\], got 'best'"):
+    with pytest.raises(ValueError, match=re.escape(f"strategy: expected one of {list(strategies.STRATEGIES)}, got 'best'")):
         HeadlessTeam(make_scenario([]), 3, 0, strategy='best')
 
 

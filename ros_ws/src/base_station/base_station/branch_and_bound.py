@@ -40,7 +40,7 @@ from typing import Optional
 import numpy as np
 
 from .dense_model import DenseGraphModel
-from .graphs import SUPPORT_TOL, check_adjacency, connectivity_margin, is_connected, metropolis_hastings, non_edges
+from .graphs import SUPPORT_TOL, check_adjacency, is_connected, metropolis_hastings, non_edges
 from .fixed_graph import LINK_BOUND, NEWTON_GAP, FixedGraphSolver
 from .objectives import VARIANTS, clean_weights, objective_value, stack_covariances
 from .params import ReconfigParams
@@ -101,6 +101,17 @@ class ConfigResult:
     failed : int
         Solves that failed after every retry (bounded by their iterate's multipliers and branched
         on; the search may still prove optimality). Time limits are not counted.
+    proves : {'configuration', 'graph', 'weights'}
+        What ``bound``, ``gap`` and :attr:`proven` certify: ``'configuration'``, the graph and
+        the weights are the MISDP's optimum; ``'graph'``, the graph is the MISDP optimum's, the
+        weights are not optimised (``objective`` is at the returned weights, ``details`` gives
+        the MISDP's); ``'weights'``, the weights are optimal for the returned graph, the graph
+        is not proven optimal (``details`` says how it was chosen).
+    nu : float or None
+        The connectivity margin the weights were bounded by (:meth:`ReconfigParams.margin`);
+        None for a result that optimised nothing.
+    details : dict
+        Strategy-specific numbers for the decision record (JSON-ready).
     """
 
     adjacency: Optional[np.ndarray]
@@ -116,6 +127,9 @@ class ConfigResult:
     inaccurate: int = 0
     retried: int = 0
     failed: int = 0
+    proves: str = 'configuration'
+    nu: Optional[float] = None
+    details: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -182,6 +196,9 @@ class _SubsetSearch:
         is a feasible configuration and is offered as incumbent."""
         local = self._probe_cuts(added) if not relax else []
         sol = None
+        if not self.base_cuts and not local:
+            # no tangent yet (the current graph is infeasible for an 'exact' margin): exact solves only
+            return bound, None
         for _ in range(OA_ITERATIONS if not relax else OA_RELAX_ITERATIONS):
             if self.timed_out():
                 break
@@ -336,7 +353,7 @@ class _SubsetSearch:
         if self.inc_set is None or better or tie:
             self.inc_value, self.inc_set, self.inc_sol = v, eff, sol
             self.inc_time = time.perf_counter() - self.t0
-            if self.oa and better and self.base_cuts:
+            if self.oa and better:
                 # The incumbent's tangent is close for most graphs: every later OA solve starts with it.
                 self.base_cuts = self.base_cuts[:1] + self.base_cuts[1:][-(OA_BASE_CUTS - 2):] + \
                     [self.solver.add_cut(sol.weights)]
@@ -582,12 +599,14 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         Per robot, its ``alpha`` T-GC covariances (``alpha`` the smallest T-GC count of the team),
         heaviest first: only the first ``params.max_alpha`` are used.
     adjacency : ndarray of bool (n, n)
-        Current graph ``A_u[f_p - 1]`` (must be connected).
+        Current graph ``A_u[f_p - 1]`` (must be connected; with ``edge_budget = 0`` the weights
+        alone are optimised on it).
     degraded : int
         Index of the robot whose sensor degraded.
     params : ReconfigParams
-        ``edge_budget`` ``e``, ``nu`` (upper value; see :func:`~base_station.graphs.connectivity_margin`),
-        ``eps_diag``, ``time_limit_s``, ``rel_gap``.
+        ``edge_budget`` ``e`` (0: the weights only), ``nu`` and ``nu_rule`` (the margin is
+        :meth:`~base_station.params.ReconfigParams.margin` of ``adjacency``), ``eps_diag``,
+        ``time_limit_s``, ``rel_gap``.
     current_weights : ndarray (n, n), optional
         Weights kept when ``alpha = 0`` (default: Metropolis-Hastings of ``adjacency``).
     time_limit_s : float, optional
@@ -598,8 +617,8 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     ConfigResult
         When ``alpha = 0`` there is no T-GC information and every objective is constant: the
         current graph and weights are returned with status ``'no_tgcs'``. A failure or
-        infeasibility returns ``adjacency=None`` and a status saying why; it never raises for
-        numerical reasons.
+        infeasibility (e.g. an ``'exact'`` margin no graph within the budget reaches) returns
+        ``adjacency=None`` and a status saying why; it never raises for numerical reasons.
     """
     t0 = time.perf_counter()
     if variant not in VARIANTS:
@@ -617,7 +636,7 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         w = metropolis_hastings(adj) if current_weights is None else np.asarray(current_weights, float)
         return ConfigResult(adj.copy(), w, 0.0, 0.0, 0.0, 0, time.perf_counter() - t0,
                             'no_tgcs' if covs.shape[1] == 0 else 'optimal')
-    nu = connectivity_margin(n, params.nu)
+    nu = params.margin(adj)
     limit = params.time_limit_s if time_limit_s is None else float(time_limit_s)
     # a TCGMC Newton solve counts as exact within half the search's gap (0: Schur-complement SDPs only)
     newton_gap = min(NEWTON_GAP, 0.5 * params.rel_gap) if params.rel_gap >= 2e-9 else 0.0
@@ -648,7 +667,7 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
         else:
             st = 'infeasible'   # every solve ended infeasible
         return ConfigResult(None, None, np.inf, bound, np.inf, S.nodes, solve_s, st, inaccurate=S.inaccurate,
-                            retried=S.retried, failed=S.failed)
+                            retried=S.retried, failed=S.failed, nu=nu)
     new_adj = adj.copy()
     added = []
     for c in S.inc_set:
@@ -661,7 +680,7 @@ def generate_configuration(variant: str, covariances: list, adjacency: np.ndarra
     bound = min(bound, obj, float(S.inc_sol.lower) if S.inc_sol.exact else obj)
     gap = _gap(obj, bound)
     return ConfigResult(new_adj, weights, obj, bound, gap, S.nodes, solve_s, status, sorted(added), S.inc_time,
-                        S.inaccurate, S.retried, S.failed)
+                        S.inaccurate, S.retried, S.failed, nu=nu)
 
 
 __all__ = ['ConfigResult', 'generate_configuration', 'PROVEN_GAP']

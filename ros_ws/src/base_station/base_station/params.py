@@ -11,6 +11,9 @@ import numpy as np
 #: The rules for a robot with fewer T-GCs than the others (:attr:`ReconfigParams.short_tgcs`).
 SHORT_TGCS = ('prior', 'drop')
 
+#: The rules that give the connectivity margin ``nu`` of a decision (:attr:`ReconfigParams.nu_rule`).
+NU_RULES = ('capped', 'exact', 'half_mh')
+
 #: Implementations of the formation's annealing (:attr:`FormationParams.kernel`).
 FORMATION_KERNELS = ('numpy', 'compiled')
 
@@ -24,7 +27,18 @@ class ReconfigParams:
     edge_budget : int
         ``e``: at most this many edges may change from the current graph.
     nu : float
-        Connectivity margin in ``(1/n) 1 1^T + (1 - nu) I - A >= 0``.
+        Connectivity margin in ``(1/n) 1 1^T + (1 - nu) I - A >= 0`` (``eqn:cons:connectivity``),
+        as :attr:`nu_rule` applies it. Positive; 0 only with ``nu_rule = 'exact'``.
+    nu_rule : {'capped', 'exact', 'half_mh'}
+        How a decision's margin follows from ``nu`` (:meth:`margin`). ``'capped'`` (default):
+        ``min(nu, gap_path(n) / 4)`` (:func:`~base_station.graphs.connectivity_margin`), feasible
+        for any team size. ``'exact'``: ``nu`` as given, so a margin no configuration within the
+        edge budget reaches makes the MISDP infeasible (status ``'infeasible'``, the
+        configuration in force stays); ``nu = 0`` is the closure of the paper's free
+        ``nu > 0``, which only asks for a positive gap, and lets a robot's weights fall to 0.
+        ``'half_mh'``: half the consensus gap of the graph in force with Metropolis-Hastings
+        weights (``nu`` is not used); always feasible, the lazy weights ``(I + A_MH) / 2`` sit
+        on it.
     eps_diag : float
         Lower bound ``A_ii >= eps`` (the paper's strict ``A_ii > 0``).
     time_limit_s : float
@@ -55,6 +69,7 @@ class ReconfigParams:
 
     edge_budget: int = 1
     nu: float = 1e-3
+    nu_rule: str = 'capped'
     eps_diag: float = 1e-3
     time_limit_s: float = 60.0
     rel_gap: float = 1e-7
@@ -65,7 +80,11 @@ class ReconfigParams:
     def __post_init__(self) -> None:
         if int(self.edge_budget) < 0:
             raise ValueError(f'edge_budget: must be >= 0, got {self.edge_budget!r}')
-        for name in ('nu', 'eps_diag', 'time_limit_s'):
+        if self.nu_rule not in NU_RULES:
+            raise ValueError(f'nu_rule: expected one of {list(NU_RULES)}, got {self.nu_rule!r}')
+        if not (np.isfinite(self.nu) and (self.nu > 0 or (self.nu == 0 and self.nu_rule == 'exact'))):
+            raise ValueError(f"nu: must be positive (0 only with nu_rule 'exact'), got {self.nu!r}")
+        for name in ('eps_diag', 'time_limit_s'):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f'{name}: must be positive, got {v!r}')
@@ -79,6 +98,16 @@ class ReconfigParams:
         std = np.asarray(self.prior_std, dtype=float)
         if std.shape != (4,) or not np.all(np.isfinite(std)) or not np.all(std > 0):
             raise ValueError(f'prior_std: expected 4 positive numbers, got {self.prior_std!r}')
+
+    def margin(self, adjacency: np.ndarray) -> float:
+        """The connectivity margin ``nu`` of a decision on the graph in force ``adjacency`` (:attr:`nu_rule`)."""
+        from .graphs import check_adjacency, connectivity_margin, consensus_gap, metropolis_hastings
+        adj = check_adjacency(adjacency)
+        if self.nu_rule == 'capped':
+            return connectivity_margin(adj.shape[0], self.nu)
+        if self.nu_rule == 'exact':
+            return float(self.nu)
+        return 0.5 * consensus_gap(metropolis_hastings(adj))
 
     @property
     def prior_covariance(self) -> np.ndarray:

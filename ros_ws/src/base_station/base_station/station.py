@@ -58,9 +58,18 @@ Behaviour
   degradation the formation's target centroid is the remaining robots' ground centroid.
 * **A configuration at the connectivity margin.** Every new configuration's record gives
   ``consensus_gap`` (:func:`~base_station.graphs.consensus_gap` of the team's weights) and the
-  ``connectivity_margin`` ``nu`` it is bounded by; ``near_isolating`` is True when the gap is
-  within :data:`NEAR_MARGIN` times ``nu``. Such a graph is adopted (it is the MISDP's optimum),
-  but a robot then hangs on by a weight of about ``nu`` and barely takes part in consensus.
+  ``connectivity_margin`` ``nu`` it is bounded by (:meth:`ReconfigParams.margin` of the graph in
+  force); ``near_isolating`` is True when the gap is within :data:`NEAR_MARGIN` times ``nu``.
+  Such a graph is adopted (it is the MISDP's optimum), but a robot then hangs on by a weight of
+  about ``nu`` and barely takes part in consensus. ``disconnected`` is True when the gap is
+  below :data:`DISCONNECTED_GAP` or the support of ``A`` is not connected: only a margin of 0
+  (the paper-literal arms) allows it, and the configuration is flown all the same (its graph
+  ``Pi`` is connected; a robot whose weights are 0 fuses nothing).
+* **The strategy's settings.** ``reconfig`` with the strategy's ``overrides``
+  (:data:`~base_station.strategies.STRATEGIES`) is what every decision uses, ``alpha`` included.
+  An MISDP decision's ``proves`` says what ``proven`` certifies (the configuration, the graph
+  alone or the weights alone, :class:`~base_station.branch_and_bound.ConfigResult`), and the
+  strategy's own numbers (e.g. the relaxation's bound) are merged into the record.
 * Deterministic for a seed: the random baseline and the formation search use generators spawned
   from ``numpy.random.SeedSequence(seed)``.
 """
@@ -75,10 +84,14 @@ import numpy as np
 from mtt_msgs_py.types import Configuration, Estimate, Waypoints
 
 from .branch_and_bound import ConfigResult
-from .graphs import connectivity_margin, consensus_gap, edge_changes, line_graph, metropolis_hastings, reconnecting_edges, with_edges
+from .graphs import (consensus_gap, edge_changes, is_connected, line_graph, metropolis_hastings, reconnecting_edges, support,
+                     with_edges)
 from .params import FormationParams, ReconfigParams
 from .strategies import STRATEGIES, Problem, variant_for
 
+#: A consensus gap below this, or a support of ``A`` that is not connected, is a disconnected
+#: configuration (``record['disconnected']``; the paper-literal ``nu = 0`` allows it).
+DISCONNECTED_GAP = 1e-9
 #: A consensus gap at most this many times ``nu`` counts as the connectivity constraint binding
 #: (solver tolerances put a binding gap within 1e-6 of ``nu``; 5 % leaves room for rounding of weights).
 NEAR_MARGIN = 1.05
@@ -106,7 +119,8 @@ class BaseStation:
     n : int
         Team size.
     reconfig, formation : ReconfigParams, FormationParams
-        Solver and formation settings.
+        Solver and formation settings. ``self.reconfig`` is ``reconfig`` with the strategy's
+        :attr:`~base_station.strategies.Strategy.overrides` applied: what every decision uses.
     strategy : str
         A name of :data:`base_station.strategies.STRATEGIES` (``'tc'``, ``'rc'``, ``'greedy'``,
         ``'random'``, ``'none'``): what ``observe`` does on a degradation.
@@ -126,7 +140,7 @@ class BaseStation:
         self.n = int(n)
         self.variant = variant_for(strategy, fusion)
         self.strategy, self.fusion = strategy, fusion
-        self.reconfig, self.formation = reconfig, formation
+        self.reconfig, self.formation = STRATEGIES[strategy].params(reconfig), formation
         # loaded with the station, not in its first decision: the compiled kernels take about 1.7 s to load
         from . import formation as _formation  # noqa: F401
         pos = np.asarray(initial_positions, float)
@@ -297,7 +311,9 @@ class BaseStation:
                        'incumbent_s': float(result.heuristic_s), 'inaccurate_solves': int(result.inaccurate),
                        # an MISDP decision is proven when its gap is at most PROVEN_GAP; baselines optimise nothing
                        'proven': result.proven if spec.misdp is not None else None,
-                       'retried_solves': int(result.retried), 'failed_solves': int(result.failed)})
+                       'proves': result.proves if spec.misdp is not None else None,
+                       'retried_solves': int(result.retried), 'failed_solves': int(result.failed),
+                       **result.details})
         # a strategy that finds nothing keeps the configuration in force, after a loss the reconnected one
         fallback = 'reconnected' if new_losses else 'previous'
         adopted = 'strategy'
@@ -340,10 +356,11 @@ class BaseStation:
                            'edge_density': prev.edge_density})
             return Decision(prev, self._waypoints, record)
         added, removed = edge_changes(prev.adjacency, new.adjacency)
-        gap, margin = consensus_gap(new_w), connectivity_margin(len(team), self.reconfig.nu)
+        gap, margin = consensus_gap(new_w), self.reconfig.margin(base_adj)
         record.update({'added': added, 'removed': removed, 'weights': new.weights.tolist(),
                        'epoch': int(new.epoch), 'edge_density': new.edge_density,
-                       'consensus_gap': gap, 'connectivity_margin': margin, 'near_isolating': bool(gap <= NEAR_MARGIN * margin)})
+                       'consensus_gap': gap, 'connectivity_margin': margin, 'near_isolating': bool(gap <= NEAR_MARGIN * margin),
+                       'disconnected': bool(gap < DISCONNECTED_GAP or not is_connected(support(new_w)))})
         record.update(form)
         if waypoints is None:  # the synthesis raised: the robots hold the last waypoints
             waypoints = Waypoints(new.epoch, self._waypoints.positions)
@@ -351,4 +368,4 @@ class BaseStation:
         return Decision(new, waypoints, record)
 
 
-__all__ = ['BaseStation', 'Decision', 'NEAR_MARGIN']
+__all__ = ['BaseStation', 'Decision', 'NEAR_MARGIN', 'DISCONNECTED_GAP']

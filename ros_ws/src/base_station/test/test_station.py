@@ -175,8 +175,7 @@ def test_an_unproven_decision_is_adopted_and_recorded_as_not_proven(monkeypatch)
 
 
 def test_bad_arguments():
-    with pytest.raises(ValueError, match=r"strategy: expected one of \['tc', 'rc', 'greedy', 'random', 'none'\], "
-                                         r"got 'best'"):
+    with pytest.raises(ValueError, match=re.escape(f"strategy: expected one of {list(strategies.STRATEGIES)}, got 'best'")):
         BaseStation(N, ReconfigParams(), FormationParams(), 'best', 'gmf', 0, positions())
     with pytest.raises(ValueError, match=re.escape(f"fusion: expected one of {list(RULES)}, got 'xmf'")):
         BaseStation(N, ReconfigParams(), FormationParams(), 'rc', 'xmf', 0, positions())
@@ -206,8 +205,9 @@ def test_max_alpha_keeps_each_robots_heaviest_tgcs():
 
 
 def test_decisions_of_every_strategy_run_without_importing_cvxpy():
-    """cvxpy is the tests' oracle only: the station's import and its decisions (both MISDP families
-    with both rules, and the baselines) use numpy, scipy and Clarabel."""
+    """cvxpy is the tests' oracle and the relaxed arms' modeller only: the station's import and the
+    decisions of every other strategy (both MISDP families with both rules, their arms, and the
+    baselines) use numpy, scipy and Clarabel."""
     import subprocess
     import sys
 
@@ -224,7 +224,7 @@ pos = np.column_stack([np.arange(n) * 20.0, np.zeros(n), np.full(n, 30.0)])
 est = [Estimate(i, 0, 0, 2.0, GaussianMixture(np.array([0.9, 0.8]), rng.normal(size=(2, 4)) * 10,
                                               np.stack([np.eye(4) * (1.0 + i + k) for k in range(2)])))
        for i in range(n)]
-for strategy in STRATEGIES:
+for strategy in [s for s in STRATEGIES if STRATEGIES[s].decide.__name__ != 'relaxed_misdp']:
     for fusion in ('gmf', 'amf'):
         bs = BaseStation(n, ReconfigParams(), FormationParams(), strategy, fusion, 0, pos)
         bs.observe(0, [SensorQuality(i, 0, 2.0) for i in range(n)], est, pos)

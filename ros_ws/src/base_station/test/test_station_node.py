@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+from base_station.strategies import STRATEGIES
+
 pytestmark = pytest.mark.dds   # the nodes start DDS participants
 
 
@@ -21,7 +23,7 @@ def run_node(tmp_path, *params: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize('param, message', [
-    ('strategy:=best', "strategy: expected one of ['tc', 'rc', 'greedy', 'random', 'none'], got 'best'"),
+    ('strategy:=best', f"strategy: expected one of {list(STRATEGIES)}, got 'best'"),
     ('fusion:=mean', "fusion: expected one of ['gmf', 'amf', 'aa_merge', 'gmf_flood', 'scan_flood'], got 'mean'"),
 ])
 def test_an_unknown_name_ends_the_node_as_a_bad_parameter_naming_the_table(tmp_path, param, message):

@@ -203,7 +203,7 @@ LAUNCH_ARGUMENTS = (
     ('steps', '60', 'number of time steps K'),
     ('seed', '0', 'random seed'),
     ('fusion', 'gmf', 'fusion rule (the table tracker_node.fusion_rules)'),
-    ('strategy', 'none', 'reconfiguration strategy: tc, rc, greedy, random or none'),
+    ('strategy', 'none', 'reconfiguration strategy (the table base_station.strategies.STRATEGIES)'),
     ('preset', 'default', 'scenario preset when no config is given: default or paper '
                           '(their files are installed in share/mtt_bringup/config)'),
     ('config', '', "scenario YAML file, may start with 'preset: paper' ('' = the preset alone)"),

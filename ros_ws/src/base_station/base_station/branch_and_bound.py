@@ -196,9 +196,6 @@ class _SubsetSearch:
         is a feasible configuration and is offered as incumbent."""
         local = self._probe_cuts(added) if not relax else []
         sol = None
-        if not self.base_cuts and not local:
-            # no tangent yet (the current graph is infeasible for an 'exact' margin): exact solves only
-            return bound, None
         for _ in range(OA_ITERATIONS if not relax else OA_RELAX_ITERATIONS):
             if self.timed_out():
                 break
@@ -319,6 +316,10 @@ class _SubsetSearch:
         start = prune = None
         if self.oa:
             lower, sol = self._kelley(tuple(self.cands[c] for c in key), (), 0, bound)
+            if sol is not None and sol.status == 'infeasible':
+                # the outer approximation has the graph's exact constraints: no feasible weights
+                self.cache[key] = sol
+                return np.inf
             if sol is not None and sol.ok:
                 if lower >= self.inc_value - self.tol() or sol.value - lower <= self.rel_gap * abs(sol.value):
                     self.cache[key] = sol
@@ -479,11 +480,16 @@ class _SubsetSearch:
     def run(self) -> tuple:
         """Search; returns ``(bound, status)``."""
         e, m = self.e, self.m
-        v0 = self.evaluate((), limited=self.root_limited)  # the current graph: always a valid answer
+        v0 = self.evaluate((), limited=self.root_limited)  # the current graph: an answer unless infeasible
         if self.oa and v0.ok:
             self.base_cuts.append(self.solver.add_cut(v0.weights))
             self.ref_weights = v0.weights
             self.probe(v0)
+        elif self.oa:
+            # no optimum of the current graph (e.g. an 'exact' margin it does not reach): a tangent is a
+            # valid cut at any A with every Delta_rk > 0, e.g. the lazy Metropolis-Hastings weights
+            lazy = 0.5 * (np.eye(self.solver.n) + metropolis_hastings(self.solver.adjacency))
+            self.base_cuts.append(self.solver.add_cut(lazy))
         # Incumbent heuristic: the single additions the current graph's duals rate best.
         for c in np.argsort(self.lb1, kind='stable')[:SUBSET_HEURISTIC_K]:
             if self.timed_out() or self.lb1[c] >= self.inc_value - self.tol():

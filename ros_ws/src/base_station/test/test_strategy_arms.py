@@ -288,3 +288,22 @@ def test_the_scripts_offer_every_arm():
     add_run_arguments(parser)
     for name in STRATEGIES:
         assert parser.parse_args(['--strategy', name]).strategy == name
+
+
+@pytest.mark.parametrize('variant', ['rcgmc', 'tcgmc', 'rcamc', 'tcamc'])
+def test_an_exact_margin_the_graph_in_force_misses_is_solved_over_the_graphs_that_reach_it(variant):
+    n, degraded, nu = 5, 2, 0.3                                      # the 5-path's gap is below 0.3
+    covs = random_covariances(np.random.default_rng(5), n, 2, degraded)
+    stack, adj = stack_covariances(covs, n), line_graph(n)
+    model = FixedGraphModel(variant, stack, degraded, nu, 1e-3)
+    assert model.solve(adj)[0] == 'infeasible'
+    values = {}
+    for e in non_edges(adj):                                         # brute force over one addition
+        status, value, _ = model.solve(with_edges(adj, [e]))
+        if status == 'optimal':
+            values[e] = value
+    assert values and len(values) < len(non_edges(adj))
+    res = generate_configuration(variant, covs, adj, degraded, ReconfigParams(nu=nu, nu_rule='exact'))
+    assert res.status == 'optimal' and res.proven and res.nu == nu
+    assert res.objective == pytest.approx(min(values.values()), rel=1e-6, abs=1e-9)
+    assert tuple(res.added[0]) in values and consensus_gap(res.weights) >= nu * (1 - 1e-6)

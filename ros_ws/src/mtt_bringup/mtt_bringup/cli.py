@@ -65,6 +65,7 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help='fusion rule (default gmf; the table is tracker_node.fusion_rules.RULES)')
     parser.add_argument('--strategy', choices=STRATEGIES, default='none',
                         help='reconfiguration strategy: tc/rc solve the MISDPs (with --fusion), '
+                             'tc_*/rc_* are their attribution arms (docs/STRATEGIES.md), '
                              'greedy/random are baselines, none keeps the graph (default none; the '
                              'table is base_station.strategies.STRATEGIES)')
     parser.add_argument('--edge-budget', type=_non_negative_int, default=None,

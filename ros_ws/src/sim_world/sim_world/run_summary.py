@@ -134,7 +134,9 @@ def format_summary(summary: dict) -> str:
         gap_s = f'{gap:.3g}' if isinstance(gap, (int, float)) else str(gap)
         if r.get('proven') is False:
             gap_s += ' (not proven)'
-        if r.get('near_isolating'):
+        if r.get('disconnected'):
+            gap_s += ", disconnected (a robot's weights are 0: the support of A is not connected)"
+        elif r.get('near_isolating'):
             gap_s += ', near-isolating (consensus gap at the connectivity margin)'
         # a record without 'degraded' comes from a runner whose only trigger is a degradation
         why = [f"robot {r['robot']} degraded"] if r.get('degraded', True) else []

@@ -44,6 +44,10 @@ def test_the_printed_summary_names_base_station_outages_and_near_isolating_decis
     lines = format_summary(summary).splitlines()
     flagged = [line for line in lines if 'near-isolating' in line]
     assert len(flagged) == 1 and 'step 9' in flagged[0]
+    # nu = 0 (the paper-literal arms): a disconnected configuration is named as such
+    cut = dict(recs[0], disconnected=True)
+    line = next(x for x in format_summary(dict(summary, reconfigurations=[cut])).splitlines() if 'step 9' in x)
+    assert 'disconnected' in line and 'near-isolating' not in line
     assert '  base station down from step 12, back at step 15 (the configuration in force was kept)' in lines
     assert any(line.startswith('  base station down from step 25, not back') for line in lines)
     assert 'base station down' not in format_summary(dict(summary, base_station_outages=[]))

@@ -274,3 +274,15 @@ def test_the_whole_team_rounds_equal_the_trackers_fuse_calls_to_the_bit(make_sce
         for ea, eb in zip(s.estimates, t.estimates):
             assert ea.cardinality == eb.cardinality
             np.testing.assert_array_equal(ea.tgcs.covs, eb.tgcs.covs)
+
+
+def test_the_scripts_offer_every_strategy_of_the_table():
+    """start_team.py and simulate.py share add_run_arguments: every entry (the attribution arms too) is a choice."""
+    import argparse
+
+    from base_station.strategies import STRATEGIES
+    from mtt_bringup.cli import add_run_arguments
+    parser = argparse.ArgumentParser()
+    add_run_arguments(parser)
+    for name in STRATEGIES:
+        assert parser.parse_args(['--strategy', name]).strategy == name

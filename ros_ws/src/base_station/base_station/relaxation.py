@@ -34,12 +34,14 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, replace
+from typing import Optional
 
 import numpy as np
 
 from mtt_msgs_py.types import STATE_DIM
 
 from .branch_and_bound import PROVEN_GAP, ConfigResult, generate_configuration
+from .clarabel_settings import cvxpy_options
 from .graphs import check_adjacency, is_connected, non_edges, with_edges
 from .objectives import VARIANTS, covariance_scores, information_scores, stack_covariances
 from .params import ReconfigParams
@@ -66,14 +68,15 @@ class Relaxation:
 
     status: str
     value: float
-    weights: np.ndarray
-    pi: np.ndarray
+    weights: Optional[np.ndarray]
+    pi: Optional[np.ndarray]
     solve_s: float
 
 
 def solve_relaxation(variant: str, covs: np.ndarray, adjacency: np.ndarray, degraded: int, nu: float,
-                     eps_diag: float, budget: int) -> Relaxation:
-    """Solve the relaxed MISDP (module docstring) with cvxpy and Clarabel.
+                     eps_diag: float, budget: int, time_limit_s: Optional[float] = None) -> Relaxation:
+    """Solve the relaxed MISDP (module docstring) with cvxpy and Clarabel (the solver's settings of
+    :func:`~base_station.clarabel_settings.cvxpy_options`, stopped at ``time_limit_s``).
 
     ``covs`` is (n, alpha >= 1, 4, 4); the objective is scaled to unit size for the solver and
     ``value`` is in the variant's units (:func:`~base_station.objectives.objective_value`).
@@ -119,7 +122,7 @@ def solve_relaxation(variant: str, covs: np.ndarray, adjacency: np.ndarray, degr
     try:
         with warnings.catch_warnings():  # the status says it; the core does not warn
             warnings.simplefilter('ignore', UserWarning)
-            problem.solve(solver=cp.CLARABEL)
+            problem.solve(solver=cp.CLARABEL, **cvxpy_options(time_limit_s))
     except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
         return Relaxation(f'solver_error: {exc}'[:300], np.inf, None, None, time.perf_counter() - t0)
     st = problem.status
@@ -150,7 +153,7 @@ def round_relaxation(pi: np.ndarray, adjacency: np.ndarray, budget: int, tie: fl
 
 
 def relaxed_configuration(variant: str, covariances: list, adjacency: np.ndarray, degraded: int,
-                          params: ReconfigParams, current_weights: np.ndarray = None) -> ConfigResult:
+                          params: ReconfigParams, current_weights: Optional[np.ndarray] = None) -> ConfigResult:
     """The relaxed MISDP solved once, rounded, and the weights solved again on the rounded graph.
 
     Returns
@@ -179,7 +182,8 @@ def relaxed_configuration(variant: str, covariances: list, adjacency: np.ndarray
     fixed = replace(params, edge_budget=0, nu=nu, nu_rule='exact')
     if covs.shape[1] == 0 or n == 1:
         return generate_configuration(variant, list(covs), adj, degraded, fixed, current_weights)
-    rel = solve_relaxation(variant, covs, adj, int(degraded), nu, params.eps_diag, int(params.edge_budget))
+    rel = solve_relaxation(variant, covs, adj, int(degraded), nu, params.eps_diag, int(params.edge_budget),
+                           params.time_limit_s)
     if rel.status != 'optimal':
         return ConfigResult(None, None, np.inf, -np.inf, np.inf, 1, time.perf_counter() - t0, rel.status, nu=nu,
                             proves='weights', details={'relaxation_s': rel.solve_s})

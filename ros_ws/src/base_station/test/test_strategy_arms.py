@@ -8,7 +8,8 @@ import pytest
 
 from base_station import strategies
 from base_station.branch_and_bound import generate_configuration
-from base_station.enumeration import FixedGraphModel, enumerate_configurations
+from base_station.dense_model import DenseGraphModel
+from base_station.enumeration import enumerate_configurations
 from base_station.graphs import (connectivity_margin, consensus_gap, edge_changes, is_connected, line_graph,
                                  metropolis_hastings, non_edges, support, with_edges)
 from base_station.instances import random_covariances, random_tree
@@ -115,7 +116,7 @@ def test_the_weights_arm_adds_no_edge_and_is_no_worse_than_the_weights_in_force(
     covs = stack_covariances(p.covariances, n)
     assert res.objective <= objective_value(p.variant, lazy, covs, p.degraded) + 1e-9
     # the cvxpy oracle on the graph in force
-    _, value, _ = FixedGraphModel(p.variant, covs, p.degraded, p.params.margin(adj), p.params.eps_diag).solve(adj)
+    _, value, _ = DenseGraphModel(p.variant, covs, p.degraded, p.params.margin(adj), p.params.eps_diag).solve(adj)
     assert res.objective == pytest.approx(value, rel=1e-6, abs=1e-9)
 
 
@@ -229,7 +230,7 @@ def test_the_relaxed_arm_against_a_brute_force_of_its_rounding(variant, budget, 
     rounded = with_edges(adj, [tuple(e) for e in top])
     np.testing.assert_array_equal(res.adjacency, rounded)
     # the weights: the cvxpy oracle's optimum on the rounded graph
-    _, value, _ = FixedGraphModel(variant, stack, degraded, nu, params.eps_diag).solve(rounded)
+    _, value, _ = DenseGraphModel(variant, stack, degraded, nu, params.eps_diag).solve(rounded)
     assert res.objective == pytest.approx(value, rel=1e-6, abs=1e-9) and res.proven and res.proves == 'weights'
     assert res.objective >= best.objective - 1e-6 * abs(best.objective)
     assert res.details['relaxed_objective'] == pytest.approx(rel.value, rel=1e-6, abs=1e-9)
@@ -280,22 +281,12 @@ def test_strategy_entries_are_checked():
             assert v == (name if spec.misdp is None else spec.variants.get(model, spec.misdp + v[2:]))
 
 
-def test_the_scripts_offer_every_arm():
-    import argparse
-
-    from mtt_bringup.cli import add_run_arguments
-    parser = argparse.ArgumentParser()
-    add_run_arguments(parser)
-    for name in STRATEGIES:
-        assert parser.parse_args(['--strategy', name]).strategy == name
-
-
 @pytest.mark.parametrize('variant', ['rcgmc', 'tcgmc', 'rcamc', 'tcamc'])
 def test_an_exact_margin_the_graph_in_force_misses_is_solved_over_the_graphs_that_reach_it(variant):
     n, degraded, nu = 5, 2, 0.3                                      # the 5-path's gap is below 0.3
     covs = random_covariances(np.random.default_rng(5), n, 2, degraded)
     stack, adj = stack_covariances(covs, n), line_graph(n)
-    model = FixedGraphModel(variant, stack, degraded, nu, 1e-3)
+    model = DenseGraphModel(variant, stack, degraded, nu, 1e-3)
     assert model.solve(adj)[0] == 'infeasible'
     values = {}
     for e in non_edges(adj):                                         # brute force over one addition

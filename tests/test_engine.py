@@ -200,8 +200,7 @@ def test_a_strategy_added_to_the_table_runs_in_the_engine_and_the_cli(monkeypatc
     (rec,) = team.reconfigurations
     assert rec['variant'] == 'far' and rec['added'] == [[0, 4]] and rec['proven'] is None
     assert [c.epoch for c in configs] == [0] * 7 + [1] * 2 and configs[-1].neighbours(0) == [1, 4]
-    with pytest.raises(ValueError, match=r"strategy: expected one of \['tc', 'rc', 'greedy', 'random', 'none', "
-                                         r"'far'\], got 'best'"):
+    with pytest.raises(ValueError, match=re.escape(f"strategy: expected one of {list(strategies.STRATEGIES)}, got 'best'")):
         HeadlessTeam(make_scenario([]), 3, 0, strategy='best')
 
 
@@ -275,3 +274,15 @@ def test_the_whole_team_rounds_equal_the_trackers_fuse_calls_to_the_bit(make_sce
         for ea, eb in zip(s.estimates, t.estimates):
             assert ea.cardinality == eb.cardinality
             np.testing.assert_array_equal(ea.tgcs.covs, eb.tgcs.covs)
+
+
+def test_the_scripts_offer_every_strategy_of_the_table():
+    """start_team.py and simulate.py share add_run_arguments: every entry (the attribution arms too) is a choice."""
+    import argparse
+
+    from base_station.strategies import STRATEGIES
+    from mtt_bringup.cli import add_run_arguments
+    parser = argparse.ArgumentParser()
+    add_run_arguments(parser)
+    for name in STRATEGIES:
+        assert parser.parse_args(['--strategy', name]).strategy == name

@@ -122,12 +122,24 @@ def _recovered_share_figure(plt, recovery: dict, out: Path) -> List[Path]:
     strategies = list(dict.fromkeys(r['strategy'] for r in shares))
     sizes = sorted({r['n'] for r in shares if r['n'] != 'all'})
     costs = {(r['fusion'], r['metric'], r['n']): r['cost'] for r in recovery['cost']}
+    # a share of a cost that is not measurably positive is noise over noise: such a panel says so instead
+    measurable = {(r['fusion'], r['metric']): bool(r['ci_low'] > 0) for r in recovery['cost'] if r['n'] == 'all'}
+    pooled_cost = {(r['fusion'], r['metric']): r for r in recovery['cost'] if r['n'] == 'all'}
     fig, axes = plt.subplots(len(metrics), len(fusions), figsize=(max(7.5, 6 * len(fusions)), 4.2 * len(metrics)),
                              squeeze=False)
     spread = np.diff(sizes).min() * 0.25 if len(sizes) > 1 else 0.5
     for row, metric in enumerate(metrics):
         for col, fusion in enumerate(fusions):
             ax = axes[row][col]
+            if not measurable.get((fusion, metric), False):
+                c = pooled_cost.get((fusion, metric))
+                text = 'no cost' if c is None else (f"cost {c['cost']:+.3g} [{c['ci_low']:+.3g}, {c['ci_high']:+.3g}]")
+                ax.text(0.5, 0.5, f'the degradation costs no measurable\n{labels[metric]} here ({text}):\n'
+                        'no share to recover', ha='center', va='center', transform=ax.transAxes)
+                ax.set_title(f'{fusion.upper()}: {labels[metric]}', fontsize=10)
+                ax.set_xticks([])
+                ax.set_yticks([])
+                continue
             points = [0.0, 100.0]
             for k, s in enumerate(strategies):
                 mine = {r['n']: r for r in shares if (r['strategy'], r['fusion'], r['metric']) == (s, fusion, metric)}

@@ -310,8 +310,8 @@ class BaseStation:
                        'nodes': int(result.nodes), 'solve_s': float(result.solve_s), 'status': result.status,
                        'incumbent_s': float(result.heuristic_s), 'inaccurate_solves': int(result.inaccurate),
                        # an MISDP decision is proven when its gap is at most PROVEN_GAP; baselines optimise nothing
-                       'proven': result.proven if spec.misdp is not None else None,
-                       'proves': result.proves if spec.misdp is not None else None,
+                       'proven': result.proven if spec.misdp is not None or spec.optimises else None,
+                       'proves': result.proves if spec.misdp is not None or spec.optimises else None,
                        'retried_solves': int(result.retried), 'failed_solves': int(result.failed),
                        **result.details})
         # a strategy that finds nothing keeps the configuration in force, after a loss the reconnected one

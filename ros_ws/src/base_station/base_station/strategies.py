@@ -101,6 +101,9 @@ class Strategy:
     variants : mapping of str to str
         Per fusion model (``'geometric'``, ``'arithmetic'``), the variant when it is not
         ``misdp`` plus the model's suffix (``tc_paper``: ``{'arithmetic': 'tcamc_paper'}``).
+    optimises : bool
+        True for a strategy that is not an MISDP but solves an optimisation of its own to proven
+        optimality (``fastmix``): its decisions report ``proven`` as an MISDP's do.
     """
 
     decide: Callable[[Problem], ConfigResult]
@@ -109,6 +112,7 @@ class Strategy:
     origin: str = 'ours'
     overrides: Mapping[str, Any] = field(default_factory=dict)
     variants: Mapping[str, str] = field(default_factory=dict)
+    optimises: bool = False
 
     def __post_init__(self) -> None:
         if self.misdp is not None and self.misdp not in MISDP_FAMILIES:
@@ -242,7 +246,7 @@ STRATEGIES: Dict[str, Strategy] = {
     'random': Strategy(link_random_pair, None, 'add a uniformly random edge', 'paper'),
     'none': Strategy(keep_configuration, None, 'keep the graph and weights', 'paper'),
     'fastmix': Strategy(mix_fastest, None, 'the edges and weights that make the consensus rounds mix fastest (proven)',
-                        'ours'),
+                        'ours', optimises=True),
 }
 
 

@@ -45,7 +45,7 @@ def run(strategy, fusion='gmf', seed=0, counts=(2, 3, 2, 2, 4), degrade=(2,), re
 
 
 @pytest.mark.parametrize('strategy,fusion', [('rc', 'gmf'), ('tc', 'gmf'), ('rc', 'amf'), ('tc', 'amf'),
-                                             ('greedy', 'gmf'), ('random', 'amf')])
+                                             ('greedy', 'gmf'), ('random', 'amf'), ('fastmix', 'gmf')])
 def test_decision_is_valid_and_record_complete(strategy, fusion):
     bs, d = run(strategy, fusion)
     cfg = d.configuration
@@ -58,7 +58,7 @@ def test_decision_is_valid_and_record_complete(strategy, fusion):
         assert key in rec, key
     assert rec['robot'] == 2 and rec['step'] == 2 and rec['variant'] == variant_for(strategy, fusion)
     assert rec['status'] == 'optimal'
-    assert rec['proven'] is (True if strategy in ('rc', 'tc') else None)
+    assert rec['proven'] is (True if strategy in ('rc', 'tc', 'fastmix') else None)
     assert rec['failed_solves'] == 0
     assert np.array(rec['covariances']).shape == (N, 4, 4, 4)  # alpha = largest T-GC count = 4, others padded
     assert rec['padded'] == [2, 1, 2, 2, 0]

@@ -11,6 +11,7 @@ grid:
   - greedy
   - rc
   - tc
+  - fastmix
   fusions:
   - gmf
   - amf
@@ -22,3 +23,5 @@ grid:
   base_seed: 0
   burn_in: null
   centralised: true
+  undegraded: true
+  degradation_magnitude: null

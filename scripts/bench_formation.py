@@ -3,7 +3,7 @@
 
 For each team size and graph family it records the solve time, the coverage objective, the
 largest constraint violation and feasibility; for trees also the closed-form optimum
-``pi (n d_sen^2 - (n - 1)(2 d_sen - d_mc)^2)`` (DESIGN.md) and the ratio objective / optimum;
+``pi (n d_sen^2 - (n - 1)(2 d_sen - d_mc)^2)`` and the ratio objective / optimum;
 for graphs with cycles the edge-count upper bound ``pi (n d_sen^2 - |E| (2 d_sen - d_mc)^2)``
 and its ratio. A warm-start case (a line formation, then one edge added) records how far the
 robots move.

@@ -1,4 +1,4 @@
-"""Baseline reconfiguration strategies (not defined in the paper; DESIGN.md's reading).
+"""Baseline reconfiguration strategies (not defined in the paper; our reading).
 
 * ``none``: graph and weights unchanged.
 * ``random``: one new edge drawn uniformly among *all* non-edges of the current graph (a strategy

@@ -7,7 +7,7 @@ Paper Sec. Formation Synthesis, problem ``eqn: obj-coverage`` .. ``eqn: teamdist
 
 subject to ``d_s <= ||X_i - X_j|| <= d_mc`` on edges, ``||X_i - X_j|| >= d_s`` for every pair,
 ``B_min <= X_i <= B_max`` and ``||mean_i X_i[:2] - X_target|| <= E``. The ``max(0, .)`` is
-DESIGN.md's correction (the paper's formula also penalises pairs that do not overlap).
+our correction (the paper's formula also penalises pairs that do not overlap).
 
 Method: a greedy BFS embedding at distance ``d_mc`` (or the current positions as a warm start),
 seeded simulated annealing with single-robot moves and incremental energy updates, then an
@@ -50,7 +50,7 @@ class FormationResult:
     positions : ndarray, shape (n, 3)
         Robot positions [m; world frame].
     objective : float
-        Coverage objective (to maximise) of ``positions`` [m^2], DESIGN.md's corrected
+        Coverage objective (to maximise) of ``positions`` [m^2], our corrected
         ``eqn: obj-coverage``.
     max_violation : float
         Largest constraint violation [m]; at most ``FEASIBILITY_TOL`` when feasible.
@@ -169,7 +169,7 @@ def synthesize_formation(adjacency: np.ndarray, target_centroid: np.ndarray, par
                          rng: np.random.Generator, initial: Optional[np.ndarray] = None) -> FormationResult:
     r"""Robot positions realising ``adjacency`` with the largest coverage (``eqn: obj-coverage``).
 
-    Maximises DESIGN.md's corrected coverage
+    Maximises our corrected coverage
     ``pi * sum_i (d_sen^2 - sum_{j != i} max(0, 2 d_sen - ||X_i - X_j||)^2 / 2)`` subject to
     ``eqn: con-collision`` (``d_s <= ||X_i - X_j|| <= d_mc`` on edges), ``eqn: con-nonneighbor``
     (``||X_i - X_j|| >= d_s`` for all pairs), ``eqn: con-box`` and ``eqn: teamdist2target``

@@ -1,7 +1,7 @@
 """Coverage objective and constraint violations of formation synthesis (no ROS).
 
-Paper Sec. Formation Synthesis, ``obj-coverage`` .. ``teamdist2target``, with the correction
-of DESIGN.md: only overlapping FOV pairs are penalised (``max(0, 2 d_sen - d)``), so that the
+Paper Sec. Formation Synthesis, ``obj-coverage`` .. ``teamdist2target``, with our correction:
+only overlapping FOV pairs are penalised (``max(0, 2 d_sen - d)``), so that the
 objective of a spread-out team is the sum of its FOV areas.
 """
 
@@ -21,7 +21,7 @@ def pair_distances(positions: np.ndarray) -> np.ndarray:
 
 
 def coverage_objective(positions: np.ndarray, d_sen: float) -> float:
-    r"""Coverage objective to maximise, DESIGN.md's corrected form of ``eqn: obj-coverage``.
+    r"""Coverage objective to maximise, our corrected form of ``eqn: obj-coverage``.
 
     .. math::
         J(X) = \pi \sum_i \Big(d_{sen}^2 - \sum_{j \ne i} \tfrac12 \max(0, 2 d_{sen}
@@ -80,7 +80,7 @@ def max_constraint_violation(positions: np.ndarray, adjacency: np.ndarray, targe
 
 
 def tree_coverage_optimum(n: int, d_sen: float, d_comm: float) -> float:
-    r"""Closed-form optimum of the corrected coverage objective for a tree graph (DESIGN.md).
+    r"""Closed-form optimum of the corrected coverage objective for a tree graph.
 
     Every edge overlaps by at least ``max(0, 2 d_sen - d_mc)``; the optimum puts edges at
     ``d_mc`` and all other pairs at least ``2 d_sen`` apart (possible in 3D for trees of small

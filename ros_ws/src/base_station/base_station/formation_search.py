@@ -4,7 +4,7 @@ All lengths in [m]. The annealing energy (to minimise) is
 
 .. math:: U(X) = \sum_{i<j} \max(0, 2 d_{sen} - d_{ij})^2 + w\,V(X),
 
-the coverage deficit of ``eqn: obj-coverage`` (corrected, DESIGN.md) plus ``w`` times the sum of
+the coverage deficit of ``eqn: obj-coverage`` (corrected: only overlapping pairs) plus ``w`` times the sum of
 squared constraint violations ``V`` (``eqn: con-collision`` .. ``eqn: teamdist2target``). A warm
 start adds ``mu sum_i ||X_i - X_i^0||^2``: the optimum is degenerate (a leaf may swing around its
 parent at no cost), and this tie-breaker keeps robots where they are unless moving pays.

@@ -204,7 +204,7 @@ def connectivity_margin(n: int, nu_max: float, fraction: float = 0.25) -> float:
     """The ``nu`` used in ``(1/n) 1 1^T + (1 - nu) I - A >= 0``: ``min(nu_max, fraction * gap_path(n))``.
 
     A fixed ``1e-3`` is feasible up to paths of about 100 nodes; the fraction of the path's gap
-    keeps the LMI feasible for any team size (DESIGN.md).
+    keeps the LMI feasible for any team size.
     """
     return float(min(nu_max, fraction * path_spectral_gap(n)))
 

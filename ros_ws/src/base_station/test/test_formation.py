@@ -1,7 +1,7 @@
-"""Tests of formation synthesis (paper Sec. Formation Synthesis, DESIGN.md's corrected objective).
+"""Tests of formation synthesis (paper Sec. Formation Synthesis, our corrected objective).
 
 Independent truths: a double-loop evaluation of the objective and of every constraint written
-here from the paper's formulas, the closed-form tree optimum of DESIGN.md, the edge-count upper
+here from the paper's formulas, the closed-form tree optimum, the edge-count upper
 bound, the kissing number of 3D (12) and simple geometric impossibilities.
 """
 
@@ -33,7 +33,7 @@ def star_graph(leaves: int) -> np.ndarray:
 
 
 def direct_objective(X: np.ndarray, d_sen: float) -> float:
-    """``eqn: obj-coverage`` summed over ordered pairs as printed, with DESIGN.md's max(0, .)."""
+    """``eqn: obj-coverage`` summed over ordered pairs as printed, with our max(0, .)."""
     n = len(X)
     total = 0.0
     for i in range(n):

@@ -212,7 +212,7 @@ def main(args: Optional[Sequence[str]] = None) -> None:
     node = executor = spinner = None
     try:
         node = RecorderNode()
-        # Far less CPU than SingleThreadedExecutor for ~100 subscriptions (DESIGN.md)
+        # Far less CPU than SingleThreadedExecutor for ~100 subscriptions
         executor = make_executor()
         executor.add_node(node)
         spinner = SliceSpinner(executor, node, 0.1)

@@ -5,7 +5,7 @@
   (``eqn: AMF weight rule`` .. ``eqn: AMF covariance rule``). **Deviation from the paper:** its
   weight rule sums the alphas without the fusion weights (``alpha = sum_i alpha_i``), which is
   not the arithmetic mean it starts from and multiplies the cardinality by the number of robots.
-  We follow the mean (DESIGN.md): the reduced component carries exactly the mass the components
+  We follow the mean: the reduced component carries exactly the mass the components
   have in ``v_AMF``, ``alpha = sum_i omega_i alpha_i``, and the state rule weights accordingly,
   ``mu = sum_i omega_i alpha_i mu_i / alpha``. The covariance rule is the paper's,
   ``P = sum_i omega_i P_i``, with the omegas renormalised over the components being reduced.

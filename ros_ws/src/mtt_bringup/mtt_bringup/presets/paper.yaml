@@ -1,4 +1,4 @@
-# The paper's simulation values (Simulation section); DESIGN.md's last bullet lists them.
+# The paper's simulation values (Simulation section); the values the paper leaves open are marked "not in the paper".
 # Values the paper does not give are marked "not in the paper" and chosen here.
 world:
   box_min: [-50.0, -50.0]

@@ -113,13 +113,25 @@ def write_figures(runs, out: Path, recovery: Optional[dict] = None) -> List[Path
     return written
 
 
+#: Most strategies drawn in the recovered-share figure; with more, the attribution arms are left to report.md.
+FIGURE_STRATEGIES = 8
+
+
 def _recovered_share_figure(plt, recovery: dict, out: Path) -> List[Path]:
-    """Recovered share per strategy against team size: one panel per metric (rows) and fusion (columns)."""
+    """Recovered share per strategy against team size: one panel per metric (rows) and fusion (columns).
+
+    With more than :data:`FIGURE_STRATEGIES` strategies the attribution arms (names with an
+    underscore, ``tc_mh`` ..) are not drawn; their shares are in report.md and recovered.json.
+    """
     from mtt_bringup.sweep.recovery import METRIC_LABELS as labels
     shares = recovery['shares']
     metrics = [m for m in recovery['metrics'] if any(r['metric'] == m for r in shares)]
     fusions = list(dict.fromkeys(r['fusion'] for r in shares))
     strategies = list(dict.fromkeys(r['strategy'] for r in shares))
+    # the attribution arms (named <family>_<arm>) are in report.md: a panel of twenty lines reads as none
+    arms = [s for s in strategies if '_' in s]
+    if len(strategies) > FIGURE_STRATEGIES and len(strategies) > len(arms):
+        strategies = [s for s in strategies if s not in arms]
     sizes = sorted({r['n'] for r in shares if r['n'] != 'all'})
     costs = {(r['fusion'], r['metric'], r['n']): r['cost'] for r in recovery['cost']}
     # a share of a cost that is not measurably positive is noise over noise: such a panel says so instead
@@ -165,8 +177,9 @@ def _recovered_share_figure(plt, recovery: dict, out: Path) -> List[Path]:
             ax.set_title(f'{fusion.upper()}: {labels[metric]}\n(95 % bootstrap intervals, clipped to the axes)',
                          fontsize=10)
             ax.legend(fontsize=8)
+    note = f'; {len(arms)} attribution arms in report.md' if arms and arms[0] not in strategies else ''
     fig.suptitle("recovered share of the degradation's cost\n100 %: as if undegraded; 0 %: as without "
-                 'reconfiguration', fontsize=10)
+                 f'reconfiguration{note}', fontsize=10)
     fig.tight_layout()
     paths = _save(fig, out, 'recovered_share')
     plt.close(fig)

@@ -247,6 +247,7 @@ def fastest_mixing_configuration(adjacency: np.ndarray, degraded: int, edge_budg
         arr = np.array([S + [[0, 0]] * (width - len(S)) for S in sets], np.int64)
         ub = np.min([d.bound(arr) for d in duals], axis=0)
         done = np.zeros(len(sets), bool)
+        unsolved = np.zeros(len(sets), bool)   # a failed SDP leaves its set to its bound
         while True:
             open_ = np.flatnonzero(~done & (ub >= best[0] - TIE_TOL))
             if open_.size == 0:
@@ -258,6 +259,7 @@ def fastest_mixing_configuration(adjacency: np.ndarray, degraded: int, edge_budg
             nodes += 1
             if sol.weights is None:
                 failed += 1
+                unsolved[c] = True
                 continue
             ub[c] = sol.gap
             if sol.gap > best[0] + TIE_TOL or (sol.gap > best[0] - TIE_TOL
@@ -265,7 +267,7 @@ def fastest_mixing_configuration(adjacency: np.ndarray, degraded: int, edge_budg
                 best = (sol.gap, added, sol)
             duals.append(sol.dual)
             ub = np.minimum(ub, sol.dual.bound(arr))
-        left = ~done
+        left = ~done | unsolved
         return float(ub[left].max()) if left.any() else -np.inf
 
     if n_sets <= MAX_EXACT_SETS:

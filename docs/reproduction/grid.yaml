@@ -12,6 +12,21 @@ grid:
   - rc
   - tc
   - fastmix
+  - tc_mh
+  - tc_weights
+  - tc_drop
+  - tc_nu1e-2
+  - tc_nuhalf
+  - tc_literal
+  - tc_relaxed
+  - rc_mh
+  - rc_weights
+  - rc_drop
+  - rc_nu1e-2
+  - rc_nuhalf
+  - rc_literal
+  - rc_relaxed
+  - tc_paper
   fusions:
   - gmf
   - amf

@@ -42,7 +42,7 @@ from mtt_msgs_py.types import STATE_DIM
 
 from .branch_and_bound import PROVEN_GAP, ConfigResult, generate_configuration
 from .clarabel_settings import cvxpy_options
-from .graphs import check_adjacency, is_connected, non_edges, with_edges
+from .graphs import check_adjacency, check_reconfiguration, non_edges, with_edges
 from .objectives import VARIANTS, covariance_scores, information_scores, stack_covariances
 from .params import ReconfigParams
 
@@ -170,12 +170,8 @@ def relaxed_configuration(variant: str, covariances: list, adjacency: np.ndarray
         returns ``adjacency = None`` and its status.
     """
     t0 = time.perf_counter()
-    adj = check_adjacency(adjacency)
+    adj = check_reconfiguration(adjacency, degraded)
     n = adj.shape[0]
-    if not is_connected(adj):
-        raise ValueError('adjacency: current graph is not connected')
-    if not 0 <= int(degraded) < n:
-        raise ValueError(f'degraded: must be in [0, {n}), got {degraded!r}')
     covs = stack_covariances(covariances, n)[:, :int(params.max_alpha)]
     nu = params.margin(adj)
     # the weights on the rounded graph are bounded by the margin of the graph in force

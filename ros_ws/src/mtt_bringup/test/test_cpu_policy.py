@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from mtt_bringup.cpu_policy import POLICIES, check_policy, policy_name, spawning_under
-from mtt_bringup.orchestration import TeamRun, _spawn
+from mtt_bringup.orchestration import TeamRun, spawn_child
 from mtt_bringup.scenario import load_scenario
 
 #: A child that reports the policy of its main thread and of a thread it starts (as DDS does).
@@ -97,13 +97,13 @@ def test_policy_name_of_a_process_that_is_gone_is_none():
 
 
 def test_a_spawned_node_runs_under_the_runs_policy(tmp_path: Path, normal_thread):
-    """What the orchestrator starts a process-per-node node with (``_spawn``)."""
+    """What the orchestrator starts a process-per-node node with (``spawn_child``)."""
     (tmp_path / 'report_node.py').write_text(_REPORT)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get('PYTHONPATH', '')]))
     params = tmp_path / 'params.yaml'
     params.write_text('{}\n')
     for policy, expected in (('batch', os.SCHED_BATCH), ('normal', os.SCHED_OTHER)):
-        child = _spawn(f'n_{policy}', 'report_node', params, env, tmp_path, cpu_policy=policy)
+        child = spawn_child(f'n_{policy}', 'report_node', params, env, tmp_path, cpu_policy=policy)
         assert child.proc.wait(timeout=30) == 0
         got = json.loads(child.log.read_text().strip().splitlines()[-1])
         assert got == {'main': expected, 'thread': expected}

@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from mtt_bringup.orchestration import _Child, catches_signal, stop_children, thread_states, world_finished
+from mtt_bringup.orchestration import Child, catches_signal, stop_children, thread_states, world_finished
 from mtt_runtime.node_main import STACK_DUMP_SIGNAL
 
 #: A node stand-in whose main thread is stuck in a system call: a stop request (SIGINT) is
@@ -34,7 +34,7 @@ time.sleep(120)
 '''
 
 
-def _start(code: str, tmp_path: Path, name: str) -> _Child:
+def _start(code: str, tmp_path: Path, name: str) -> Child:
     log = tmp_path / f'{name}.log'
     with open(log, 'w') as fh:
         proc = subprocess.Popen([sys.executable, '-c', code], stdout=fh, stderr=subprocess.STDOUT,
@@ -43,7 +43,7 @@ def _start(code: str, tmp_path: Path, name: str) -> _Child:
     while 'ready' not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert 'ready' in log.read_text(), log.read_text()
-    return _Child(name, proc, log)
+    return Child(name, proc, log)
 
 
 def test_a_stuck_node_is_named_with_its_threads_and_dumps_its_stacks_before_sigterm(tmp_path, capsys):

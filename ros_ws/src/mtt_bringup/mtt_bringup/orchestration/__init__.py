@@ -43,10 +43,6 @@ from mtt_bringup.orchestration.run_folder import barrier_waits, read_rejections,
 from mtt_bringup.orchestration.shared_memory import (ORPHAN_MUTEX_AGE_S, clean_stale_shared_memory,
                                                      remove_unmapped_ports)
 
-# the names the package's own tests import a node process and its start by
-_Child = Child
-_spawn = spawn_child
-
 __all__ = [
     'DECLARE_GRACE_S', 'END_GRACE_S', 'FUZZER_NAME', 'LAUNCH_ARGUMENTS', 'LAYOUTS', 'LOG_LEVELS', 'MAX_FUZZ_RATE_HZ',
     'MAX_STATION_RESTARTS', 'NODE_EXECUTABLES', 'NODE_MODULES', 'ORPHAN_MUTEX_AGE_S', 'STACK_DUMP_WAIT_S',
